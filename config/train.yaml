@@ -1,0 +1,34 @@
+# Training settings for `terrain train` (every key can be overridden: --set section.key=value).
+data:
+  sensors: all              # all | imu | force4 | force1, or a list of channel names
+  label_topic: /dyret/ground_truth/step   # used for bags that labels.yaml does not name
+segmentation:               # how steps are cut, online and offline alike
+  mode: contact             # contact (touchdown of a reference foot) | fixed (windows of period_s)
+  channel: fl_force_z       # the reference foot's normal force
+  on_threshold: 15.0        # N: touchdown when the force rises above this...
+  off_threshold: 6.0        # N: ...after it stayed below this for min_swing_s
+  min_swing_s: 0.1
+  min_duration_s: 1.5       # shorter steps are skipped (counted)
+  max_duration_s: 12.0      # longer steps are skipped (counted)
+  period_s: 2.0             # fixed mode only
+  max_gap_s: 0.1            # a longer gap between samples inside a step skips the step
+net:
+  cell: gru                 # gru | lstm
+  hidden: 64
+  layers: 1
+  fc: 32                    # units of the fully connected tanh layer; 0 for none
+  dropout: 0.2
+  deltas: true              # also feed per-sample changes (helps the RNN see vibration frequency)
+fit:
+  lr: 0.003
+  batch_size: 32
+  l2: 0.0001
+  max_epochs: 60
+  patience: 12
+  lr_drop_patience: 5
+  lr_drop_factor: 0.2
+  min_lr: 0.00005
+  val_fraction: 0.2         # of the training recordings, grouped by bag
+  grad_clip: 1.0
+  seed: 0
+  threads: 0

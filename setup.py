@@ -1,0 +1,31 @@
+"""ament_python package; also installs with pip (dependencies pinned in requirements.txt)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "terrain_classifier"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "benchmarks"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/models", glob("models/*.pt") + glob("models/*.md")),
+    ],
+    install_requires=["setuptools"],
+    extras_require={"test": ["pytest", "hypothesis"]},
+    zip_safe=True,
+    maintainer="terrain_classifier developers",
+    maintainer_email="terrain-classifier@example.com",
+    description="Step-by-step terrain classification for the DyRET quadruped (stateful GRU).",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "terrain = terrain_classifier.cli:main",
+        ],
+    },
+)

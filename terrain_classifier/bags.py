@@ -1,0 +1,277 @@
+"""rosbag2 reading and writing with rosbags (mcap and sqlite3), labels.yaml, and label topics.
+
+Labels for a bag come from ``labels.yaml`` in its folder (bag name -> terrain) or, when it has none,
+from a label topic recorded in the bag: ``std_msgs/msg/Header`` (stamp = when the terrain starts,
+frame_id = terrain; the simulator's ground truth) or ``std_msgs/msg/String`` (log time, data).
+"""
+
+from __future__ import annotations
+
+import bisect
+import shutil
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from .inputs import IMU, JOINT_STATE, WRENCH, InputSpec
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+LABELS_FILE = "labels.yaml"
+GROUND_TRUTH_TOPIC = "/dyret/ground_truth/step"
+HEADER = "std_msgs/msg/Header"
+STRING = "std_msgs/msg/String"
+STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+
+
+class BagError(ValueError):
+    """A bag that cannot be read or lacks what is asked of it, with the reason."""
+
+
+def _T(name: str) -> Any:
+    return TYPESTORE.types[name]
+
+
+def stamp_of(t: float) -> Any:
+    sec = int(np.floor(t))
+    nsec = min(int(round((t - sec) * 1e9)), 999_999_999)
+    return _T("builtin_interfaces/msg/Time")(sec=sec, nanosec=nsec)
+
+
+def header(t: float, frame: str = "") -> Any:
+    return _T(HEADER)(stamp=stamp_of(t), frame_id=frame)
+
+
+def to_seconds(stamp: Any) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def wrench_msg(t: float, force: np.ndarray, frame: str) -> Any:
+    v3 = _T("geometry_msgs/msg/Vector3")
+    wrench = _T("geometry_msgs/msg/Wrench")(
+        force=v3(x=float(force[0]), y=float(force[1]), z=float(force[2])), torque=v3(x=0.0, y=0.0, z=0.0)
+    )
+    return _T(WRENCH)(header=header(t, frame), wrench=wrench)
+
+
+_COV = np.zeros(9, dtype=np.float64)
+_NO_ORIENTATION = np.array([-1.0] + [0.0] * 8)
+
+
+def imu_msg(t: float, ori: np.ndarray | None, gyro: np.ndarray, acc: np.ndarray, frame: str = "imu") -> Any:
+    v3 = _T("geometry_msgs/msg/Vector3")
+    q = _T("geometry_msgs/msg/Quaternion")
+    if ori is None:
+        quat, ori_cov = q(x=0.0, y=0.0, z=0.0, w=1.0), _NO_ORIENTATION
+    else:
+        quat, ori_cov = q(x=float(ori[0]), y=float(ori[1]), z=float(ori[2]), w=float(ori[3])), _COV
+    return _T(IMU)(
+        header=header(t, frame),
+        orientation=quat,
+        orientation_covariance=ori_cov,
+        angular_velocity=v3(x=float(gyro[0]), y=float(gyro[1]), z=float(gyro[2])),
+        angular_velocity_covariance=_COV,
+        linear_acceleration=v3(x=float(acc[0]), y=float(acc[1]), z=float(acc[2])),
+        linear_acceleration_covariance=_COV,
+    )
+
+
+def joint_state_msg(t: float, names: list[str], velocity: np.ndarray, effort: np.ndarray) -> Any:
+    return _T(JOINT_STATE)(
+        header=header(t),
+        name=list(names),
+        position=np.zeros(0, dtype=np.float64),
+        velocity=np.asarray(velocity, dtype=np.float64),
+        effort=np.asarray(effort, dtype=np.float64),
+    )
+
+
+class BagWriter:
+    """Writes messages to a new bag; the bag appears only when complete (written aside, renamed)."""
+
+    def __init__(self, path: str | Path, storage: str = "mcap") -> None:
+        if storage not in STORAGES:
+            raise ValueError(f"storage must be one of {sorted(STORAGES)}, not {storage!r}")
+        self.path = Path(path)
+        if self.path.exists():
+            raise FileExistsError(f"{self.path} exists; refusing to overwrite a bag")
+        self._tmp = self.path.with_name(f".{self.path.name}.partial")
+        shutil.rmtree(self._tmp, ignore_errors=True)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._writer = Writer(self._tmp, version=9, storage_plugin=STORAGES[storage])
+        self._connections: dict[str, Any] = {}
+        self._pending: list[tuple[int, int, str, bytes]] = []
+
+    def __enter__(self) -> BagWriter:
+        self._writer.open()
+        return self
+
+    def add(self, topic: str, log_time: float, msg: Any) -> None:
+        """Queue one message; messages are written in log-time order on close."""
+        if topic not in self._connections:
+            self._connections[topic] = self._writer.add_connection(topic, msg.__msgtype__, typestore=TYPESTORE)
+        data = TYPESTORE.serialize_cdr(msg, msg.__msgtype__)
+        self._pending.append((int(round(log_time * 1e9)), len(self._pending), topic, data))
+
+    def __exit__(self, exc_type: Any, *_: Any) -> None:
+        try:
+            if exc_type is None:
+                self._pending.sort()
+                for ts, _, topic, data in self._pending:
+                    self._writer.write(self._connections[topic], ts, data)
+            self._writer.close()
+        except BaseException:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            raise
+        if exc_type is None:
+            self._tmp.rename(self.path)
+        else:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+@dataclass
+class BagMessage:
+    topic: str
+    log_time: float  # s
+    msgtype: str
+    msg: Any
+
+
+def is_bag(path: Path) -> bool:
+    return path.is_dir() and (path / "metadata.yaml").is_file()
+
+
+def bag_topics(path: str | Path) -> dict[str, str]:
+    """Topic -> message type of a bag."""
+    with _open(path) as reader:
+        return {c.topic: c.msgtype for c in reader.connections}
+
+
+class _open:
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    def __enter__(self) -> AnyReader:
+        if not self.path.exists():
+            raise BagError(f"{self.path}: no such bag")
+        try:
+            self.reader = AnyReader([self.path], default_typestore=TYPESTORE)
+            self.reader.open()
+        except (AnyReaderError, OSError, ValueError, KeyError) as e:
+            raise BagError(f"{self.path}: cannot open bag ({e})") from e
+        return self.reader
+
+    def __exit__(self, *_: Any) -> None:
+        self.reader.close()
+
+
+def read_messages(path: str | Path, topics: list[str] | tuple[str, ...] | None = None) -> Iterator[BagMessage]:
+    """Messages of the given topics in log-time order, deserialised; a damaged bag raises BagError."""
+    with _open(path) as reader:
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        try:
+            for conn, ts, raw in reader.messages(connections=conns):
+                try:
+                    msg = reader.deserialize(raw, conn.msgtype)
+                except Exception as e:  # truncated or foreign CDR
+                    raise BagError(f"{path}: cannot decode a {conn.msgtype} message on {conn.topic} ({e})") from e
+                yield BagMessage(conn.topic, ts * 1e-9, conn.msgtype, msg)
+        except BagError:
+            raise
+        except Exception as e:  # storage-level damage (sqlite, mcap chunk errors)
+            raise BagError(f"{path}: bag is damaged ({type(e).__name__}: {e})") from e
+
+
+def check_topics(path: str | Path, spec: InputSpec) -> None:
+    """Raise BagError naming the spec topics a bag lacks or carries with another type."""
+    found = bag_topics(path)
+    problems = []
+    for s in spec.sources:
+        if s.topic not in found:
+            problems.append(f"missing topic {s.topic} ({s.msg_type})")
+        elif found[s.topic] != s.msg_type:
+            problems.append(f"topic {s.topic} has type {found[s.topic]}, expected {s.msg_type}")
+    if problems:
+        raise BagError(f"{path}: " + "; ".join(problems) + f" (found: {sorted(found)})")
+
+
+class LabelTrack:
+    """Terrain over time: the label in force at time t is the last one that started before it."""
+
+    def __init__(self, times: list[float], labels: list[str]) -> None:
+        order = np.argsort(times, kind="stable")
+        self.times = [times[i] for i in order]
+        self.labels = [labels[i] for i in order]
+
+    def at(self, t: float) -> str | None:
+        i = bisect.bisect_right(self.times, t) - 1
+        return self.labels[i] if i >= 0 else None
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+
+def read_label_track(path: str | Path, topic: str = GROUND_TRUTH_TOPIC) -> LabelTrack | None:
+    """The label topic of a bag as a LabelTrack, or None when the bag has no such topic."""
+    types = bag_topics(path)
+    if topic not in types:
+        return None
+    if types[topic] not in (HEADER, STRING):
+        raise BagError(f"{path}: label topic {topic} has type {types[topic]}, expected {HEADER} or {STRING}")
+    times, labels = [], []
+    for m in read_messages(path, [topic]):
+        if m.msgtype == HEADER:
+            times.append(to_seconds(m.msg.stamp))
+            labels.append(m.msg.frame_id)
+        else:
+            times.append(m.log_time)
+            labels.append(m.msg.data)
+    return LabelTrack(times, labels)
+
+
+def read_labels_file(folder: str | Path) -> dict[str, str]:
+    """labels.yaml of a folder: ``labels: {bag_name: terrain}``; empty when there is none."""
+    p = Path(folder) / LABELS_FILE
+    if not p.is_file():
+        return {}
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise BagError(f"{p}: not valid YAML ({e})") from e
+    labels = data.get("labels") if isinstance(data, dict) else None
+    if not isinstance(labels, dict) or not all(isinstance(v, str) for v in labels.values()):
+        raise BagError(f"{p}: expected a mapping 'labels: {{bag_name: terrain}}'")
+    return {str(k): v for k, v in labels.items()}
+
+
+def write_labels_file(folder: str | Path, labels: dict[str, str]) -> None:
+    p = Path(folder) / LABELS_FILE
+    tmp = p.with_name(f".{p.name}.tmp")
+    tmp.write_text(
+        "# terrain of each bag in this folder (bag folder name -> terrain)\n"
+        + yaml.safe_dump({"labels": dict(sorted(labels.items()))}, sort_keys=False)
+    )
+    tmp.replace(p)
+
+
+def find_bags(paths: list[str | Path]) -> list[tuple[Path, str | None]]:
+    """Bags named directly or held in named folders, each with its labels.yaml label (or None)."""
+    out: list[tuple[Path, str | None]] = []
+    for p in map(Path, paths):
+        if is_bag(p):
+            out.append((p, read_labels_file(p.parent).get(p.name)))
+        elif p.is_dir():
+            labels = read_labels_file(p)
+            bags = sorted(c for c in p.iterdir() if is_bag(c))
+            if not bags:
+                raise BagError(f"{p}: no rosbag2 folders (with metadata.yaml) inside")
+            out.extend((b, labels.get(b.name)) for b in bags)
+        else:
+            raise BagError(f"{p}: neither a rosbag2 folder nor a folder of bags")
+    return out

@@ -1,0 +1,182 @@
+"""The input spec: which topics feed the model, which message fields, and in what channel order.
+
+One spec describes every sensor source; the fusion turns its messages into one sample vector whose
+channel order is the spec's. Models name the channels they use, so a subset (``imu``, ``force4``,
+``force1``, ``all``) is a list of channel names, checked against the spec when a model is loaded.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+WRENCH = "geometry_msgs/msg/WrenchStamped"
+IMU = "sensor_msgs/msg/Imu"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+
+DYRET_FEET = ("fl", "fr", "br", "bl")
+FOOT_TOPIC = "/dyret/sensor/contact/{foot}"
+IMU_TOPIC = "/dyret/sensor/imu"
+
+_WRENCH_FIELDS = ("wrench.force.x", "wrench.force.y", "wrench.force.z")
+_IMU_FIELDS = (
+    "orientation.x",
+    "orientation.y",
+    "orientation.z",
+    "orientation.w",
+    "angular_velocity.x",
+    "angular_velocity.y",
+    "angular_velocity.z",
+    "linear_acceleration.x",
+    "linear_acceleration.y",
+    "linear_acceleration.z",
+)
+IMU_CHANNELS = (
+    "ori_x",
+    "ori_y",
+    "ori_z",
+    "ori_w",
+    "ang_vel_x",
+    "ang_vel_y",
+    "ang_vel_z",
+    "lin_acc_x",
+    "lin_acc_y",
+    "lin_acc_z",
+)
+
+
+def foot_channels(foot: str) -> tuple[str, ...]:
+    return (f"{foot}_force_x", f"{foot}_force_y", f"{foot}_force_z")
+
+
+@dataclass(frozen=True)
+class Source:
+    """One topic and the message fields read from it, as named channels."""
+
+    name: str
+    topic: str
+    msg_type: str
+    fields: tuple[str, ...]
+    channels: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.fields) != len(self.channels):
+            raise ValueError(f"source {self.name}: {len(self.fields)} fields but {len(self.channels)} channels")
+
+    def extractor(self) -> Callable[[Any], list[float]]:
+        getters = [_field_getter(f) for f in self.fields]
+        return lambda msg: [float(g(msg)) for g in getters]
+
+
+def _field_getter(path: str) -> Callable[[Any], Any]:
+    """A getter for a dotted path with optional indices, e.g. ``velocity[0]`` or ``wrench.force.z``."""
+    steps: list[tuple[str, int | None]] = []
+    for part in path.split("."):
+        if part.endswith("]"):
+            name, idx = part[:-1].split("[")
+            steps.append((name, int(idx)))
+        else:
+            steps.append((part, None))
+
+    def get(msg: Any) -> Any:
+        value = msg
+        for name, idx in steps:
+            value = getattr(value, name)
+            if idx is not None:
+                value = value[idx] if len(value) > idx else math.nan
+        return value
+
+    return get
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    """All sources, the clock source whose messages set the sample times, and fusion limits."""
+
+    sources: tuple[Source, ...]
+    clock: str
+    sample_rate_hz: float
+    staleness_s: float = 0.05
+    subsets: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        return tuple(c for s in self.sources for c in s.channels)
+
+    @property
+    def topics(self) -> tuple[str, ...]:
+        return tuple(s.topic for s in self.sources)
+
+    def source(self, name: str) -> Source:
+        for s in self.sources:
+            if s.name == name:
+                return s
+        raise KeyError(f"no source named {name!r} (have {[s.name for s in self.sources]})")
+
+    def resolve_channels(self, sensors: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
+        """Channel names for a subset name, or check an explicit list of channel names."""
+        if isinstance(sensors, str):
+            if sensors == "all":
+                return self.channels
+            if sensors not in self.subsets:
+                raise ValueError(f"unknown sensor subset {sensors!r}; known: {['all', *self.subsets]}")
+            return self.subsets[sensors]
+        missing = [c for c in sensors if c not in self.channels]
+        if missing:
+            raise ValueError(f"channels {missing} are not in the input spec ({list(self.channels)})")
+        return tuple(sensors)
+
+    def with_topics(self, topics: dict[str, str]) -> InputSpec:
+        """The same spec with some sources moved to other topic names (keyed by source name)."""
+        unknown = set(topics) - {s.name for s in self.sources}
+        if unknown:
+            raise ValueError(f"unknown sources {sorted(unknown)}; known: {[s.name for s in self.sources]}")
+        new = tuple(Source(s.name, topics.get(s.name, s.topic), s.msg_type, s.fields, s.channels) for s in self.sources)
+        return InputSpec(new, self.clock, self.sample_rate_hz, self.staleness_s, dict(self.subsets))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "sources": [
+                {
+                    "name": s.name,
+                    "topic": s.topic,
+                    "msg_type": s.msg_type,
+                    "fields": list(s.fields),
+                    "channels": list(s.channels),
+                }
+                for s in self.sources
+            ],
+            "clock": self.clock,
+            "sample_rate_hz": self.sample_rate_hz,
+            "staleness_s": self.staleness_s,
+            "subsets": {k: list(v) for k, v in self.subsets.items()},
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> InputSpec:
+        sources = tuple(
+            Source(s["name"], s["topic"], s["msg_type"], tuple(s["fields"]), tuple(s["channels"])) for s in d["sources"]
+        )
+        spec = cls(
+            sources,
+            d["clock"],
+            float(d["sample_rate_hz"]),
+            float(d.get("staleness_s", 0.05)),
+            {k: tuple(v) for k, v in d.get("subsets", {}).items()},
+        )
+        if spec.clock not in {s.name for s in sources}:
+            raise ValueError(f"clock source {spec.clock!r} is not among the sources")
+        return spec
+
+
+def dyret_spec() -> InputSpec:
+    """DyRET: four OptoForce feet (3-axis force) and the XSens IMU, 100 Hz, fused on the IMU clock."""
+    feet = tuple(
+        Source(foot, FOOT_TOPIC.format(foot=foot), WRENCH, _WRENCH_FIELDS, foot_channels(foot)) for foot in DYRET_FEET
+    )
+    imu = Source("imu", IMU_TOPIC, IMU, _IMU_FIELDS, IMU_CHANNELS)
+    force4 = tuple(c for foot in DYRET_FEET for c in foot_channels(foot))
+    subsets = {"imu": IMU_CHANNELS, "force4": force4, "force1": foot_channels("fl")}
+    return InputSpec((*feet, imu), clock="imu", sample_rate_hz=100.0, staleness_s=0.05, subsets=subsets)

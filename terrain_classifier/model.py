@@ -1,0 +1,243 @@
+"""The RNN classifier (GRU or LSTM, then a fully connected tanh layer) and its model file.
+
+The network reads whole steps of varying length through packed sequences, so padding never enters
+the result, and classifies from the last valid output. Inputs are normalised with per-channel
+statistics of the training set held in the model (causal, so the node can do the same online).
+
+The model file is one ``torch.save`` archive of plain data: a format tag, a JSON metadata string
+and the state dict. It is read with ``torch.load(weights_only=True)``, which executes no code.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.utils.rnn import pack_padded_sequence, pad_sequence
+
+from .inputs import InputSpec
+from .segmentation import SegmentationConfig
+
+FORMAT = "terrain_classifier.model"
+FORMAT_VERSION = 1
+
+
+class ModelFileError(ValueError):
+    """A model file that cannot be used, with the reason."""
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    cell: str = "gru"  # "gru" or "lstm"
+    hidden: int = 64
+    layers: int = 1
+    fc: int = 32  # 0: no fully connected layer (plain RNN)
+    dropout: float = 0.2
+    deltas: bool = True  # also feed each channel's change since the previous sample of the step
+
+    def __post_init__(self) -> None:
+        if self.cell not in ("gru", "lstm"):
+            raise ValueError(f"cell must be 'gru' or 'lstm', not {self.cell!r}")
+        if self.hidden < 1 or self.layers < 1 or self.fc < 0 or not 0 <= self.dropout < 1:
+            raise ValueError(f"bad network size: {self}")
+
+
+class TerrainRNN(nn.Module):
+    """RNN over a step's samples -> (FC tanh -> dropout) -> class logits from the last valid output."""
+
+    def __init__(self, n_inputs: int, n_classes: int, net: NetConfig) -> None:
+        super().__init__()
+        self.net = net
+        rnn_cls = nn.GRU if net.cell == "gru" else nn.LSTM
+        n_features = 2 * n_inputs if net.deltas else n_inputs
+        self.rnn = rnn_cls(n_features, net.hidden, num_layers=net.layers, batch_first=True)
+        self.fc = nn.Linear(net.hidden, net.fc) if net.fc else None
+        self.dropout = nn.Dropout(net.dropout)
+        self.out = nn.Linear(net.fc or net.hidden, n_classes)
+        self.register_buffer("mean", torch.zeros(n_inputs))
+        self.register_buffer("std", torch.ones(n_inputs))
+        self.register_buffer("delta_std", torch.ones(n_inputs))
+
+    def features(self, step: torch.Tensor) -> torch.Tensor:
+        """Normalised samples of one step (T, inputs), with their deltas (0 at the step's first sample)."""
+        z = (step - self.mean) / self.std
+        if not self.net.deltas:
+            return z
+        d = torch.zeros_like(step)
+        d[1:] = (step[1:] - step[:-1]) / self.delta_std
+        return torch.cat([z, d], dim=1)
+
+    def head(self, h: torch.Tensor) -> torch.Tensor:
+        """Logits from the RNN's last output (batch, hidden); shared with streaming inference."""
+        if self.fc is not None:
+            h = torch.tanh(self.fc(h))
+        return self.out(self.dropout(h))
+
+    def encode(self, steps: list[torch.Tensor]) -> torch.Tensor:
+        """The last valid RNN output of each step (batch, hidden), padding never entering."""
+        lengths = torch.tensor([len(s) for s in steps])
+        if bool((lengths < 1).any()):
+            raise ValueError("a step with no samples cannot be classified")
+        x = pad_sequence([self.features(s) for s in steps], batch_first=True)
+        packed = pack_padded_sequence(x, lengths, batch_first=True, enforce_sorted=False)
+        _, state = self.rnn(packed)
+        h = state[0] if isinstance(state, tuple) else state
+        return h[-1]
+
+    def forward(self, steps: list[torch.Tensor]) -> torch.Tensor:
+        return self.head(self.encode(steps))
+
+
+@dataclass
+class TerrainModel:
+    """A network with everything needed to run it on a robot."""
+
+    net: TerrainRNN
+    classes: list[str]
+    spec: InputSpec
+    channels: tuple[str, ...]
+    segmentation: SegmentationConfig
+    info: dict[str, Any] = field(default_factory=dict)  # provenance, metrics, training config
+
+    @property
+    def sample_rate_hz(self) -> float:
+        return self.spec.sample_rate_hz
+
+    @property
+    def channel_index(self) -> np.ndarray:
+        """Columns of the fused sample (spec order) that the network reads."""
+        return np.array([self.spec.channels.index(c) for c in self.channels], dtype=np.int64)
+
+    def metadata(self) -> dict[str, Any]:
+        return {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "classes": list(self.classes),
+            "channels": list(self.channels),
+            "net": asdict(self.net.net),
+            "input_spec": self.spec.to_dict(),
+            "segmentation": self.segmentation.to_dict(),
+            "sample_rate_hz": self.sample_rate_hz,
+            "normalisation": {
+                "mean": [float(v) for v in self.net.mean],
+                "std": [float(v) for v in self.net.std],
+                "delta_std": [float(v) for v in self.net.delta_std],
+            },
+            **self.info,
+        }
+
+    @torch.no_grad()
+    def predict_proba(self, steps: list[np.ndarray], batch_size: int = 64) -> np.ndarray:
+        """Class probabilities for steps given as (T, len(channels)) arrays."""
+        self.net.eval()
+        out = []
+        for i in range(0, len(steps), batch_size):
+            batch = [torch.as_tensor(s, dtype=torch.float32) for s in steps[i : i + batch_size]]
+            out.append(torch.softmax(self.net(batch), dim=1).numpy())
+        return np.concatenate(out) if out else np.zeros((0, len(self.classes)), dtype=np.float32)
+
+    def check_compatible(self, spec: InputSpec, segmentation: SegmentationConfig | None = None) -> None:
+        """Refuse a spec (and segmentation) that does not give this model the inputs it was trained on."""
+        problems = []
+        missing = [c for c in self.channels if c not in spec.channels]
+        if missing:
+            problems.append(f"channels {missing} are not provided (the inputs give {list(spec.channels)})")
+        if abs(spec.sample_rate_hz - self.sample_rate_hz) > 1e-6:
+            problems.append(f"sample rate {spec.sample_rate_hz} Hz, model trained at {self.sample_rate_hz} Hz")
+        if spec.clock != self.spec.clock:
+            problems.append(f"clock source {spec.clock!r}, model trained on {self.spec.clock!r}")
+        if segmentation is not None and segmentation != self.segmentation:
+            mine, theirs = self.segmentation.to_dict(), segmentation.to_dict()
+            diff = {k: (theirs[k], mine[k]) for k in mine if mine[k] != theirs[k]}
+            problems.append(f"segmentation differs (given, model): {diff}")
+        if problems:
+            raise ModelFileError("model does not fit the inputs: " + "; ".join(problems))
+
+
+def save_model(model: TerrainModel, path: str | Path) -> None:
+    """Write the model file atomically: a temporary file in the same folder, then a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "metadata": json.dumps(model.metadata()),
+        "state_dict": {k: v.detach().cpu().clone() for k, v in model.net.state_dict().items()},
+    }
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(payload, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_model(path: str | Path) -> TerrainModel:
+    """Read a model file without executing code; refuse anything that is not a complete model."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"{path}: no such model file")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # pickle.UnpicklingError, RuntimeError, EOFError, zip errors...
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ModelFileError(f"{path}: not a loadable model file (refused by the safe loader: {first})") from e
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise ModelFileError(f"{path}: not a terrain_classifier model file (no '{FORMAT}' format tag)")
+    if payload.get("format_version") != FORMAT_VERSION:
+        raise ModelFileError(
+            f"{path}: model format version {payload.get('format_version')}, this version reads {FORMAT_VERSION}"
+        )
+    try:
+        meta = json.loads(payload["metadata"])
+        classes = list(meta["classes"])
+        channels = tuple(meta["channels"])
+        net_cfg = NetConfig(**meta["net"])
+        spec = InputSpec.from_dict(meta["input_spec"])
+        seg = SegmentationConfig.from_dict(meta["segmentation"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ModelFileError(f"{path}: model metadata is incomplete or invalid ({e!r})") from e
+    if len(set(classes)) != len(classes) or not classes:
+        raise ModelFileError(f"{path}: model classes {classes} are empty or repeated")
+    net = TerrainRNN(len(channels), len(classes), net_cfg)
+    state = payload.get("state_dict")
+    if not isinstance(state, dict):
+        raise ModelFileError(f"{path}: model file holds no weights")
+    try:
+        net.load_state_dict(state, strict=True)
+    except RuntimeError as e:
+        raise ModelFileError(f"{path}: weights do not match the model's own description: {e}") from e
+    for name, tensor in net.state_dict().items():
+        if not torch.isfinite(tensor).all():
+            raise ModelFileError(f"{path}: weights {name} hold NaN or Inf")
+    if not bool((net.std > 0).all() and (net.delta_std > 0).all()):
+        raise ModelFileError(f"{path}: normalisation std must be positive")
+    net.eval()
+    info = {k: v for k, v in meta.items() if k not in _BUILT_IN_KEYS}
+    model = TerrainModel(net, classes, spec, channels, seg, info)
+    model.check_compatible(spec)
+    return model
+
+
+_BUILT_IN_KEYS = {
+    "format",
+    "format_version",
+    "classes",
+    "channels",
+    "net",
+    "input_spec",
+    "segmentation",
+    "sample_rate_hz",
+    "normalisation",
+}

@@ -1,0 +1,212 @@
+"""Online, causal step segmentation: contact-based (touchdown of a reference foot) or fixed period.
+
+A step is the time from one touchdown of the reference foot to the next. Touchdown is a rising
+crossing of ``on_threshold`` by the foot's normal force, re-armed only once the force has stayed
+below ``off_threshold`` for ``min_swing_s`` (hysteresis and debounce, so impact ringing is no
+touchdown). The touchdown sample opens the next step. Steps shorter than ``min_duration_s`` or
+longer than ``max_duration_s`` are closed as skipped, with the reason.
+
+:class:`StepCutter` puts fusion and segmentation together; the node, replay and the training
+datasets all cut steps with it, so a step seen in training is cut exactly as the node cuts it.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from .fusion import Fuser
+from .inputs import InputSpec
+
+
+@dataclass(frozen=True)
+class SegmentationConfig:
+    mode: str = "contact"  # "contact" or "fixed"
+    channel: str = "fl_force_z"
+    on_threshold: float = 15.0
+    off_threshold: float = 6.0
+    min_duration_s: float = 1.5
+    max_duration_s: float = 12.0
+    period_s: float = 2.0  # fixed mode: window length
+    max_gap_s: float = 0.1  # a longer gap between samples inside a step skips the step
+    min_swing_s: float = 0.1  # the foot must stay below off_threshold this long to re-arm (debounce)
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("contact", "fixed"):
+            raise ValueError(f"segmentation mode must be 'contact' or 'fixed', not {self.mode!r}")
+        if self.mode == "contact" and self.off_threshold >= self.on_threshold:
+            raise ValueError("segmentation off_threshold must be below on_threshold (hysteresis)")
+        if not 0 < self.min_duration_s < self.max_duration_s:
+            raise ValueError("segmentation needs 0 < min_duration_s < max_duration_s")
+        if self.period_s <= 0 or self.max_gap_s <= 0:
+            raise ValueError("segmentation period_s and max_gap_s must be positive")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SegmentationConfig:
+        known = set(cls.__dataclass_fields__)
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown segmentation settings {sorted(unknown)}; known: {sorted(known)}")
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class StepEnd:
+    """A closed step: its start and end times, and why it was skipped ('' when it is usable)."""
+
+    start: float
+    end: float
+    skipped: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return not self.skipped
+
+
+class ContactSegmenter:
+    def __init__(self, cfg: SegmentationConfig) -> None:
+        self.cfg = cfg
+        self.reset()
+
+    def reset(self) -> None:
+        self._armed = False  # becomes True once the foot has been seen off the ground long enough
+        self._below_since: float | None = None
+        self._start: float | None = None
+
+    @property
+    def start(self) -> float | None:
+        return self._start
+
+    def update(self, t: float, force: float) -> tuple[StepEnd | None, bool]:
+        """Advance by one sample; return the step closed before it (if any) and whether it is in a step."""
+        cfg = self.cfg
+        closed = None
+        touchdown = False
+        if force < cfg.off_threshold:
+            if self._below_since is None:
+                self._below_since = t
+            if t - self._below_since >= cfg.min_swing_s - 1e-9:
+                self._armed = True
+        else:
+            self._below_since = None
+        if self._armed and force > cfg.on_threshold:
+            self._armed = False
+            touchdown = True
+        if touchdown:
+            if self._start is not None:
+                dur = t - self._start
+                closed = StepEnd(self._start, t, "too_short" if dur < cfg.min_duration_s else "")
+            self._start = t
+        elif self._start is not None and t - self._start > cfg.max_duration_s:
+            closed = StepEnd(self._start, t, "too_long")
+            self._start = None
+        return closed, self._start is not None
+
+
+class FixedSegmenter:
+    """Back-to-back windows of ``period_s``, for robots without a contact signal (wheels)."""
+
+    def __init__(self, cfg: SegmentationConfig) -> None:
+        self.cfg = cfg
+        self.reset()
+
+    def reset(self) -> None:
+        self._start: float | None = None
+
+    @property
+    def start(self) -> float | None:
+        return self._start
+
+    def update(self, t: float, _force: float) -> tuple[StepEnd | None, bool]:
+        closed = None
+        if self._start is None:
+            self._start = t
+        elif t - self._start >= self.cfg.period_s - 1e-9:
+            closed = StepEnd(self._start, t)
+            self._start = t
+        return closed, True
+
+
+def make_segmenter(cfg: SegmentationConfig) -> ContactSegmenter | FixedSegmenter:
+    return ContactSegmenter(cfg) if cfg.mode == "contact" else FixedSegmenter(cfg)
+
+
+class StepCutter:
+    """Messages in, steps out: fusion, segmentation, time jumps and gaps, with counted skips.
+
+    ``push`` returns ``(closed, sample)``: the step that ended before this message (or None) and the
+    fused sample if it belongs to the open step (or None). A stamp that goes back in time (a bag
+    looping, a sim-time reset) closes the open step as skipped and starts afresh.
+    """
+
+    def __init__(self, spec: InputSpec, seg: SegmentationConfig, jump_back_s: float = 0.5) -> None:
+        if seg.mode == "contact" and seg.channel not in spec.channels:
+            raise ValueError(f"segmentation channel {seg.channel!r} is not in the input spec")
+        self.spec = spec
+        self.seg_cfg = seg
+        self.fuser = Fuser(spec)
+        self.segmenter = make_segmenter(seg)
+        self._ref = spec.channels.index(seg.channel) if seg.mode == "contact" else 0
+        self._jump_back = jump_back_s
+        self._clock = [s.name for s in spec.sources].index(spec.clock)
+        self.events: Counter[str] = Counter()
+        self.skipped: Counter[str] = Counter()
+        self._reset_state()
+
+    def _reset_state(self) -> None:
+        self.fuser.reset()
+        self.segmenter.reset()
+        self._last_clock: float | None = None
+        self._last_sample_t: float | None = None
+        self._open_start: float | None = None
+        self._gap = False
+
+    def reset(self) -> StepEnd | None:
+        """Drop all state; the open step (if any) is returned as skipped ('reset')."""
+        closed = None
+        if self._open_start is not None and self._last_sample_t is not None:
+            closed = StepEnd(self._open_start, self._last_sample_t, "reset")
+            self.skipped["reset"] += 1
+        self._reset_state()
+        return closed
+
+    @property
+    def dropped(self) -> Counter[str]:
+        return self.fuser.dropped
+
+    def push(self, source: int, stamp: float, values: list[float]) -> tuple[StepEnd | None, np.ndarray | None]:
+        jumped = None
+        if source == self._clock:
+            if self._last_clock is not None and stamp < self._last_clock - self._jump_back:
+                self.events["time_jump_back"] += 1
+                jumped = self.reset()
+            elif self._last_clock is not None and stamp <= self._last_clock:
+                self.fuser.dropped["out_of_order"] += 1
+                return None, None
+            self._last_clock = stamp
+        sample = self.fuser.push(source, stamp, values)
+        if sample is None:
+            return jumped, None
+        t = stamp
+        if self._last_sample_t is not None and t - self._last_sample_t > self.seg_cfg.max_gap_s:
+            self._gap = True
+        self._last_sample_t = t
+        closed, in_step = self.segmenter.update(t, float(sample[self._ref]))
+        if closed is not None:
+            if closed.ok and self._gap:
+                closed = StepEnd(closed.start, closed.end, "gap")
+            if closed.skipped:
+                self.skipped[closed.skipped] += 1
+        start = self.segmenter.start if in_step else None
+        if start == t:  # a step opens at this sample: earlier gaps are not its own
+            self._gap = False
+        self._open_start = start
+        if jumped is not None and closed is None:
+            closed = jumped
+        return closed, (sample if in_step else None)

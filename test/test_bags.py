@@ -1,0 +1,117 @@
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from terrain_classifier.bags import (
+    GROUND_TRUTH_TOPIC,
+    BagError,
+    BagWriter,
+    bag_topics,
+    find_bags,
+    read_label_track,
+    read_labels_file,
+    read_messages,
+    to_seconds,
+    wrench_msg,
+)
+from terrain_classifier.datasets import cut_steps, load_steps
+from terrain_classifier.inputs import FOOT_TOPIC, IMU_TOPIC, dyret_spec
+from terrain_classifier.segmentation import SegmentationConfig
+from terrain_classifier.simulate import simulate, write_bag
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_bag_round_trip(tmp_path: Path, storage: str) -> None:
+    rec = simulate(["gravel"] * 3, speed=5, seed=1)
+    path = tmp_path / f"bag_{storage}"
+    write_bag(rec, path, storage)
+    topics = bag_topics(path)
+    assert topics[IMU_TOPIC] == "sensor_msgs/msg/Imu"
+    assert topics[FOOT_TOPIC.format(foot="bl")] == "geometry_msgs/msg/WrenchStamped"
+    fl = [m for m in read_messages(path, [FOOT_TOPIC.format(foot="fl")])]
+    assert len(fl) == len(rec.foot_t["fl"])
+    stamps = np.array([to_seconds(m.msg.header.stamp) for m in fl])
+    forces = np.array([[m.msg.wrench.force.x, m.msg.wrench.force.y, m.msg.wrench.force.z] for m in fl])
+    np.testing.assert_allclose(stamps, rec.foot_t["fl"], atol=1e-8)
+    np.testing.assert_allclose(forces, rec.foot["fl"], atol=1e-9)
+    log_times = [m.log_time for m in read_messages(path)]
+    assert log_times == sorted(log_times)
+    track = read_label_track(path)
+    assert track is not None and len(track) == 3 and track.at(rec.step_t[1] + 0.1) == "gravel"
+
+
+def test_labels_file_and_find(small_dataset: Path) -> None:
+    labels = read_labels_file(small_dataset)
+    assert len(labels) == 3 * 8 and set(labels.values()) == {"concrete", "grass", "sand"}
+    bags = find_bags([small_dataset])
+    assert all(label == labels[p.name] for p, label in bags)
+
+
+def test_no_half_written_bag_on_error(tmp_path: Path) -> None:
+    path = tmp_path / "bag"
+    with pytest.raises(RuntimeError), BagWriter(path) as w:
+        w.add("/x", 1.0, wrench_msg(1.0, np.zeros(3), "f"))
+        raise RuntimeError("boom")
+    assert not path.exists() and not list(tmp_path.iterdir())
+
+
+def test_corrupt_and_empty_bags(tmp_path: Path) -> None:
+    spec, seg = dyret_spec(), SegmentationConfig()
+    rec = simulate(["dirt"] * 2, speed=5, seed=2)
+    good = tmp_path / "good"
+    write_bag(rec, good)
+    # corrupt: truncate the storage file
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "metadata.yaml").write_text((good / "metadata.yaml").read_text())
+    data = next(good.glob("*.mcap")).read_bytes()
+    (broken / next(good.glob("*.mcap")).name).write_bytes(data[: len(data) // 3])
+    garbage = tmp_path / "garbage"
+    garbage.mkdir()
+    (garbage / "metadata.yaml").write_text("not: [a bag")
+    empty = tmp_path / "empty"
+    with BagWriter(empty):
+        pass
+    for bad in (broken, garbage):
+        with pytest.raises(BagError):
+            list(cut_steps(bad, spec, seg)[0])
+    with pytest.raises(BagError, match="missing topic /dyret/sensor/imu"):
+        cut_steps(empty, spec, seg)
+    out = load_steps([good, broken, garbage, empty], spec, seg)
+    assert len(out.steps) == 2 and set(out.skipped_bags) == {str(broken), str(garbage), str(empty)}
+
+
+def test_missing_topic_named(tmp_path: Path) -> None:
+    rec = simulate(["sand"] * 2, speed=5, seed=4)
+    path = tmp_path / "nofoot"
+    with BagWriter(path) as w:
+        for t, f in zip(rec.foot_t["fl"], rec.foot["fl"]):
+            w.add(FOOT_TOPIC.format(foot="fl"), t, wrench_msg(float(t), f, "fl"))
+    with pytest.raises(BagError) as err:
+        cut_steps(path, dyret_spec(), SegmentationConfig())
+    assert "missing topic /dyret/sensor/contact/fr" in str(err.value) and "/dyret/sensor/imu" in str(err.value)
+
+
+def test_nan_and_inf_messages_are_counted_not_learned(tmp_path: Path) -> None:
+    rec = simulate(["mulch"] * 3, speed=5, seed=5)
+    rec.imu[300:305, 7] = math.nan  # a short hole: the step survives
+    rec.foot["br"][500:503, 2] = math.inf
+    rec.imu[1100:1120, 8] = math.nan  # 0.2 s without IMU: the third step is skipped as a gap
+    path = tmp_path / "nan"
+    write_bag(rec, path)
+    steps, cutter = cut_steps(path, dyret_spec(), SegmentationConfig())
+    assert cutter.dropped["nonfinite_imu"] == 25 and cutter.dropped["nonfinite_br"] == 3
+    assert len(steps) == 2 and cutter.skipped["gap"] == 1
+    assert all(np.isfinite(d).all() for _, d in steps)
+
+
+def test_label_topic_used_without_labels_file(tmp_path: Path) -> None:
+    from terrain_classifier.simulate import simulate_walk
+
+    path = simulate_walk(tmp_path / "walk", ["concrete", "sand"], steps=3, seed=6)
+    data = load_steps([path], dyret_spec(), SegmentationConfig(), GROUND_TRUTH_TOPIC)
+    assert data.labels == ["concrete"] * 3 + ["sand"] * 3

@@ -1,0 +1,96 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from terrain_classifier.fusion import Fuser
+from terrain_classifier.inputs import dyret_spec
+from terrain_classifier.segmentation import ContactSegmenter, FixedSegmenter, SegmentationConfig, StepCutter
+from terrain_classifier.simulate import SPEEDS, TERRAINS, simulate
+
+
+def _feed(rec, cutter: StepCutter):
+    """Messages of a recording in arrival order, as the node would get them."""
+    spec = cutter.spec
+    events = []
+    for i, s in enumerate(spec.sources):
+        if s.name == "imu":
+            events += [(t, i, list(v)) for t, v in zip(rec.imu_t, rec.imu)]
+        else:
+            events += [(t, i, list(v)) for t, v in zip(rec.foot_t[s.name], rec.foot[s.name])]
+    events.sort(key=lambda e: e[0])
+    closed = []
+    for t, i, v in events:
+        c, _ = cutter.push(i, t, v)
+        if c is not None:
+            closed.append(c)
+    return closed
+
+
+@pytest.mark.parametrize("speed", sorted(SPEEDS))
+def test_contact_segmentation_matches_ground_truth(speed: int) -> None:
+    terrains = list(TERRAINS)
+    rec = simulate(terrains, speed=speed, seed=10 + speed)
+    closed = _feed(rec, StepCutter(dyret_spec(), SegmentationConfig()))
+    assert all(c.ok for c in closed)
+    starts = np.array([c.start for c in closed])
+    truth = rec.step_t
+    assert len(starts) == len(truth)
+    delay = starts - truth
+    # detection lags the physical touchdown by the loading time to the threshold, never leads it
+    assert (delay >= 0).all() and (delay < 0.25).all(), delay
+    assert closed[-1].end == pytest.approx(rec.end_t, abs=0.25)
+
+
+def test_too_short_and_too_long_steps_are_skipped() -> None:
+    cfg = SegmentationConfig(min_duration_s=1.0, max_duration_s=3.0, min_swing_s=0.05)
+    seg = ContactSegmenter(cfg)
+    out = []
+
+    def run(t0: float, t1: float, force: float) -> None:
+        for t in np.arange(t0, t1, 0.01):
+            c, _ = seg.update(float(t), force)
+            if c is not None:
+                out.append(c)
+
+    run(0.0, 0.2, 0.0)
+    run(0.2, 0.5, 30.0)  # touchdown at 0.2
+    run(0.5, 0.7, 0.0)
+    run(0.7, 0.9, 30.0)  # touchdown 0.5 s later: too short
+    run(0.9, 1.5, 0.0)
+    run(1.5, 2.0, 30.0)  # 0.8 s: too short again
+    run(2.0, 6.0, 0.0)  # nothing for 4 s: too long
+    assert [c.skipped for c in out] == ["too_short", "too_short", "too_long"]
+
+
+def test_fixed_segmenter_windows() -> None:
+    seg = FixedSegmenter(SegmentationConfig(mode="fixed", period_s=1.0))
+    ends = [c for t in np.arange(0, 5.001, 0.01) if (c := seg.update(float(t), 0.0)[0]) is not None]
+    assert len(ends) == 5 and all(abs(e.end - e.start - 1.0) < 0.011 for e in ends)
+
+
+def test_fusion_channel_order_and_staleness() -> None:
+    spec = dyret_spec()
+    assert len(spec.channels) == 22 and spec.channels[:3] == ("fl_force_x", "fl_force_y", "fl_force_z")
+    assert spec.channels[12:] == spec.subsets["imu"]
+    f = Fuser(spec)
+    assert f.push(4, 1.0, [0.0] * 10) is None and f.dropped["waiting"] == 1
+    for i in range(4):
+        f.push(i, 1.005, [float(i), 1.0 + i, 2.0 + i])
+    sample = f.push(4, 1.01, list(np.arange(10.0)))
+    assert sample is not None
+    np.testing.assert_array_equal(sample[:12], [0, 1, 2, 1, 2, 3, 2, 3, 4, 3, 4, 5])
+    np.testing.assert_array_equal(sample[12:], np.arange(10.0))
+    assert f.push(4, 1.2, [0.0] * 10) is None and f.dropped["stale_fl"] == 1  # feet went silent
+    assert f.push(0, 1.21, [float("nan")] * 3) is None and f.dropped["nonfinite_fl"] == 1
+
+
+def test_time_jump_back_resets() -> None:
+    spec = dyret_spec()
+    cutter = StepCutter(spec, SegmentationConfig())
+    rec = simulate(["concrete"] * 2, speed=5, seed=7)
+    first = _feed(rec, cutter)
+    second = _feed(rec, cutter)  # the same recording again: stamps jump back
+    assert cutter.events["time_jump_back"] == 1
+    assert [c.ok for c in first] == [True, True]
+    assert sum(c.ok for c in second) == 2
