@@ -114,6 +114,8 @@ class BagWriter:
 
     def add(self, topic: str, log_time: float, msg: Any) -> None:
         """Queue one message; messages are written in log-time order on close."""
+        if not log_time >= 0:
+            raise ValueError(f"log time {log_time} of a message on {topic} is negative or NaN")
         if topic not in self._connections:
             self._connections[topic] = self._writer.add_connection(topic, msg.__msgtype__, typestore=TYPESTORE)
         data = TYPESTORE.serialize_cdr(msg, msg.__msgtype__)

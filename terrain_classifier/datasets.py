@@ -77,13 +77,13 @@ def cut_steps(
     steps: list[tuple[StepEnd, np.ndarray]] = []
     buf: list[np.ndarray] = []
     for source, stamp, values in source_messages(path, spec):
-        closed, sample = cutter.push(source, stamp, values)
-        if closed is not None:
-            if closed.ok and buf:
-                steps.append((closed, np.asarray(buf, dtype=np.float32)))
-            buf = []
-        if sample is not None:
-            buf.append(sample)
+        for closed, sample in cutter.push(source, stamp, values):
+            if closed is not None:
+                if closed.ok and buf:
+                    steps.append((closed, np.asarray(buf, dtype=np.float32)))
+                buf = []
+            if sample is not None:
+                buf.append(sample)
     return steps, cutter
 
 

@@ -1,18 +1,24 @@
-"""Asynchronous topics to one sample per clock message (the IMU), with staleness limits.
+"""Asynchronous topics to one sample per clock message (the IMU), by header stamps, with staleness limits.
 
-Each source keeps its latest finite reading; a clock message emits one sample made of the latest
-reading of every source. A reading older than ``staleness_s`` (by header stamps) or a non-finite
-value never enters a sample: the sample is dropped and the reason counted.
+The sample for a clock message stamped t holds, for every other source, its latest reading stamped
+at or before t. A clock message waits until every source has reported at or after t (or until the
+clock is ``staleness_s`` past t), so the result depends on the stamps alone, not on the order in
+which DDS or a bag delivers the topics: the node online and replay offline fuse the same samples.
+A reading older than ``staleness_s`` or a non-finite value never enters a sample: the sample is
+dropped and the reason counted.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
-from collections import Counter
+from collections import Counter, deque
 
 import numpy as np
 
 from .inputs import InputSpec
+
+_HISTORY = 64  # readings kept per source: enough to cover the staleness window at 100 Hz
 
 
 class Fuser:
@@ -32,22 +38,51 @@ class Fuser:
         self.reset()
 
     def reset(self) -> None:
-        self._latest = np.zeros(self._n, dtype=np.float64)
-        self._stamp = [-math.inf] * len(self._names)
+        self._times: list[deque[float]] = [deque(maxlen=_HISTORY) for _ in self._names]
+        self._values: list[deque[list[float]]] = [deque(maxlen=_HISTORY) for _ in self._names]
+        self._pending: deque[tuple[float, list[float]]] = deque()
+        self._newest_clock = -math.inf
 
-    def push(self, source: int, stamp: float, values: list[float]) -> np.ndarray | None:
-        """Take one message's values; return the fused sample when ``source`` is the clock."""
-        if not all(math.isfinite(v) for v in values) or not math.isfinite(stamp):
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
+
+    def push(self, source: int, stamp: float, values: list[float]) -> list[tuple[float, np.ndarray]]:
+        """Take one message's values; return the (stamp, sample) pairs that became complete."""
+        if not math.isfinite(stamp) or not all(math.isfinite(v) for v in values):
             self.dropped[f"nonfinite_{self._names[source]}"] += 1
-            return None
-        self._latest[self._slices[source]] = values
-        self._stamp[source] = stamp
-        if source != self._clock:
-            return None
-        limit = self.spec.staleness_s
-        for i, t in enumerate(self._stamp):
-            if i != self._clock and abs(stamp - t) > limit:
-                reason = "waiting" if t == -math.inf else f"stale_{self._names[i]}"
-                self.dropped[reason] += 1
-                return None
-        return self._latest.copy()
+            return []
+        if source == self._clock:
+            self._pending.append((stamp, values))
+            self._newest_clock = max(self._newest_clock, stamp)
+        else:
+            times = self._times[source]
+            if times and stamp <= times[-1]:
+                self.dropped[f"out_of_order_{self._names[source]}"] += 1
+                return []
+            times.append(stamp)
+            self._values[source].append(values)
+        return self._drain()
+
+    def _ready(self, t: float) -> bool:
+        if self._newest_clock - t > self.spec.staleness_s:
+            return True
+        return all(i == self._clock or (ts and ts[-1] >= t) for i, ts in enumerate(self._times))
+
+    def _drain(self) -> list[tuple[float, np.ndarray]]:
+        out = []
+        while self._pending and self._ready(self._pending[0][0]):
+            t, clock_values = self._pending.popleft()
+            sample = np.empty(self._n, dtype=np.float64)
+            sample[self._slices[self._clock]] = clock_values
+            for i, times in enumerate(self._times):
+                if i == self._clock:
+                    continue
+                k = bisect.bisect_right(times, t) - 1
+                if k < 0 or t - times[k] > self.spec.staleness_s:
+                    self.dropped["waiting" if not times else f"stale_{self._names[i]}"] += 1
+                    break
+                sample[self._slices[i]] = self._values[i][k]
+            else:
+                out.append((t, sample))
+        return out

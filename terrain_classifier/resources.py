@@ -16,7 +16,7 @@ def share_dirs() -> list[Path]:
     try:
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
-        with contextlib.suppress(PackageNotFoundError):
+        with contextlib.suppress(PackageNotFoundError, OSError, ValueError):
             dirs.append(Path(get_package_share_directory(PACKAGE)))
     except ImportError:
         pass

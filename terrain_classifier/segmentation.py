@@ -140,9 +140,8 @@ def make_segmenter(cfg: SegmentationConfig) -> ContactSegmenter | FixedSegmenter
 class StepCutter:
     """Messages in, steps out: fusion, segmentation, time jumps and gaps, with counted skips.
 
-    ``push`` returns ``(closed, sample)``: the step that ended before this message (or None) and the
-    fused sample if it belongs to the open step (or None). A stamp that goes back in time (a bag
-    looping, a sim-time reset) closes the open step as skipped and starts afresh.
+    A clock stamp that goes back in time (a bag looping, a sim-time reset) closes the open step as
+    skipped and starts afresh.
     """
 
     def __init__(self, spec: InputSpec, seg: SegmentationConfig, jump_back_s: float = 0.5) -> None:
@@ -180,20 +179,28 @@ class StepCutter:
     def dropped(self) -> Counter[str]:
         return self.fuser.dropped
 
-    def push(self, source: int, stamp: float, values: list[float]) -> tuple[StepEnd | None, np.ndarray | None]:
-        jumped = None
+    def push(self, source: int, stamp: float, values: list[float]) -> list[tuple[StepEnd | None, np.ndarray | None]]:
+        """Take one message; return ``(closed, sample)`` for each fused sample it completed.
+
+        ``closed`` is the step that ended just before that sample (or None); ``sample`` is the fused
+        sample if it belongs to the open step (or None). A time jump back yields ``(skipped, None)``.
+        """
+        out: list[tuple[StepEnd | None, np.ndarray | None]] = []
         if source == self._clock:
             if self._last_clock is not None and stamp < self._last_clock - self._jump_back:
                 self.events["time_jump_back"] += 1
                 jumped = self.reset()
+                if jumped is not None:
+                    out.append((jumped, None))
             elif self._last_clock is not None and stamp <= self._last_clock:
                 self.fuser.dropped["out_of_order"] += 1
-                return None, None
+                return out
             self._last_clock = stamp
-        sample = self.fuser.push(source, stamp, values)
-        if sample is None:
-            return jumped, None
-        t = stamp
+        for t, sample in self.fuser.push(source, stamp, values):
+            out.append(self._segment(t, sample))
+        return out
+
+    def _segment(self, t: float, sample: np.ndarray) -> tuple[StepEnd | None, np.ndarray | None]:
         if self._last_sample_t is not None and t - self._last_sample_t > self.seg_cfg.max_gap_s:
             self._gap = True
         self._last_sample_t = t
@@ -207,6 +214,4 @@ class StepCutter:
         if start == t:  # a step opens at this sample: earlier gaps are not its own
             self._gap = False
         self._open_start = start
-        if jumped is not None and closed is None:
-            closed = jumped
         return closed, (sample if in_step else None)

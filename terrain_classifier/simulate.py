@@ -90,7 +90,7 @@ def _lognormal(rng: np.random.Generator, sigma: float, size: int | None = None) 
     return np.exp(rng.normal(0.0, sigma, size))
 
 
-def simulate(terrains: list[str], speed: int, seed: int, t0: float = 0.0, warmup_s: float = 2.0) -> Recording:
+def simulate(terrains: list[str], speed: int, seed: int, t0: float = 1000.0, warmup_s: float = 2.0) -> Recording:
     """Simulate consecutive steps, one terrain each (one trial: all the same terrain)."""
     for t in terrains:
         if t not in _TERRAIN_PARAMS:

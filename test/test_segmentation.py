@@ -21,9 +21,7 @@ def _feed(rec, cutter: StepCutter):
     events.sort(key=lambda e: e[0])
     closed = []
     for t, i, v in events:
-        c, _ = cutter.push(i, t, v)
-        if c is not None:
-            closed.append(c)
+        closed += [c for c, _ in cutter.push(i, t, v) if c is not None]
     return closed
 
 
@@ -74,15 +72,38 @@ def test_fusion_channel_order_and_staleness() -> None:
     assert len(spec.channels) == 22 and spec.channels[:3] == ("fl_force_x", "fl_force_y", "fl_force_z")
     assert spec.channels[12:] == spec.subsets["imu"]
     f = Fuser(spec)
-    assert f.push(4, 1.0, [0.0] * 10) is None and f.dropped["waiting"] == 1
+    assert f.push(4, 1.0, [0.0] * 10) == [] and f.pending == 1  # the IMU waits for the feet
     for i in range(4):
-        f.push(i, 1.005, [float(i), 1.0 + i, 2.0 + i])
-    sample = f.push(4, 1.01, list(np.arange(10.0)))
-    assert sample is not None
-    np.testing.assert_array_equal(sample[:12], [0, 1, 2, 1, 2, 3, 2, 3, 4, 3, 4, 5])
-    np.testing.assert_array_equal(sample[12:], np.arange(10.0))
-    assert f.push(4, 1.2, [0.0] * 10) is None and f.dropped["stale_fl"] == 1  # feet went silent
-    assert f.push(0, 1.21, [float("nan")] * 3) is None and f.dropped["nonfinite_fl"] == 1
+        f.push(i, 0.995, [float(i), 1.0 + i, 2.0 + i])
+    assert f.pending == 1
+    out = []
+    for i in range(4):  # feet report after t=1.0: the sample at 1.0 takes their readings at 0.995
+        out += f.push(i, 1.005, [9.0, 9.0, 9.0])
+    assert len(out) == 1 and out[0][0] == 1.0 and f.pending == 0
+    np.testing.assert_array_equal(out[0][1][:12], [0, 1, 2, 1, 2, 3, 2, 3, 4, 3, 4, 5])
+    np.testing.assert_array_equal(out[0][1][12:], np.zeros(10))
+    # the feet go silent: the IMU sample waits, then is dropped as stale once the clock moves on
+    assert f.push(4, 1.1, list(np.arange(10.0))) == []
+    assert f.push(4, 1.2, list(np.arange(10.0))) == [] and f.dropped["stale_fl"] == 1
+    assert f.push(0, 1.21, [float("nan")] * 3) == [] and f.dropped["nonfinite_fl"] == 1
+
+
+def test_fusion_does_not_depend_on_arrival_order() -> None:
+    spec = dyret_spec()
+    rec = simulate(["grass"] * 2, speed=5, seed=8)
+    msgs = [(t, 4, list(v)) for t, v in zip(rec.imu_t, rec.imu)]
+    for i, foot in enumerate(("fl", "fr", "br", "bl")):
+        msgs += [(t, i, list(v)) for t, v in zip(rec.foot_t[foot], rec.foot[foot])]
+    msgs.sort(key=lambda m: m[0])
+    delay = [0.03, 0.012, 0.0, 0.021, 0.0]  # feet arriving late, each topic still in order
+    shuffled = sorted(msgs, key=lambda m: m[0] + delay[m[1]])
+    a, b = Fuser(spec), Fuser(spec)
+    out_a = [s for t, i, v in msgs for s in a.push(i, t, v)]
+    out_b = [s for t, i, v in shuffled for s in b.push(i, t, v)]
+    assert len(out_a) == len(out_b) > 0.95 * len(rec.imu_t)
+    for (ta, sa), (tb, sb) in zip(out_a, out_b):
+        assert ta == tb
+        np.testing.assert_array_equal(sa, sb)
 
 
 def test_time_jump_back_resets() -> None:

@@ -1,0 +1,191 @@
+"""Stateful per-sample inference and the step result: the node's and replay's shared pipeline.
+
+:class:`StreamingRNN` advances the model's RNN by one sample at a time (numpy, O(1) per sample) and
+gives the class probabilities at a step's end from the state it holds, never re-running the step.
+It computes exactly what the batch forward of :class:`~terrain_classifier.model.TerrainRNN` does.
+:class:`StepClassifier` puts messages through the StepCutter and the streaming RNN.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .inputs import InputSpec
+from .model import TerrainModel
+from .segmentation import StepCutter, StepEnd
+
+UNKNOWN = "unknown"
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (np.tanh(0.5 * x) + 1.0)  # stable for large |x|
+
+
+class StreamingRNN:
+    """The model's RNN and head as a per-sample state machine."""
+
+    def __init__(self, model: TerrainModel) -> None:
+        net = model.net
+        self.cell = net.net.cell
+        self.deltas = net.net.deltas
+        f32 = lambda t: t.detach().cpu().numpy().astype(np.float32)  # noqa: E731
+        self.mean, self.std, self.delta_std = f32(net.mean), f32(net.std), f32(net.delta_std)
+        self.layers = []
+        for k in range(net.net.layers):
+            w_ih, w_hh = f32(getattr(net.rnn, f"weight_ih_l{k}")), f32(getattr(net.rnn, f"weight_hh_l{k}"))
+            b_ih, b_hh = f32(getattr(net.rnn, f"bias_ih_l{k}")), f32(getattr(net.rnn, f"bias_hh_l{k}"))
+            self.layers.append((w_ih, w_hh, b_ih, b_hh))
+        self.hidden = net.net.hidden
+        self.fc = (f32(net.fc.weight), f32(net.fc.bias)) if net.fc is not None else None
+        self.out = (f32(net.out.weight), f32(net.out.bias))
+        self.reset()
+
+    def reset(self) -> None:
+        n = len(self.layers)
+        self.h = [np.zeros(self.hidden, dtype=np.float32) for _ in range(n)]
+        self.c = [np.zeros(self.hidden, dtype=np.float32) for _ in range(n)]
+        self.prev: np.ndarray | None = None
+        self.count = 0
+
+    def update(self, x: np.ndarray) -> None:
+        """Advance by one sample (the model's channels, raw units)."""
+        x = np.asarray(x, dtype=np.float32)
+        f = (x - self.mean) / self.std
+        if self.deltas:
+            d = np.zeros_like(x) if self.prev is None else (x - self.prev) / self.delta_std
+            f = np.concatenate([f, d])
+            self.prev = x
+        H = self.hidden
+        for k, (w_ih, w_hh, b_ih, b_hh) in enumerate(self.layers):
+            gi = w_ih @ f + b_ih
+            gh = w_hh @ self.h[k] + b_hh
+            if self.cell == "gru":
+                r = _sigmoid(gi[:H] + gh[:H])
+                z = _sigmoid(gi[H : 2 * H] + gh[H : 2 * H])
+                n = np.tanh(gi[2 * H :] + r * gh[2 * H :])
+                self.h[k] = n + z * (self.h[k] - n)
+            else:
+                g = gi + gh
+                i, fg, o = _sigmoid(g[:H]), _sigmoid(g[H : 2 * H]), _sigmoid(g[3 * H :])
+                self.c[k] = fg * self.c[k] + i * np.tanh(g[2 * H : 3 * H])
+                self.h[k] = o * np.tanh(self.c[k])
+            f = self.h[k]
+        self.count += 1
+
+    def probabilities(self) -> np.ndarray:
+        """Class probabilities from the current state (float64, sums to 1)."""
+        h = self.h[-1].astype(np.float64)
+        if self.fc is not None:
+            h = np.tanh(self.fc[0] @ h + self.fc[1])
+        logits = self.out[0] @ h + self.out[1]
+        e = np.exp(logits - logits.max())
+        return e / e.sum()
+
+
+@dataclass
+class StepResult:
+    """One step: its time span and, unless skipped, the class and probabilities."""
+
+    start: float
+    end: float
+    samples: int
+    label: str = ""  # predicted class, or UNKNOWN below min_confidence; '' when skipped
+    probability: float = float("nan")
+    probabilities: dict[str, float] = field(default_factory=dict)
+    skipped: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return not self.skipped
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "start": self.start,
+            "end": self.end,
+            "samples": self.samples,
+            "label": self.label,
+            "probability": self.probability,
+            "probabilities": self.probabilities,
+            "skipped": self.skipped,
+        }
+
+
+class StepClassifier:
+    """Messages in, one StepResult per step out: fusion, segmentation, streaming RNN."""
+
+    def __init__(self, model: TerrainModel, spec: InputSpec | None = None, min_confidence: float = 0.0) -> None:
+        spec = spec or model.spec
+        model.check_compatible(spec)
+        self.model = model
+        self.spec = spec
+        self.cutter = StepCutter(spec, model.segmentation)
+        self.rnn = StreamingRNN(model)
+        self.columns = np.array([spec.channels.index(c) for c in model.channels])
+        self.min_confidence = float(min_confidence)
+        self._by_topic = {s.topic: (i, s.extractor()) for i, s in enumerate(spec.sources)}
+        self.results: Counter[str] = Counter()
+        self.update_seconds = 0.0
+        self.updates = 0
+
+    @property
+    def topics(self) -> tuple[str, ...]:
+        return self.spec.topics
+
+    def push_msg(self, topic: str, msg: Any) -> list[StepResult]:
+        """Take one ROS message (rclpy or rosbags) of one of the spec's topics."""
+        source, extract = self._by_topic[topic]
+        stamp = msg.header.stamp
+        try:
+            values = extract(msg)
+        except (AttributeError, TypeError, ValueError):
+            values = [float("nan")]
+        return self.push(source, stamp.sec + stamp.nanosec * 1e-9, values)
+
+    def push(self, source: int, stamp: float, values: list[float]) -> list[StepResult]:
+        """Take one message's values; return the steps it closed (usually none, at most a few)."""
+        results = []
+        for closed, sample in self.cutter.push(source, stamp, values):
+            if closed is not None:
+                results.append(self._close(closed))
+            if sample is not None:
+                t0 = time.perf_counter()
+                self.rnn.update(sample[self.columns])
+                self.update_seconds += time.perf_counter() - t0
+                self.updates += 1
+        return results
+
+    def reset(self) -> StepResult | None:
+        closed = self.cutter.reset()
+        result = self._close(closed) if closed is not None else None
+        self.rnn.reset()
+        return result
+
+    def _close(self, closed: StepEnd) -> StepResult:
+        n = self.rnn.count
+        if closed.ok and n == 0:
+            closed = StepEnd(closed.start, closed.end, "empty")
+        if not closed.ok:
+            self.rnn.reset()
+            self.results[f"skipped_{closed.skipped}"] += 1
+            return StepResult(closed.start, closed.end, n, skipped=closed.skipped)
+        p = self.rnn.probabilities()
+        self.rnn.reset()
+        if not np.isfinite(p).all():  # cannot happen with finite inputs and weights; never publish NaN
+            self.results["skipped_nonfinite"] += 1
+            return StepResult(closed.start, closed.end, n, skipped="nonfinite")
+        best = int(np.argmax(p))
+        label = self.model.classes[best] if p[best] >= self.min_confidence else UNKNOWN
+        self.results["published"] += 1
+        return StepResult(
+            closed.start,
+            closed.end,
+            n,
+            label,
+            float(p[best]),
+            {c: float(v) for c, v in zip(self.model.classes, p)},
+        )

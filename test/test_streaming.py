@@ -1,0 +1,42 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from terrain_classifier.inputs import dyret_spec
+from terrain_classifier.model import NetConfig, TerrainModel, TerrainRNN
+from terrain_classifier.segmentation import SegmentationConfig
+from terrain_classifier.streaming import StreamingRNN
+
+
+def _model(cell: str, layers: int, deltas: bool, fc: int) -> TerrainModel:
+    torch.manual_seed(1)
+    spec = dyret_spec()
+    channels = spec.subsets["imu"]
+    net = TerrainRNN(len(channels), 4, NetConfig(cell=cell, hidden=24, layers=layers, fc=fc, deltas=deltas))
+    with torch.no_grad():
+        for p in net.parameters():
+            p.mul_(2.0)  # livelier dynamics than the default init, to stress the comparison
+        net.mean.copy_(torch.linspace(-1, 1, len(channels)))
+        net.std.copy_(torch.linspace(0.5, 2, len(channels)))
+        net.delta_std.copy_(torch.linspace(0.1, 0.3, len(channels)))
+    return TerrainModel(net, ["a", "b", "c", "d"], spec, channels, SegmentationConfig())
+
+
+@pytest.mark.parametrize(
+    "cell,layers,deltas,fc", [("gru", 1, True, 8), ("gru", 2, False, 0), ("lstm", 1, True, 8), ("lstm", 2, True, 0)]
+)
+def test_streaming_equals_batch(cell: str, layers: int, deltas: bool, fc: int) -> None:
+    model = _model(cell, layers, deltas, fc)
+    rng = np.random.default_rng(0)
+    steps = [rng.normal(size=(n, 10)).astype(np.float32) * 2 for n in rng.integers(1, 700, 40)]
+    offline = model.predict_proba(steps)
+    stream = StreamingRNN(model)
+    worst = 0.0
+    for step, expected in zip(steps, offline):
+        for x in step:
+            stream.update(x)
+        worst = max(worst, float(np.abs(stream.probabilities() - expected).max()))
+        stream.reset()
+    assert worst < 1e-5
