@@ -14,17 +14,17 @@ segmentation:               # how steps are cut, online and offline alike
   max_gap_s: 0.1            # a longer gap between samples inside a step skips the step
 net:
   cell: gru                 # gru | lstm
-  hidden: 64
+  hidden: 48
   layers: 1
   fc: 32                    # units of the fully connected tanh layer; 0 for none
-  dropout: 0.2
+  dropout: 0.1
   deltas: true              # also feed per-sample changes (helps the RNN see vibration frequency)
 fit:
-  lr: 0.003
-  batch_size: 32
+  lr: 0.005
+  batch_size: 64
   l2: 0.0001
-  max_epochs: 60
-  patience: 12
+  max_epochs: 40
+  patience: 15
   lr_drop_patience: 5
   lr_drop_factor: 0.2
   min_lr: 0.00005

@@ -90,6 +90,62 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _model(path: str | None):
+    from .model import ModelFileError, load_model
+    from .resources import default_model_path
+
+    path = path or default_model_path()
+    if path is None:
+        raise ModelFileError("no --model given and no shipped model found")
+    return load_model(path)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .replay import format_step, replay
+
+    model = _model(args.model)
+    report = replay(model, args.bags, args.min_confidence)
+    for s in report.steps:
+        print(format_step(s))
+    if report.skipped:
+        print(f"skipped steps: {report.skipped}", file=sys.stderr)
+    if args.json:
+        _write_json(args.json, report.to_dict())
+    print(f"accuracy {report.accuracy:.3f} over {len(report.scored)} steps")
+    return 0
+
+
+def _write_json(path: str, data: object) -> None:
+    import os
+    import tempfile
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.")
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=1)
+    os.replace(tmp, p)
+
+
+def cmd_play(args: argparse.Namespace) -> int:
+    import rclpy
+
+    from .player import play
+
+    rclpy.init()
+    node = rclpy.create_node("terrain_player")
+    try:
+        sent = play(node, args.bag, rate=args.rate, clock=args.clock)
+        print(f"played {sent} messages from {args.bag}")
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .simulate import SPEEDS, TERRAINS
 
@@ -129,6 +185,19 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int)
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_train)
+
+    r = sub.add_parser("replay", help="run bags through the node's pipeline offline, one line per step")
+    r.add_argument("bags", nargs="+", help="bags, or folders of bags (labels.yaml or label topic give the truth)")
+    r.add_argument("--model", help="model file (default: the shipped model)")
+    r.add_argument("--min-confidence", type=float, default=0.0, help="below it the class is 'unknown'")
+    r.add_argument("--json", help="also write the steps and accuracy to this JSON file")
+    r.set_defaults(func=cmd_replay)
+
+    pl = sub.add_parser("play", help="publish a bag over DDS with its recorded timing (no ros2 bag needed)")
+    pl.add_argument("bag")
+    pl.add_argument("--rate", type=float, default=1.0, help="speed factor (0: as fast as possible)")
+    pl.add_argument("--clock", action="store_true", help="also publish /clock from the log times")
+    pl.set_defaults(func=cmd_play)
 
     i = sub.add_parser("info", help="print a model file's metadata as JSON")
     i.add_argument("model")

@@ -36,10 +36,10 @@ class ModelFileError(ValueError):
 @dataclass(frozen=True)
 class NetConfig:
     cell: str = "gru"  # "gru" or "lstm"
-    hidden: int = 64
+    hidden: int = 48
     layers: int = 1
     fc: int = 32  # 0: no fully connected layer (plain RNN)
-    dropout: float = 0.2
+    dropout: float = 0.1
     deltas: bool = True  # also feed each channel's change since the previous sample of the step
 
     def __post_init__(self) -> None:

@@ -67,7 +67,7 @@ _TERRAIN_PARAMS: dict[str, dict[str, float]] = {
 # Between trials, amplitudes vary a lot (so they overlap between terrains) and time constants and
 # frequencies little (so the time course of a step still tells the terrain).
 TRIAL_VARIATION = {"rise": 0.04, "ring": 0.03, "decay": 0.04, "rough_hz": 0.03}
-AMPLITUDE_VARIATION = 0.3
+AMPLITUDE_VARIATION = 0.12
 # log-normal spread of every terrain parameter between trials
 STEP_VARIATION = 0.05  # and between steps of one trial
 DUTY = 0.65

@@ -24,11 +24,11 @@ from .segmentation import SegmentationConfig
 
 @dataclass(frozen=True)
 class FitConfig:
-    lr: float = 3e-3
-    batch_size: int = 32
+    lr: float = 5e-3
+    batch_size: int = 64
     l2: float = 1e-4  # on weights (not biases), as in the paper
-    max_epochs: int = 60
-    patience: int = 12  # epochs without validation improvement before stopping
+    max_epochs: int = 40
+    patience: int = 15  # epochs without validation improvement before stopping
     lr_drop_patience: int = 5  # epochs without improvement before the learning rate drops
     lr_drop_factor: float = 0.2
     min_lr: float = 5e-5

@@ -1,0 +1,115 @@
+"""Drive the real node over DDS: start classifier_node in a process, play a bag to it, collect results.
+
+Used by ``make demo``, the end-to-end test and the online benchmark. DDS discovery is kept on this
+machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) and on a domain of its own.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+
+def local_dds_env(domain_id: int | None = None) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else 17 + os.getpid() % 80)
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+class NodeProcess:
+    """classifier_node in its own process, stopped with SIGINT (as Ctrl-C would)."""
+
+    def __init__(self, env: dict[str, str], params: dict[str, Any]) -> None:
+        cmd = [sys.executable, "-m", "terrain_classifier.node", "--ros-args"]
+        for k, v in params.items():
+            value = str(v).lower() if isinstance(v, bool) else str(v)
+            cmd += ["-p", f"{k}:={value}"]
+        self.proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.output: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.output.append(line.rstrip())
+
+    def stop(self, timeout: float = 10.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._reader.join(2.0)
+        return int(self.proc.returncode)
+
+
+def run_live(
+    bag: str | Path,
+    model_path: str | Path,
+    rate: float = 4.0,
+    on_result: Callable[[dict[str, Any]], None] | None = None,
+    settle_s: float = 3.0,
+    node_params: dict[str, Any] | None = None,
+    timeout_s: float = 300.0,
+) -> tuple[list[dict[str, Any]], list[str]]:
+    """Play ``bag`` to a fresh classifier_node; return the step results it published, and its log."""
+    env = local_dds_env()
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.executors import SingleThreadedExecutor
+
+    from .node import parse_step_status
+    from .player import play
+
+    params = {"model_path": str(model_path), "reliable": True, **(node_params or {})}
+    node_proc = NodeProcess(env, params)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    results: list[dict[str, Any]] = []
+    last = [time.monotonic()]
+    try:
+        node = rclpy.create_node("terrain_live_driver", context=context)
+
+        def on_step(msg: DiagnosticStatus) -> None:
+            r = parse_step_status(msg)
+            r["received"] = time.monotonic()
+            results.append(r)
+            last[0] = time.monotonic()
+            if on_result is not None:
+                on_result(r)
+
+        node.create_subscription(DiagnosticStatus, "terrain/step", on_step, 1000)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        spinner = threading.Thread(target=executor.spin, daemon=True)
+        spinner.start()
+        deadline = time.monotonic() + 60
+        while node.count_publishers("terrain/step") == 0:
+            if node_proc.proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError("classifier_node did not start:\n" + "\n".join(node_proc.output))
+            time.sleep(0.1)
+        play(node, bag, rate=rate)
+        last[0] = time.monotonic()
+        end = time.monotonic() + timeout_s
+        while time.monotonic() - last[0] < settle_s and time.monotonic() < end:
+            time.sleep(0.1)
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+        node_proc.stop()
+    return results, node_proc.output

@@ -1,0 +1,240 @@
+"""The rclpy node: subscriptions, parameters, publishing, diagnostics. All logic lives in the core.
+
+Publishes, for every step, the moment the message that ends it arrives:
+- ``terrain/class`` (std_msgs/String): the class name, or ``unknown`` below ``min_confidence``;
+- ``terrain/probability`` (std_msgs/Float32): its probability;
+- ``terrain/step`` (diagnostic_msgs/DiagnosticStatus): name ``terrain_classifier/step``, message =
+  class, values = ``class``, ``probability``, ``start``, ``end`` (header stamps, s), ``samples``
+  and ``p/<class>`` for every class (all as text, full float precision).
+Health goes to ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) about once a second.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections import Counter
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float32, String
+
+from .inputs import IMU, JOINT_STATE, WRENCH
+from .model import load_model
+from .resources import default_model_path
+from .streaming import StepClassifier, StepResult
+
+_MSG_TYPES = {WRENCH: WrenchStamped, IMU: Imu, JOINT_STATE: JointState}
+NODE_NAME = "terrain_classifier"
+
+
+def step_status(result: StepResult, classes: list[str]) -> DiagnosticStatus:
+    values = [
+        KeyValue(key="class", value=result.label),
+        KeyValue(key="probability", value=repr(result.probability)),
+        KeyValue(key="start", value=repr(result.start)),
+        KeyValue(key="end", value=repr(result.end)),
+        KeyValue(key="samples", value=str(result.samples)),
+    ]
+    values += [KeyValue(key=f"p/{c}", value=repr(result.probabilities[c])) for c in classes]
+    level = DiagnosticStatus.OK if result.label != "unknown" else DiagnosticStatus.WARN
+    return DiagnosticStatus(level=level, name="terrain_classifier/step", message=result.label, values=values)
+
+
+def parse_step_status(status: DiagnosticStatus) -> dict[str, Any]:
+    """The content of a ``terrain/step`` message as plain values (for consumers and tests)."""
+    kv = {v.key: v.value for v in status.values}
+    return {
+        "label": kv["class"],
+        "probability": float(kv["probability"]),
+        "start": float(kv["start"]),
+        "end": float(kv["end"]),
+        "samples": int(kv["samples"]),
+        "probabilities": {k[2:]: float(v) for k, v in kv.items() if k.startswith("p/")},
+    }
+
+
+class ClassifierNode(Node):
+    """Subscribes the foot and IMU topics, publishes a terrain result per gait step."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        d = self.declare_parameter
+        d("model_path", "", ParameterDescriptor(description="model file; empty: the shipped model", read_only=True))
+        d(
+            "min_confidence",
+            0.0,
+            ParameterDescriptor(
+                description="publish 'unknown' when the best probability is below this",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)],
+            ),
+        )
+        d(
+            "topics",
+            [""],
+            ParameterDescriptor(
+                description="source=topic overrides, e.g. fl=/dyret/sensor/contact/fl; empty: the model's",
+                type=ParameterType.PARAMETER_STRING_ARRAY,
+                read_only=True,
+            ),
+        )
+        d("qos_depth", 100, ParameterDescriptor(description="subscription queue depth", read_only=True))
+        d(
+            "reliable",
+            False,
+            ParameterDescriptor(description="reliable subscriptions (default: best effort)", read_only=True),
+        )
+        d("diagnostics_period", 1.0, ParameterDescriptor(description="seconds between /diagnostics", read_only=True))
+
+        path = self.get_parameter("model_path").value or default_model_path()
+        if not path:
+            raise RuntimeError("no model_path given and no shipped model found")
+        self.model = load_model(path)  # ModelFileError says why a file is refused
+        overrides = dict(item.split("=", 1) for item in self.get_parameter("topics").value if item and "=" in item)
+        spec = self.model.spec.with_topics(overrides)
+        for s in spec.sources:
+            if s.msg_type not in _MSG_TYPES:
+                raise RuntimeError(f"model input {s.name} needs {s.msg_type}, which this node cannot subscribe")
+        self.pipeline = StepClassifier(self.model, spec, self.get_parameter("min_confidence").value)
+        self.add_on_set_parameters_callback(self._on_parameters)
+
+        qos = QoSProfile(
+            history=qos_profile_sensor_data.history,
+            depth=int(self.get_parameter("qos_depth").value),
+            reliability=ReliabilityPolicy.RELIABLE
+            if self.get_parameter("reliable").value
+            else ReliabilityPolicy.BEST_EFFORT,
+            durability=qos_profile_sensor_data.durability,
+        )
+        self.received: Counter[str] = Counter()
+        self._last_received: Counter[str] = Counter()
+        self._latency_max = 0.0
+        self._subs = [
+            self.create_subscription(_MSG_TYPES[s.msg_type], s.topic, self._callback(s.topic), qos)
+            for s in spec.sources
+        ]
+        self.pub_class = self.create_publisher(String, "terrain/class", 10)
+        self.pub_prob = self.create_publisher(Float32, "terrain/probability", 10)
+        self.pub_step = self.create_publisher(DiagnosticStatus, "terrain/step", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag_t = time.monotonic()
+        self.create_timer(
+            float(self.get_parameter("diagnostics_period").value),
+            self._diagnostics,
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
+        )
+        self.get_logger().info(
+            f"model {path}: classes {self.model.classes}, inputs {list(self.model.channels)}, "
+            f"topics {list(spec.topics)}"
+        )
+
+    def _on_parameters(self, params: list[Any]) -> Any:
+        from rcl_interfaces.msg import SetParametersResult
+
+        for p in params:
+            if p.name == "min_confidence":
+                self.pipeline.min_confidence = float(p.value)
+        return SetParametersResult(successful=True)
+
+    def _callback(self, topic: str) -> Any:
+        def on_msg(msg: Any) -> None:
+            t0 = time.perf_counter()
+            self.received[topic] += 1
+            for result in self.pipeline.push_msg(topic, msg):
+                if result.ok:
+                    self._publish(result)
+            self._latency_max = max(self._latency_max, time.perf_counter() - t0)
+
+        return on_msg
+
+    def _publish(self, result: StepResult) -> None:
+        self.pub_class.publish(String(data=result.label))
+        self.pub_prob.publish(Float32(data=result.probability))
+        self.pub_step.publish(step_status(result, self.model.classes))
+
+    def _diagnostics(self) -> None:
+        now = time.monotonic()
+        dt = max(now - self._diag_t, 1e-9)
+        self._diag_t = now
+        p = self.pipeline
+        kv = []
+        silent = []
+        for topic in p.topics:
+            rate = (self.received[topic] - self._last_received[topic]) / dt
+            kv.append(KeyValue(key=f"rate {topic}", value=f"{rate:.1f}"))
+            if rate == 0:
+                silent.append(topic)
+        self._last_received = Counter(self.received)
+        for reason, n in sorted(p.cutter.dropped.items()):
+            kv.append(KeyValue(key=f"dropped samples: {reason}", value=str(n)))
+        for reason, n in sorted(p.results.items()):
+            kv.append(KeyValue(key=f"steps {reason}", value=str(n)))
+        for event, n in sorted(p.cutter.events.items()):
+            kv.append(KeyValue(key=f"event {event}", value=str(n)))
+        mean_us = 1e6 * p.update_seconds / p.updates if p.updates else 0.0
+        kv.append(KeyValue(key="inference us per sample (mean)", value=f"{mean_us:.1f}"))
+        kv.append(KeyValue(key="callback ms (max since last)", value=f"{1e3 * self._latency_max:.3f}"))
+        self._latency_max = 0.0
+        stale = [k for k in p.cutter.dropped if k.startswith("stale_")]
+        if silent and len(silent) == len(p.topics):
+            level, message = DiagnosticStatus.WARN, "no input"
+        elif silent:
+            level, message = DiagnosticStatus.WARN, f"silent: {', '.join(silent)}"
+        else:
+            level, message = DiagnosticStatus.OK, "ok" if not stale else f"ok (stale seen: {', '.join(stale)})"
+        status = DiagnosticStatus(
+            level=level, name=f"{self.get_name()}: inputs and steps", message=message, hardware_id="dyret", values=kv
+        )
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
+
+
+def make_executor(kind: str | None = None) -> Any:
+    """The executor named by TERRAIN_EXECUTOR: single (default) or events (rclpy.experimental; it
+    delivered nothing to this node in our tests on Jazzy 7.1.6 from PyPI, so it is opt-in)."""
+    kind = kind or os.environ.get("TERRAIN_EXECUTOR", "single")
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+
+            return EventsExecutor()
+        except ImportError:
+            pass
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor()
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ClassifierNode()
+        executor = make_executor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as e:  # a refused model, a bad parameter: say why, exit non-zero
+        print(f"{NODE_NAME}: {e}", file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))

@@ -1,0 +1,73 @@
+"""bag -> DDS: publish a bag's messages on their topics with the recorded timing, and /clock.
+
+A pure-Python stand-in for ``ros2 bag play`` where rosbag2 is not installed. Messages go out as
+the raw CDR bytes stored in the bag (rclpy publishes serialized messages as they are).
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from .bags import BagError, _open
+
+
+def message_class(msgtype: str) -> Any:
+    """``sensor_msgs/msg/Imu`` -> the rclpy message class."""
+    pkg, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def play(
+    node: Node,
+    bag: str | Path,
+    rate: float = 1.0,
+    clock: bool = False,
+    topics: list[str] | None = None,
+    reliable: bool = True,
+    depth: int = 1000,
+) -> int:
+    """Publish the bag from ``node``; returns the number of messages sent. ``rate`` <= 0: no waiting."""
+    from rosgraph_msgs.msg import Clock
+
+    qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
+    sent = 0
+    with _open(bag) as reader:
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        pubs = {}
+        for c in conns:
+            try:
+                pubs[c.id] = node.create_publisher(message_class(c.msgtype), c.topic, qos)
+            except (ImportError, AttributeError) as e:
+                raise BagError(f"{bag}: cannot publish {c.msgtype} on {c.topic}: no such message type ({e})") from e
+        clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
+        _wait_for_subscribers(list(pubs.values()))
+        start_wall = time.monotonic()
+        start_log: int | None = None
+        for conn, ts, raw in reader.messages(connections=conns):
+            if start_log is None:
+                start_log = ts
+            if rate > 0:
+                due = start_wall + (ts - start_log) * 1e-9 / rate
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            if clock_pub is not None:
+                msg = Clock()
+                msg.clock.sec, msg.clock.nanosec = divmod(ts, 1_000_000_000)
+                clock_pub.publish(msg)
+            pubs[conn.id].publish(bytes(raw))
+            sent += 1
+    return sent
+
+
+def _wait_for_subscribers(pubs: list[Any], timeout: float = 5.0) -> None:
+    """Give discovery a moment so the first messages are not lost."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not all(p.get_subscription_count() > 0 for p in pubs):
+        time.sleep(0.05)

@@ -1,0 +1,75 @@
+"""Offline replay: a bag through the node's own pipeline (StepClassifier), without DDS."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .bags import GROUND_TRUTH_TOPIC, check_topics, find_bags, read_label_track, read_messages
+from .model import TerrainModel
+from .streaming import StepClassifier, StepResult
+
+
+@dataclass
+class ReplayReport:
+    steps: list[dict[str, Any]] = field(default_factory=list)  # StepResult.to_dict() + bag, truth
+    skipped: dict[str, int] = field(default_factory=dict)
+    dropped: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def scored(self) -> list[dict[str, Any]]:
+        return [s for s in self.steps if s["truth"] is not None]
+
+    @property
+    def accuracy(self) -> float:
+        scored = self.scored
+        return sum(s["label"] == s["truth"] for s in scored) / len(scored) if scored else float("nan")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "steps": self.steps,
+            "accuracy": self.accuracy,
+            "scored_steps": len(self.scored),
+            "skipped": self.skipped,
+            "dropped": self.dropped,
+        }
+
+
+def replay_bag(
+    model: TerrainModel,
+    bag: str | Path,
+    label: str | None = None,
+    min_confidence: float = 0.0,
+    label_topic: str = GROUND_TRUTH_TOPIC,
+    report: ReplayReport | None = None,
+) -> ReplayReport:
+    """Run one bag as the node would see it; truth from ``label`` or the bag's label topic."""
+    report = report or ReplayReport()
+    pipeline = StepClassifier(model, model.spec, min_confidence)
+    check_topics(bag, pipeline.spec)
+    track = read_label_track(bag, label_topic) if label is None else None
+    results: list[StepResult] = []
+    for m in read_messages(bag, list(pipeline.topics)):
+        results += [r for r in pipeline.push_msg(m.topic, m.msg) if r.ok]
+    for r in results:
+        truth = label if label is not None else (track.at(0.5 * (r.start + r.end)) if track else None)
+        report.steps.append({"bag": str(bag), "truth": truth, **r.to_dict()})
+    for k, v in pipeline.results.items():
+        if k.startswith("skipped_"):
+            report.skipped[k[8:]] = report.skipped.get(k[8:], 0) + v
+    for k, v in pipeline.cutter.dropped.items():
+        report.dropped[k] = report.dropped.get(k, 0) + v
+    return report
+
+
+def replay(model: TerrainModel, paths: list[str | Path], min_confidence: float = 0.0) -> ReplayReport:
+    report = ReplayReport()
+    for bag, label in find_bags(list(paths)):
+        replay_bag(model, bag, label, min_confidence, report=report)
+    return report
+
+
+def format_step(s: dict[str, Any]) -> str:
+    truth = s["truth"] if s["truth"] is not None else "-"
+    return f"{s['start']:.3f} {s['end']:.3f} truth={truth} predicted={s['label']} p={s['probability']:.3f}"

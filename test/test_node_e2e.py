@@ -1,0 +1,30 @@
+"""The node over real DDS (rclpy, Fast DDS) in its own process equals offline replay."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from terrain_classifier.live import run_live
+from terrain_classifier.model import load_model
+from terrain_classifier.replay import replay_bag
+from terrain_classifier.resources import default_model_path
+from terrain_classifier.simulate import TERRAINS, simulate_walk
+
+MODEL = default_model_path()
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+def test_node_over_dds_equals_replay(tmp_path: Path) -> None:
+    bag = simulate_walk(tmp_path / "walk", list(TERRAINS), steps=2, speed=5, seed=4242)
+    offline = replay_bag(load_model(MODEL), bag)
+    live, log = run_live(bag, MODEL, rate=4.0)
+    assert len(live) == len(offline.steps) >= 10, log
+    for a, b in zip(live, offline.steps):
+        assert a["start"] == b["start"] and a["end"] == b["end"] and a["samples"] == b["samples"]
+        assert a["label"] == b["label"]
+        assert a["probabilities"].keys() == b["probabilities"].keys()
+        for c in a["probabilities"]:
+            assert abs(a["probabilities"][c] - b["probabilities"][c]) < 1e-5
+    assert offline.accuracy >= 0.9, offline.accuracy
