@@ -37,31 +37,49 @@ G = 9.81
 # stance from sinkage; sway: body sway gain.
 _TERRAIN_PARAMS: dict[str, dict[str, float]] = {
     "concrete": dict(
-        rise=0.025,
-        ring=15.0,
+        rise=0.02,
+        ring=16.0,
         decay=0.05,
         impact=0.45,
         rough=0.3,
-        rough_hz=28.0,
+        rough_hz=30.0,
         slip=0.2,
         mu=0.55,
         sink=0.00,
         sway=1.00,
     ),
     "grass": dict(
-        rise=0.07, ring=6.0, decay=0.10, impact=0.30, rough=0.3, rough_hz=7.0, slip=0.4, mu=0.45, sink=0.05, sway=1.20
+        rise=0.075, ring=6.0, decay=0.10, impact=0.30, rough=0.3, rough_hz=8.0, slip=0.4, mu=0.45, sink=0.05, sway=1.20
     ),
     "gravel": dict(
-        rise=0.04, ring=11.0, decay=0.06, impact=0.36, rough=0.3, rough_hz=21.0, slip=1.2, mu=0.45, sink=0.09, sway=1.15
+        rise=0.035,
+        ring=12.5,
+        decay=0.06,
+        impact=0.36,
+        rough=0.3,
+        rough_hz=23.0,
+        slip=1.2,
+        mu=0.45,
+        sink=0.09,
+        sway=1.15,
     ),
     "mulch": dict(
-        rise=0.055, ring=8.5, decay=0.08, impact=0.34, rough=0.3, rough_hz=12.0, slip=1.0, mu=0.45, sink=0.11, sway=1.18
+        rise=0.06, ring=8.0, decay=0.08, impact=0.34, rough=0.3, rough_hz=12.0, slip=1.0, mu=0.45, sink=0.11, sway=1.18
     ),
     "dirt": dict(
-        rise=0.048, ring=9.8, decay=0.07, impact=0.35, rough=0.3, rough_hz=16.0, slip=1.1, mu=0.47, sink=0.10, sway=1.17
+        rise=0.045,
+        ring=10.0,
+        decay=0.07,
+        impact=0.35,
+        rough=0.3,
+        rough_hz=17.0,
+        slip=1.1,
+        mu=0.47,
+        sink=0.10,
+        sway=1.17,
     ),
     "sand": dict(
-        rise=0.10, ring=4.5, decay=0.14, impact=0.25, rough=0.3, rough_hz=4.5, slip=1.6, mu=0.40, sink=0.25, sway=1.35
+        rise=0.12, ring=4.0, decay=0.14, impact=0.25, rough=0.3, rough_hz=4.0, slip=1.6, mu=0.40, sink=0.25, sway=1.35
     ),
 }
 # Between trials, amplitudes vary a lot (so they overlap between terrains) and time constants and
