@@ -132,7 +132,7 @@ def fit(
             if cfg.grad_clip:
                 nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
             opt.step()
-            total += float(loss) * len(idx)
+            total += loss.item() * len(idx)
             count += len(idx)
         train_loss = total / max(count, 1)
         with torch.no_grad():
