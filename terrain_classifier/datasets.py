@@ -7,7 +7,6 @@ with a step (too short, too long, a gap, NaN samples) skip the step and are coun
 
 from __future__ import annotations
 
-import math
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -16,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .bags import GROUND_TRUTH_TOPIC, BagError, check_topics, find_bags, read_label_track, read_messages
-from .inputs import InputSpec
+from .inputs import InputSpec, MessageDecoder
 from .segmentation import SegmentationConfig, StepCutter, StepEnd
 
 
@@ -57,15 +56,9 @@ class StepSet:
 
 def source_messages(path: str | Path, spec: InputSpec) -> Iterator[tuple[int, float, list[float]]]:
     """(source index, header stamp, values) for each message of the spec's topics, in log-time order."""
-    by_topic = {s.topic: (i, s.extractor()) for i, s in enumerate(spec.sources)}
-    for m in read_messages(path, list(by_topic)):
-        i, extract = by_topic[m.topic]
-        stamp = m.msg.header.stamp
-        try:
-            values = extract(m.msg)
-        except (AttributeError, TypeError, ValueError):
-            values = [math.nan]
-        yield i, stamp.sec + stamp.nanosec * 1e-9, values
+    decode = MessageDecoder(spec)
+    for m in read_messages(path, list(spec.topics)):
+        yield decode(m.topic, m.msg)
 
 
 def cut_steps(

@@ -171,6 +171,25 @@ class InputSpec:
         return spec
 
 
+class MessageDecoder:
+    """A topic's ROS message (rclpy or rosbags: same attribute names) -> (source, header stamp, values).
+
+    A message whose fields cannot be read gives a NaN value, which the fusion drops and counts.
+    """
+
+    def __init__(self, spec: InputSpec) -> None:
+        self._by_topic = {s.topic: (i, s.extractor()) for i, s in enumerate(spec.sources)}
+
+    def __call__(self, topic: str, msg: Any) -> tuple[int, float, list[float]]:
+        source, extract = self._by_topic[topic]
+        stamp = msg.header.stamp
+        try:
+            values = extract(msg)
+        except (AttributeError, TypeError, ValueError):
+            values = [math.nan]
+        return source, stamp.sec + stamp.nanosec * 1e-9, values
+
+
 def dyret_spec() -> InputSpec:
     """DyRET: four OptoForce feet (3-axis force) and the XSens IMU, 100 Hz, fused on the IMU clock."""
     feet = tuple(

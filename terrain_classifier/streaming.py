@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .inputs import InputSpec
+from .inputs import InputSpec, MessageDecoder
 from .model import TerrainModel
 from .segmentation import StepCutter, StepEnd
 
@@ -127,7 +127,7 @@ class StepClassifier:
         self.rnn = StreamingRNN(model)
         self.columns = np.array([spec.channels.index(c) for c in model.channels])
         self.min_confidence = float(min_confidence)
-        self._by_topic = {s.topic: (i, s.extractor()) for i, s in enumerate(spec.sources)}
+        self._decode = MessageDecoder(spec)
         self.results: Counter[str] = Counter()
         self.update_seconds = 0.0
         self.updates = 0
@@ -138,13 +138,7 @@ class StepClassifier:
 
     def push_msg(self, topic: str, msg: Any) -> list[StepResult]:
         """Take one ROS message (rclpy or rosbags) of one of the spec's topics."""
-        source, extract = self._by_topic[topic]
-        stamp = msg.header.stamp
-        try:
-            values = extract(msg)
-        except (AttributeError, TypeError, ValueError):
-            values = [float("nan")]
-        return self.push(source, stamp.sec + stamp.nanosec * 1e-9, values)
+        return self.push(*self._decode(topic, msg))
 
     def push(self, source: int, stamp: float, values: list[float]) -> list[StepResult]:
         """Take one message's values; return the steps it closed (usually none, at most a few)."""
