@@ -151,11 +151,13 @@ def is_bag(path: Path) -> bool:
 
 def bag_topics(path: str | Path) -> dict[str, str]:
     """Topic -> message type of a bag."""
-    with _open(path) as reader:
+    with open_bag(path) as reader:
         return {c.topic: c.msgtype for c in reader.connections}
 
 
-class _open:
+class open_bag:
+    """``with open_bag(path) as reader``: an AnyReader, or BagError saying why the bag cannot be opened."""
+
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
 
@@ -175,7 +177,7 @@ class _open:
 
 def read_messages(path: str | Path, topics: list[str] | tuple[str, ...] | None = None) -> Iterator[BagMessage]:
     """Messages of the given topics in log-time order, deserialised; a damaged bag raises BagError."""
-    with _open(path) as reader:
+    with open_bag(path) as reader:
         conns = [c for c in reader.connections if topics is None or c.topic in topics]
         try:
             for conn, ts, raw in reader.messages(connections=conns):
@@ -214,6 +216,10 @@ class LabelTrack:
     def at(self, t: float) -> str | None:
         i = bisect.bisect_right(self.times, t) - 1
         return self.labels[i] if i >= 0 else None
+
+    def for_step(self, start: float, end: float) -> str | None:
+        """A step's label: the one in force at its midpoint (detection lags touchdown a little)."""
+        return self.at(0.5 * (start + end))
 
     def __len__(self) -> int:
         return len(self.times)

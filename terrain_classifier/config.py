@@ -28,10 +28,6 @@ class TrainConfig:
     raw: dict[str, Any]
 
 
-def _parse_value(text: str) -> Any:
-    return yaml.safe_load(text)
-
-
 def apply_overrides(cfg: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
     out = copy.deepcopy(cfg)
     for item in overrides:
@@ -41,7 +37,7 @@ def apply_overrides(cfg: dict[str, Any], overrides: list[str]) -> dict[str, Any]
         section, name = key.split(".", 1)
         if section not in SECTIONS:
             raise ValueError(f"override {item!r}: unknown section {section!r}; known: {list(SECTIONS)}")
-        out.setdefault(section, {})[name] = _parse_value(value)
+        out.setdefault(section, {})[name] = yaml.safe_load(value)
     return out
 
 
@@ -53,7 +49,7 @@ def load_train_config(path: str | Path | None = None, overrides: list[str] | Non
         raw = {}  # installed without the config folder: built-in defaults
     else:
         raise FileNotFoundError(f"{p}: no such config file")
-    if not isinstance(raw, dict) or set(raw) - set(SECTIONS):  # noqa: SIM102
+    if not isinstance(raw, dict) or set(raw) - set(SECTIONS):
         raise ValueError(f"{p}: expected sections {list(SECTIONS)}, found {list(raw)}")
     raw = apply_overrides(raw, overrides or [])
     data = raw.get("data") or {}

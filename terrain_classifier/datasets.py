@@ -102,7 +102,7 @@ def load_steps(
         out.skipped_steps.update(cutter.skipped)
         out.dropped_samples.update(cutter.dropped)
         for end, data in steps:
-            label = file_label if file_label is not None else (track.at(0.5 * (end.start + end.end)) if track else None)
+            label = file_label if file_label is not None else (track.for_step(end.start, end.end) if track else None)
             if require_labels and label is None:
                 out.skipped_steps["unlabelled"] += 1
                 continue

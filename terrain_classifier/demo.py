@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'start':>10} {'end':>10} {'truth':>9} {'published':>10} {'p':>6}")
 
     def show(r: dict) -> None:
-        truth = track.at(0.5 * (r["start"] + r["end"]))
+        truth = track.for_step(r["start"], r["end"])
         mark = "" if truth == r["label"] else "  <- wrong"
         print(
             f"{r['start']:10.3f} {r['end']:10.3f} {truth:>9} {r['label']:>10} {r['probability']:6.3f}{mark}", flush=True
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     if not results:
         print("demo: the node published nothing; its log:\n" + "\n".join(log), file=sys.stderr)
         return 1
-    correct = sum(track.at(0.5 * (r["start"] + r["end"])) == r["label"] for r in results)
+    correct = sum(track.for_step(r["start"], r["end"]) == r["label"] for r in results)
     print(f"({time.monotonic() - t0:.0f} s)")
     print(f"accuracy {correct / len(results):.3f} over {len(results)} steps")
     return 0

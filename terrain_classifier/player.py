@@ -14,7 +14,7 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from .bags import BagError, _open
+from .bags import BagError, open_bag
 
 
 def message_class(msgtype: str) -> Any:
@@ -37,7 +37,7 @@ def play(
 
     qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
     sent = 0
-    with _open(bag) as reader:
+    with open_bag(bag) as reader:
         conns = [c for c in reader.connections if topics is None or c.topic in topics]
         pubs = {}
         for c in conns:

@@ -53,7 +53,7 @@ def replay_bag(
     for m in read_messages(bag, list(pipeline.topics)):
         results += [r for r in pipeline.push_msg(m.topic, m.msg) if r.ok]
     for r in results:
-        truth = label if label is not None else (track.at(0.5 * (r.start + r.end)) if track else None)
+        truth = label if label is not None else (track.for_step(r.start, r.end) if track else None)
         report.steps.append({"bag": str(bag), "truth": truth, **r.to_dict()})
     for k, v in pipeline.results.items():
         if k.startswith("skipped_"):

@@ -67,13 +67,6 @@ def _l2(net: nn.Module) -> torch.Tensor:
     return sum((p**2).sum() for n, p in net.named_parameters() if "weight" in n)  # type: ignore[return-value]
 
 
-@torch.no_grad()
-def accuracy(net: TerrainRNN, xs: list[torch.Tensor], y: torch.Tensor, batch: int = 64) -> float:
-    net.eval()
-    pred = torch.cat([net(xs[i : i + batch]).argmax(1) for i in range(0, len(xs), batch)])
-    return float((pred == y).float().mean())
-
-
 def fit(
     data: StepSet,
     spec: InputSpec,
