@@ -72,6 +72,7 @@ def run_live(
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor
 
+    from .model import load_model
     from .node import parse_step_status
     from .player import play
 
@@ -102,7 +103,8 @@ def run_live(
             if node_proc.proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError("classifier_node did not start:\n" + "\n".join(node_proc.output))
             time.sleep(0.1)
-        play(node, bag, rate=rate)
+        # wait for the node's inputs only: nobody subscribes the bag's ground-truth topic
+        play(node, bag, rate=rate, wait_for=list(load_model(model_path).spec.topics))
         last[0] = time.monotonic()
         end = time.monotonic() + timeout_s
         while time.monotonic() - last[0] < settle_s and time.monotonic() < end:

@@ -31,8 +31,13 @@ def play(
     topics: list[str] | None = None,
     reliable: bool = True,
     depth: int = 1000,
+    wait_for: list[str] | None = None,
 ) -> int:
-    """Publish the bag from ``node``; returns the number of messages sent. ``rate`` <= 0: no waiting."""
+    """Publish the bag from ``node``; returns the number of messages sent. ``rate`` <= 0: no waiting.
+
+    Before the first message it waits (5 s at most) for a subscriber on each ``wait_for`` topic
+    (default: every topic played), so discovery does not swallow the start of the bag.
+    """
     from rosgraph_msgs.msg import Clock
 
     qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
@@ -46,7 +51,8 @@ def play(
             except (ImportError, AttributeError) as e:
                 raise BagError(f"{bag}: cannot publish {c.msgtype} on {c.topic}: no such message type ({e})") from e
         clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
-        _wait_for_subscribers(list(pubs.values()))
+        awaited = [pubs[c.id] for c in conns if wait_for is None or c.topic in wait_for]
+        _wait_for_subscribers(awaited)
         start_wall = time.monotonic()
         start_log: int | None = None
         for conn, ts, raw in reader.messages(connections=conns):
