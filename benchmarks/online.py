@@ -1,29 +1,48 @@
-"""Online figures measured on this machine: per-sample streaming update (GRU-350, 22 inputs) and
-replay speed as a multiple of real time. Prints them and writes JSON.
+"""Online figures measured on this machine; prints them and writes JSON.
 
-    python benchmarks/online.py [--json FILE] [--model MODEL]
+    python benchmarks/online.py [--json FILE] [--model MODEL] [--rates 2500,5000,...]
 
-Not yet measured here (see the issue notes): DDS step latency and the highest sustained input rate.
+- streaming_update_us_median / _p99: one per-sample update of a GRU-350 with 22 inputs (numpy
+  StreamingRNN), beside a plain torch GRUCell call in the same run;
+- step_latency_ms_median / _p99: over Fast DDS, from the publication of the message that ends a
+  step (found by running the same messages through the same pipeline offline) to the moment the
+  node's ``terrain/step`` result arrives back here; classifier_node runs in its own process, the
+  walk is played at 4x DyRET's rate. Publication time is taken just before ``publish()``, so the
+  figure includes transport both ways;
+- max_rate_msgs_per_s, max_rate_ratio_to_bare: the highest rate (of those tried) at which the node
+  receives every message and publishes every step exactly as offline replay does, and the same
+  for a bare rclpy subscriber (counting only) in its own process, both reliable with deep queues;
+- replay_x_realtime: ``replay_bag`` on a simulated walk, stamp span over wall time.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
+import subprocess
+import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
+from terrain_classifier.bags import read_messages
 from terrain_classifier.inputs import dyret_spec
+from terrain_classifier.live import NodeProcess, local_dds_env
 from terrain_classifier.model import NetConfig, TerrainModel, TerrainRNN, load_model
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
 from terrain_classifier.segmentation import SegmentationConfig
 from terrain_classifier.simulate import TERRAINS, simulate_walk
-from terrain_classifier.streaming import StreamingRNN
+from terrain_classifier.streaming import StepClassifier, StreamingRNN
+
+DEPTH = 5000  # queue depth of every publisher and subscriber in the DDS runs
 
 
 def streaming_update_us(n: int = 20000) -> tuple[float, float, float]:
@@ -49,33 +68,253 @@ def streaming_update_us(n: int = 20000) -> tuple[float, float, float]:
     return 1e6 * float(np.median(times)), 1e6 * float(np.percentile(times, 99)), 1e6 * float(np.median(ref))
 
 
-def replay_speed(model_path: Path) -> float:
-    model = load_model(model_path)
-    with tempfile.TemporaryDirectory() as d:
-        bag = simulate_walk(Path(d) / "walk", list(TERRAINS), steps=3, speed=5, seed=777)
+def replay_speed(model: TerrainModel, bag: Path, repeats: int = 3) -> float:
+    """Median over ``repeats`` runs of stamp span / wall time."""
+    speeds = []
+    for _ in range(repeats):
         t0 = time.perf_counter()
         report = replay_bag(model, bag)
         wall = time.perf_counter() - t0
-    span = report.steps[-1]["end"] - report.steps[0]["start"]
-    return span / wall
+        speeds.append((report.steps[-1]["end"] - report.steps[0]["start"]) / wall)
+    return float(np.median(speeds))
+
+
+# --- DDS -------------------------------------------------------------------------------------
+
+
+def offline_run(model: TerrainModel, bag: Path) -> tuple[list[tuple[str, bytes]], list[tuple[int, dict[str, Any]]]]:
+    """The bag's input messages (topic, raw CDR) in log order, and each step result with the index
+    of the message that produced it, from the node's pipeline run offline."""
+    pipeline = StepClassifier(model)
+    msgs: list[tuple[str, bytes]] = []
+    results: list[tuple[int, dict[str, Any]]] = []
+    for m in read_messages(bag, list(pipeline.topics), raw=True):
+        msgs.append((m.topic, m.raw))
+        results += [(len(msgs) - 1, r.to_dict()) for r in pipeline.push_msg(m.topic, m.msg) if r.ok]
+    return msgs, results
+
+
+class Driver:
+    """This process's side of the DDS runs: publishers for the node's inputs, result subscriber."""
+
+    def __init__(self, topics: list[str]) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+        from geometry_msgs.msg import WrenchStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import Imu
+
+        from terrain_classifier.node import parse_step_status
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("terrain_bench_driver", context=self.context)
+        qos = QoSProfile(depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+        self.pubs = {t: self.node.create_publisher(Imu if t.endswith("imu") else WrenchStamped, t, qos) for t in topics}
+        self.results: list[dict[str, Any]] = []
+        self.received: dict[str, int] = {}
+        self._parse = parse_step_status
+
+        def on_step(msg: DiagnosticStatus) -> None:
+            r = self._parse(msg)
+            r["received"] = time.perf_counter()
+            self.results.append(r)
+
+        def on_diag(msg: DiagnosticArray) -> None:
+            for status in msg.status:
+                for kv in status.values:
+                    if kv.key.startswith("received "):
+                        self.received[kv.key[9:]] = int(kv.value)
+
+        self.node.create_subscription(DiagnosticStatus, "terrain/step", on_step, 1000)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._spinner = threading.Thread(target=self.executor.spin, daemon=True)
+        self._spinner.start()
+
+    def wait_subscribed(self, timeout: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not all(p.get_subscription_count() > 0 for p in self.pubs.values()):
+            if time.monotonic() > deadline:
+                raise RuntimeError("no subscriber appeared on the input topics")
+            time.sleep(0.05)
+        time.sleep(0.5)  # let the other endpoints match too
+
+    def publish(self, msgs: list[tuple[str, bytes]], rate: float) -> tuple[np.ndarray, float]:
+        """Publish at ``rate`` messages/s; returns each message's publication time and the rate achieved."""
+        pubs = [self.pubs[t] for t, _ in msgs]
+        stamps = np.empty(len(msgs))
+        clock = time.perf_counter
+        start = clock()
+        for i, (pub, (_, raw)) in enumerate(zip(pubs, msgs)):
+            delay = start + i / rate - clock()
+            if delay > 0.001:
+                time.sleep(delay)
+            stamps[i] = clock()
+            pub.publish(raw)
+        return stamps, len(msgs) / (clock() - start)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def _wait_quiet(get_count: Any, settle_s: float, timeout: float = 60.0) -> None:
+    last, since, deadline = get_count(), time.monotonic(), time.monotonic() + timeout
+    while time.monotonic() - since < settle_s and time.monotonic() < deadline:
+        time.sleep(0.1)
+        now = get_count()
+        if now != last:
+            last, since = now, time.monotonic()
+
+
+def node_run(
+    driver: Driver, env: dict[str, str], model_path: Path, msgs: list[tuple[str, bytes]], rate: float
+) -> dict[str, Any]:
+    node = NodeProcess(env, {"model_path": str(model_path), "reliable": True, "qos_depth": DEPTH})
+    try:
+        driver.results.clear()
+        driver.received.clear()
+        driver.wait_subscribed()
+        stamps, achieved = driver.publish(msgs, rate)
+        _wait_quiet(lambda: (len(driver.results), sum(driver.received.values())), settle_s=2.5)
+    finally:
+        node.stop()
+    return {"stamps": stamps, "achieved": achieved, "results": list(driver.results), "received": dict(driver.received)}
+
+
+def same_as_offline(online: list[dict[str, Any]], offline: list[tuple[int, dict[str, Any]]]) -> bool:
+    if len(online) != len(offline):
+        return False
+    for a, (_, b) in zip(online, offline):
+        if abs(a["start"] - b["start"]) > 1e-6 or a["samples"] != b["samples"] or a["label"] != b["label"]:
+            return False
+        if any(abs(a["probabilities"][c] - p) > 1e-5 for c, p in b["probabilities"].items()):
+            return False
+    return True
+
+
+BARE = """
+import signal, sys, rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from geometry_msgs.msg import WrenchStamped
+from sensor_msgs.msg import Imu
+rclpy.init()
+node = rclpy.create_node("terrain_bench_bare")
+count = [0]
+def cb(_msg): count[0] += 1
+qos = QoSProfile(depth=int(sys.argv[1]), reliability=ReliabilityPolicy.RELIABLE)
+subs = [node.create_subscription(Imu if t.endswith("imu") else WrenchStamped, t, cb, qos) for t in sys.argv[2:]]
+ex = SingleThreadedExecutor(); ex.add_node(node)
+try:
+    ex.spin()
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+print("received", count[0], flush=True)
+"""
+
+
+def bare_run(driver: Driver, env: dict[str, str], msgs: list[tuple[str, bytes]], rate: float) -> tuple[int, float]:
+    proc = subprocess.Popen(
+        [sys.executable, "-c", BARE, str(DEPTH), *driver.pubs], env=env, stdout=subprocess.PIPE, text=True
+    )
+    try:
+        driver.wait_subscribed()
+        _, achieved = driver.publish(msgs, rate)
+        time.sleep(2.5)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    got = [int(line.split()[1]) for line in out.splitlines() if line.startswith("received")]
+    return (got[0] if got else -1), achieved
+
+
+def dds_figures(model_path: Path, model: TerrainModel, bag: Path, rates: list[float]) -> dict[str, Any]:
+    env = local_dds_env()
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    msgs, offline = offline_run(model, bag)
+    driver = Driver(sorted({t for t, _ in msgs}))
+    out: dict[str, Any] = {"dds_messages_per_run": len(msgs), "dds_steps_per_run": len(offline)}
+    try:
+        # latency at 4x DyRET's rate (2000 messages/s)
+        run = node_run(driver, env, model_path, msgs, rate=2000.0)
+        lat = []
+        for r in run["results"]:
+            match = [i for i, o in offline if abs(o["start"] - r["start"]) < 1e-6 and abs(o["end"] - r["end"]) < 1e-6]
+            if match:
+                lat.append(1e3 * (r["received"] - run["stamps"][match[0]]))
+        out["step_latency_ms_median"] = float(np.median(lat)) if lat else None
+        out["step_latency_ms_p99"] = float(np.percentile(lat, 99)) if lat else None
+        out["step_latency_steps"] = len(lat)
+        out["latency_run_same_as_offline"] = same_as_offline(run["results"], offline)
+        # sustained rate: the node, then a bare subscriber, at increasing rates until one loses
+        per_rate: list[dict[str, Any]] = []
+        node_ok = bare_ok = True
+        node_max = bare_max = 0.0
+        for rate in rates:
+            entry: dict[str, Any] = {"rate": rate}
+            if node_ok:
+                run = node_run(driver, env, model_path, msgs, rate)
+                received = sum(run["received"].values())
+                node_ok = received == len(msgs) and same_as_offline(run["results"], offline)
+                entry.update(
+                    node_received=received, node_steps=len(run["results"]), node_ok=node_ok, achieved=run["achieved"]
+                )
+                if node_ok:
+                    node_max = max(node_max, run["achieved"])
+            if bare_ok:
+                got, achieved = bare_run(driver, env, msgs, rate)
+                bare_ok = got == len(msgs)
+                entry.update(bare_received=got, bare_ok=bare_ok, bare_achieved=achieved)
+                if bare_ok:
+                    bare_max = max(bare_max, achieved)
+            per_rate.append(entry)
+            print("  rate", json.dumps(entry), flush=True)
+            if not node_ok and not bare_ok:
+                break
+        out["rates_tried"] = per_rate
+        out["max_rate_msgs_per_s"] = node_max
+        out["bare_max_rate_msgs_per_s"] = bare_max
+        out["bare_lost_at_some_rate"] = not bare_ok
+        out["max_rate_ratio_to_bare"] = node_max / bare_max if bare_max else None
+    finally:
+        driver.close()
+    return out
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--json")
     p.add_argument("--model", default=None)
+    p.add_argument("--rates", default="2500,5000,7500,10000,15000,20000", help="input rates to try, messages/s")
+    p.add_argument("--steps", type=int, default=4, help="steps per terrain in the simulated walk")
     a = p.parse_args()
     torch.set_num_threads(1)
+    started = time.monotonic()
     med, p99, ref = streaming_update_us()
-    model = Path(a.model) if a.model else default_model_path()
-    out = {
+    out: dict[str, Any] = {
         "streaming_update_us_median": med,
         "streaming_update_us_p99": p99,
         "torch_grucell_us_median": ref,
-        "replay_x_realtime": replay_speed(model) if model else None,
     }
+    model_path = Path(a.model) if a.model else default_model_path()
+    if model_path is None:
+        sys.exit("no model given and none shipped")
+    model = load_model(model_path)
+    with tempfile.TemporaryDirectory() as d:
+        bag = simulate_walk(Path(d) / "walk", list(TERRAINS), steps=a.steps, speed=5, seed=777)
+        out["replay_x_realtime"] = replay_speed(model, bag)
+        out.update(dds_figures(model_path, model, bag, [float(r) for r in a.rates.split(",")]))
+    out["seconds"] = time.monotonic() - started
     for k, v in out.items():
-        print(f"{k}: {v:.1f}" if isinstance(v, float) else f"{k}: {v}")
+        if k != "rates_tried":
+            print(f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=1))
 

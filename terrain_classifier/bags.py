@@ -143,6 +143,7 @@ class BagMessage:
     log_time: float  # s
     msgtype: str
     msg: Any
+    raw: bytes = b""  # the CDR bytes, when asked for (raw=True)
 
 
 def is_bag(path: Path) -> bool:
@@ -175,17 +176,20 @@ class open_bag:
         self.reader.close()
 
 
-def read_messages(path: str | Path, topics: list[str] | tuple[str, ...] | None = None) -> Iterator[BagMessage]:
-    """Messages of the given topics in log-time order, deserialised; a damaged bag raises BagError."""
+def read_messages(
+    path: str | Path, topics: list[str] | tuple[str, ...] | None = None, raw: bool = False
+) -> Iterator[BagMessage]:
+    """Messages of the given topics in log-time order, deserialised (and their CDR bytes with
+    ``raw``); a damaged bag raises BagError."""
     with open_bag(path) as reader:
         conns = [c for c in reader.connections if topics is None or c.topic in topics]
         try:
-            for conn, ts, raw in reader.messages(connections=conns):
+            for conn, ts, data in reader.messages(connections=conns):
                 try:
-                    msg = reader.deserialize(raw, conn.msgtype)
+                    msg = reader.deserialize(data, conn.msgtype)
                 except Exception as e:  # truncated or foreign CDR
                     raise BagError(f"{path}: cannot decode a {conn.msgtype} message on {conn.topic} ({e})") from e
-                yield BagMessage(conn.topic, ts * 1e-9, conn.msgtype, msg)
+                yield BagMessage(conn.topic, ts * 1e-9, conn.msgtype, msg, bytes(data) if raw else b"")
         except BagError:
             raise
         except Exception as e:  # storage-level damage (sqlite, mcap chunk errors)

@@ -4,8 +4,10 @@ The sample for a clock message stamped t holds, for every other source, its late
 at or before t. A clock message waits until every source has reported at or after t (or until the
 clock is ``staleness_s`` past t), so the result depends on the stamps alone, not on the order in
 which DDS or a bag delivers the topics: the node online and replay offline fuse the same samples.
-A reading older than ``staleness_s`` or a non-finite value never enters a sample: the sample is
-dropped and the reason counted.
+A reading older than ``staleness_s`` or a value that is not finite in float32 never enters a
+sample: the sample is dropped and the reason counted. A source whose stamps jump back by more than
+``jump_back_s`` (a bag looping, a driver restart, one wild stamp before) starts its history afresh,
+so one bad stamp cannot block a sensor for good.
 """
 
 from __future__ import annotations
@@ -19,13 +21,15 @@ import numpy as np
 from .inputs import InputSpec
 
 _HISTORY = 64  # readings kept per source: enough to cover the staleness window at 100 Hz
+_F32_MAX = float(np.finfo(np.float32).max)  # the RNN runs in float32: larger values would be inf
 
 
 class Fuser:
     """Fuses the latest value of each source on the clock source's stamps."""
 
-    def __init__(self, spec: InputSpec) -> None:
+    def __init__(self, spec: InputSpec, jump_back_s: float = 0.5) -> None:
         self.spec = spec
+        self.jump_back_s = jump_back_s
         self._names = [s.name for s in spec.sources]
         self._clock = self._names.index(spec.clock)
         self._slices: list[slice] = []
@@ -35,6 +39,7 @@ class Fuser:
             start += len(s.channels)
         self._n = start
         self.dropped: Counter[str] = Counter()
+        self.events: Counter[str] = Counter()
         self.reset()
 
     def reset(self) -> None:
@@ -49,7 +54,7 @@ class Fuser:
 
     def push(self, source: int, stamp: float, values: list[float]) -> list[tuple[float, np.ndarray]]:
         """Take one message's values; return the (stamp, sample) pairs that became complete."""
-        if not math.isfinite(stamp) or not all(math.isfinite(v) for v in values):
+        if not math.isfinite(stamp) or not all(-_F32_MAX <= v <= _F32_MAX for v in values):
             self.dropped[f"nonfinite_{self._names[source]}"] += 1
             return []
         if source == self._clock:
@@ -57,7 +62,11 @@ class Fuser:
             self._newest_clock = max(self._newest_clock, stamp)
         else:
             times = self._times[source]
-            if times and stamp <= times[-1]:
+            if times and stamp < times[-1] - self.jump_back_s:
+                self.events[f"time_jump_back_{self._names[source]}"] += 1  # the readings before are void
+                times.clear()
+                self._values[source].clear()
+            elif times and stamp <= times[-1]:
                 self.dropped[f"out_of_order_{self._names[source]}"] += 1
                 return []
             times.append(stamp)

@@ -171,6 +171,7 @@ class ClassifierNode(Node):
         for topic in p.topics:
             rate = (self.received[topic] - self._last_received[topic]) / dt
             kv.append(KeyValue(key=f"rate {topic}", value=f"{rate:.1f}"))
+            kv.append(KeyValue(key=f"received {topic}", value=str(self.received[topic])))
             if rate == 0:
                 silent.append(topic)
         self._last_received = Counter(self.received)

@@ -12,6 +12,8 @@ datasets all cut steps with it, so a step seen in training is cut exactly as the
 
 from __future__ import annotations
 
+import math
+
 from collections import Counter
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -149,12 +151,12 @@ class StepCutter:
             raise ValueError(f"segmentation channel {seg.channel!r} is not in the input spec")
         self.spec = spec
         self.seg_cfg = seg
-        self.fuser = Fuser(spec)
+        self.fuser = Fuser(spec, jump_back_s)
         self.segmenter = make_segmenter(seg)
         self._ref = spec.channels.index(seg.channel) if seg.mode == "contact" else 0
         self._jump_back = jump_back_s
         self._clock = [s.name for s in spec.sources].index(spec.clock)
-        self.events: Counter[str] = Counter()
+        self.events = self.fuser.events  # time jumps, the fuser's per source and the clock's
         self.skipped: Counter[str] = Counter()
         self._reset_state()
 
@@ -186,7 +188,7 @@ class StepCutter:
         sample if it belongs to the open step (or None). A time jump back yields ``(skipped, None)``.
         """
         out: list[tuple[StepEnd | None, np.ndarray | None]] = []
-        if source == self._clock:
+        if source == self._clock and math.isfinite(stamp):  # the fuser drops and counts the others
             if self._last_clock is not None and stamp < self._last_clock - self._jump_back:
                 self.events["time_jump_back"] += 1
                 jumped = self.reset()
