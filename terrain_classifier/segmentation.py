@@ -13,7 +13,6 @@ datasets all cut steps with it, so a step seen in training is cut exactly as the
 from __future__ import annotations
 
 import math
-
 from collections import Counter
 from dataclasses import asdict, dataclass
 from typing import Any
