@@ -1,5 +1,6 @@
 # Training settings for `terrain train` (every key can be overridden: --set section.key=value).
 data:
+  robot: dyret              # input spec: dyret (4 feet + IMU, 100 Hz) | husky (IMU + wheels, 50 Hz)
   sensors: all              # all | imu | force4 | force1, or a list of channel names
   label_topic: /dyret/ground_truth/step   # used for bags that labels.yaml does not name
 segmentation:               # how steps are cut, online and offline alike
@@ -32,3 +33,5 @@ fit:
   grad_clip: 1.0
   seed: 0
   threads: 0
+  device: auto              # auto (CUDA when present) | cpu | cuda
+  augment_gain: 0.0         # sigma of a random log-normal gain per channel and step (0: off)

@@ -1,4 +1,4 @@
-"""The ``terrain`` command: simulate, train, info (replay, play, evaluate build on the same core)."""
+"""The ``terrain`` command: simulate, train, evaluate, import, replay, play, info."""
 
 from __future__ import annotations
 
@@ -33,25 +33,22 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .config import load_train_config
     from .datasets import load_steps
-    from .inputs import dyret_spec
     from .model import save_model
     from .training import fit
 
-    overrides = list(args.set or [])
-    for flag, key in (
-        ("cell", "net.cell"),
-        ("hidden", "net.hidden"),
-        ("epochs", "fit.max_epochs"),
-        ("seed", "fit.seed"),
-        ("sensors", "data.sensors"),
-    ):
-        value = getattr(args, flag)
-        if value is not None:
-            overrides.append(f"{key}={value}")
-    cfg = load_train_config(args.config, overrides)
-    spec = dyret_spec()
+    cfg = _train_config(
+        args,
+        (
+            ("cell", "net.cell"),
+            ("hidden", "net.hidden"),
+            ("epochs", "fit.max_epochs"),
+            ("seed", "fit.seed"),
+            ("sensors", "data.sensors"),
+            ("robot", "data.robot"),
+        ),
+    )
+    spec = cfg.spec
     channels = spec.resolve_channels(cfg.sensors)
     data = load_steps(args.data, spec, cfg.segmentation, cfg.label_topic)
     for why in data.skipped_bags.values():
@@ -79,6 +76,119 @@ def cmd_train(args: argparse.Namespace) -> int:
         f"saved {args.out}: {len(result.model.classes)} classes, best epoch {result.best_epoch}, "
         f"validation accuracy {result.val_accuracy:.3f}, {result.seconds:.0f} s"
     )
+    return 0
+
+
+def _train_config(args: argparse.Namespace, flags: tuple[tuple[str, str], ...]):
+    from .config import load_train_config
+
+    overrides = list(args.set or [])
+    for flag, key in flags:
+        value = getattr(args, flag, None)
+        if value is not None:
+            overrides.append(f"{key}={value}")
+    return load_train_config(args.config, overrides)
+
+
+EVAL_FLAGS = (
+    ("cell", "net.cell"),
+    ("hidden", "net.hidden"),
+    ("fc", "net.fc"),
+    ("dropout", "net.dropout"),
+    ("epochs", "fit.max_epochs"),
+    ("l2", "fit.l2"),
+    ("lr_drop_factor", "fit.lr_drop_factor"),
+    ("device", "fit.device"),
+    ("sensors", "data.sensors"),
+    ("robot", "data.robot"),
+)
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from .datasets import load_steps
+    from .evaluation import (
+        BASELINES,
+        ModelChoice,
+        cross_validate,
+        format_table,
+        grouped_dataset,
+        make_folds,
+        paper_grid,
+        partition_dataset,
+    )
+
+    cfg = _train_config(args, EVAL_FLAGS)
+    spec = cfg.spec
+    channels = spec.resolve_channels(cfg.sensors)
+    seed = cfg.fit.seed if args.seed is None else args.seed
+    if args.protocol == "partition":
+        ds, report = partition_dataset(args.data, spec, label_topic=cfg.label_topic)
+        fold_seed = 21 if args.seed is None else args.seed
+    else:
+        report = load_steps(args.data, spec, cfg.segmentation, cfg.label_topic)
+        ds = grouped_dataset(report, args.folds)
+        fold_seed = seed
+    for why in report.skipped_bags.values():
+        print(f"skipped bag: {why}", file=sys.stderr)
+    if len(ds.classes) < 2:
+        raise ValueError(f"need at least two classes to evaluate, found {ds.classes}")
+    folds = make_folds(ds, args.folds, fold_seed)
+    rnn_name = f"{cfg.net.cell}{cfg.net.hidden}" + (f"_fc{cfg.net.fc}" if cfg.net.fc else "")
+    choices = paper_grid(cfg.net, cfg.fit) if args.grid == "paper" else []
+    for name in args.models:
+        if name == "rnn":
+            choices.append(ModelChoice(rnn_name, "rnn", net=cfg.net, fit=cfg.fit))
+        elif name in BASELINES:
+            choices.append(BASELINES[name])
+        else:
+            raise ValueError(f"unknown model {name!r}; known: rnn, {', '.join(BASELINES)}")
+    if args.baselines:
+        choices += [b for b in BASELINES.values() if b not in choices]
+    protocol = {
+        "name": ds.protocol,
+        "folds": args.folds,
+        "fold_seed": fold_seed,
+        "examples": len(ds.examples),
+        "groups": len(set(ds.groups)),
+        "classes": ds.classes,
+        "class_counts": {c: ds.labels.count(c) for c in ds.classes},
+        "sensors": list(channels),
+        "notes": ds.notes,
+    }
+    print(f"protocol: {ds.protocol}, {args.folds} folds, {len(ds.examples)} examples in {len(set(ds.groups))} groups")
+    for note in ds.notes:
+        print(f"  note: {note}")
+
+    def show(name: str, f: dict) -> None:
+        a = f["accuracy"]
+        print(f"{name}: {100 * a['mean']:.2f} +/- {100 * a['sd']:.2f} % ({f['seconds']:.0f} s)", flush=True)
+
+    figures, outcomes = cross_validate(
+        choices, ds, folds, spec, cfg.segmentation, channels, seed, progress=not args.quiet, on_model=show
+    )
+    print(format_table(figures))
+    out = {"protocol": protocol, "models": figures}
+    if len(figures) == 1:
+        out.update(next(iter(figures.values())))
+    if args.report:
+        from .figures import write_report
+
+        written = write_report(args.report, figures, outcomes, ds)
+        print(f"figures: {', '.join(str(p) for p in written)}")
+    if args.json:
+        _write_json(args.json, out)
+    return 0
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from .importers.qcat import import_qcat
+    from .importers.wheeled import import_wheeled
+
+    if args.dataset == "qcat":
+        paths = import_qcat(args.src, args.out, args.storage)
+    else:
+        paths = import_wheeled(args.src, args.out, args.storage)
+    print(f"wrote {len(paths)} bags and {Path(args.out) / 'labels.yaml'}")
     return 0
 
 
@@ -183,8 +293,56 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--epochs", type=int, help="maximum epochs")
     t.add_argument("--sensors", help="all | imu | force4 | force1")
     t.add_argument("--seed", type=int)
+    t.add_argument("--robot", choices=["dyret", "husky"], help="input spec (default from the config: dyret)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_train)
+
+    e = sub.add_parser(
+        "evaluate",
+        help="k-fold cross-validation of RNNs and baselines (the paper's tables)",
+        description="k-fold cross-validation; prints Mean/SD/Min/Max %% of accuracy over the folds and macro-F1.",
+    )
+    e.add_argument("data", nargs="+", help="bag folders, or folders holding bags and a labels.yaml")
+    e.add_argument("--folds", type=int, default=5, help="number of folds (default 5; the paper uses 10)")
+    e.add_argument(
+        "--protocol",
+        choices=["grouped", "partition"],
+        default="grouped",
+        help="grouped: folds hold out whole recordings (default, honest); partition: the Vulpi/BorealTC "
+        "protocol (5 s partitions, stratified folds over partitions, seed 21, 1.7 s windows)",
+    )
+    e.add_argument(
+        "--models",
+        type=_csv,
+        default=["rnn"],
+        help="comma-separated: rnn (the configured RNN), fft_svm, fft_mlp, stats_svm, psd_svm (default rnn)",
+    )
+    e.add_argument("--baselines", action="store_true", help="add every baseline (fft_svm, fft_mlp, stats_svm, psd_svm)")
+    e.add_argument("--grid", choices=["paper"], help="add the paper's grid: GRU/LSTM x 50/100/350, L2, RNN+FCL")
+    e.add_argument("--config", help="training YAML (default: config/train.yaml)")
+    e.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config value")
+    e.add_argument("--cell", choices=["gru", "lstm"])
+    e.add_argument("--hidden", type=int)
+    e.add_argument("--fc", type=int, help="units of the fully connected layer (0: plain RNN)")
+    e.add_argument("--l2", type=float)
+    e.add_argument("--dropout", type=float)
+    e.add_argument("--lr-drop-factor", dest="lr_drop_factor", type=float, help="learning-rate decay on plateau")
+    e.add_argument("--epochs", type=int, help="maximum epochs")
+    e.add_argument("--sensors", help="all | imu | force4 | force1 (husky: all | imu | wheels)")
+    e.add_argument("--robot", choices=["dyret", "husky"], help="input spec (default from the config: dyret)")
+    e.add_argument("--device", choices=["auto", "cpu", "cuda"], help="where RNNs train (auto: CUDA when present)")
+    e.add_argument("--seed", type=int, help="training seed (and, with --protocol partition, the fold seed)")
+    e.add_argument("--json", help="write every figure to this JSON file")
+    e.add_argument("--report", help="folder for PNG figures (confusion matrices, PCA of the GRU state)")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
+    e.set_defaults(func=cmd_evaluate)
+
+    im = sub.add_parser("import", help="convert a public dataset to rosbag2 (one bag per run) plus labels.yaml")
+    im.add_argument("dataset", choices=["qcat", "vulpi", "borealtc"])
+    im.add_argument("src", help="the dataset's folder as downloaded")
+    im.add_argument("--out", required=True, help="output folder")
+    im.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
+    im.set_defaults(func=cmd_import)
 
     r = sub.add_parser("replay", help="run bags through the node's pipeline offline, one line per step")
     r.add_argument("bags", nargs="+", help="bags, or folders of bags (labels.yaml or label topic give the truth)")

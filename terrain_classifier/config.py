@@ -9,6 +9,7 @@ from typing import Any
 
 import yaml
 
+from .inputs import InputSpec, robot_spec
 from .model import NetConfig
 from .resources import find_shared
 from .segmentation import SegmentationConfig
@@ -20,12 +21,17 @@ SECTIONS = ("data", "segmentation", "net", "fit")
 
 @dataclass
 class TrainConfig:
+    robot: str
     sensors: str | list[str]
     label_topic: str
     segmentation: SegmentationConfig
     net: NetConfig
     fit: FitConfig
     raw: dict[str, Any]
+
+    @property
+    def spec(self) -> InputSpec:
+        return robot_spec(self.robot)
 
 
 def apply_overrides(cfg: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
@@ -53,14 +59,16 @@ def load_train_config(path: str | Path | None = None, overrides: list[str] | Non
         raise ValueError(f"{p}: expected sections {list(SECTIONS)}, found {list(raw)}")
     raw = apply_overrides(raw, overrides or [])
     data = raw.get("data") or {}
-    unknown = set(data) - {"sensors", "label_topic"}
+    unknown = set(data) - {"robot", "sensors", "label_topic"}
     if unknown:
-        raise ValueError(f"unknown data settings {sorted(unknown)}; known: ['label_topic', 'sensors']")
+        raise ValueError(f"unknown data settings {sorted(unknown)}; known: ['label_topic', 'robot', 'sensors']")
+    robot_spec(data.get("robot", "dyret"))  # an unknown robot is refused here, with the known ones
     try:
         net = NetConfig(**(raw.get("net") or {}))
     except TypeError as e:
         raise ValueError(f"bad net settings: {e}") from e
     return TrainConfig(
+        robot=data.get("robot", "dyret"),
         sensors=data.get("sensors", "all"),
         label_topic=data.get("label_topic", "/dyret/ground_truth/step"),
         segmentation=SegmentationConfig.from_dict(raw.get("segmentation") or {}),

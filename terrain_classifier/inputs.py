@@ -199,3 +199,35 @@ def dyret_spec() -> InputSpec:
     force4 = tuple(c for foot in DYRET_FEET for c in foot_channels(foot))
     subsets = {"imu": IMU_CHANNELS, "force4": force4, "force1": foot_channels("fl")}
     return InputSpec((*feet, imu), clock="imu", sample_rate_hz=100.0, staleness_s=0.05, subsets=subsets)
+
+
+HUSKY_IMU_TOPIC = "/imu/data"
+HUSKY_WHEELS_TOPIC = "/wheels"
+HUSKY_IMU_CHANNELS = ("ang_vel_x", "ang_vel_y", "ang_vel_z", "lin_acc_x", "lin_acc_y", "lin_acc_z")
+HUSKY_WHEEL_CHANNELS = ("vel_left", "vel_right", "cur_left", "cur_right")
+
+
+def husky_spec() -> InputSpec:
+    """A wheeled robot as in the Vulpi and BorealTC datasets: IMU without orientation (50 Hz) and
+    wheel velocity and motor current as JointState velocity/effort (15 Hz), on the IMU clock.
+    The wheel readings are 67 ms apart, so the staleness limit is 0.2 s."""
+    imu = Source("imu", HUSKY_IMU_TOPIC, IMU, _IMU_FIELDS[4:], HUSKY_IMU_CHANNELS)
+    wheels = Source(
+        "wheels",
+        HUSKY_WHEELS_TOPIC,
+        JOINT_STATE,
+        ("velocity[0]", "velocity[1]", "effort[0]", "effort[1]"),
+        HUSKY_WHEEL_CHANNELS,
+    )
+    subsets = {"imu": HUSKY_IMU_CHANNELS, "wheels": HUSKY_WHEEL_CHANNELS}
+    return InputSpec((imu, wheels), clock="imu", sample_rate_hz=50.0, staleness_s=0.2, subsets=subsets)
+
+
+ROBOTS: dict[str, Callable[[], InputSpec]] = {"dyret": dyret_spec, "husky": husky_spec}
+
+
+def robot_spec(name: str) -> InputSpec:
+    """The input spec of a robot by name (``dyret``, ``husky``)."""
+    if name not in ROBOTS:
+        raise ValueError(f"unknown robot {name!r}; known: {sorted(ROBOTS)}")
+    return ROBOTS[name]()

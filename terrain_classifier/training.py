@@ -36,6 +36,12 @@ class FitConfig:
     grad_clip: float = 1.0
     seed: int = 0
     threads: int = 0  # torch threads; 0 keeps torch's default
+    device: str = "auto"  # auto (CUDA when present), cpu, cuda
+    augment_gain: float = 0.0  # sigma of a log-normal gain per channel and step, drawn anew each epoch
+
+    def __post_init__(self) -> None:
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"fit.device must be auto, cpu or cuda, not {self.device!r}")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> FitConfig:
@@ -44,6 +50,11 @@ class FitConfig:
         if unknown:
             raise ValueError(f"unknown training settings {sorted(unknown)}; known: {sorted(known)}")
         return cls(**d)
+
+    def torch_device(self) -> torch.device:
+        if self.device == "cuda" and not torch.cuda.is_available():
+            raise ValueError("fit.device is cuda but no CUDA device is available")
+        return torch.device("cuda" if self.device != "cpu" and torch.cuda.is_available() else "cpu")
 
 
 @dataclass
@@ -96,17 +107,21 @@ def fit(
     tr, va = grouped_split(data.groups, labels, cfg.val_fraction, cfg.seed)
     mean, std = channel_stats([xs_np[i] for i in tr])
     _, delta_std = channel_stats([np.diff(xs_np[i], axis=0) for i in tr if len(xs_np[i]) > 1])
-    xs = [torch.from_numpy(np.ascontiguousarray(x)) for x in xs_np]
+    device = cfg.torch_device()
+    xs = [torch.from_numpy(np.ascontiguousarray(x)).to(device) for x in xs_np]
+    y = y.to(device)
 
     net = TerrainRNN(len(channels), len(classes), net_cfg)
     net.mean.copy_(torch.from_numpy(mean))
     net.std.copy_(torch.from_numpy(std))
     net.delta_std.copy_(torch.from_numpy(delta_std))
+    net.to(device)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
         opt, mode="max", factor=cfg.lr_drop_factor, patience=cfg.lr_drop_patience, min_lr=cfg.min_lr
     )
     rng = np.random.default_rng(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
     best_state, best_acc, best_loss, best_epoch = copy.deepcopy(net.state_dict()), -1.0, np.inf, 0
     history: list[dict[str, float]] = []
     xva, yva = [xs[i] for i in va], y[va]
@@ -117,7 +132,11 @@ def fit(
         total, count = 0.0, 0
         for b in range(0, len(order), cfg.batch_size):
             idx = order[b : b + cfg.batch_size]
-            logits = net([xs[i] for i in idx])
+            batch = [xs[i] for i in idx]
+            if cfg.augment_gain:  # trial-to-trial sensor and terrain amplitude variation
+                gains = torch.exp(cfg.augment_gain * torch.randn(len(idx), len(channels), generator=gen)).to(device)
+                batch = [x * g for x, g in zip(batch, gains)]
+            logits = net(batch)
             loss = nn.functional.cross_entropy(logits, y[idx])
             obj = loss + cfg.l2 * _l2(net) if cfg.l2 else loss
             opt.zero_grad()
@@ -145,11 +164,13 @@ def fit(
             break
     bar.close()
     net.load_state_dict(best_state)
+    net.to("cpu")
     net.eval()
     meta = dict(info or {})
     meta.setdefault("training", {}).update(
         {
             "fit": asdict(cfg),
+            "device": str(device),
             "best_epoch": best_epoch,
             "epochs_run": len(history),
             "val_accuracy": best_acc,

@@ -1,0 +1,35 @@
+# Settings for the Husky datasets (Vulpi, BorealTC) imported with `terrain import vulpi|borealtc`:
+#   terrain evaluate DATA --config config/vulpi.yaml [--protocol partition]
+# A wheeled robot has no gait steps: the node and the grouped protocol cut fixed 1.7 s windows.
+data:
+  robot: husky              # /imu/data (Imu, 50 Hz) + /wheels (JointState velocity/effort, 15 Hz)
+  sensors: all              # all | imu | wheels
+  label_topic: /terrain/label
+segmentation:
+  mode: fixed
+  period_s: 1.7             # the window of the published protocol
+  min_duration_s: 1.0
+  max_duration_s: 2.0
+  max_gap_s: 0.2
+net:
+  cell: gru
+  hidden: 64
+  layers: 1
+  fc: 32
+  dropout: 0.1
+  deltas: true
+fit:
+  lr: 0.005
+  batch_size: 32
+  l2: 0.0001
+  max_epochs: 40
+  patience: 15
+  lr_drop_patience: 5
+  lr_drop_factor: 0.2
+  min_lr: 0.00005
+  val_fraction: 0.1
+  grad_clip: 1.0
+  seed: 0
+  threads: 0
+  device: auto
+  augment_gain: 0.0

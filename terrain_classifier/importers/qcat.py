@@ -1,0 +1,120 @@
+"""QCAT (the paper's DyRET dataset, CSIRO DAP) CSV -> one DyRET bag per trial.
+
+Per terrain t (0 concrete, 1 grass, 2 gravel, 3 mulch, 4 dirt, 5 sand) and speed s (1..6):
+``{t}_{s}_legSensors_imu.csv`` (``time (ms)``, ``eval_id``, ``ang_vel_x/y/z``, ``lin_acc_x/y/z``,
+``ori_x/y/z/w``) and ``{t}_{s}_legSensors_raw.csv`` (``time (ms)``, ``eval_id``, ``FL_x (N)`` ...
+``BL_z (N)``). ``eval_id`` is the trial. Each trial becomes a bag on the DyRET topics (the IMU on
+/dyret/sensor/imu, each foot on /dyret/sensor/contact/<foot>), with the dataset's cut into 8 equal
+steps on the ground-truth topic, and labels.yaml names each bag's terrain.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..bags import GROUND_TRUTH_TOPIC, BagWriter, header, imu_msg, wrench_msg, write_labels_file
+from ..inputs import DYRET_FEET, FOOT_TOPIC, IMU_TOPIC
+from ..simulate import TERRAINS, Recording
+from . import ImportFormatError, read_columns
+
+IMU_COLUMNS = [
+    "time (ms)",
+    "eval_id",
+    "ang_vel_x",
+    "ang_vel_y",
+    "ang_vel_z",
+    "lin_acc_x",
+    "lin_acc_y",
+    "lin_acc_z",
+    "ori_x",
+    "ori_y",
+    "ori_z",
+    "ori_w",
+]
+FORCE_COLUMNS = ["time (ms)", "eval_id"] + [f"{f.upper()}_{a} (N)" for f in DYRET_FEET for a in "xyz"]
+STEPS_PER_TRIAL = 8
+T0 = 1000.0
+_NAME = re.compile(r"^(\d+)_(\d+)_legSensors_imu\.csv$")
+
+
+def find_pairs(src: Path) -> list[tuple[int, int, Path, Path]]:
+    pairs = []
+    for p in sorted(src.glob("*_legSensors_imu.csv")):
+        m = _NAME.match(p.name)
+        if not m:
+            continue
+        t, s = int(m.group(1)), int(m.group(2))
+        if not 0 <= t < len(TERRAINS):
+            raise ImportFormatError(f"{p}: terrain index {t} is not 0..{len(TERRAINS) - 1}")
+        raw = p.with_name(f"{t}_{s}_legSensors_raw.csv")
+        if not raw.is_file():
+            raise ImportFormatError(f"{p}: no matching force file {raw.name}")
+        pairs.append((t, s, p, raw))
+    if not pairs:
+        raise ImportFormatError(f"{src}: no {{t}}_{{s}}_legSensors_imu.csv files (the QCAT layout)")
+    return pairs
+
+
+def import_qcat(src: str | Path, out: str | Path, storage: str = "mcap") -> list[Path]:
+    src, out = Path(src), Path(out)
+    if not src.is_dir():
+        raise FileNotFoundError(f"{src}: no such folder")
+    labels: dict[str, str] = {}
+    paths = []
+    for t, s, imu_csv, raw_csv in find_pairs(src):
+        imu = read_columns(imu_csv, IMU_COLUMNS)
+        force = read_columns(raw_csv, FORCE_COLUMNS)
+        terrain = TERRAINS[t]
+        for trial in np.unique(imu["eval_id"]).astype(int):
+            mi, mf = imu["eval_id"] == trial, force["eval_id"] == trial
+            if not mf.any():
+                raise ImportFormatError(f"{raw_csv}: no rows for eval_id {trial}, which {imu_csv.name} has")
+            start = min(imu["time (ms)"][mi].min(), force["time (ms)"][mf].min())
+            ti = T0 + (imu["time (ms)"][mi] - start) / 1000.0
+            tf = T0 + (force["time (ms)"][mf] - start) / 1000.0
+            name = f"{terrain}_s{s}_t{trial:02d}"
+            with BagWriter(out / name, storage) as bag:
+                gyro = np.stack([imu[f"ang_vel_{a}"][mi] for a in "xyz"], 1)
+                acc = np.stack([imu[f"lin_acc_{a}"][mi] for a in "xyz"], 1)
+                ori = np.stack([imu[f"ori_{a}"][mi] for a in "xyzw"], 1)
+                for k, tt in enumerate(ti):
+                    bag.add(IMU_TOPIC, tt, imu_msg(float(tt), ori[k], gyro[k], acc[k]))
+                for foot in DYRET_FEET:
+                    xyz = np.stack([force[f"{foot.upper()}_{a} (N)"][mf] for a in "xyz"], 1)
+                    for k, tt in enumerate(tf):
+                        bag.add(FOOT_TOPIC.format(foot=foot), tt, wrench_msg(float(tt), xyz[k], f"{foot}_foot"))
+                t_end = max(ti.max(), tf.max())
+                for b in np.linspace(T0, t_end, STEPS_PER_TRIAL + 1)[:-1]:
+                    bag.add(GROUND_TRUTH_TOPIC, float(b), header(float(b), terrain))
+            labels[name] = terrain
+            paths.append(out / name)
+    write_labels_file(out, labels)
+    return paths
+
+
+def write_qcat_csv(folder: str | Path, terrain: str, speed: int, trials: list[Recording]) -> tuple[Path, Path]:
+    """Write simulated trials in the QCAT CSV layout (the importer's test input)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    t = TERRAINS.index(terrain)
+    imu_path = folder / f"{t}_{speed}_legSensors_imu.csv"
+    raw_path = folder / f"{t}_{speed}_legSensors_raw.csv"
+    imu_rows, raw_rows = [], []
+    for trial, rec in enumerate(trials):
+        t0 = rec.imu_t[0]
+        for ts, v in zip(rec.imu_t, rec.imu):
+            imu_rows.append([1000 * (ts - t0), trial, *v[4:7], *v[7:10], *v[:4]])
+        n = min(len(rec.foot_t[f]) for f in DYRET_FEET)
+        for k in range(n):
+            raw_rows.append(
+                [1000 * (rec.foot_t["fl"][k] - t0), trial, *[x for f in DYRET_FEET for x in rec.foot[f][k]]]
+            )
+    for path, cols, rows in ((imu_path, IMU_COLUMNS, imu_rows), (raw_path, FORCE_COLUMNS, raw_rows)):
+        with open(path, "w") as f:
+            f.write(", ".join(cols) + "\n")  # QCAT's headers carry spaces after the commas
+            for r in rows:
+                f.write(",".join(f"{x:.9g}" if i != 1 else str(int(x)) for i, x in enumerate(r)) + "\n")
+    return imu_path, raw_path

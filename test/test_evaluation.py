@@ -1,0 +1,115 @@
+"""k-fold evaluation: folds never split a group, the partition protocol, baselines, CLI output."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_importers import _write_wheeled  # noqa: I001
+
+from terrain_classifier.cli import main
+from terrain_classifier.datasets import Step, StepSet
+from terrain_classifier.evaluation import Dataset, grouped_dataset, make_folds, partition_dataset
+from terrain_classifier.features import fft_features, psd_features, stat_features
+from terrain_classifier.importers.wheeled import import_wheeled
+from terrain_classifier.inputs import husky_spec
+
+
+def _stepset(recordings: dict[str, tuple[str, int]]) -> StepSet:
+    out = StepSet()
+    for rec, (label, n) in recordings.items():
+        for k in range(n):
+            out.steps.append(Step(rec, 10.0 * k, 10.0 * k + 4, np.zeros((5, 2), np.float32), label))
+    return out
+
+
+def test_grouped_folds_never_split_a_recording() -> None:
+    recs = {f"{c}{i}": (c, 6) for c in "abc" for i in range(5)}
+    recs["d0"] = ("d", 10)  # one recording only: cut into time blocks
+    ds = grouped_dataset(_stepset(recs), folds=5)
+    assert any("class d has 1 recording" in n for n in ds.notes)
+    folds = make_folds(ds, 5, seed=0)
+    seen = np.zeros(len(ds.labels), int)
+    for train, test in folds:
+        assert not {ds.groups[i] for i in train} & {ds.groups[i] for i in test}
+        assert {ds.labels[i] for i in train} == {"a", "b", "c", "d"}  # d's blocks too
+        seen[test] += 1
+    assert (seen == 1).all()  # every example is tested exactly once
+    with pytest.raises(ValueError, match="at least 5 recordings"):
+        make_folds(grouped_dataset(_stepset({"x": ("a", 3), "y": ("b", 3)}), 1), 5, 0)
+
+
+def test_partition_protocol(tmp_path: Path) -> None:
+    src = tmp_path / "src"
+    for run in (1, 2):
+        _write_wheeled(src, "CONCRETE", run, 21.0, run)  # 4 partitions each
+    _write_wheeled(src, "SAND", 1, 10.5, 7)  # 2 partitions
+    import_wheeled(src, tmp_path / "bags")
+    ds, report = partition_dataset([tmp_path / "bags"], husky_spec())
+    assert not report.skipped_bags
+    parts = {g for g in ds.groups}
+    assert len(parts) == 10
+    # homogeneous: the class with the fewest partitions gets 34 windows per partition (3.3 s / 0.1 s
+    # + 1), the others about as many in all: 8 concrete partitions x round(34 * 2 / 8) windows
+    counts = {c: ds.labels.count(c) for c in ds.classes}
+    assert counts == {"concrete": 8 * 8, "sand": 2 * 34}
+    assert all(80 <= len(x) <= 86 for x in ds.examples)
+    folds = make_folds(ds, 2, seed=21)
+    for train, test in folds:
+        assert not {ds.groups[i] for i in train} & {ds.groups[i] for i in test}
+    assert sorted(np.concatenate([te for _, te in folds]).tolist()) == list(range(len(ds.labels)))
+
+
+def test_features() -> None:
+    t = np.arange(256) / 100.0
+    x = np.column_stack([np.sin(2 * np.pi * 22 * t), np.ones_like(t)])
+    f = fft_features(x, bands=10)
+    band = f[:20].reshape(10, 2)[:, 0]
+    assert band.argmax() == 4  # 22 Hz: the fifth of ten 5 Hz bands
+    for feats in (fft_features(x), psd_features(x), stat_features(x), psd_features(x[:5])):
+        assert np.isfinite(feats).all()
+
+
+def test_cli_evaluate_json_and_report(small_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "eval.json"
+    rc = main(
+        [
+            "evaluate",
+            str(small_dataset),
+            "--folds",
+            "2",
+            "--models",
+            "rnn,stats_svm",
+            "--hidden",
+            "8",
+            "--fc",
+            "8",
+            "--epochs",
+            "2",
+            "--json",
+            str(out),
+            "--report",
+            str(tmp_path / "rep"),
+            "--quiet",
+        ]
+    )
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "Mean %" in text and "SD %" in text and "stats_svm" in text
+    d = json.loads(out.read_text())
+    assert d["protocol"]["name"] == "grouped" and d["protocol"]["folds"] == 2
+    for m in d["models"].values():
+        a = m["accuracy"]
+        assert len(a["folds"]) == 2 and a["min"] <= a["mean"] <= a["max"] <= 1.0
+        assert np.array(m["confusion"]).sum() == 3 * 8 * 4  # every step tested once
+        assert m["classes"] == ["concrete", "grass", "sand"] and 0.0 <= m["macro_f1"] <= 1.0
+    assert d["models"]["stats_svm"]["accuracy"]["mean"] > 0.6  # sand and concrete differ in level
+    pngs = sorted(p.name for p in (tmp_path / "rep").iterdir())
+    assert pngs == ["confusion_gru8_fc8.png", "confusion_stats_svm.png", "pca_gru8_fc8.png"]
+
+
+def test_dataset_classes() -> None:
+    ds = Dataset([np.zeros((2, 1))] * 3, ["b", "a", "b"], ["x", "y", "z"], "grouped")
+    assert ds.classes == ["a", "b"]

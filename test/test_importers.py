@@ -1,0 +1,105 @@
+"""Public-dataset importers: QCAT CSV (written from simulated trials) and Vulpi/BorealTC CSV -> bags."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from terrain_classifier.bags import read_label_track, read_labels_file, read_messages
+from terrain_classifier.cli import main
+from terrain_classifier.datasets import load_steps
+from terrain_classifier.importers import ImportFormatError
+from terrain_classifier.importers.qcat import import_qcat, write_qcat_csv
+from terrain_classifier.importers.wheeled import import_wheeled
+from terrain_classifier.inputs import dyret_spec, husky_spec
+from terrain_classifier.segmentation import SegmentationConfig
+from terrain_classifier.simulate import simulate
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+
+
+def test_qcat_round_trip(tmp_path: Path) -> None:
+    src = tmp_path / "qcat"
+    recs = {t: [simulate([t] * 3, 5, seed=10 + k) for k in range(2)] for t in ("grass", "sand")}
+    for t, trials in recs.items():
+        write_qcat_csv(src, t, 5, trials)
+    assert (src / "1_5_legSensors_imu.csv").is_file() and (src / "5_5_legSensors_raw.csv").is_file()
+    paths = import_qcat(src, tmp_path / "bags", storage="sqlite3")
+    assert sorted(p.name for p in paths) == ["grass_s5_t00", "grass_s5_t01", "sand_s5_t00", "sand_s5_t01"]
+    assert read_labels_file(tmp_path / "bags")["sand_s5_t01"] == "sand"
+    # the values in the bag are the simulator's (to CSV precision), on the DyRET topics
+    rec = recs["sand"][1]
+    imu = [m.msg for m in read_messages(tmp_path / "bags" / "sand_s5_t01", ["/dyret/sensor/imu"])]
+    assert len(imu) == len(rec.imu_t)
+    got = np.array([[m.linear_acceleration.z, m.orientation.w] for m in imu])
+    assert np.allclose(got, rec.imu[:, [9, 3]], rtol=1e-6, atol=1e-6)
+    fl = [m.msg.wrench.force.z for m in read_messages(tmp_path / "bags" / "sand_s5_t01", ["/dyret/sensor/contact/fl"])]
+    assert np.allclose(fl, rec.foot["fl"][: len(fl), 2], rtol=1e-6, atol=1e-6)
+    track = read_label_track(tmp_path / "bags" / "sand_s5_t01")
+    assert track is not None and len(track) == 8 and set(track.labels) == {"sand"}
+    # and the pipeline cuts the steps the simulator walked
+    steps = load_steps([tmp_path / "bags"], dyret_spec(), SegmentationConfig())
+    assert len(steps.steps) >= 4 * 2 and set(steps.labels) == {"grass", "sand"}
+
+
+def test_qcat_wrong_columns_say_what_differs(tmp_path: Path) -> None:
+    src = tmp_path / "qcat"
+    write_qcat_csv(src, "grass", 5, [simulate(["grass"] * 2, 5, seed=1)])
+    raw = src / "1_5_legSensors_raw.csv"
+    lines = raw.read_text().splitlines()
+    raw.write_text("\n".join([lines[0].replace("BL_z (N)", "BL_fz")] + lines[1:]) + "\n")
+    with pytest.raises(ImportFormatError) as e:
+        import_qcat(src, tmp_path / "bags")
+    assert "BL_z (N)" in str(e.value) and "BL_fz" in str(e.value) and "expected" in str(e.value)
+    assert not (tmp_path / "bags" / "grass_s5_t00").exists() or (tmp_path / "bags" / "grass_s5_t00").is_dir()
+    assert main(["import", "qcat", str(src), "--out", str(tmp_path / "b2")]) == 2
+
+
+def _write_wheeled(src: Path, cls: str, run: int, seconds: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    d = src / cls
+    d.mkdir(parents=True, exist_ok=True)
+    t = np.arange(0, seconds, 0.02)
+    imu = np.column_stack([t, rng.normal(size=(len(t), 3)), rng.normal(size=(len(t), 3)) + [0, 0, 9.8]])
+    np.savetxt(d / f"imu_{run}.csv", imu, delimiter=",", header="time,wx,wy,wz,ax,ay,az", comments="")
+    tw = np.arange(0, seconds, 1 / 15)
+    pro = np.column_stack([tw, np.full((len(tw), 2), 0.5), rng.uniform(2, 8, (len(tw), 2))])
+    np.savetxt(d / f"pro_{run}.csv", pro, delimiter=",", header="time,velL,velR,curL,curR", comments="")
+
+
+def test_wheeled_import_and_fixed_windows(tmp_path: Path) -> None:
+    src = tmp_path / "vulpi"
+    _write_wheeled(src, "CONCRETE", 1, 12.0, 0)
+    _write_wheeled(src, "DIRT_ROAD", 1, 8.0, 1)
+    paths = import_wheeled(src, tmp_path / "bags")
+    assert sorted(p.name for p in paths) == ["concrete_1", "dirt_road_1"]
+    msgs = list(read_messages(tmp_path / "bags" / "concrete_1"))
+    imu = [m.msg for m in msgs if m.topic == "/imu/data"]
+    wheels = [m.msg for m in msgs if m.topic == "/wheels"]
+    assert len(imu) == 600 and len(wheels) == 180
+    assert imu[0].orientation_covariance[0] == -1.0  # no orientation
+    assert list(wheels[3].velocity) == [0.5, 0.5] and len(wheels[3].effort) == 2
+    seg = SegmentationConfig(mode="fixed", period_s=1.7, min_duration_s=1.0, max_duration_s=2.0, max_gap_s=0.2)
+    steps = load_steps([tmp_path / "bags"], husky_spec(), seg)
+    assert {s.label for s in steps.steps} == {"concrete", "dirt_road"}
+    assert all(80 <= len(s.data) <= 86 for s in steps.steps)  # 1.7 s at 50 Hz
+    assert len([s for s in steps.steps if s.label == "concrete"]) == 7  # floor(12 / 1.7); the open tail is no step
+
+
+def test_wheeled_missing_pair_and_bad_layout(tmp_path: Path) -> None:
+    src = tmp_path / "vulpi"
+    _write_wheeled(src, "CONCRETE", 1, 3.0, 0)
+    (src / "CONCRETE" / "pro_1.csv").unlink()
+    with pytest.raises(ImportFormatError, match="pro_1.csv"):
+        import_wheeled(src, tmp_path / "bags")
+    with pytest.raises(ImportFormatError, match="no CLASS/imu_N.csv"):
+        import_wheeled(tmp_path / "vulpi" / "CONCRETE", tmp_path / "bags")
+
+
+@pytest.mark.skipif(not (SHARED / "datasets" / "vulpi").is_dir(), reason="needs ../shared/datasets/vulpi")
+def test_vulpi_real_data_imports(tmp_path: Path) -> None:
+    paths = import_wheeled(SHARED / "datasets" / "vulpi", tmp_path / "bags")
+    labels = read_labels_file(tmp_path / "bags")
+    assert len(paths) == 18 and sorted(set(labels.values())) == ["concrete", "dirt_road", "ploughed", "unploughed"]
