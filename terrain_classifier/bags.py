@@ -18,11 +18,10 @@ import numpy as np
 import yaml
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
 
+from .cdr import TYPESTORE
 from .inputs import IMU, JOINT_STATE, WRENCH, InputSpec
 
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 LABELS_FILE = "labels.yaml"
 GROUND_TRUTH_TOPIC = "/dyret/ground_truth/step"
 HEADER = "std_msgs/msg/Header"
@@ -194,6 +193,24 @@ def read_messages(
             raise
         except Exception as e:  # storage-level damage (sqlite, mcap chunk errors)
             raise BagError(f"{path}: bag is damaged ({type(e).__name__}: {e})") from e
+
+
+def read_records(path: str | Path, topics: list[str] | tuple[str, ...] | None = None) -> Iterator[tuple[str, str, Any]]:
+    """(topic, message type, CDR bytes) of the given topics in log-time order, not deserialised."""
+    with open_bag(path) as reader:
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        try:
+            for conn, _, data in reader.messages(connections=conns):
+                yield conn.topic, conn.msgtype, data
+        except Exception as e:  # storage-level damage (sqlite, mcap chunk errors)
+            raise BagError(f"{path}: bag is damaged ({type(e).__name__}: {e})") from e
+
+
+def deserialize(path: str | Path, topic: str, msgtype: str, data: Any) -> Any:
+    try:
+        return TYPESTORE.deserialize_cdr(data, msgtype)
+    except Exception as e:  # truncated or foreign CDR
+        raise BagError(f"{path}: cannot decode a {msgtype} message on {topic} ({e})") from e
 
 
 def check_topics(path: str | Path, spec: InputSpec) -> None:

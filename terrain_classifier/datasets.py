@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .bags import GROUND_TRUTH_TOPIC, BagError, check_topics, find_bags, read_label_track, read_messages
+from .bags import GROUND_TRUTH_TOPIC, BagError, check_topics, deserialize, find_bags, read_label_track, read_records
 from .inputs import InputSpec, MessageDecoder
 from .segmentation import SegmentationConfig, StepCutter, StepEnd
 
@@ -55,10 +55,15 @@ class StepSet:
 
 
 def source_messages(path: str | Path, spec: InputSpec) -> Iterator[tuple[int, float, list[float]]]:
-    """(source index, header stamp, values) for each message of the spec's topics, in log-time order."""
+    """(source index, header stamp, values) for each message of the spec's topics, in log-time order.
+
+    Read from the CDR bytes where the message layout allows (as the node does), else deserialised."""
     decode = MessageDecoder(spec)
-    for m in read_messages(path, list(spec.topics)):
-        yield decode(m.topic, m.msg)
+    for topic, msgtype, raw in read_records(path, list(spec.topics)):
+        if decode.reads_raw(topic):
+            yield decode.decode_raw(topic, raw)
+        else:
+            yield decode(topic, deserialize(path, topic, msgtype, raw))
 
 
 def cut_steps(

@@ -32,12 +32,7 @@ class Fuser:
         self.jump_back_s = jump_back_s
         self._names = [s.name for s in spec.sources]
         self._clock = self._names.index(spec.clock)
-        self._slices: list[slice] = []
-        start = 0
-        for s in spec.sources:
-            self._slices.append(slice(start, start + len(s.channels)))
-            start += len(s.channels)
-        self._n = start
+        self._sizes = [len(s.channels) for s in spec.sources]
         self.dropped: Counter[str] = Counter()
         self.events: Counter[str] = Counter()
         self.reset()
@@ -47,6 +42,8 @@ class Fuser:
         self._values: list[deque[list[float]]] = [deque(maxlen=_HISTORY) for _ in self._names]
         self._pending: deque[tuple[float, list[float]]] = deque()
         self._newest_clock = -math.inf
+        # newest stamp of each source (the clock's own is +inf, so min() is over the others)
+        self._latest = [math.inf if i == self._clock else -math.inf for i in range(len(self._names))]
 
     @property
     def pending(self) -> int:
@@ -54,8 +51,13 @@ class Fuser:
 
     def push(self, source: int, stamp: float, values: list[float]) -> list[tuple[float, np.ndarray]]:
         """Take one message's values; return the (stamp, sample) pairs that became complete."""
-        if not math.isfinite(stamp) or not all(-_F32_MAX <= v <= _F32_MAX for v in values):
+        # NaN or inf in any value makes the sum non-finite (and a few floats cannot overflow it)
+        finite = values and math.isfinite(stamp) and math.isfinite(sum(values))
+        if not (finite and -_F32_MAX <= min(values) <= max(values) <= _F32_MAX):
             self.dropped[f"nonfinite_{self._names[source]}"] += 1
+            return []
+        if len(values) != self._sizes[source]:
+            self.dropped[f"malformed_{self._names[source]}"] += 1
             return []
         if source == self._clock:
             self._pending.append((stamp, values))
@@ -71,27 +73,28 @@ class Fuser:
                 return []
             times.append(stamp)
             self._values[source].append(values)
+            self._latest[source] = stamp
         return self._drain()
-
-    def _ready(self, t: float) -> bool:
-        if self._newest_clock - t > self.spec.staleness_s:
-            return True
-        return all(i == self._clock or (ts and ts[-1] >= t) for i, ts in enumerate(self._times))
 
     def _drain(self) -> list[tuple[float, np.ndarray]]:
         out = []
-        while self._pending and self._ready(self._pending[0][0]):
-            t, clock_values = self._pending.popleft()
-            sample = np.empty(self._n, dtype=np.float64)
-            sample[self._slices[self._clock]] = clock_values
+        pending, staleness = self._pending, self.spec.staleness_s
+        while pending:
+            t = pending[0][0]
+            # ready when every other source has reported at or after t, or the clock is well past t
+            if min(self._latest) < t and self._newest_clock - t <= staleness:
+                break
+            t, clock_values = pending.popleft()
+            parts: list[float] = []
             for i, times in enumerate(self._times):
                 if i == self._clock:
+                    parts += clock_values
                     continue
                 k = bisect.bisect_right(times, t) - 1
-                if k < 0 or t - times[k] > self.spec.staleness_s:
+                if k < 0 or t - times[k] > staleness:
                     self.dropped["waiting" if not times else f"stale_{self._names[i]}"] += 1
                     break
-                sample[self._slices[i]] = self._values[i][k]
+                parts += self._values[i][k]
             else:
-                out.append((t, sample))
+                out.append((t, np.array(parts, dtype=np.float64)))
         return out

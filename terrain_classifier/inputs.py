@@ -172,13 +172,30 @@ class InputSpec:
 
 
 class MessageDecoder:
-    """A topic's ROS message (rclpy or rosbags: same attribute names) -> (source, header stamp, values).
+    """A topic's ROS message (rclpy or rosbags: same attribute names), or its CDR bytes, ->
+    (source, header stamp, values).
 
-    A message whose fields cannot be read gives a NaN value, which the fusion drops and counts.
+    Sources whose message type has a fixed float64 layout (WrenchStamped, Imu) can be read straight
+    from the CDR bytes (:meth:`decode_raw`; the node and replay do so); the values are the same
+    doubles. A message whose fields cannot be read gives a NaN value, which the fusion drops and counts.
     """
 
     def __init__(self, spec: InputSpec) -> None:
+        from .cdr import TYPESTORE, CdrFieldReader, layout
+
         self._by_topic = {s.topic: (i, s.extractor()) for i, s in enumerate(spec.sources)}
+        self._raw: dict[str, tuple[int, CdrFieldReader]] = {}
+        for i, s in enumerate(spec.sources):
+            body = layout(TYPESTORE, s.msg_type)
+            if body is not None and all(f in body for f in s.fields):
+                self._raw[s.topic] = (i, CdrFieldReader(body, s.fields))
+
+    def reads_raw(self, topic: str) -> bool:
+        return topic in self._raw
+
+    def decode_raw(self, topic: str, raw: bytes | memoryview) -> tuple[int, float, list[float]]:
+        source, read = self._raw[topic]
+        return (source, *read(raw))
 
     def __call__(self, topic: str, msg: Any) -> tuple[int, float, list[float]]:
         source, extract = self._by_topic[topic]

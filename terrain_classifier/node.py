@@ -118,8 +118,16 @@ class ClassifierNode(Node):
         self.received: Counter[str] = Counter()
         self._last_received: Counter[str] = Counter()
         self._latency_max = 0.0
+        # WrenchStamped and Imu arrive as CDR bytes and are read in place (as replay reads bags);
+        # other types (JointState) as messages
         self._subs = [
-            self.create_subscription(_MSG_TYPES[s.msg_type], s.topic, self._callback(s.topic), qos)
+            self.create_subscription(
+                _MSG_TYPES[s.msg_type],
+                s.topic,
+                self._callback(s.topic),
+                qos,
+                raw=self.pipeline.reads_raw(s.topic),
+            )
             for s in spec.sources
         ]
         self.pub_class = self.create_publisher(String, "terrain/class", 10)
@@ -146,10 +154,12 @@ class ClassifierNode(Node):
         return SetParametersResult(successful=True)
 
     def _callback(self, topic: str) -> Any:
+        push = self.pipeline.push_raw if self.pipeline.reads_raw(topic) else self.pipeline.push_msg
+
         def on_msg(msg: Any) -> None:
             t0 = time.perf_counter()
             self.received[topic] += 1
-            for result in self.pipeline.push_msg(topic, msg):
+            for result in push(topic, msg):
                 if result.ok:
                     self._publish(result)
             self._latency_max = max(self._latency_max, time.perf_counter() - t0)

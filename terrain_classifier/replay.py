@@ -6,7 +6,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .bags import GROUND_TRUTH_TOPIC, check_topics, find_bags, read_label_track, read_messages
+from .bags import GROUND_TRUTH_TOPIC, check_topics, find_bags, read_label_track
+from .datasets import source_messages
 from .model import TerrainModel
 from .streaming import StepClassifier, StepResult
 
@@ -50,8 +51,8 @@ def replay_bag(
     check_topics(bag, pipeline.spec)
     track = read_label_track(bag, label_topic) if label is None else None
     results: list[StepResult] = []
-    for m in read_messages(bag, list(pipeline.topics)):
-        results += [r for r in pipeline.push_msg(m.topic, m.msg) if r.ok]
+    for source, stamp, values in source_messages(bag, pipeline.spec):
+        results += [r for r in pipeline.push(source, stamp, values) if r.ok]
     for r in results:
         truth = label if label is not None else (track.for_step(r.start, r.end) if track else None)
         report.steps.append({"bag": str(bag), "truth": truth, **r.to_dict()})

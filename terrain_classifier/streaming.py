@@ -140,6 +140,14 @@ class StepClassifier:
         """Take one ROS message (rclpy or rosbags) of one of the spec's topics."""
         return self.push(*self._decode(topic, msg))
 
+    def reads_raw(self, topic: str) -> bool:
+        """Whether ``topic``'s messages can be taken as CDR bytes (:meth:`push_raw`)."""
+        return self._decode.reads_raw(topic)
+
+    def push_raw(self, topic: str, raw: bytes | memoryview) -> list[StepResult]:
+        """Take one message of one of the spec's topics as its CDR bytes."""
+        return self.push(*self._decode.decode_raw(topic, raw))
+
     def push(self, source: int, stamp: float, values: list[float]) -> list[StepResult]:
         """Take one message's values; return the steps it closed (usually none, at most a few)."""
         results = []

@@ -21,7 +21,7 @@ from terrain_classifier.bags import (
 from terrain_classifier.datasets import cut_steps, load_steps
 from terrain_classifier.inputs import FOOT_TOPIC, IMU_TOPIC, dyret_spec
 from terrain_classifier.segmentation import SegmentationConfig
-from terrain_classifier.simulate import simulate, write_bag
+from terrain_classifier.simulate import simulate, simulate_walk, write_bag
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
@@ -115,3 +115,28 @@ def test_label_topic_used_without_labels_file(tmp_path: Path) -> None:
     path = simulate_walk(tmp_path / "walk", ["concrete", "sand"], steps=3, seed=6)
     data = load_steps([path], dyret_spec(), SegmentationConfig(), GROUND_TRUTH_TOPIC)
     assert data.labels == ["concrete"] * 3 + ["sand"] * 3
+
+
+def test_cdr_fast_path_equals_deserialising(tmp_path: Path) -> None:
+    """The node and replay read WrenchStamped/Imu straight from CDR: the same doubles as rosbags."""
+    from terrain_classifier.bags import TYPESTORE, deserialize, read_records
+    from terrain_classifier.inputs import MessageDecoder, husky_spec
+
+    bag = tmp_path / "walk"
+    simulate_walk(bag, ["gravel", "sand"], 1, speed=6, seed=4, storage="sqlite3")
+    spec = dyret_spec()
+    decode = MessageDecoder(spec)
+    assert all(decode.reads_raw(t) for t in spec.topics)
+    n = 0
+    for topic, msgtype, raw in read_records(bag, list(spec.topics)):
+        obj = decode(topic, deserialize(bag, topic, msgtype, raw))
+        assert decode.decode_raw(topic, raw) == obj  # exact, stamps included
+        n += 1
+        if n == 1:
+            msg = TYPESTORE.deserialize_cdr(raw, msgtype)
+            big = TYPESTORE.serialize_cdr(msg, msgtype, little_endian=False)
+            assert decode.decode_raw(topic, big) == obj
+            source, stamp, values = decode.decode_raw(topic, bytes(raw)[:20])  # truncated
+            assert math.isnan(stamp)
+    assert n > 1000
+    assert not MessageDecoder(husky_spec()).reads_raw("/wheels")  # JointState: deserialised

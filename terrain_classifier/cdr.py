@@ -1,0 +1,75 @@
+"""Reading the stamp and a few float64 fields straight from a message's CDR bytes.
+
+Deserialising a whole sensor_msgs/Imu into Python objects costs more than everything else the
+pipeline does with it, and the node (rclpy raw subscriptions) and replay (raw bag records) both
+hold the CDR bytes anyway. For a message that is a ``std_msgs/Header`` followed by float64 fields
+only (nested messages and fixed arrays of float64: WrenchStamped, Imu), the layout is fixed after
+the frame_id string, so one ``struct.unpack_from`` reads the body. The layout comes from the
+message definitions in rosbags' typestore; other types (JointState: sequences) return None from
+:func:`layout` and are deserialised the usual way.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from typing import Any
+
+from rosbags.interfaces import Nodetype
+from rosbags.typesys import Stores, get_typestore
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)  # the message definitions of ROS 2 Jazzy
+_HEADER = "std_msgs/msg/Header"
+
+
+def layout(typestore: Any, msgtype: str) -> dict[str, int] | None:
+    """Index of every float64 field path (``a.b``, ``c[3]``) in the body after the header, or None
+    when the message is not a header followed by float64 fields only."""
+    try:
+        fields = typestore.get_msgdef(msgtype).fields
+    except KeyError:
+        return None
+    if not fields or fields[0][0] != "header" or fields[0][1] != (Nodetype.NAME, _HEADER):
+        return None
+    out: dict[str, int] = {}
+
+    def walk(prefix: str, defs: list[tuple[str, Any]]) -> bool:
+        for name, (kind, spec) in defs:
+            path = f"{prefix}{name}"
+            if kind == Nodetype.BASE and spec[0] == "float64":
+                out[path] = len(out)
+            elif kind == Nodetype.NAME:
+                if not walk(f"{path}.", typestore.get_msgdef(spec).fields):
+                    return False
+            elif kind == Nodetype.ARRAY and spec[0] == (Nodetype.BASE, ("float64", 0)):
+                for i in range(spec[1]):
+                    out[f"{path}[{i}]"] = len(out)
+            else:
+                return False
+        return True
+
+    return out if walk("", fields[1:]) else None
+
+
+class CdrFieldReader:
+    """raw CDR bytes -> (header stamp in s, the values of the given float64 fields)."""
+
+    def __init__(self, body: dict[str, int], fields: tuple[str, ...]) -> None:
+        missing = [f for f in fields if f not in body]
+        if missing:
+            raise KeyError(f"fields {missing} are not float64 fields of this message")
+        self._index = [body[f] for f in fields]
+        self._le = struct.Struct(f"<{len(body)}d")
+        self._be = struct.Struct(f">{len(body)}d")
+
+    def __call__(self, raw: bytes | memoryview) -> tuple[float, list[float]]:
+        """A truncated or foreign buffer gives a NaN stamp (dropped and counted by the fusion)."""
+        try:
+            little = raw[1] == 1  # encapsulation: 00 01 CDR_LE, 00 00 CDR_BE
+            sec, nsec, n = struct.unpack_from("<iII" if little else ">iII", raw, 4)
+            pos = 16 + n  # 4 encapsulation + 8 stamp + 4 length + the frame_id with its NUL
+            pos = 4 + ((pos - 4 + 7) & ~7)  # float64 alignment counts from the end of the encapsulation
+            body = (self._le if little else self._be).unpack_from(raw, pos)
+        except (struct.error, IndexError):
+            return math.nan, [math.nan]
+        return sec + nsec * 1e-9, [body[i] for i in self._index]
