@@ -1,4 +1,4 @@
-"""The ``terrain`` command: simulate, train, evaluate, import, replay, play, info."""
+"""The ``terrain`` command: simulate, train, pretrain, evaluate, import, replay, play, info."""
 
 from __future__ import annotations
 
@@ -50,6 +50,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     )
     spec = cfg.spec
     channels = spec.resolve_channels(cfg.sensors)
+    predictor = None
+    if args.predictor or args.mode != "supervised":
+        from .semi import load_predictor
+
+        if not args.predictor or args.mode == "supervised":
+            raise ValueError("--predictor and --mode fe|fe-ft go together")
+        predictor = load_predictor(args.predictor)
+        if predictor.spec.to_dict() != spec.to_dict() or predictor.segmentation != cfg.segmentation:
+            raise ValueError(f"{args.predictor}: its input spec or segmentation differs from this training config")
+        channels = predictor.channels
     data = load_steps(args.data, spec, cfg.segmentation, cfg.label_topic)
     for why in data.skipped_bags.values():
         print(f"skipped bag: {why}", file=sys.stderr)
@@ -68,8 +78,11 @@ def cmd_train(args: argparse.Namespace) -> int:
                 "data": [str(p) for p in args.data],
                 "config": cfg.raw,
                 "version": __version__,
+                "predictor": str(args.predictor) if args.predictor else None,
             }
         },
+        predictor=predictor,
+        mode=args.mode,
     )
     save_model(result.model, args.out)
     print(
@@ -132,6 +145,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"skipped bag: {why}", file=sys.stderr)
     if len(ds.classes) < 2:
         raise ValueError(f"need at least two classes to evaluate, found {ds.classes}")
+    if args.label_fractions:
+        return _label_fractions(args, cfg, spec, channels, report, seed)
     folds = make_folds(ds, args.folds, fold_seed)
     rnn_name = f"{cfg.net.cell}{cfg.net.hidden}" + (f"_fc{cfg.net.fc}" if cfg.net.fc else "")
     choices = paper_grid(cfg.net, cfg.fit) if args.grid == "paper" else []
@@ -180,6 +195,49 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _label_fractions(args: argparse.Namespace, cfg, spec, channels, data, seed: int) -> int:
+    from .evaluation import format_fraction_table, label_fraction_experiment
+    from .semi import PredictorConfig
+
+    if args.protocol != "grouped":
+        raise ValueError("--label-fractions uses its own split, grouped by recording (no --protocol partition)")
+    fractions = [float(f) for f in args.label_fractions]
+
+    def show(row: dict) -> None:
+        print(format_fraction_table([row]).splitlines()[1], flush=True)
+
+    print(f"label fractions {fractions}, {args.repeats} random splits each; {data.summary()}")
+    rows = label_fraction_experiment(
+        data,
+        fractions,
+        args.repeats,
+        spec,
+        cfg.segmentation,
+        channels,
+        cfg.net,
+        cfg.fit,
+        PredictorConfig(hidden=cfg.net.hidden, deltas=cfg.net.deltas),
+        seed,
+        progress=not args.quiet,
+        on_row=show,
+    )
+    print(format_fraction_table(rows))
+    if args.report:
+        from .figures import label_fraction_png
+
+        Path(args.report).mkdir(parents=True, exist_ok=True)
+        print(f"figure: {label_fraction_png(Path(args.report) / 'label_fractions.png', rows)}")
+    if args.json:
+        protocol = {
+            "name": "label_fractions",
+            "repeats": args.repeats,
+            "description": "per class ~2p of the recordings labelled (half train, half validation); the rest "
+            "unlabelled for pretraining and the test set",
+        }
+        _write_json(args.json, {"protocol": protocol, "label_fractions": rows})
+    return 0
+
+
 def cmd_import(args: argparse.Namespace) -> int:
     from .importers.qcat import import_qcat
     from .importers.wheeled import import_wheeled
@@ -189,6 +247,28 @@ def cmd_import(args: argparse.Namespace) -> int:
     else:
         paths = import_wheeled(args.src, args.out, args.storage)
     print(f"wrote {len(paths)} bags and {Path(args.out) / 'labels.yaml'}")
+    return 0
+
+
+def cmd_pretrain(args: argparse.Namespace) -> int:
+    from .datasets import load_steps
+    from .semi import PredictorConfig, pretrain, save_predictor
+
+    cfg = _train_config(args, (("epochs", "fit.max_epochs"), ("sensors", "data.sensors"), ("robot", "data.robot")))
+    spec = cfg.spec
+    data = load_steps(args.data, spec, cfg.segmentation, cfg.label_topic, require_labels=False)
+    for why in data.skipped_bags.values():
+        print(f"skipped bag: {why}", file=sys.stderr)
+    print(f"data: {data.summary()}", file=sys.stderr)
+    pcfg = PredictorConfig(hidden=args.hidden or cfg.net.hidden, deltas=cfg.net.deltas)
+    info = {"provenance": {"command": "terrain pretrain", "data": [str(p) for p in args.data], "version": __version__}}
+    channels = spec.resolve_channels(cfg.sensors)
+    res = pretrain(data, spec, cfg.segmentation, channels, pcfg, cfg.fit, not args.quiet, info)
+    save_predictor(res.predictor, args.out)
+    print(
+        f"saved {args.out}: validation next-sample MSE {res.val_mse:.4f} "
+        f"(copying the last sample: {res.val_copy_mse:.4f}), {res.seconds:.0f} s"
+    )
     return 0
 
 
@@ -294,8 +374,27 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--sensors", help="all | imu | force4 | force1")
     t.add_argument("--seed", type=int)
     t.add_argument("--robot", choices=["dyret", "husky"], help="input spec (default from the config: dyret)")
+    t.add_argument("--predictor", help="a predictor from `terrain pretrain` (semi-supervised, with --mode)")
+    t.add_argument(
+        "--mode",
+        choices=["supervised", "fe", "fe-ft"],
+        default="supervised",
+        help="fe: classifier on the frozen predictor; fe-ft: then fine-tune the stack (default supervised)",
+    )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_train)
+
+    pt = sub.add_parser("pretrain", help="train the predictor RNN (next sample) on bags, labels not needed")
+    pt.add_argument("data", nargs="+", help="bag folders, or folders holding bags")
+    pt.add_argument("--out", required=True, help="predictor file to write")
+    pt.add_argument("--config", help="training YAML (default: config/train.yaml)")
+    pt.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config value")
+    pt.add_argument("--hidden", type=int, help="predictor GRU units (default: net.hidden)")
+    pt.add_argument("--epochs", type=int, help="maximum epochs")
+    pt.add_argument("--sensors", help="all | imu | force4 | force1")
+    pt.add_argument("--robot", choices=["dyret", "husky"])
+    pt.add_argument("--quiet", action="store_true", help="no progress bar")
+    pt.set_defaults(func=cmd_pretrain)
 
     e = sub.add_parser(
         "evaluate",
@@ -319,6 +418,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument("--baselines", action="store_true", help="add every baseline (fft_svm, fft_mlp, stats_svm, psd_svm)")
     e.add_argument("--grid", choices=["paper"], help="add the paper's grid: GRU/LSTM x 50/100/350, L2, RNN+FCL")
+    e.add_argument(
+        "--label-fractions",
+        type=_csv,
+        metavar="P,P,...",
+        help="the semi-supervised experiment instead: supervised-only, FE and FE+FT at these labelled fractions",
+    )
+    e.add_argument("--repeats", type=int, default=3, help="random splits per label fraction (default 3)")
     e.add_argument("--config", help="training YAML (default: config/train.yaml)")
     e.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config value")
     e.add_argument("--cell", choices=["gru", "lstm"])

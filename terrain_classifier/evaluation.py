@@ -323,3 +323,108 @@ def format_table(figures: dict[str, dict[str, Any]]) -> str:
             f"{100 * a['max']:6.2f} {f['macro_f1']:8.3f}"
         )
     return "\n".join(lines)
+
+
+# --- semi-supervised: the label-fraction protocol ----------------------------------------------
+
+
+def label_fraction_split(
+    groups: list[str], labels: list[str], fraction: float, seed: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Indices (train, val, predicting) for labelled fraction ``fraction``, grouped by recording.
+
+    Per class, about 2 x fraction of its recordings (at least two) are the classifying data, split
+    2-fold into train and validation; the rest is the predicting data: unlabelled for pretraining,
+    and the test set.
+    """
+    if not 0 < fraction < 0.5:
+        raise ValueError(f"a label fraction must lie in (0, 0.5), not {fraction}")
+    rng = np.random.default_rng(seed)
+    recs: dict[str, list[str]] = {}
+    for g, lab in zip(groups, labels):
+        if g not in recs.setdefault(lab, []):
+            recs[lab].append(g)
+    train_g, val_g = set(), set()
+    for lab in sorted(recs):
+        r = sorted(recs[lab])
+        if len(r) < 3:
+            raise ValueError(f"class {lab} has {len(r)} recordings; the protocol needs 3 (train, val, test)")
+        rng.shuffle(r)
+        n = min(max(2, int(round(2 * fraction * len(r)))), len(r) - 1)
+        train_g.update(r[: (n + 1) // 2])
+        val_g.update(r[(n + 1) // 2 : n])
+    g = np.asarray(groups)
+    train = np.flatnonzero(np.isin(g, list(train_g)))
+    val = np.flatnonzero(np.isin(g, list(val_g)))
+    pred = np.flatnonzero(~np.isin(g, list(train_g | val_g)))
+    return train, val, pred
+
+
+def label_fraction_experiment(
+    data: StepSet,
+    fractions: list[float],
+    repeats: int,
+    spec: InputSpec,
+    seg: SegmentationConfig,
+    channels: tuple[str, ...],
+    net: NetConfig,
+    fit_cfg: FitConfig,
+    predictor_cfg: Any,
+    seed: int = 0,
+    progress: bool = True,
+    on_row: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Supervised-only, FE and FE+FT at each labelled fraction, ``repeats`` random splits each."""
+    from tqdm import tqdm
+
+    from .semi import pretrain
+
+    classes = sorted({str(s.label) for s in data.steps})
+    groups, labels = data.groups, [str(s.label) for s in data.steps]
+    cols = [spec.channels.index(c) for c in channels]
+    rows = []
+    jobs = [(f, r) for f in fractions for r in range(repeats)]
+    acc: dict[tuple[float, str], list[float]] = {}
+    sizes: dict[float, list[tuple[int, int, int]]] = {}
+    bar = tqdm(jobs, desc="label fractions", unit="split", disable=not progress, leave=False)
+    for fraction, r in bar:
+        split_seed = seed + 1000 * r
+        tr, va, pred = label_fraction_split(groups, labels, fraction, split_seed)
+        sizes.setdefault(fraction, []).append((len(tr), len(va), len(pred)))
+        sub = lambda idx: StepSet([data.steps[i] for i in idx])  # noqa: E731
+        test_x = [data.steps[i].data[:, cols] for i in pred]
+        test_y = np.array([labels[i] for i in pred])
+        cfg = replace(fit_cfg, seed=split_seed)
+        unlabelled = StepSet([replace(data.steps[i], label=None) for i in pred])
+        predictor = pretrain(unlabelled, spec, seg, channels, predictor_cfg, cfg, progress=False).predictor
+        for name, kwargs in (
+            ("supervised", {}),
+            ("fe", {"predictor": predictor, "mode": "fe"}),
+            ("fe_ft", {"predictor": predictor, "mode": "fe-ft"}),
+        ):
+            model = fit(sub(tr), spec, seg, channels, net, cfg, classes, False, val_data=sub(va), **kwargs).model
+            p = np.asarray(model.classes)[model.predict_proba(test_x).argmax(1)]
+            acc.setdefault((fraction, name), []).append(float(np.mean(p == test_y)))
+        if r == repeats - 1:
+            row: dict[str, Any] = {"fraction": fraction}
+            for name in ("supervised", "fe", "fe_ft"):
+                v = acc[(fraction, name)]
+                row[name] = {
+                    "mean": float(np.mean(v)),
+                    "sd": float(np.std(v, ddof=1)) if len(v) > 1 else 0.0,
+                    "runs": v,
+                }
+            row["steps"] = {"train": sizes[fraction][0][0], "val": sizes[fraction][0][1], "test": sizes[fraction][0][2]}
+            rows.append(row)
+            if on_row is not None:
+                on_row(row)
+    bar.close()
+    return rows
+
+
+def format_fraction_table(rows: list[dict[str, Any]]) -> str:
+    lines = [f"{'labels %':>8} {'supervised %':>14} {'FE %':>14} {'FE+FT %':>14}"]
+    for r in rows:
+        cells = [f"{100 * r[k]['mean']:6.2f} +/- {100 * r[k]['sd']:4.1f}" for k in ("supervised", "fe", "fe_ft")]
+        lines.append(f"{100 * r['fraction']:8.1f} " + " ".join(f"{c:>14}" for c in cells))
+    return "\n".join(lines)

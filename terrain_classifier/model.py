@@ -41,12 +41,28 @@ class NetConfig:
     fc: int = 32  # 0: no fully connected layer (plain RNN)
     dropout: float = 0.1
     deltas: bool = True  # also feed each channel's change since the previous sample of the step
+    predictor_hidden: int = 0  # > 0: a pretrained predictor GRU runs first (semi-supervised stack)
+    predictor_layers: int = 1
 
     def __post_init__(self) -> None:
         if self.cell not in ("gru", "lstm"):
             raise ValueError(f"cell must be 'gru' or 'lstm', not {self.cell!r}")
         if self.hidden < 1 or self.layers < 1 or self.fc < 0 or not 0 <= self.dropout < 1:
             raise ValueError(f"bad network size: {self}")
+        if self.predictor_hidden < 0 or self.predictor_layers < 1:
+            raise ValueError(f"bad predictor size: {self}")
+
+
+def normalise(
+    step: torch.Tensor, mean: torch.Tensor, std: torch.Tensor, delta_std: torch.Tensor, deltas: bool
+) -> torch.Tensor:
+    """Normalised samples of one step (T, inputs), with their deltas (0 at the step's first sample)."""
+    z = (step - mean) / std
+    if not deltas:
+        return z
+    d = torch.zeros_like(step)
+    d[1:] = (step[1:] - step[:-1]) / delta_std
+    return torch.cat([z, d], dim=1)
 
 
 class TerrainRNN(nn.Module):
@@ -57,7 +73,14 @@ class TerrainRNN(nn.Module):
         self.net = net
         rnn_cls = nn.GRU if net.cell == "gru" else nn.LSTM
         n_features = 2 * n_inputs if net.deltas else n_inputs
-        self.rnn = rnn_cls(n_features, net.hidden, num_layers=net.layers, batch_first=True)
+        # the semi-supervised stack: the predictor's GRU, whose outputs the classifier RNN reads
+        self.pre = (
+            nn.GRU(n_features, net.predictor_hidden, num_layers=net.predictor_layers, batch_first=True)
+            if net.predictor_hidden
+            else None
+        )
+        rnn_inputs = net.predictor_hidden or n_features
+        self.rnn = rnn_cls(rnn_inputs, net.hidden, num_layers=net.layers, batch_first=True)
         self.fc = nn.Linear(net.hidden, net.fc) if net.fc else None
         self.dropout = nn.Dropout(net.dropout)
         self.out = nn.Linear(net.fc or net.hidden, n_classes)
@@ -66,13 +89,7 @@ class TerrainRNN(nn.Module):
         self.register_buffer("delta_std", torch.ones(n_inputs))
 
     def features(self, step: torch.Tensor) -> torch.Tensor:
-        """Normalised samples of one step (T, inputs), with their deltas (0 at the step's first sample)."""
-        z = (step - self.mean) / self.std
-        if not self.net.deltas:
-            return z
-        d = torch.zeros_like(step)
-        d[1:] = (step[1:] - step[:-1]) / self.delta_std
-        return torch.cat([z, d], dim=1)
+        return normalise(step, self.mean, self.std, self.delta_std, self.net.deltas)
 
     def head(self, h: torch.Tensor) -> torch.Tensor:
         """Logits from the RNN's last output (batch, hidden); shared with streaming inference."""
@@ -87,6 +104,8 @@ class TerrainRNN(nn.Module):
             raise ValueError("a step with no samples cannot be classified")
         x = pad_sequence([self.features(s) for s in steps], batch_first=True)
         packed = pack_padded_sequence(x, lengths, batch_first=True, enforce_sorted=False)
+        if self.pre is not None:
+            packed, _ = self.pre(packed)
         _, state = self.rnn(packed)
         h = state[0] if isinstance(state, tuple) else state
         return h[-1]

@@ -35,20 +35,22 @@ class StreamingRNN:
         self.deltas = net.net.deltas
         f32 = lambda t: t.detach().cpu().numpy().astype(np.float32)  # noqa: E731
         self.mean, self.std, self.delta_std = f32(net.mean), f32(net.std), f32(net.delta_std)
-        self.layers = []
-        for k in range(net.net.layers):
-            w_ih, w_hh = f32(getattr(net.rnn, f"weight_ih_l{k}")), f32(getattr(net.rnn, f"weight_hh_l{k}"))
-            b_ih, b_hh = f32(getattr(net.rnn, f"bias_ih_l{k}")), f32(getattr(net.rnn, f"bias_hh_l{k}"))
-            self.layers.append((w_ih, w_hh, b_ih, b_hh))
+        # every recurrent layer in order: the predictor's (semi-supervised stack), then the classifier's
+        stacks = [(net.pre, "gru"), (net.rnn, self.cell)] if net.pre is not None else [(net.rnn, self.cell)]
+        self.layers: list[tuple[str, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        for rnn, cell in stacks:
+            for k in range(rnn.num_layers):
+                w_ih, w_hh = f32(getattr(rnn, f"weight_ih_l{k}")), f32(getattr(rnn, f"weight_hh_l{k}"))
+                b_ih, b_hh = f32(getattr(rnn, f"bias_ih_l{k}")), f32(getattr(rnn, f"bias_hh_l{k}"))
+                self.layers.append((cell, rnn.hidden_size, w_ih, w_hh, b_ih, b_hh))
         self.hidden = net.net.hidden
         self.fc = (f32(net.fc.weight), f32(net.fc.bias)) if net.fc is not None else None
         self.out = (f32(net.out.weight), f32(net.out.bias))
         self.reset()
 
     def reset(self) -> None:
-        n = len(self.layers)
-        self.h = [np.zeros(self.hidden, dtype=np.float32) for _ in range(n)]
-        self.c = [np.zeros(self.hidden, dtype=np.float32) for _ in range(n)]
+        self.h = [np.zeros(layer[1], dtype=np.float32) for layer in self.layers]
+        self.c = [np.zeros(layer[1], dtype=np.float32) for layer in self.layers]
         self.prev: np.ndarray | None = None
         self.count = 0
 
@@ -60,11 +62,10 @@ class StreamingRNN:
             d = np.zeros_like(x) if self.prev is None else (x - self.prev) / self.delta_std
             f = np.concatenate([f, d])
             self.prev = x
-        H = self.hidden
-        for k, (w_ih, w_hh, b_ih, b_hh) in enumerate(self.layers):
+        for k, (cell, H, w_ih, w_hh, b_ih, b_hh) in enumerate(self.layers):
             gi = w_ih @ f + b_ih
             gh = w_hh @ self.h[k] + b_hh
-            if self.cell == "gru":
+            if cell == "gru":
                 r = _sigmoid(gi[:H] + gh[:H])
                 z = _sigmoid(gi[H : 2 * H] + gh[H : 2 * H])
                 n = np.tanh(gi[2 * H :] + r * gh[2 * H :])

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -78,71 +78,52 @@ def _l2(net: nn.Module) -> torch.Tensor:
     return sum((p**2).sum() for n, p in net.named_parameters() if "weight" in n)  # type: ignore[return-value]
 
 
-def fit(
-    data: StepSet,
-    spec: InputSpec,
-    seg: SegmentationConfig,
-    channels: tuple[str, ...],
-    net_cfg: NetConfig,
-    cfg: FitConfig,
-    classes: list[str] | None = None,
-    progress: bool = True,
-    info: dict[str, Any] | None = None,
-) -> FitResult:
-    """Train on ``data`` (validation carved from it by recording) and return the best model."""
-    if len(data.steps) < 2:
-        raise ValueError(f"too few usable steps to train on ({data.summary()})")
-    started = time.perf_counter()
-    torch.manual_seed(cfg.seed)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    labels = [str(s.label) for s in data.steps]
-    classes = sorted(set(labels)) if classes is None else list(classes)
-    unknown = set(labels) - set(classes)
-    if unknown:
-        raise ValueError(f"labels {sorted(unknown)} are not among the classes {classes}")
-    cols = [spec.channels.index(c) for c in channels]
-    xs_np = [s.data[:, cols] for s in data.steps]
-    y = torch.tensor([classes.index(lab) for lab in labels])
-    tr, va = grouped_split(data.groups, labels, cfg.val_fraction, cfg.seed)
-    mean, std = channel_stats([xs_np[i] for i in tr])
-    _, delta_std = channel_stats([np.diff(xs_np[i], axis=0) for i in tr if len(xs_np[i]) > 1])
-    device = cfg.torch_device()
-    xs = [torch.from_numpy(np.ascontiguousarray(x)).to(device) for x in xs_np]
-    y = y.to(device)
+@dataclass
+class _Loop:
+    """What the epoch loop needs: tensors on the device, indices, labels."""
 
-    net = TerrainRNN(len(channels), len(classes), net_cfg)
-    net.mean.copy_(torch.from_numpy(mean))
-    net.std.copy_(torch.from_numpy(std))
-    net.delta_std.copy_(torch.from_numpy(delta_std))
-    net.to(device)
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    xs: list[torch.Tensor]
+    y: torch.Tensor
+    train: np.ndarray
+    val: np.ndarray
+    n_channels: int
+    device: torch.device
+
+
+def _epochs(
+    net: TerrainRNN, loop: _Loop, cfg: FitConfig, lr: float, progress: bool, desc: str, history: list[dict[str, float]]
+) -> tuple[dict[str, torch.Tensor], float, int]:
+    """Adam with L2, LR drop on plateau, early stopping on the validation accuracy; the best state."""
+    params = [p for p in net.parameters() if p.requires_grad]
+    opt = torch.optim.Adam(params, lr=lr)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
-        opt, mode="max", factor=cfg.lr_drop_factor, patience=cfg.lr_drop_patience, min_lr=cfg.min_lr
+        opt, mode="max", factor=cfg.lr_drop_factor, patience=cfg.lr_drop_patience, min_lr=min(cfg.min_lr, lr)
     )
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     best_state, best_acc, best_loss, best_epoch = copy.deepcopy(net.state_dict()), -1.0, np.inf, 0
-    history: list[dict[str, float]] = []
-    xva, yva = [xs[i] for i in va], y[va]
-    bar = tqdm(range(1, cfg.max_epochs + 1), desc="train", unit="epoch", disable=not progress, leave=False)
+    xs, y = loop.xs, loop.y
+    xva, yva = [xs[i] for i in loop.val], y[loop.val]
+    bar = tqdm(range(1, cfg.max_epochs + 1), desc=desc, unit="epoch", disable=not progress, leave=False)
     for epoch in bar:
         net.train()
-        order = rng.permutation(tr)
+        if net.pre is not None and not net.pre.weight_hh_l0.requires_grad:
+            net.pre.eval()  # frozen (FE): no dropout there anyway, but keep it out of training mode
+        order = rng.permutation(loop.train)
         total, count = 0.0, 0
         for b in range(0, len(order), cfg.batch_size):
             idx = order[b : b + cfg.batch_size]
             batch = [xs[i] for i in idx]
             if cfg.augment_gain:  # trial-to-trial sensor and terrain amplitude variation
-                gains = torch.exp(cfg.augment_gain * torch.randn(len(idx), len(channels), generator=gen)).to(device)
-                batch = [x * g for x, g in zip(batch, gains)]
+                gains = torch.exp(cfg.augment_gain * torch.randn(len(idx), loop.n_channels, generator=gen))
+                batch = [x * g for x, g in zip(batch, gains.to(loop.device))]
             logits = net(batch)
             loss = nn.functional.cross_entropy(logits, y[idx])
             obj = loss + cfg.l2 * _l2(net) if cfg.l2 else loss
             opt.zero_grad()
             obj.backward()
             if cfg.grad_clip:
-                nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
+                nn.utils.clip_grad_norm_(params, cfg.grad_clip)
             opt.step()
             total += loss.item() * len(idx)
             count += len(idx)
@@ -153,16 +134,111 @@ def fit(
             val_loss = float(nn.functional.cross_entropy(val_logits, yva))
             val_acc = float((val_logits.argmax(1) == yva).float().mean())
         sched.step(val_acc)
-        lr = opt.param_groups[0]["lr"]
+        lr_now = opt.param_groups[0]["lr"]
         history.append(
-            {"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "val_accuracy": val_acc, "lr": lr}
+            {"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "val_accuracy": val_acc, "lr": lr_now}
         )
-        bar.set_postfix(loss=f"{train_loss:.3f}", val_acc=f"{val_acc:.3f}", lr=f"{lr:.1e}")
+        bar.set_postfix(loss=f"{train_loss:.3f}", val_acc=f"{val_acc:.3f}", lr=f"{lr_now:.1e}")
         if val_acc > best_acc or (val_acc == best_acc and val_loss < best_loss):
             best_state, best_acc, best_loss, best_epoch = copy.deepcopy(net.state_dict()), val_acc, val_loss, epoch
         if epoch - best_epoch >= cfg.patience:
             break
     bar.close()
+    return best_state, best_acc, best_epoch
+
+
+MODES = ("supervised", "fe", "fe-ft")
+
+
+def fit(
+    data: StepSet,
+    spec: InputSpec,
+    seg: SegmentationConfig,
+    channels: tuple[str, ...],
+    net_cfg: NetConfig,
+    cfg: FitConfig,
+    classes: list[str] | None = None,
+    progress: bool = True,
+    info: dict[str, Any] | None = None,
+    val_data: StepSet | None = None,
+    predictor: Any = None,
+    mode: str = "supervised",
+    ft_lr_factor: float = 0.1,
+) -> FitResult:
+    """Train on ``data`` and return the best model.
+
+    Validation: ``val_data`` when given, else carved from ``data`` by recording. With a
+    ``predictor`` (semi.Predictor) and mode ``fe``, the predictor's GRU is frozen under a new
+    classifier RNN + FC; ``fe-ft`` then fine-tunes the whole stack at ``ft_lr_factor`` x the
+    learning rate. The normalisation is then the predictor's, which its GRU was trained on.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
+    if (predictor is None) != (mode == "supervised"):
+        raise ValueError("modes fe and fe-ft need a predictor; supervised takes none")
+    if len(data.steps) < 2:
+        raise ValueError(f"too few usable steps to train on ({data.summary()})")
+    started = time.perf_counter()
+    torch.manual_seed(cfg.seed)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    steps = data.steps + (val_data.steps if val_data is not None else [])
+    labels = [str(s.label) for s in steps]
+    classes = sorted(set(labels)) if classes is None else list(classes)
+    unknown = set(labels) - set(classes)
+    if unknown:
+        raise ValueError(f"labels {sorted(unknown)} are not among the classes {classes}")
+    cols = [spec.channels.index(c) for c in channels]
+    xs_np = [s.data[:, cols] for s in steps]
+    if val_data is not None:
+        if not val_data.steps:
+            raise ValueError("the validation set is empty")
+        tr, va = np.arange(len(data.steps)), np.arange(len(data.steps), len(steps))
+    else:
+        tr, va = grouped_split(data.groups, labels, cfg.val_fraction, cfg.seed)
+    device = cfg.torch_device()
+    if predictor is not None:
+        if tuple(predictor.channels) != tuple(channels):
+            raise ValueError(f"the predictor reads {list(predictor.channels)}, the classifier {list(channels)}")
+        net_cfg = replace(
+            net_cfg,
+            deltas=predictor.net.deltas,
+            predictor_hidden=predictor.net.rnn.hidden_size,
+            predictor_layers=predictor.net.rnn.num_layers,
+        )
+    net = TerrainRNN(len(channels), len(classes), net_cfg)
+    if predictor is not None:
+        net.pre.load_state_dict(predictor.net.rnn.state_dict())
+        for name in ("mean", "std", "delta_std"):
+            getattr(net, name).copy_(getattr(predictor.net, name))
+        net.pre.requires_grad_(False)
+    else:
+        mean, std = channel_stats([xs_np[i] for i in tr])
+        _, delta_std = channel_stats([np.diff(xs_np[i], axis=0) for i in tr if len(xs_np[i]) > 1])
+        net.mean.copy_(torch.from_numpy(mean))
+        net.std.copy_(torch.from_numpy(std))
+        net.delta_std.copy_(torch.from_numpy(delta_std))
+    net.to(device)
+    loop = _Loop(
+        [torch.from_numpy(np.ascontiguousarray(x)).to(device) for x in xs_np],
+        torch.tensor([classes.index(lab) for lab in labels]).to(device),
+        np.asarray(tr),
+        np.asarray(va),
+        len(channels),
+        device,
+    )
+    history: list[dict[str, float]] = []
+    best_state, best_acc, best_epoch = _epochs(net, loop, cfg, cfg.lr, progress, "train", history)
+    stages = {"first": {"best_epoch": best_epoch, "val_accuracy": best_acc, "epochs": len(history)}}
+    if mode == "fe-ft":
+        net.load_state_dict(best_state)
+        net.pre.requires_grad_(True)
+        ft_history: list[dict[str, float]] = []
+        ft_state, ft_acc, ft_epoch = _epochs(net, loop, cfg, cfg.lr * ft_lr_factor, progress, "fine-tune", ft_history)
+        stages["fine_tune"] = {"best_epoch": ft_epoch, "val_accuracy": ft_acc, "epochs": len(ft_history)}
+        if ft_acc >= best_acc:  # fine-tuning starts from the FE optimum: keep it unless it helped
+            best_state, best_acc, best_epoch = ft_state, ft_acc, len(history) + ft_epoch
+        history += ft_history
     net.load_state_dict(best_state)
     net.to("cpu")
     net.eval()
@@ -171,12 +247,14 @@ def fit(
         {
             "fit": asdict(cfg),
             "device": str(device),
+            "mode": mode,
+            "stages": stages,
             "best_epoch": best_epoch,
             "epochs_run": len(history),
             "val_accuracy": best_acc,
             "train_steps": int(len(tr)),
             "val_steps": int(len(va)),
-            "recordings": sorted(set(data.groups)),
+            "recordings": sorted({s.recording for s in steps}),
         }
     )
     model = TerrainModel(net, classes, spec, tuple(channels), seg, meta)

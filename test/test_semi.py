@@ -1,0 +1,122 @@
+"""Semi-supervised: the predictor learns, FE keeps it frozen, the label-fraction split, the stack streams."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from terrain_classifier.cli import main
+from terrain_classifier.datasets import StepSet, load_steps
+from terrain_classifier.evaluation import label_fraction_split
+from terrain_classifier.inputs import dyret_spec
+from terrain_classifier.model import ModelFileError, NetConfig, load_model, save_model
+from terrain_classifier.segmentation import SegmentationConfig
+from terrain_classifier.semi import PredictorConfig, load_predictor, pretrain, save_predictor
+from terrain_classifier.simulate import simulate_dataset
+from terrain_classifier.streaming import StreamingRNN
+from terrain_classifier.training import FitConfig, fit
+
+SPEC, SEG = dyret_spec(), SegmentationConfig()
+CHANNELS = SPEC.subsets["imu"]
+
+
+@pytest.fixture(scope="module")
+def predictor_and_data(small_dataset: Path, tmp_path_factory: pytest.TempPathFactory):
+    data = load_steps([small_dataset], SPEC, SEG)
+    unlabelled = StepSet([replace(s, label=None) for s in data.steps])
+    res = pretrain(
+        unlabelled, SPEC, SEG, CHANNELS, PredictorConfig(hidden=16), FitConfig(max_epochs=6, batch_size=16), False
+    )
+    return res, data
+
+
+def test_predictor_beats_copying_the_last_sample(predictor_and_data, tmp_path: Path) -> None:
+    res, _ = predictor_and_data
+    held = tmp_path / "held"
+    simulate_dataset(held, ["grass", "gravel"], [5], trials=2, steps=3, seed=77, progress=False)
+    steps = [
+        torch.from_numpy(s.data[:, [SPEC.channels.index(c) for c in CHANNELS]])
+        for s in load_steps([held], SPEC, SEG).steps
+    ]
+    with torch.no_grad():
+        err, copy_err = res.predictor.net.losses(steps)
+    assert float(err) < 0.9 * float(copy_err), (float(err), float(copy_err))
+    path = tmp_path / "p.pt"
+    save_predictor(res.predictor, path)
+    again = load_predictor(path)
+    with torch.no_grad():
+        assert torch.allclose(again.net.losses(steps)[0], err)
+    with pytest.raises(ModelFileError, match="predictor"):
+        load_predictor(tmp_path / "missing.pt")
+
+
+def test_fe_keeps_the_predictor_frozen_and_the_stack_streams(predictor_and_data, tmp_path: Path) -> None:
+    res, data = predictor_and_data
+    pred = res.predictor
+    net = NetConfig(hidden=12, fc=8)
+    cfg = FitConfig(max_epochs=3, patience=3, batch_size=16)
+    fe = fit(data, SPEC, SEG, CHANNELS, net, cfg, progress=False, predictor=pred, mode="fe").model
+    for k, v in pred.net.rnn.state_dict().items():
+        assert torch.equal(fe.net.pre.state_dict()[k], v)  # frozen
+    ft = fit(data, SPEC, SEG, CHANNELS, net, replace(cfg, lr=0.05), progress=False, predictor=pred, mode="fe-ft").model
+    assert ft.info["training"]["mode"] == "fe-ft" and "fine_tune" in ft.info["training"]["stages"]
+    # one model file holds the whole stack, and it streams exactly as it runs offline
+    path = tmp_path / "stack.pt"
+    save_model(ft, path)
+    model = load_model(path)
+    assert model.net.pre is not None and model.net.net.predictor_hidden == 16
+    steps = [s.data for s in data.steps[:12]]
+    offline = model.predict_proba([s[:, model.channel_index] for s in steps])
+    stream = StreamingRNN(model)
+    worst = 0.0
+    for step, expected in zip(steps, offline):
+        stream.reset()
+        for x in step[:, model.channel_index]:
+            stream.update(x)
+        worst = max(worst, float(np.abs(stream.probabilities() - expected).max()))
+    assert worst < 1e-5
+    with pytest.raises(ValueError, match="need a predictor"):
+        fit(data, SPEC, SEG, CHANNELS, net, cfg, progress=False, mode="fe")
+
+
+def test_label_fraction_split_sizes() -> None:
+    groups = [f"{c}{r}" for c in "abc" for r in range(20) for _ in range(4)]
+    labels = [g[0] for g in groups]
+    for p in (0.05, 0.1, 0.25):
+        tr, va, pred = label_fraction_split(groups, labels, p, seed=1)
+        assert len(set(tr) | set(va) | set(pred)) == len(groups) and not set(tr) & set(va)
+        g = np.asarray(groups)
+        assert not set(g[tr]) & set(g[pred]) and not set(g[va]) & set(g[pred])  # grouped by recording
+        n_cls = max(2, round(2 * p * 20))
+        for c in "abc":
+            assert len({x for x in g[tr] if x[0] == c}) == (n_cls + 1) // 2
+            assert len({x for x in g[va] if x[0] == c}) == n_cls // 2
+        assert len(pred) == 4 * (60 - 3 * n_cls)
+    with pytest.raises(ValueError, match="recordings"):
+        label_fraction_split(["a0", "a1", "b0", "b1", "b2"], ["a", "a", "b", "b", "b"], 0.1, 0)
+
+
+def test_cli_pretrain_train_fe_and_label_fractions(small_dataset: Path, tmp_path: Path) -> None:
+    pred = tmp_path / "pred.pt"
+    base = ["--set", "fit.max_epochs=2", "--set", "net.hidden=8", "--sensors", "imu", "--quiet"]
+    assert main(["pretrain", str(small_dataset), "--out", str(pred), *base]) == 0
+    out = tmp_path / "m.pt"
+    assert main(["train", str(small_dataset), "--out", str(out), "--predictor", str(pred), "--mode", "fe", *base]) == 0
+    assert load_model(out).net.pre is not None
+    assert main(["train", str(small_dataset), "--out", str(out), "--mode", "fe", *base]) == 2  # no predictor
+    js = tmp_path / "lf.json"
+    rc = main(
+        ["evaluate", str(small_dataset), "--label-fractions", "0.2", "--repeats", "1", "--json", str(js),
+         "--report", str(tmp_path / "rep"), *base]
+    )  # fmt: skip
+    assert rc == 0
+    rows = json.loads(js.read_text())["label_fractions"]
+    assert [r["fraction"] for r in rows] == [0.2]
+    for k in ("supervised", "fe", "fe_ft"):
+        assert 0.0 <= rows[0][k]["mean"] <= 1.0 and rows[0][k]["sd"] >= 0.0
+    assert (tmp_path / "rep" / "label_fractions.png").is_file()
