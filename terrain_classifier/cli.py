@@ -231,8 +231,8 @@ def _label_fractions(args: argparse.Namespace, cfg, spec, channels, data, seed: 
         protocol = {
             "name": "label_fractions",
             "repeats": args.repeats,
-            "description": "per class ~2p of the recordings labelled (half train, half validation); the rest "
-            "unlabelled for pretraining and the test set",
+            "description": "per class ~2p of the recordings (time blocks for a class with fewer than 5) "
+            "labelled, half train, half validation; the rest unlabelled for pretraining, and the test set",
         }
         _write_json(args.json, {"protocol": protocol, "label_fractions": rows})
     return 0

@@ -380,7 +380,9 @@ def label_fraction_experiment(
     from .semi import pretrain
 
     classes = sorted({str(s.label) for s in data.steps})
-    groups, labels = data.groups, [str(s.label) for s in data.steps]
+    # recordings are the groups; a class with fewer than 5 recordings has them cut into 5 time blocks
+    grouped = grouped_dataset(data, 5)
+    groups, labels = grouped.groups, grouped.labels
     cols = [spec.channels.index(c) for c in channels]
     rows = []
     jobs = [(f, r) for f in fractions for r in range(repeats)]
