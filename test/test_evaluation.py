@@ -113,3 +113,19 @@ def test_cli_evaluate_json_and_report(small_dataset: Path, tmp_path: Path, capsy
 def test_dataset_classes() -> None:
     ds = Dataset([np.zeros((2, 1))] * 3, ["b", "a", "b"], ["x", "y", "z"], "grouped")
     assert ds.classes == ["a", "b"]
+
+
+def test_paper_grid_and_configs() -> None:
+    from terrain_classifier.config import load_train_config
+    from terrain_classifier.evaluation import paper_grid
+    from terrain_classifier.model import NetConfig
+    from terrain_classifier.training import FitConfig
+
+    grid = paper_grid(NetConfig(), FitConfig())
+    assert len(grid) == 18 and len({c.name for c in grid}) == 18
+    assert {(c.net.cell, c.net.hidden) for c in grid} == {(c, h) for c in ("gru", "lstm") for h in (50, 100, 350)}
+    assert {c.fit.l2 for c in grid} == {0.0, 0.005} and {c.net.fc for c in grid} == {0, 100}
+    vulpi = load_train_config(Path(__file__).resolve().parents[1] / "config" / "vulpi.yaml")
+    assert vulpi.robot == "husky" and vulpi.segmentation.mode == "fixed" and vulpi.spec.sample_rate_hz == 50.0
+    with pytest.raises(ValueError, match="unknown robot"):
+        load_train_config(None, ["data.robot=tank"])
