@@ -460,7 +460,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("play", help="publish a bag over DDS with its recorded timing (no ros2 bag needed)")
     pl.add_argument("bag")
     pl.add_argument("--rate", type=float, default=1.0, help="speed factor (0: as fast as possible)")
-    pl.add_argument("--clock", action="store_true", help="also publish /clock from the log times")
+    pl.add_argument(
+        "--clock", action="store_true", help="also publish /clock from the log times (100 times a second of wall time)"
+    )
     pl.set_defaults(func=cmd_play)
 
     i = sub.add_parser("info", help="print a model file's metadata as JSON")

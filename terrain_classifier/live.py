@@ -64,8 +64,10 @@ def run_live(
     settle_s: float = 3.0,
     node_params: dict[str, Any] | None = None,
     timeout_s: float = 300.0,
+    clock: bool = False,
 ) -> tuple[list[dict[str, Any]], list[str]]:
-    """Play ``bag`` to a fresh classifier_node; return the step results it published, and its log."""
+    """Play ``bag`` to a fresh classifier_node; return the step results it published, and its log.
+    With ``clock`` the player also publishes /clock (for a node with use_sim_time)."""
     env = local_dds_env()
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     import rclpy
@@ -76,7 +78,8 @@ def run_live(
     from .node import parse_step_status
     from .player import play
 
-    params = {"model_path": str(model_path), "reliable": True, **(node_params or {})}
+    # reliable, and a queue deep enough that a busy machine cannot overwrite messages not yet taken
+    params = {"model_path": str(model_path), "reliable": True, "qos_depth": 1000, **(node_params or {})}
     node_proc = NodeProcess(env, params)
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -104,7 +107,7 @@ def run_live(
                 raise RuntimeError("classifier_node did not start:\n" + "\n".join(node_proc.output))
             time.sleep(0.1)
         # wait for the node's inputs only: nobody subscribes the bag's ground-truth topic
-        play(node, bag, rate=rate, wait_for=list(load_model(model_path).spec.topics))
+        play(node, bag, rate=rate, clock=clock, wait_for=list(load_model(model_path).spec.topics))
         last[0] = time.monotonic()
         end = time.monotonic() + timeout_s
         while time.monotonic() - last[0] < settle_s and time.monotonic() < end:

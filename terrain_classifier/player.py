@@ -32,8 +32,12 @@ def play(
     reliable: bool = True,
     depth: int = 1000,
     wait_for: list[str] | None = None,
+    clock_hz: float = 100.0,
 ) -> int:
     """Publish the bag from ``node``; returns the number of messages sent. ``rate`` <= 0: no waiting.
+
+    With ``clock``, /clock carries the log time, about ``clock_hz`` times per second of wall time
+    (per second of log time when ``rate`` <= 0).
 
     Before the first message it waits (5 s at most) for a subscriber on each ``wait_for`` topic
     (default: every topic played), so discovery does not swallow the start of the bag.
@@ -55,6 +59,8 @@ def play(
         _wait_for_subscribers(awaited)
         start_wall = time.monotonic()
         start_log: int | None = None
+        next_clock = 0
+        clock_step_ns = int(1e9 * max(rate, 1e-9) / clock_hz) if rate > 0 else int(1e9 / clock_hz)
         for conn, ts, raw in reader.messages(connections=conns):
             if start_log is None:
                 start_log = ts
@@ -63,10 +69,11 @@ def play(
                 delay = due - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
-            if clock_pub is not None:
+            if clock_pub is not None and ts >= next_clock:  # /clock at clock_hz of wall time, like ros2 bag play
                 msg = Clock()
                 msg.clock.sec, msg.clock.nanosec = divmod(ts, 1_000_000_000)
                 clock_pub.publish(msg)
+                next_clock = ts + clock_step_ns
             pubs[conn.id].publish(bytes(raw))
             sent += 1
     return sent

@@ -196,6 +196,11 @@ class StepCutter:
             elif self._last_clock is not None and stamp <= self._last_clock:
                 self.fuser.dropped["out_of_order"] += 1
                 return out
+            elif self._last_clock is not None:
+                # clock messages that never arrived (lost in transport, a full queue, a sensor hiccup)
+                missed = round((stamp - self._last_clock) * self.spec.sample_rate_hz) - 1
+                if 0 < missed < 10 * self.spec.sample_rate_hz:  # longer: a pause, not lost messages
+                    self.fuser.dropped[f"missed_{self.spec.clock}"] += missed
             self._last_clock = stamp
         for t, sample in self.fuser.push(source, stamp, values):
             out.append(self._segment(t, sample))

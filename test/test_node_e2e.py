@@ -16,10 +16,12 @@ MODEL = default_model_path()
 
 
 @pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
-def test_node_over_dds_equals_replay(tmp_path: Path) -> None:
+@pytest.mark.parametrize("sim_time", [False, True], ids=["wall-clock", "use_sim_time"])
+def test_node_over_dds_equals_replay(tmp_path: Path, sim_time: bool) -> None:
     bag = simulate_walk(tmp_path / "walk", list(TERRAINS), steps=2, speed=5, seed=4242)
     offline = replay_bag(load_model(MODEL), bag)
-    live, log = run_live(bag, MODEL, rate=4.0)
+    params = {"use_sim_time": True} if sim_time else {}
+    live, log = run_live(bag, MODEL, rate=4.0, node_params=params, clock=sim_time)
     assert len(live) == len(offline.steps) >= 10, log
     for a, b in zip(live, offline.steps):
         assert a["start"] == b["start"] and a["end"] == b["end"] and a["samples"] == b["samples"]
