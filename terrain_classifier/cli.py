@@ -216,7 +216,7 @@ def _label_fractions(args: argparse.Namespace, cfg, spec, channels, data, seed: 
         channels,
         cfg.net,
         cfg.fit,
-        PredictorConfig(hidden=cfg.net.hidden, deltas=cfg.net.deltas),
+        PredictorConfig(hidden=cfg.net.hidden, deltas=cfg.net.deltas, norm=cfg.net.norm),
         seed,
         progress=not args.quiet,
         on_row=show,
@@ -260,7 +260,7 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     for why in data.skipped_bags.values():
         print(f"skipped bag: {why}", file=sys.stderr)
     print(f"data: {data.summary()}", file=sys.stderr)
-    pcfg = PredictorConfig(hidden=args.hidden or cfg.net.hidden, deltas=cfg.net.deltas)
+    pcfg = PredictorConfig(hidden=args.hidden or cfg.net.hidden, deltas=cfg.net.deltas, norm=cfg.net.norm)
     info = {"provenance": {"command": "terrain pretrain", "data": [str(p) for p in args.data], "version": __version__}}
     channels = spec.resolve_channels(cfg.sensors)
     res = pretrain(data, spec, cfg.segmentation, channels, pcfg, cfg.fit, not args.quiet, info)

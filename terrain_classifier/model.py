@@ -2,7 +2,8 @@
 
 The network reads whole steps of varying length through packed sequences, so padding never enters
 the result, and classifies from the last valid output. Inputs are normalised with per-channel
-statistics of the training set held in the model (causal, so the node can do the same online).
+statistics of the training set held in the model (causal, so the node can do the same online),
+optionally then by the step's own running statistics (also causal).
 
 The model file is one ``torch.save`` archive of plain data: a format tag, a JSON metadata string
 and the state dict. It is read with ``torch.load(weights_only=True)``, which executes no code.
@@ -41,6 +42,7 @@ class NetConfig:
     fc: int = 32  # 0: no fully connected layer (plain RNN)
     dropout: float = 0.1
     deltas: bool = True  # also feed each channel's change since the previous sample of the step
+    norm: str = "train"  # train | causal_step | step (offline only), see normalise()
     predictor_hidden: int = 0  # > 0: a pretrained predictor GRU runs first (semi-supervised stack)
     predictor_layers: int = 1
 
@@ -49,20 +51,46 @@ class NetConfig:
             raise ValueError(f"cell must be 'gru' or 'lstm', not {self.cell!r}")
         if self.hidden < 1 or self.layers < 1 or self.fc < 0 or not 0 <= self.dropout < 1:
             raise ValueError(f"bad network size: {self}")
+        if self.norm not in NORMS:
+            raise ValueError(f"norm must be one of {NORMS}, not {self.norm!r}")
         if self.predictor_hidden < 0 or self.predictor_layers < 1:
             raise ValueError(f"bad predictor size: {self}")
 
 
+NORMS = ("train", "causal_step", "step")
+STEP_EPS = 1e-4  # floor of a step's variance in training-normalised units: a flat channel stays 0
+
+
 def normalise(
-    step: torch.Tensor, mean: torch.Tensor, std: torch.Tensor, delta_std: torch.Tensor, deltas: bool
+    step: torch.Tensor,
+    mean: torch.Tensor,
+    std: torch.Tensor,
+    delta_std: torch.Tensor,
+    deltas: bool,
+    norm: str = "train",
 ) -> torch.Tensor:
-    """Normalised samples of one step (T, inputs), with their deltas (0 at the step's first sample)."""
+    """Normalised samples of one step (T, inputs), with their deltas (0 at the step's first sample).
+
+    ``train``: training-set statistics. ``causal_step``: then, at each sample, the step's own running
+    mean and std so far (and the running RMS of the deltas), so trial-to-trial gains and offsets drop
+    out and the node can do it online. ``step``: the paper's normalisation by the whole step's mean
+    and std, which needs the step's end: offline comparison only.
+    """
     z = (step - mean) / std
-    if not deltas:
-        return z
     d = torch.zeros_like(step)
     d[1:] = (step[1:] - step[:-1]) / delta_std
-    return torch.cat([z, d], dim=1)
+    if norm != "train":
+        z64, d64 = z.double(), d.double()
+        if norm == "causal_step":
+            n = torch.arange(1, len(z) + 1, dtype=torch.float64, device=z.device)[:, None]
+            m = torch.cumsum(z64, 0) / n
+            v = (torch.cumsum(z64 * z64, 0) / n - m * m).clamp(min=0.0)
+            r = torch.cumsum(d64 * d64, 0) / n
+        else:
+            m, v, r = z64.mean(0), z64.var(0, unbiased=False), (d64 * d64).mean(0)
+        z = ((z64 - m) / torch.sqrt(v + STEP_EPS)).float()
+        d = (d64 / torch.sqrt(r + STEP_EPS)).float()
+    return torch.cat([z, d], dim=1) if deltas else z
 
 
 class TerrainRNN(nn.Module):
@@ -89,7 +117,7 @@ class TerrainRNN(nn.Module):
         self.register_buffer("delta_std", torch.ones(n_inputs))
 
     def features(self, step: torch.Tensor) -> torch.Tensor:
-        return normalise(step, self.mean, self.std, self.delta_std, self.net.deltas)
+        return normalise(step, self.mean, self.std, self.delta_std, self.net.deltas, self.net.norm)
 
     def head(self, h: torch.Tensor) -> torch.Tensor:
         """Logits from the RNN's last output (batch, hidden); shared with streaming inference."""

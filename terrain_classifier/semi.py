@@ -40,6 +40,7 @@ class PredictorConfig:
     hidden: int = 48
     layers: int = 1
     deltas: bool = True
+    norm: str = "train"  # train | causal_step (as NetConfig.norm; the classifier on top uses the same)
 
 
 class PredictorRNN(nn.Module):
@@ -50,6 +51,7 @@ class PredictorRNN(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.deltas = cfg.deltas
+        self.norm = cfg.norm
         n_features = 2 * n_inputs if cfg.deltas else n_inputs
         self.rnn = nn.GRU(n_features, cfg.hidden, num_layers=cfg.layers, batch_first=True)
         self.head = nn.Linear(cfg.hidden, n_inputs)
@@ -60,7 +62,7 @@ class PredictorRNN(nn.Module):
     def losses(self, steps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean squared error of predicting z[t+1] from the state at t, and of copying z[t] (baseline),
         over every sample pair of the steps (normalised units)."""
-        feats = [normalise(s, self.mean, self.std, self.delta_std, self.deltas) for s in steps]
+        feats = [normalise(s, self.mean, self.std, self.delta_std, self.deltas, self.norm) for s in steps]
         lengths = torch.tensor([len(s) for s in steps])
         packed = pack_padded_sequence(
             pad_sequence(feats, batch_first=True), lengths, batch_first=True, enforce_sorted=False

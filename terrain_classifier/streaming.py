@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .inputs import InputSpec, MessageDecoder
-from .model import TerrainModel
+from .model import STEP_EPS, TerrainModel
 from .segmentation import StepCutter, StepEnd
 
 UNKNOWN = "unknown"
@@ -33,6 +33,12 @@ class StreamingRNN:
         net = model.net
         self.cell = net.net.cell
         self.deltas = net.net.deltas
+        self.norm = net.net.norm
+        if self.norm == "step":
+            raise ValueError(
+                "this model normalises each step by its own whole-step statistics (norm: step), which needs "
+                "the step's end: it cannot run online; train with norm train or causal_step"
+            )
         f32 = lambda t: t.detach().cpu().numpy().astype(np.float32)  # noqa: E731
         self.mean, self.std, self.delta_std = f32(net.mean), f32(net.std), f32(net.delta_std)
         # every recurrent layer in order: the predictor's (semi-supervised stack), then the classifier's
@@ -53,15 +59,27 @@ class StreamingRNN:
         self.c = [np.zeros(layer[1], dtype=np.float32) for layer in self.layers]
         self.prev: np.ndarray | None = None
         self.count = 0
+        n = len(self.mean)
+        self.s1, self.s2, self.sd = np.zeros(n), np.zeros(n), np.zeros(n)
 
     def update(self, x: np.ndarray) -> None:
         """Advance by one sample (the model's channels, raw units)."""
         x = np.asarray(x, dtype=np.float32)
         f = (x - self.mean) / self.std
+        d = np.zeros_like(x) if self.prev is None else (x - self.prev) / self.delta_std
+        self.prev = x
+        if self.norm == "causal_step":  # the step's running statistics, as normalise() computes them
+            n = self.count + 1
+            f64, d64 = f.astype(np.float64), d.astype(np.float64)
+            self.s1 += f64
+            self.s2 += f64 * f64
+            self.sd += d64 * d64
+            m = self.s1 / n
+            v = np.maximum(self.s2 / n - m * m, 0.0)
+            f = ((f64 - m) / np.sqrt(v + STEP_EPS)).astype(np.float32)
+            d = (d64 / np.sqrt(self.sd / n + STEP_EPS)).astype(np.float32)
         if self.deltas:
-            d = np.zeros_like(x) if self.prev is None else (x - self.prev) / self.delta_std
             f = np.concatenate([f, d])
-            self.prev = x
         for k, (cell, H, w_ih, w_hh, b_ih, b_hh) in enumerate(self.layers):
             gi = w_ih @ f + b_ih
             gh = w_hh @ self.h[k] + b_hh

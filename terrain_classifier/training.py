@@ -203,6 +203,7 @@ def fit(
         net_cfg = replace(
             net_cfg,
             deltas=predictor.net.deltas,
+            norm=predictor.net.norm,
             predictor_hidden=predictor.net.rnn.hidden_size,
             predictor_layers=predictor.net.rnn.num_layers,
         )

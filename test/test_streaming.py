@@ -10,11 +10,11 @@ from terrain_classifier.segmentation import SegmentationConfig
 from terrain_classifier.streaming import StreamingRNN
 
 
-def _model(cell: str, layers: int, deltas: bool, fc: int) -> TerrainModel:
+def _model(cell: str, layers: int, deltas: bool, fc: int, norm: str = "train") -> TerrainModel:
     torch.manual_seed(1)
     spec = dyret_spec()
     channels = spec.subsets["imu"]
-    net = TerrainRNN(len(channels), 4, NetConfig(cell=cell, hidden=24, layers=layers, fc=fc, deltas=deltas))
+    net = TerrainRNN(len(channels), 4, NetConfig(cell=cell, hidden=24, layers=layers, fc=fc, deltas=deltas, norm=norm))
     with torch.no_grad():
         for p in net.parameters():
             p.mul_(2.0)  # livelier dynamics than the default init, to stress the comparison
@@ -25,10 +25,18 @@ def _model(cell: str, layers: int, deltas: bool, fc: int) -> TerrainModel:
 
 
 @pytest.mark.parametrize(
-    "cell,layers,deltas,fc", [("gru", 1, True, 8), ("gru", 2, False, 0), ("lstm", 1, True, 8), ("lstm", 2, True, 0)]
+    "cell,layers,deltas,fc,norm",
+    [
+        ("gru", 1, True, 8, "train"),
+        ("gru", 2, False, 0, "train"),
+        ("lstm", 1, True, 8, "train"),
+        ("lstm", 2, True, 0, "train"),
+        ("gru", 1, True, 8, "causal_step"),
+        ("lstm", 1, False, 0, "causal_step"),
+    ],
 )
-def test_streaming_equals_batch(cell: str, layers: int, deltas: bool, fc: int) -> None:
-    model = _model(cell, layers, deltas, fc)
+def test_streaming_equals_batch(cell: str, layers: int, deltas: bool, fc: int, norm: str) -> None:
+    model = _model(cell, layers, deltas, fc, norm)
     rng = np.random.default_rng(0)
     steps = [rng.normal(size=(n, 10)).astype(np.float32) * 2 for n in rng.integers(1, 700, 40)]
     offline = model.predict_proba(steps)
@@ -40,3 +48,8 @@ def test_streaming_equals_batch(cell: str, layers: int, deltas: bool, fc: int) -
         worst = max(worst, float(np.abs(stream.probabilities() - expected).max()))
         stream.reset()
     assert worst < 1e-5
+
+
+def test_whole_step_normalisation_is_refused_online() -> None:
+    with pytest.raises(ValueError, match="cannot run online"):
+        StreamingRNN(_model("gru", 1, True, 8, "step"))
