@@ -20,6 +20,7 @@ net:
   fc: 32                    # units of the fully connected tanh layer; 0 for none
   dropout: 0.1
   deltas: true              # also feed per-sample changes (helps the RNN see vibration frequency)
+  norm: train               # train (training-set statistics) | causal_step (+ the step's running stats) | step (offline only)
 fit:
   lr: 0.005
   batch_size: 64

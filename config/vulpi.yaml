@@ -18,6 +18,7 @@ net:
   fc: 32
   dropout: 0.1
   deltas: true
+  norm: train
 fit:
   lr: 0.005
   batch_size: 32

@@ -42,6 +42,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         (
             ("cell", "net.cell"),
             ("hidden", "net.hidden"),
+            ("norm", "net.norm"),
             ("epochs", "fit.max_epochs"),
             ("seed", "fit.seed"),
             ("sensors", "data.sensors"),
@@ -108,6 +109,7 @@ EVAL_FLAGS = (
     ("hidden", "net.hidden"),
     ("fc", "net.fc"),
     ("dropout", "net.dropout"),
+    ("norm", "net.norm"),
     ("epochs", "fit.max_epochs"),
     ("l2", "fit.l2"),
     ("lr_drop_factor", "fit.lr_drop_factor"),
@@ -370,6 +372,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config value")
     t.add_argument("--cell", choices=["gru", "lstm"])
     t.add_argument("--hidden", type=int)
+    t.add_argument(
+        "--norm",
+        choices=["train", "causal_step", "step"],
+        help="normalisation: training statistics (default), + the step's running statistics (causal), or the "
+        "whole step's (the paper's; offline only: the node refuses it)",
+    )
     t.add_argument("--epochs", type=int, help="maximum epochs")
     t.add_argument("--sensors", help="all | imu | force4 | force1")
     t.add_argument("--seed", type=int)
@@ -432,6 +440,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--fc", type=int, help="units of the fully connected layer (0: plain RNN)")
     e.add_argument("--l2", type=float)
     e.add_argument("--dropout", type=float)
+    e.add_argument(
+        "--norm",
+        choices=["train", "causal_step", "step"],
+        help="normalisation: training statistics (default), + the step's running statistics (causal), or the "
+        "whole step's (the paper's; offline only)",
+    )
     e.add_argument("--lr-drop-factor", dest="lr_drop_factor", type=float, help="learning-rate decay on plateau")
     e.add_argument("--epochs", type=int, help="maximum epochs")
     e.add_argument("--sensors", help="all | imu | force4 | force1 (husky: all | imu | wheels)")
