@@ -187,13 +187,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     out = {"protocol": protocol, "models": figures}
     if len(figures) == 1:
         out.update(next(iter(figures.values())))
+    if args.json:  # before the figures: a failing plot must not cost the figures of a long run
+        _write_json(args.json, out)
     if args.report:
         from .figures import write_report
 
         written = write_report(args.report, figures, outcomes, ds)
         print(f"figures: {', '.join(str(p) for p in written)}")
-    if args.json:
-        _write_json(args.json, out)
     return 0
 
 
