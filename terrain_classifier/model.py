@@ -210,14 +210,19 @@ class TerrainModel:
 
 def save_model(model: TerrainModel, path: str | Path) -> None:
     """Write the model file atomically: a temporary file in the same folder, then a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "metadata": json.dumps(model.metadata()),
         "state_dict": {k: v.detach().cpu().clone() for k, v in model.net.state_dict().items()},
     }
+    save_atomic(payload, path)
+
+
+def save_atomic(payload: dict[str, Any], path: str | Path) -> None:
+    """torch.save of plain data to a temporary file in the target folder, then a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
@@ -230,22 +235,28 @@ def save_model(model: TerrainModel, path: str | Path) -> None:
         raise
 
 
-def load_model(path: str | Path) -> TerrainModel:
-    """Read a model file without executing code; refuse anything that is not a complete model."""
-    path = Path(path)
+def load_tagged(path: Path, what: str, tag: str, version: int) -> dict[str, Any]:
+    """torch.load with weights_only=True (no code runs), then the format tag and version checked."""
     if not path.is_file():
-        raise ModelFileError(f"{path}: no such model file")
+        raise ModelFileError(f"{path}: no such {what} file")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # pickle.UnpicklingError, RuntimeError, EOFError, zip errors...
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ModelFileError(f"{path}: not a loadable model file (refused by the safe loader: {first})") from e
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise ModelFileError(f"{path}: not a terrain_classifier model file (no '{FORMAT}' format tag)")
-    if payload.get("format_version") != FORMAT_VERSION:
+        raise ModelFileError(f"{path}: not a loadable {what} file (refused by the safe loader: {first})") from e
+    if not isinstance(payload, dict) or payload.get("format") != tag:
+        raise ModelFileError(f"{path}: not a terrain_classifier {what} file (no '{tag}' format tag)")
+    if payload.get("format_version") != version:
         raise ModelFileError(
-            f"{path}: model format version {payload.get('format_version')}, this version reads {FORMAT_VERSION}"
+            f"{path}: {what} format version {payload.get('format_version')}, this version reads {version}"
         )
+    return payload
+
+
+def load_model(path: str | Path) -> TerrainModel:
+    """Read a model file without executing code; refuse anything that is not a complete model."""
+    path = Path(path)
+    payload = load_tagged(path, "model", FORMAT, FORMAT_VERSION)
     try:
         meta = json.loads(payload["metadata"])
         classes = list(meta["classes"])

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -27,7 +25,7 @@ from tqdm import tqdm
 
 from .datasets import StepSet, grouped_split
 from .inputs import InputSpec
-from .model import ModelFileError, normalise
+from .model import ModelFileError, load_tagged, normalise, save_atomic
 from .segmentation import SegmentationConfig
 from .training import FitConfig, channel_stats
 
@@ -190,37 +188,19 @@ def pretrain(
 
 def save_predictor(predictor: Predictor, path: str | Path) -> None:
     """Atomic write (temporary file, then rename), plain data only."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format": PREDICTOR_FORMAT,
         "format_version": PREDICTOR_VERSION,
         "metadata": json.dumps(predictor.metadata()),
         "state_dict": {k: v.detach().cpu().clone() for k, v in predictor.net.state_dict().items()},
     }
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    save_atomic(payload, path)
 
 
 def load_predictor(path: str | Path) -> Predictor:
     """Read a predictor file with the safe loader; refuse anything else with the reason."""
     path = Path(path)
-    if not path.is_file():
-        raise ModelFileError(f"{path}: no such predictor file")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:
-        raise ModelFileError(f"{path}: not a loadable predictor file (refused by the safe loader: {e})") from e
-    if not isinstance(payload, dict) or payload.get("format") != PREDICTOR_FORMAT:
-        raise ModelFileError(f"{path}: not a terrain_classifier predictor file (no '{PREDICTOR_FORMAT}' tag)")
-    if payload.get("format_version") != PREDICTOR_VERSION:
-        raise ModelFileError(f"{path}: predictor format version {payload.get('format_version')} is not supported")
+    payload = load_tagged(path, "predictor", PREDICTOR_FORMAT, PREDICTOR_VERSION)
     try:
         meta = json.loads(payload["metadata"])
         channels = tuple(meta["channels"])
