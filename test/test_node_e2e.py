@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from terrain_classifier.bags import read_label_track
 from terrain_classifier.live import run_live
 from terrain_classifier.model import load_model
 from terrain_classifier.replay import replay_bag
@@ -29,7 +30,8 @@ def test_node_over_dds_equals_replay(tmp_path: Path, sim_time: bool) -> None:
         assert a["probabilities"].keys() == b["probabilities"].keys()
         for c in a["probabilities"]:
             assert abs(a["probabilities"][c] - b["probabilities"][c]) < 1e-5
-    # the 0.90 target of the online issue is not met by the shipped model yet (0.85 on held-out
-    # trials, 0.58 on this 12-step walk): this
-    # checks that it learned (chance is 1/6), the equality above is what this test is for
-    assert offline.accuracy >= 0.4, offline.accuracy
+    # the subscriber's results score what the online issue asks of the shipped model
+    track = read_label_track(bag)
+    assert track is not None
+    correct = sum(track.for_step(r["start"], r["end"]) == r["label"] for r in live)
+    assert correct / len(live) >= 0.90, (correct, len(live))
