@@ -12,6 +12,7 @@ message definitions in rosbags' typestore; other types (JointState: sequences) r
 from __future__ import annotations
 
 import math
+import operator
 import struct
 from typing import Any
 
@@ -20,6 +21,7 @@ from rosbags.typesys import Stores, get_typestore
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)  # the message definitions of ROS 2 Jazzy
 _HEADER = "std_msgs/msg/Header"
+_HEAD_LE, _HEAD_BE = struct.Struct("<iII"), struct.Struct(">iII")  # stamp sec, nanosec, frame_id length
 
 
 def layout(typestore: Any, msgtype: str) -> dict[str, int] | None:
@@ -58,18 +60,19 @@ class CdrFieldReader:
         missing = [f for f in fields if f not in body]
         if missing:
             raise KeyError(f"fields {missing} are not float64 fields of this message")
-        self._index = [body[f] for f in fields]
+        index = [body[f] for f in fields]
+        self._pick = operator.itemgetter(*index) if len(index) > 1 else (lambda b: (b[index[0]],))
         self._le = struct.Struct(f"<{len(body)}d")
         self._be = struct.Struct(f">{len(body)}d")
 
-    def __call__(self, raw: bytes | memoryview) -> tuple[float, list[float]]:
+    def __call__(self, raw: bytes | memoryview) -> tuple[float, tuple[float, ...]]:
         """A truncated or foreign buffer gives a NaN stamp (dropped and counted by the fusion)."""
         try:
             little = raw[1] == 1  # encapsulation: 00 01 CDR_LE, 00 00 CDR_BE
-            sec, nsec, n = struct.unpack_from("<iII" if little else ">iII", raw, 4)
+            sec, nsec, n = (_HEAD_LE if little else _HEAD_BE).unpack_from(raw, 4)
             pos = 16 + n  # 4 encapsulation + 8 stamp + 4 length + the frame_id with its NUL
             pos = 4 + ((pos - 4 + 7) & ~7)  # float64 alignment counts from the end of the encapsulation
             body = (self._le if little else self._be).unpack_from(raw, pos)
         except (struct.error, IndexError):
-            return math.nan, [math.nan]
-        return sec + nsec * 1e-9, [body[i] for i in self._index]
+            return math.nan, (math.nan,)
+        return sec + nsec * 1e-9, self._pick(body)

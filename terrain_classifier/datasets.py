@@ -59,9 +59,13 @@ def source_messages(path: str | Path, spec: InputSpec) -> Iterator[tuple[int, fl
 
     Read from the CDR bytes where the message layout allows (as the node does), else deserialised."""
     decode = MessageDecoder(spec)
+    raw_readers = {t: decode.raw_reader(t) for t in spec.topics if decode.reads_raw(t)}
     for topic, msgtype, raw in read_records(path, list(spec.topics)):
-        if decode.reads_raw(topic):
-            yield decode.decode_raw(topic, raw)
+        reader = raw_readers.get(topic)
+        if reader is not None:
+            source, read = reader
+            stamp, values = read(raw)
+            yield source, stamp, values
         else:
             yield decode(topic, deserialize(path, topic, msgtype, raw))
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import Counter, deque
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -39,8 +40,8 @@ class Fuser:
 
     def reset(self) -> None:
         self._times: list[deque[float]] = [deque(maxlen=_HISTORY) for _ in self._names]
-        self._values: list[deque[list[float]]] = [deque(maxlen=_HISTORY) for _ in self._names]
-        self._pending: deque[tuple[float, list[float]]] = deque()
+        self._values: list[deque[Sequence[float]]] = [deque(maxlen=_HISTORY) for _ in self._names]
+        self._pending: deque[tuple[float, Sequence[float]]] = deque()
         self._newest_clock = -math.inf
         # newest stamp of each source (the clock's own is +inf, so min() is over the others)
         self._latest = [math.inf if i == self._clock else -math.inf for i in range(len(self._names))]
@@ -49,7 +50,7 @@ class Fuser:
     def pending(self) -> int:
         return len(self._pending)
 
-    def push(self, source: int, stamp: float, values: list[float]) -> list[tuple[float, np.ndarray]]:
+    def push(self, source: int, stamp: float, values: Sequence[float]) -> list[tuple[float, np.ndarray]]:
         """Take one message's values; return the (stamp, sample) pairs that became complete."""
         # NaN or inf in any value makes the sum non-finite (and a few floats cannot overflow it)
         finite = values and math.isfinite(stamp) and math.isfinite(sum(values))

@@ -193,7 +193,11 @@ class MessageDecoder:
     def reads_raw(self, topic: str) -> bool:
         return topic in self._raw
 
-    def decode_raw(self, topic: str, raw: bytes | memoryview) -> tuple[int, float, list[float]]:
+    def raw_reader(self, topic: str) -> tuple[int, Callable[[bytes | memoryview], tuple[float, tuple[float, ...]]]]:
+        """(source index, CDR bytes -> (stamp, values)) for a topic that :meth:`reads_raw`."""
+        return self._raw[topic]
+
+    def decode_raw(self, topic: str, raw: bytes | memoryview) -> tuple[int, float, tuple[float, ...]]:
         source, read = self._raw[topic]
         return (source, *read(raw))
 

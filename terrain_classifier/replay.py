@@ -51,8 +51,11 @@ def replay_bag(
     check_topics(bag, pipeline.spec)
     track = read_label_track(bag, label_topic) if label is None else None
     results: list[StepResult] = []
+    push = pipeline.push
     for source, stamp, values in source_messages(bag, pipeline.spec):
-        results += [r for r in pipeline.push(source, stamp, values) if r.ok]
+        closed = push(source, stamp, values)
+        if closed:  # most messages close no step
+            results += [r for r in closed if r.ok]
     for r in results:
         truth = label if label is not None else (track.for_step(r.start, r.end) if track else None)
         report.steps.append({"bag": str(bag), "truth": truth, **r.to_dict()})

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -180,7 +181,9 @@ class StepCutter:
     def dropped(self) -> Counter[str]:
         return self.fuser.dropped
 
-    def push(self, source: int, stamp: float, values: list[float]) -> list[tuple[StepEnd | None, np.ndarray | None]]:
+    def push(
+        self, source: int, stamp: float, values: Sequence[float]
+    ) -> list[tuple[StepEnd | None, np.ndarray | None]]:
         """Take one message; return ``(closed, sample)`` for each fused sample it completed.
 
         ``closed`` is the step that ended just before that sample (or None); ``sample`` is the fused

@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.special import expit
 
 from .inputs import InputSpec, MessageDecoder
 from .model import STEP_EPS, TerrainModel
@@ -22,8 +24,7 @@ from .segmentation import StepCutter, StepEnd
 UNKNOWN = "unknown"
 
 
-def _sigmoid(x: np.ndarray) -> np.ndarray:
-    return 0.5 * (np.tanh(0.5 * x) + 1.0)  # stable for large |x|
+_sigmoid = expit  # one ufunc, stable for large |x|
 
 
 class StreamingRNN:
@@ -52,6 +53,7 @@ class StreamingRNN:
         self.hidden = net.net.hidden
         self.fc = (f32(net.fc.weight), f32(net.fc.bias)) if net.fc is not None else None
         self.out = (f32(net.out.weight), f32(net.out.bias))
+        self._zeros = np.zeros_like(self.mean)  # the delta at a step's first sample
         self.reset()
 
     def reset(self) -> None:
@@ -66,7 +68,7 @@ class StreamingRNN:
         """Advance by one sample (the model's channels, raw units)."""
         x = np.asarray(x, dtype=np.float32)
         f = (x - self.mean) / self.std
-        d = np.zeros_like(x) if self.prev is None else (x - self.prev) / self.delta_std
+        d = self._zeros if self.prev is None else (x - self.prev) / self.delta_std
         self.prev = x
         if self.norm == "causal_step":  # the step's running statistics, as normalise() computes them
             n = self.count + 1
@@ -84,10 +86,9 @@ class StreamingRNN:
             gi = w_ih @ f + b_ih
             gh = w_hh @ self.h[k] + b_hh
             if cell == "gru":
-                r = _sigmoid(gi[:H] + gh[:H])
-                z = _sigmoid(gi[H : 2 * H] + gh[H : 2 * H])
-                n = np.tanh(gi[2 * H :] + r * gh[2 * H :])
-                self.h[k] = n + z * (self.h[k] - n)
+                rz = _sigmoid(gi[: 2 * H] + gh[: 2 * H])  # reset and update gates in one call
+                n = np.tanh(gi[2 * H :] + rz[:H] * gh[2 * H :])
+                self.h[k] = n + rz[H:] * (self.h[k] - n)
             else:
                 g = gi + gh
                 i, fg, o = _sigmoid(g[:H]), _sigmoid(g[H : 2 * H]), _sigmoid(g[3 * H :])
@@ -167,7 +168,7 @@ class StepClassifier:
         """Take one message of one of the spec's topics as its CDR bytes."""
         return self.push(*self._decode.decode_raw(topic, raw))
 
-    def push(self, source: int, stamp: float, values: list[float]) -> list[StepResult]:
+    def push(self, source: int, stamp: float, values: Sequence[float]) -> list[StepResult]:
         """Take one message's values; return the steps it closed (usually none, at most a few)."""
         results = []
         for closed, sample in self.cutter.push(source, stamp, values):

@@ -129,14 +129,14 @@ def test_cdr_fast_path_equals_deserialising(tmp_path: Path) -> None:
     assert all(decode.reads_raw(t) for t in spec.topics)
     n = 0
     for topic, msgtype, raw in read_records(bag, list(spec.topics)):
-        obj = decode(topic, deserialize(bag, topic, msgtype, raw))
+        source, stamp, values = decode(topic, deserialize(bag, topic, msgtype, raw))
+        obj = (source, stamp, tuple(values))
         assert decode.decode_raw(topic, raw) == obj  # exact, stamps included
         n += 1
         if n == 1:
             msg = TYPESTORE.deserialize_cdr(raw, msgtype)
             big = TYPESTORE.serialize_cdr(msg, msgtype, little_endian=False)
             assert decode.decode_raw(topic, big) == obj
-            source, stamp, values = decode.decode_raw(topic, bytes(raw)[:20])  # truncated
-            assert math.isnan(stamp)
+            assert math.isnan(decode.decode_raw(topic, bytes(raw)[:20])[1])  # truncated
     assert n > 1000
     assert not MessageDecoder(husky_spec()).reads_raw("/wheels")  # JointState: deserialised
