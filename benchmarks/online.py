@@ -6,9 +6,9 @@
   StreamingRNN), beside a plain torch GRUCell call in the same run;
 - step_latency_ms_median / _p99: over Fast DDS, from the publication of the message that ends a
   step (found by running the same messages through the same pipeline offline) to the moment the
-  node's ``terrain/step`` result arrives back here; classifier_node runs in its own process, the
-  walk is played at 4x DyRET's rate. Publication time is taken just before ``publish()``, so the
-  figure includes transport both ways;
+  node's ``terrain/step`` result arrives at a listener process; classifier_node runs in its own
+  process, the walk is played at 4x DyRET's rate. Publication time is taken just before
+  ``publish()``, so the figure includes transport both ways;
 - max_rate_msgs_per_s, max_rate_ratio_to_bare: the highest rate (of those tried) at which the node
   receives every message and publishes every step exactly as offline replay does, and the same
   for a bare rclpy subscriber (counting only) in its own process, both reliable with deep queues;
@@ -146,7 +146,7 @@ class Driver:
         """Publish at ``rate`` messages/s; returns each message's publication time and the rate achieved."""
         pubs = [self.pubs[t] for t, _ in msgs]
         stamps = np.empty(len(msgs))
-        clock = time.perf_counter
+        clock = time.monotonic  # CLOCK_MONOTONIC: comparable with the listener process's arrival times
         start = clock()
         for i, (pub, (_, raw)) in enumerate(zip(pubs, msgs)):
             delay = start + i / rate - clock()
@@ -199,6 +199,49 @@ def same_as_offline(online: list[dict[str, Any]], offline: list[tuple[int, dict[
     return True
 
 
+LISTENER = """
+import json, sys, time, rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+rclpy.init()
+node = rclpy.create_node("terrain_bench_listener")
+def cb(msg):
+    t = time.monotonic()
+    kv = {v.key: v.value for v in msg.values}
+    print(json.dumps({"t": t, "start": float(kv["start"]), "end": float(kv["end"])}), flush=True)
+node.create_subscription(DiagnosticStatus, "terrain/step", cb, 1000)
+print("ready", flush=True)
+ex = SingleThreadedExecutor(); ex.add_node(node)
+try:
+    ex.spin()
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+"""
+
+
+class Listener:
+    """A process of its own that notes when each ``terrain/step`` result arrives (CLOCK_MONOTONIC,
+    the same clock as this process's), so this process's publishing loop cannot delay the reading."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-c", LISTENER], env=env, stdout=subprocess.PIPE, text=True)
+        self.arrivals: list[dict[str, float]] = []
+        assert self.proc.stdout is not None
+        self.proc.stdout.readline()  # "ready"
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.arrivals.append(json.loads(line))
+
+    def stop(self) -> None:
+        self.proc.send_signal(signal.SIGINT)
+        self.proc.wait(20)
+        self._reader.join(5)
+
+
 BARE = """
 import signal, sys, rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -242,13 +285,17 @@ def dds_figures(model_path: Path, model: TerrainModel, bag: Path, rates: list[fl
     driver = Driver(sorted({t for t, _ in msgs}))
     out: dict[str, Any] = {"dds_messages_per_run": len(msgs), "dds_steps_per_run": len(offline)}
     try:
-        # latency at 4x DyRET's rate (2000 messages/s)
-        run = node_run(driver, env, model_path, msgs, rate=2000.0)
+        # latency at 4x DyRET's rate (2000 messages/s), arrivals noted by a listener process
+        listener = Listener(env)
+        try:
+            run = node_run(driver, env, model_path, msgs, rate=2000.0)
+        finally:
+            listener.stop()
         lat = []
-        for r in run["results"]:
+        for r in listener.arrivals:
             match = [i for i, o in offline if abs(o["start"] - r["start"]) < 1e-6 and abs(o["end"] - r["end"]) < 1e-6]
             if match:
-                lat.append(1e3 * (r["received"] - run["stamps"][match[0]]))
+                lat.append(1e3 * (r["t"] - run["stamps"][match[0]]))
         out["step_latency_ms_median"] = float(np.median(lat)) if lat else None
         out["step_latency_ms_p99"] = float(np.percentile(lat, 99)) if lat else None
         out["step_latency_steps"] = len(lat)
