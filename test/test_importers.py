@@ -46,14 +46,15 @@ def test_qcat_round_trip(tmp_path: Path) -> None:
 
 def test_qcat_wrong_columns_say_what_differs(tmp_path: Path) -> None:
     src = tmp_path / "qcat"
-    write_qcat_csv(src, "grass", 5, [simulate(["grass"] * 2, 5, seed=1)])
-    raw = src / "1_5_legSensors_raw.csv"
+    write_qcat_csv(src, "grass", 5, [simulate(["grass"] * 2, 5, seed=1)])  # good
+    write_qcat_csv(src, "sand", 5, [simulate(["sand"] * 2, 5, seed=2)])  # bad, read after the good one
+    raw = src / "5_5_legSensors_raw.csv"
     lines = raw.read_text().splitlines()
     raw.write_text("\n".join([lines[0].replace("BL_z (N)", "BL_fz")] + lines[1:]) + "\n")
     with pytest.raises(ImportFormatError) as e:
         import_qcat(src, tmp_path / "bags")
     assert "BL_z (N)" in str(e.value) and "BL_fz" in str(e.value) and "expected" in str(e.value)
-    assert not (tmp_path / "bags" / "grass_s5_t00").exists() or (tmp_path / "bags" / "grass_s5_t00").is_dir()
+    assert not (tmp_path / "bags").exists()  # nothing written before the bad file was found
     assert main(["import", "qcat", str(src), "--out", str(tmp_path / "b2")]) == 2
 
 

@@ -62,11 +62,12 @@ def import_qcat(src: str | Path, out: str | Path, storage: str = "mcap") -> list
     src, out = Path(src), Path(out)
     if not src.is_dir():
         raise FileNotFoundError(f"{src}: no such folder")
+    # read every file before writing anything: a bad file stops the import with nothing half-done
+    tables = [(t, s, raw_csv, imu_csv, read_columns(imu_csv, IMU_COLUMNS), read_columns(raw_csv, FORCE_COLUMNS))
+              for t, s, imu_csv, raw_csv in find_pairs(src)]  # fmt: skip
     labels: dict[str, str] = {}
     paths = []
-    for t, s, imu_csv, raw_csv in find_pairs(src):
-        imu = read_columns(imu_csv, IMU_COLUMNS)
-        force = read_columns(raw_csv, FORCE_COLUMNS)
+    for t, s, raw_csv, imu_csv, imu, force in tables:
         terrain = TERRAINS[t]
         for trial in np.unique(imu["eval_id"]).astype(int):
             mi, mf = imu["eval_id"] == trial, force["eval_id"] == trial

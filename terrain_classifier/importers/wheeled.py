@@ -42,12 +42,13 @@ def import_wheeled(src: str | Path, out: str | Path, storage: str = "mcap") -> l
     src, out = Path(src), Path(out)
     if not src.is_dir():
         raise FileNotFoundError(f"{src}: no such folder")
-    runs = find_runs(src)
+    # read every file before writing anything: a bad file stops the import with nothing half-done
+    runs = [
+        (cls, run, read_columns(i, IMU_COLUMNS), read_columns(p, WHEEL_COLUMNS)) for cls, run, i, p in find_runs(src)
+    ]
     labels: dict[str, str] = {}
     paths = []
-    for cls, run, imu_csv, pro_csv in runs:
-        imu = read_columns(imu_csv, IMU_COLUMNS)
-        pro = read_columns(pro_csv, WHEEL_COLUMNS)
+    for cls, run, imu, pro in runs:
         name = f"{cls.lower()}_{run}"
         with BagWriter(out / name, storage) as bag:
             gyro = np.stack([imu["wx"], imu["wy"], imu["wz"]], 1)
