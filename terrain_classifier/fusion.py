@@ -2,8 +2,10 @@
 
 The sample for a clock message stamped t holds, for every other source, its latest reading stamped
 at or before t. A clock message waits until every source has reported at or after t (or until the
-clock is ``staleness_s`` past t), so the result depends on the stamps alone, not on the order in
-which DDS or a bag delivers the topics: the node online and replay offline fuse the same samples.
+clock is ``wait_s`` past t: a source that is late by more is taken as silent), so the result
+depends on the stamps alone, not on the order in which DDS or a bag delivers the topics: the node
+online and replay offline fuse the same samples, even when one topic's messages arrive in a burst
+well behind the others' (a busy executor, a bag played fast).
 A reading older than ``staleness_s`` or a value that is not finite in float32 never enters a
 sample: the sample is dropped and the reason counted. A source whose stamps jump back by more than
 ``jump_back_s`` (a bag looping, a driver restart, one wild stamp before) starts its history afresh,
@@ -28,9 +30,10 @@ _F32_MAX = float(np.finfo(np.float32).max)  # the RNN runs in float32: larger va
 class Fuser:
     """Fuses the latest value of each source on the clock source's stamps."""
 
-    def __init__(self, spec: InputSpec, jump_back_s: float = 0.5) -> None:
+    def __init__(self, spec: InputSpec, jump_back_s: float = 0.5, wait_s: float = 0.5) -> None:
         self.spec = spec
         self.jump_back_s = jump_back_s
+        self.wait_s = max(wait_s, spec.staleness_s)
         self._names = [s.name for s in spec.sources]
         self._clock = self._names.index(spec.clock)
         self._sizes = [len(s.channels) for s in spec.sources]
@@ -82,8 +85,8 @@ class Fuser:
         pending, staleness = self._pending, self.spec.staleness_s
         while pending:
             t = pending[0][0]
-            # ready when every other source has reported at or after t, or the clock is well past t
-            if min(self._latest) < t and self._newest_clock - t <= staleness:
+            # ready when every other source has reported at or after t, or the clock is wait_s past t
+            if min(self._latest) < t and self._newest_clock - t <= self.wait_s:
                 break
             t, clock_values = pending.popleft()
             parts: list[float] = []

@@ -16,6 +16,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+QUEUE_DEPTH = 10000  # per topic, on both sides of a live run
+
 
 def local_dds_env(domain_id: int | None = None) -> dict[str, str]:
     env = dict(os.environ)
@@ -78,8 +80,9 @@ def run_live(
     from .node import parse_step_status
     from .player import play
 
-    # reliable, and a queue deep enough that a busy machine cannot overwrite messages not yet taken
-    params = {"model_path": str(model_path), "reliable": True, "qos_depth": 1000, **(node_params or {})}
+    # reliable, with queues deep enough (about 12 s of the bag at 8x) that a busy machine cannot
+    # overwrite messages the node has not taken yet; the player keeps as many for resending
+    params = {"model_path": str(model_path), "reliable": True, "qos_depth": QUEUE_DEPTH, **(node_params or {})}
     node_proc = NodeProcess(env, params)
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -107,7 +110,7 @@ def run_live(
                 raise RuntimeError("classifier_node did not start:\n" + "\n".join(node_proc.output))
             time.sleep(0.1)
         # wait for the node's inputs only: nobody subscribes the bag's ground-truth topic
-        play(node, bag, rate=rate, clock=clock, wait_for=list(load_model(model_path).spec.topics))
+        play(node, bag, rate=rate, clock=clock, depth=QUEUE_DEPTH, wait_for=list(load_model(model_path).spec.topics))
         last[0] = time.monotonic()
         end = time.monotonic() + timeout_s
         while time.monotonic() - last[0] < settle_s and time.monotonic() < end:

@@ -82,13 +82,15 @@ def test_fusion_channel_order_and_staleness() -> None:
     assert len(out) == 1 and out[0][0] == 1.0 and f.pending == 0
     np.testing.assert_array_equal(out[0][1][:12], [0, 1, 2, 1, 2, 3, 2, 3, 4, 3, 4, 5])
     np.testing.assert_array_equal(out[0][1][12:], np.zeros(10))
-    # the feet go silent: the IMU sample waits, then is dropped as stale once the clock moves on
+    # the feet go silent: the IMU sample waits (wait_s, 0.5 s of stamps), then is dropped as stale
     assert f.push(4, 1.1, list(np.arange(10.0))) == []
-    assert f.push(4, 1.2, list(np.arange(10.0))) == [] and f.dropped["stale_fl"] == 1
+    assert f.push(4, 1.5, list(np.arange(10.0))) == [] and f.pending == 2 and not f.dropped
+    assert f.push(4, 1.61, list(np.arange(10.0))) == [] and f.dropped["stale_fl"] == 1 and f.pending == 2
     assert f.push(0, 1.21, [float("nan")] * 3) == [] and f.dropped["nonfinite_fl"] == 1
 
 
-def test_fusion_does_not_depend_on_arrival_order() -> None:
+@pytest.mark.parametrize("scale", [1.0, 10.0], ids=["late-by-30ms", "late-by-300ms"])
+def test_fusion_does_not_depend_on_arrival_order(scale: float) -> None:
     spec = dyret_spec()
     rec = simulate(["grass"] * 2, speed=5, seed=8)
     msgs = [(t, 4, list(v)) for t, v in zip(rec.imu_t, rec.imu)]
@@ -96,7 +98,7 @@ def test_fusion_does_not_depend_on_arrival_order() -> None:
         msgs += [(t, i, list(v)) for t, v in zip(rec.foot_t[foot], rec.foot[foot])]
     msgs.sort(key=lambda m: m[0])
     delay = [0.03, 0.012, 0.0, 0.021, 0.0]  # feet arriving late, each topic still in order
-    shuffled = sorted(msgs, key=lambda m: m[0] + delay[m[1]])
+    shuffled = sorted(msgs, key=lambda m: m[0] + scale * delay[m[1]])
     a, b = Fuser(spec), Fuser(spec)
     out_a = [s for t, i, v in msgs for s in a.push(i, t, v)]
     out_b = [s for t, i, v in shuffled for s in b.push(i, t, v)]
