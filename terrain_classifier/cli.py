@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from . import __version__
 
@@ -37,18 +38,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from .model import save_model
     from .training import fit
 
-    cfg = _train_config(
-        args,
-        (
-            ("cell", "net.cell"),
-            ("hidden", "net.hidden"),
-            ("norm", "net.norm"),
-            ("epochs", "fit.max_epochs"),
-            ("seed", "fit.seed"),
-            ("sensors", "data.sensors"),
-            ("robot", "data.robot"),
-        ),
-    )
+    cfg = _train_config(args)
     spec = cfg.spec
     channels = spec.resolve_channels(cfg.sensors)
     predictor = None
@@ -93,30 +83,48 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _train_config(args: argparse.Namespace, flags: tuple[tuple[str, str], ...]):
+NORM_HELP = (
+    "normalisation: training statistics (default), + the step's running statistics (causal), or the "
+    "whole step's (the paper's; offline only: the node refuses it)"
+)
+# config overrides a subcommand may offer: flag -> (section.key, argparse keywords)
+CONFIG_FLAGS: dict[str, tuple[str, dict[str, Any]]] = {
+    "cell": ("net.cell", {"choices": ["gru", "lstm"]}),
+    "hidden": ("net.hidden", {"type": int}),
+    "fc": ("net.fc", {"type": int, "help": "units of the fully connected layer (0: plain RNN)"}),
+    "l2": ("fit.l2", {"type": float}),
+    "dropout": ("net.dropout", {"type": float}),
+    "norm": ("net.norm", {"choices": ["train", "causal_step", "step"], "help": NORM_HELP}),
+    "lr_drop_factor": ("fit.lr_drop_factor", {"type": float, "help": "learning-rate decay on plateau"}),
+    "epochs": ("fit.max_epochs", {"type": int, "help": "maximum epochs"}),
+    "sensors": ("data.sensors", {"help": "all | imu | force4 | force1 (husky: all | imu | wheels)"}),
+    "robot": ("data.robot", {"choices": ["dyret", "husky"], "help": "input spec (default from the config: dyret)"}),
+    "device": (
+        "fit.device",
+        {"choices": ["auto", "cpu", "cuda"], "help": "where RNNs train (auto: CUDA when present)"},
+    ),
+    "seed": ("fit.seed", {"type": int}),
+}
+
+
+def _add_config_options(p: argparse.ArgumentParser, *flags: str) -> None:
+    """--config, --set and the given CONFIG_FLAGS, which _train_config turns into overrides."""
+    p.add_argument("--config", help="training YAML (default: config/train.yaml)")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config value")
+    for flag in flags:
+        p.add_argument(f"--{flag.replace('_', '-')}", dest=flag, **CONFIG_FLAGS[flag][1])
+    p.set_defaults(config_flags=flags)
+
+
+def _train_config(args: argparse.Namespace):
     from .config import load_train_config
 
     overrides = list(args.set or [])
-    for flag, key in flags:
-        value = getattr(args, flag, None)
+    for flag in args.config_flags:
+        value = getattr(args, flag)
         if value is not None:
-            overrides.append(f"{key}={value}")
+            overrides.append(f"{CONFIG_FLAGS[flag][0]}={value}")
     return load_train_config(args.config, overrides)
-
-
-EVAL_FLAGS = (
-    ("cell", "net.cell"),
-    ("hidden", "net.hidden"),
-    ("fc", "net.fc"),
-    ("dropout", "net.dropout"),
-    ("norm", "net.norm"),
-    ("epochs", "fit.max_epochs"),
-    ("l2", "fit.l2"),
-    ("lr_drop_factor", "fit.lr_drop_factor"),
-    ("device", "fit.device"),
-    ("sensors", "data.sensors"),
-    ("robot", "data.robot"),
-)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -132,7 +140,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         partition_dataset,
     )
 
-    cfg = _train_config(args, EVAL_FLAGS)
+    cfg = _train_config(args)
     spec = cfg.spec
     channels = spec.resolve_channels(cfg.sensors)
     seed = cfg.fit.seed if args.seed is None else args.seed
@@ -256,7 +264,7 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     from .datasets import load_steps
     from .semi import PredictorConfig, pretrain, save_predictor
 
-    cfg = _train_config(args, (("epochs", "fit.max_epochs"), ("sensors", "data.sensors"), ("robot", "data.robot")))
+    cfg = _train_config(args)
     spec = cfg.spec
     data = load_steps(args.data, spec, cfg.segmentation, cfg.label_topic, require_labels=False)
     for why in data.skipped_bags.values():
@@ -368,20 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train a model from bags (folders of bags with labels.yaml, or bags)")
     t.add_argument("data", nargs="+", help="bag folders, or folders holding bags and a labels.yaml")
     t.add_argument("--out", required=True, help="model file to write")
-    t.add_argument("--config", help="training YAML (default: config/train.yaml)")
-    t.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config value")
-    t.add_argument("--cell", choices=["gru", "lstm"])
-    t.add_argument("--hidden", type=int)
-    t.add_argument(
-        "--norm",
-        choices=["train", "causal_step", "step"],
-        help="normalisation: training statistics (default), + the step's running statistics (causal), or the "
-        "whole step's (the paper's; offline only: the node refuses it)",
-    )
-    t.add_argument("--epochs", type=int, help="maximum epochs")
-    t.add_argument("--sensors", help="all | imu | force4 | force1")
-    t.add_argument("--seed", type=int)
-    t.add_argument("--robot", choices=["dyret", "husky"], help="input spec (default from the config: dyret)")
+    _add_config_options(t, "cell", "hidden", "norm", "epochs", "sensors", "seed", "robot")
     t.add_argument("--predictor", help="a predictor from `terrain pretrain` (semi-supervised, with --mode)")
     t.add_argument(
         "--mode",
@@ -395,12 +390,8 @@ def build_parser() -> argparse.ArgumentParser:
     pt = sub.add_parser("pretrain", help="train the predictor RNN (next sample) on bags, labels not needed")
     pt.add_argument("data", nargs="+", help="bag folders, or folders holding bags")
     pt.add_argument("--out", required=True, help="predictor file to write")
-    pt.add_argument("--config", help="training YAML (default: config/train.yaml)")
-    pt.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config value")
     pt.add_argument("--hidden", type=int, help="predictor GRU units (default: net.hidden)")
-    pt.add_argument("--epochs", type=int, help="maximum epochs")
-    pt.add_argument("--sensors", help="all | imu | force4 | force1")
-    pt.add_argument("--robot", choices=["dyret", "husky"])
+    _add_config_options(pt, "epochs", "sensors", "robot")
     pt.add_argument("--quiet", action="store_true", help="no progress bar")
     pt.set_defaults(func=cmd_pretrain)
 
@@ -433,24 +424,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="the semi-supervised experiment instead: supervised-only, FE and FE+FT at these labelled fractions",
     )
     e.add_argument("--repeats", type=int, default=3, help="random splits per label fraction (default 3)")
-    e.add_argument("--config", help="training YAML (default: config/train.yaml)")
-    e.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config value")
-    e.add_argument("--cell", choices=["gru", "lstm"])
-    e.add_argument("--hidden", type=int)
-    e.add_argument("--fc", type=int, help="units of the fully connected layer (0: plain RNN)")
-    e.add_argument("--l2", type=float)
-    e.add_argument("--dropout", type=float)
-    e.add_argument(
-        "--norm",
-        choices=["train", "causal_step", "step"],
-        help="normalisation: training statistics (default), + the step's running statistics (causal), or the "
-        "whole step's (the paper's; offline only)",
+    _add_config_options(
+        e, "cell", "hidden", "fc", "l2", "dropout", "norm", "lr_drop_factor", "epochs", "sensors", "robot", "device"
     )
-    e.add_argument("--lr-drop-factor", dest="lr_drop_factor", type=float, help="learning-rate decay on plateau")
-    e.add_argument("--epochs", type=int, help="maximum epochs")
-    e.add_argument("--sensors", help="all | imu | force4 | force1 (husky: all | imu | wheels)")
-    e.add_argument("--robot", choices=["dyret", "husky"], help="input spec (default from the config: dyret)")
-    e.add_argument("--device", choices=["auto", "cpu", "cuda"], help="where RNNs train (auto: CUDA when present)")
     e.add_argument("--seed", type=int, help="training seed (and, with --protocol partition, the fold seed)")
     e.add_argument("--json", help="write every figure to this JSON file")
     e.add_argument("--report", help="folder for PNG figures (confusion matrices, PCA of the GRU state)")
