@@ -27,7 +27,7 @@ from .datasets import StepSet, grouped_split
 from .inputs import InputSpec
 from .model import ModelFileError, load_tagged, normalise, save_atomic
 from .segmentation import SegmentationConfig
-from .training import FitConfig, channel_stats
+from .training import FitConfig, set_normalisation
 
 PREDICTOR_FORMAT = "terrain_classifier.predictor"
 PREDICTOR_VERSION = 1
@@ -127,11 +127,7 @@ def pretrain(
     groups = [s.recording for s in data.steps if len(s.data) >= 2]
     tr, va = grouped_split(groups, ["any"] * len(groups), fit_cfg.val_fraction, fit_cfg.seed)
     net = PredictorRNN(len(channels), cfg)
-    mean, std = channel_stats([xs_np[i] for i in tr])
-    _, delta_std = channel_stats([np.diff(xs_np[i], axis=0) for i in tr])
-    net.mean.copy_(torch.from_numpy(mean))
-    net.std.copy_(torch.from_numpy(std))
-    net.delta_std.copy_(torch.from_numpy(delta_std))
+    set_normalisation(net, [xs_np[i] for i in tr])
     device = fit_cfg.torch_device()
     net.to(device)
     xs = [torch.from_numpy(np.ascontiguousarray(x)).to(device) for x in xs_np]

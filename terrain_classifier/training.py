@@ -74,6 +74,15 @@ def channel_stats(steps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return mean.astype(np.float32), std.astype(np.float32)
 
 
+def set_normalisation(net: nn.Module, steps: list[np.ndarray]) -> None:
+    """A network's mean, std and delta_std buffers from its training steps (causal: fixed after training)."""
+    mean, std = channel_stats(steps)
+    _, delta_std = channel_stats([np.diff(x, axis=0) for x in steps if len(x) > 1])
+    net.mean.copy_(torch.from_numpy(mean))
+    net.std.copy_(torch.from_numpy(std))
+    net.delta_std.copy_(torch.from_numpy(delta_std))
+
+
 def _l2(net: nn.Module) -> torch.Tensor:
     return sum((p**2).sum() for n, p in net.named_parameters() if "weight" in n)  # type: ignore[return-value]
 
@@ -214,11 +223,7 @@ def fit(
             getattr(net, name).copy_(getattr(predictor.net, name))
         net.pre.requires_grad_(False)
     else:
-        mean, std = channel_stats([xs_np[i] for i in tr])
-        _, delta_std = channel_stats([np.diff(xs_np[i], axis=0) for i in tr if len(xs_np[i]) > 1])
-        net.mean.copy_(torch.from_numpy(mean))
-        net.std.copy_(torch.from_numpy(std))
-        net.delta_std.copy_(torch.from_numpy(delta_std))
+        set_normalisation(net, [xs_np[i] for i in tr])
     net.to(device)
     loop = _Loop(
         [torch.from_numpy(np.ascontiguousarray(x)).to(device) for x in xs_np],
