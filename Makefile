@@ -18,7 +18,7 @@ $(STAMP): requirements.txt setup.py
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m terrain_classifier.demo --out $(OUT)/demo
+	$(PY) -m terrain_classifier.ros.demo --out $(OUT)/demo
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .

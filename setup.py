@@ -26,7 +26,7 @@ setup(
     entry_points={
         "console_scripts": [
             "terrain = terrain_classifier.cli:main",
-            "classifier_node = terrain_classifier.node:main",
+            "classifier_node = terrain_classifier.ros.node:main",
         ],
     },
 )

@@ -32,15 +32,15 @@ from typing import Any
 import numpy as np
 import torch
 
-from terrain_classifier.bags import read_messages
-from terrain_classifier.inputs import dyret_spec
-from terrain_classifier.live import NodeProcess, local_dds_env
-from terrain_classifier.model import NetConfig, TerrainModel, TerrainRNN, load_model
+from terrain_classifier.core.inputs import dyret_spec
+from terrain_classifier.core.model import NetConfig, TerrainModel, TerrainRNN, load_model
+from terrain_classifier.core.segmentation import SegmentationConfig
+from terrain_classifier.core.streaming import StepClassifier, StreamingRNN
+from terrain_classifier.data.bags import read_messages
+from terrain_classifier.data.simulate import TERRAINS, simulate_walk
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
-from terrain_classifier.segmentation import SegmentationConfig
-from terrain_classifier.simulate import TERRAINS, simulate_walk
-from terrain_classifier.streaming import StepClassifier, StreamingRNN
+from terrain_classifier.ros.live import NodeProcess, local_dds_env
 
 DEPTH = 5000  # queue depth of every publisher and subscriber in the DDS runs
 
@@ -105,7 +105,7 @@ class Driver:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import Imu
 
-        from terrain_classifier.node import parse_step_status
+        from terrain_classifier.ros.node import parse_step_status
 
         self.context = rclpy.Context()
         rclpy.init(context=self.context)

@@ -14,8 +14,8 @@ from sklearn.linear_model import LogisticRegression
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
-from terrain_classifier.datasets import load_steps
-from terrain_classifier.model import load_model
+from terrain_classifier.core.model import load_model
+from terrain_classifier.data.datasets import load_steps
 
 
 def step_stats(steps) -> np.ndarray:

@@ -16,7 +16,7 @@ def _csv(text: str) -> list[str]:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .simulate import TERRAINS, simulate_dataset, simulate_walk
+    from .data.simulate import TERRAINS, simulate_dataset, simulate_walk
 
     terrains = args.terrains or list(TERRAINS)
     if args.walk:
@@ -34,16 +34,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .datasets import load_steps
-    from .model import save_model
-    from .training import fit
+    from .core.model import save_model
+    from .data.datasets import load_steps
+    from .learning.training import fit
 
     cfg = _train_config(args)
     spec = cfg.spec
     channels = spec.resolve_channels(cfg.sensors)
     predictor = None
     if args.predictor or args.mode != "supervised":
-        from .semi import load_predictor
+        from .learning.semi import load_predictor
 
         if not args.predictor or args.mode == "supervised":
             raise ValueError("--predictor and --mode fe|fe-ft go together")
@@ -117,7 +117,7 @@ def _add_config_options(p: argparse.ArgumentParser, *flags: str) -> None:
 
 
 def _train_config(args: argparse.Namespace):
-    from .config import load_train_config
+    from .learning.config import load_train_config
 
     overrides = list(args.set or [])
     for flag in args.config_flags:
@@ -128,8 +128,8 @@ def _train_config(args: argparse.Namespace):
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .datasets import load_steps
-    from .evaluation import (
+    from .data.datasets import load_steps
+    from .learning.evaluation import (
         BASELINES,
         ModelChoice,
         cross_validate,
@@ -198,7 +198,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.json:  # before the figures: a failing plot must not cost the figures of a long run
         _write_json(args.json, out)
     if args.report:
-        from .figures import write_report
+        from .learning.figures import write_report
 
         written = write_report(args.report, figures, outcomes, ds)
         print(f"figures: {', '.join(str(p) for p in written)}")
@@ -206,8 +206,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _label_fractions(args: argparse.Namespace, cfg, spec, channels, data, seed: int) -> int:
-    from .evaluation import format_fraction_table, label_fraction_experiment
-    from .semi import PredictorConfig
+    from .learning.evaluation import format_fraction_table, label_fraction_experiment
+    from .learning.semi import PredictorConfig
 
     if args.protocol != "grouped":
         raise ValueError("--label-fractions uses its own split, grouped by recording (no --protocol partition)")
@@ -233,7 +233,7 @@ def _label_fractions(args: argparse.Namespace, cfg, spec, channels, data, seed: 
     )
     print(format_fraction_table(rows))
     if args.report:
-        from .figures import label_fraction_png
+        from .learning.figures import label_fraction_png
 
         Path(args.report).mkdir(parents=True, exist_ok=True)
         print(f"figure: {label_fraction_png(Path(args.report) / 'label_fractions.png', rows)}")
@@ -249,8 +249,8 @@ def _label_fractions(args: argparse.Namespace, cfg, spec, channels, data, seed: 
 
 
 def cmd_import(args: argparse.Namespace) -> int:
-    from .importers.qcat import import_qcat
-    from .importers.wheeled import import_wheeled
+    from .data.importers.qcat import import_qcat
+    from .data.importers.wheeled import import_wheeled
 
     if args.dataset == "qcat":
         paths = import_qcat(args.src, args.out, args.storage)
@@ -261,8 +261,8 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 
 def cmd_pretrain(args: argparse.Namespace) -> int:
-    from .datasets import load_steps
-    from .semi import PredictorConfig, pretrain, save_predictor
+    from .data.datasets import load_steps
+    from .learning.semi import PredictorConfig, pretrain, save_predictor
 
     cfg = _train_config(args)
     spec = cfg.spec
@@ -283,7 +283,7 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from .model import load_model
+    from .core.model import load_model
 
     model = load_model(args.model)
     print(json.dumps(model.metadata(), indent=2))
@@ -291,7 +291,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def _model(path: str | None):
-    from .model import ModelFileError, load_model
+    from .core.model import ModelFileError, load_model
     from .resources import default_model_path
 
     path = path or default_model_path()
@@ -330,7 +330,7 @@ def _write_json(path: str, data: object) -> None:
 def cmd_play(args: argparse.Namespace) -> int:
     import rclpy
 
-    from .player import play
+    from .ros.player import play
 
     rclpy.init()
     node = rclpy.create_node("terrain_player")
@@ -347,7 +347,7 @@ def cmd_play(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .simulate import SPEEDS, TERRAINS
+    from .data.simulate import SPEEDS, TERRAINS
 
     p = argparse.ArgumentParser(prog="terrain", description="Terrain classification for the DyRET quadruped.")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -462,8 +462,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .bags import BagError
-    from .model import ModelFileError
+    from .core.model import ModelFileError
+    from .data.bags import BagError
 
     args = build_parser().parse_args(argv)
     try:

@@ -6,10 +6,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .bags import GROUND_TRUTH_TOPIC, check_topics, find_bags, read_label_track
-from .datasets import source_messages
-from .model import TerrainModel
-from .streaming import StepClassifier, StepResult
+from .core.model import TerrainModel
+from .core.streaming import StepClassifier, StepResult
+from .data.bags import GROUND_TRUTH_TOPIC, check_topics, find_bags, read_label_track
+from .data.datasets import source_messages
 
 
 @dataclass

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from terrain_classifier.simulate import simulate_dataset
+from terrain_classifier.data.simulate import simulate_dataset
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 

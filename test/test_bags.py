@@ -6,7 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from terrain_classifier.bags import (
+from terrain_classifier.core.inputs import FOOT_TOPIC, IMU_TOPIC, dyret_spec
+from terrain_classifier.core.segmentation import SegmentationConfig
+from terrain_classifier.data.bags import (
     GROUND_TRUTH_TOPIC,
     BagError,
     BagWriter,
@@ -18,10 +20,8 @@ from terrain_classifier.bags import (
     to_seconds,
     wrench_msg,
 )
-from terrain_classifier.datasets import cut_steps, load_steps
-from terrain_classifier.inputs import FOOT_TOPIC, IMU_TOPIC, dyret_spec
-from terrain_classifier.segmentation import SegmentationConfig
-from terrain_classifier.simulate import simulate, simulate_walk, write_bag
+from terrain_classifier.data.datasets import cut_steps, load_steps
+from terrain_classifier.data.simulate import simulate, simulate_walk, write_bag
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
@@ -110,7 +110,7 @@ def test_nan_and_inf_messages_are_counted_not_learned(tmp_path: Path) -> None:
 
 
 def test_label_topic_used_without_labels_file(tmp_path: Path) -> None:
-    from terrain_classifier.simulate import simulate_walk
+    from terrain_classifier.data.simulate import simulate_walk
 
     path = simulate_walk(tmp_path / "walk", ["concrete", "sand"], steps=3, seed=6)
     data = load_steps([path], dyret_spec(), SegmentationConfig(), GROUND_TRUTH_TOPIC)
@@ -119,8 +119,8 @@ def test_label_topic_used_without_labels_file(tmp_path: Path) -> None:
 
 def test_cdr_fast_path_equals_deserialising(tmp_path: Path) -> None:
     """The node and replay read WrenchStamped/Imu straight from CDR: the same doubles as rosbags."""
-    from terrain_classifier.bags import TYPESTORE, deserialize, read_records
-    from terrain_classifier.inputs import MessageDecoder, husky_spec
+    from terrain_classifier.core.inputs import MessageDecoder, husky_spec
+    from terrain_classifier.data.bags import TYPESTORE, deserialize, read_records
 
     bag = tmp_path / "walk"
     simulate_walk(bag, ["gravel", "sand"], 1, speed=6, seed=4, storage="sqlite3")

@@ -10,11 +10,11 @@ import pytest
 from test_importers import _write_wheeled  # noqa: I001
 
 from terrain_classifier.cli import main
-from terrain_classifier.datasets import Step, StepSet
-from terrain_classifier.evaluation import Dataset, grouped_dataset, make_folds, partition_dataset
-from terrain_classifier.features import fft_features, psd_features, stat_features
-from terrain_classifier.importers.wheeled import import_wheeled
-from terrain_classifier.inputs import husky_spec
+from terrain_classifier.core.inputs import husky_spec
+from terrain_classifier.data.datasets import Step, StepSet
+from terrain_classifier.data.importers.wheeled import import_wheeled
+from terrain_classifier.learning.evaluation import Dataset, grouped_dataset, make_folds, partition_dataset
+from terrain_classifier.learning.features import fft_features, psd_features, stat_features
 
 
 def _stepset(recordings: dict[str, tuple[str, int]]) -> StepSet:
@@ -116,10 +116,10 @@ def test_dataset_classes() -> None:
 
 
 def test_paper_grid_and_configs() -> None:
-    from terrain_classifier.config import load_train_config
-    from terrain_classifier.evaluation import paper_grid
-    from terrain_classifier.model import NetConfig
-    from terrain_classifier.training import FitConfig
+    from terrain_classifier.core.model import NetConfig
+    from terrain_classifier.learning.config import load_train_config
+    from terrain_classifier.learning.evaluation import paper_grid
+    from terrain_classifier.learning.training import FitConfig
 
     grid = paper_grid(NetConfig(), FitConfig())
     assert len(grid) == 18 and len({c.name for c in grid}) == 18

@@ -7,15 +7,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from terrain_classifier.bags import read_label_track, read_labels_file, read_messages
 from terrain_classifier.cli import main
-from terrain_classifier.datasets import load_steps
-from terrain_classifier.importers import ImportFormatError
-from terrain_classifier.importers.qcat import import_qcat, write_qcat_csv
-from terrain_classifier.importers.wheeled import import_wheeled
-from terrain_classifier.inputs import dyret_spec, husky_spec
-from terrain_classifier.segmentation import SegmentationConfig
-from terrain_classifier.simulate import simulate
+from terrain_classifier.core.inputs import dyret_spec, husky_spec
+from terrain_classifier.core.segmentation import SegmentationConfig
+from terrain_classifier.data.bags import read_label_track, read_labels_file, read_messages
+from terrain_classifier.data.datasets import load_steps
+from terrain_classifier.data.importers import ImportFormatError
+from terrain_classifier.data.importers.qcat import import_qcat, write_qcat_csv
+from terrain_classifier.data.importers.wheeled import import_wheeled
+from terrain_classifier.data.simulate import simulate
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from terrain_classifier.inputs import dyret_spec
-from terrain_classifier.model import (
+from terrain_classifier.core.inputs import dyret_spec
+from terrain_classifier.core.model import (
     ModelFileError,
     NetConfig,
     TerrainModel,
@@ -16,7 +16,7 @@ from terrain_classifier.model import (
     load_model,
     save_model,
 )
-from terrain_classifier.segmentation import SegmentationConfig
+from terrain_classifier.core.segmentation import SegmentationConfig
 
 
 def _model(cell: str = "gru", layers: int = 1) -> TerrainModel:
@@ -60,7 +60,7 @@ def test_malicious_file_refused(tmp_path: Path) -> None:
     marker = Path("/tmp/terrain_classifier_pwned")
     marker.unlink(missing_ok=True)
     path = tmp_path / "evil.pt"
-    torch.save({"format": "terrain_classifier.model", "payload": _Evil()}, path)
+    torch.save({"format": "terrain_classifier.core.model", "payload": _Evil()}, path)
     with pytest.raises(ModelFileError, match="safe loader"):
         load_model(path)
     assert not marker.exists()

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import pytest
 
-from terrain_classifier.bags import read_label_track
-from terrain_classifier.live import run_live
-from terrain_classifier.model import load_model
+from terrain_classifier.core.model import load_model
+from terrain_classifier.data.bags import read_label_track
+from terrain_classifier.data.simulate import TERRAINS, simulate_walk
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
-from terrain_classifier.simulate import TERRAINS, simulate_walk
+from terrain_classifier.ros.live import run_live
 
 MODEL = default_model_path()
 

@@ -9,10 +9,10 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from terrain_classifier.inputs import dyret_spec
-from terrain_classifier.model import NetConfig, TerrainModel, TerrainRNN
-from terrain_classifier.segmentation import SegmentationConfig
-from terrain_classifier.streaming import StepClassifier
+from terrain_classifier.core.inputs import dyret_spec
+from terrain_classifier.core.model import NetConfig, TerrainModel, TerrainRNN
+from terrain_classifier.core.segmentation import SegmentationConfig
+from terrain_classifier.core.streaming import StepClassifier
 
 SPEC = dyret_spec()
 SOURCE_SIZES = [len(s.channels) for s in SPEC.sources]

@@ -3,10 +3,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from terrain_classifier.fusion import Fuser
-from terrain_classifier.inputs import dyret_spec
-from terrain_classifier.segmentation import ContactSegmenter, FixedSegmenter, SegmentationConfig, StepCutter
-from terrain_classifier.simulate import SPEEDS, TERRAINS, simulate
+from terrain_classifier.core.fusion import Fuser
+from terrain_classifier.core.inputs import dyret_spec
+from terrain_classifier.core.segmentation import ContactSegmenter, FixedSegmenter, SegmentationConfig, StepCutter
+from terrain_classifier.data.simulate import SPEEDS, TERRAINS, simulate
 
 
 def _feed(rec, cutter: StepCutter):

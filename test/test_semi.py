@@ -11,15 +11,15 @@ import pytest
 import torch
 
 from terrain_classifier.cli import main
-from terrain_classifier.datasets import StepSet, load_steps
-from terrain_classifier.evaluation import label_fraction_split
-from terrain_classifier.inputs import dyret_spec
-from terrain_classifier.model import ModelFileError, NetConfig, load_model, save_model
-from terrain_classifier.segmentation import SegmentationConfig
-from terrain_classifier.semi import PredictorConfig, load_predictor, pretrain, save_predictor
-from terrain_classifier.simulate import simulate_dataset
-from terrain_classifier.streaming import StreamingRNN
-from terrain_classifier.training import FitConfig, fit
+from terrain_classifier.core.inputs import dyret_spec
+from terrain_classifier.core.model import ModelFileError, NetConfig, load_model, save_model
+from terrain_classifier.core.segmentation import SegmentationConfig
+from terrain_classifier.core.streaming import StreamingRNN
+from terrain_classifier.data.datasets import StepSet, load_steps
+from terrain_classifier.data.simulate import simulate_dataset
+from terrain_classifier.learning.evaluation import label_fraction_split
+from terrain_classifier.learning.semi import PredictorConfig, load_predictor, pretrain, save_predictor
+from terrain_classifier.learning.training import FitConfig, fit
 
 SPEC, SEG = dyret_spec(), SegmentationConfig()
 CHANNELS = SPEC.subsets["imu"]

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from terrain_classifier.inputs import dyret_spec
-from terrain_classifier.model import NetConfig, TerrainModel, TerrainRNN
-from terrain_classifier.segmentation import SegmentationConfig
-from terrain_classifier.streaming import StreamingRNN
+from terrain_classifier.core.inputs import dyret_spec
+from terrain_classifier.core.model import NetConfig, TerrainModel, TerrainRNN
+from terrain_classifier.core.segmentation import SegmentationConfig
+from terrain_classifier.core.streaming import StreamingRNN
 
 
 def _model(cell: str, layers: int, deltas: bool, fc: int, norm: str = "train") -> TerrainModel:

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from terrain_classifier.cli import main
-from terrain_classifier.datasets import load_steps
-from terrain_classifier.inputs import dyret_spec
-from terrain_classifier.model import NetConfig, load_model
-from terrain_classifier.segmentation import SegmentationConfig
-from terrain_classifier.simulate import simulate_dataset
-from terrain_classifier.training import FitConfig, fit
+from terrain_classifier.core.inputs import dyret_spec
+from terrain_classifier.core.model import NetConfig, load_model
+from terrain_classifier.core.segmentation import SegmentationConfig
+from terrain_classifier.data.datasets import load_steps
+from terrain_classifier.data.simulate import simulate_dataset
+from terrain_classifier.learning.training import FitConfig, fit
 
 
 def test_small_train_learns(small_dataset: Path, tmp_path: Path) -> None:

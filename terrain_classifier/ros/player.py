@@ -14,7 +14,7 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from .bags import BagError, open_bag
+from ..data.bags import BagError, open_bag
 
 
 def message_class(msgtype: str) -> Any:

@@ -2,7 +2,7 @@
 
 :class:`StreamingRNN` advances the model's RNN by one sample at a time (numpy, O(1) per sample) and
 gives the class probabilities at a step's end from the state it holds, never re-running the step.
-It computes exactly what the batch forward of :class:`~terrain_classifier.model.TerrainRNN` does.
+It computes exactly what the batch forward of :class:`~terrain_classifier.core.model.TerrainRNN` does.
 :class:`StepClassifier` puts messages through the StepCutter and the streaming RNN.
 """
 

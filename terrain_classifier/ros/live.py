@@ -32,7 +32,7 @@ class NodeProcess:
     """classifier_node in its own process, stopped with SIGINT (as Ctrl-C would)."""
 
     def __init__(self, env: dict[str, str], params: dict[str, Any]) -> None:
-        cmd = [sys.executable, "-m", "terrain_classifier.node", "--ros-args"]
+        cmd = [sys.executable, "-m", "terrain_classifier.ros.node", "--ros-args"]
         for k, v in params.items():
             value = str(v).lower() if isinstance(v, bool) else str(v)
             cmd += ["-p", f"{k}:={value}"]
@@ -76,7 +76,7 @@ def run_live(
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor
 
-    from .model import load_model
+    from ..core.model import load_model
     from .node import parse_step_status
     from .player import play
 

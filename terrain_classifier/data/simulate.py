@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .inputs import DYRET_FEET
+from ..core.inputs import DYRET_FEET
 
 TERRAINS = ("concrete", "grass", "gravel", "mulch", "dirt", "sand")
 # QCAT's six speeds: step frequency (Hz) x step length (m), numbered 1..6 as in the dataset.
@@ -265,8 +265,8 @@ def _euler_to_quat(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.n
 
 def write_bag(rec: Recording, path: str | Path, storage: str = "mcap", seed: int = 0) -> None:
     """Write a recording as DyRET would record it, plus the ground truth on GROUND_TRUTH_TOPIC."""
+    from ..core.inputs import FOOT_TOPIC, IMU_TOPIC
     from .bags import GROUND_TRUTH_TOPIC, BagWriter, header, imu_msg, wrench_msg
-    from .inputs import FOOT_TOPIC, IMU_TOPIC
 
     rng = np.random.default_rng(seed)
     with BagWriter(path, storage) as bag:

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ...core.inputs import DYRET_FEET, FOOT_TOPIC, IMU_TOPIC
 from ..bags import GROUND_TRUTH_TOPIC, BagWriter, header, imu_msg, wrench_msg, write_labels_file
-from ..inputs import DYRET_FEET, FOOT_TOPIC, IMU_TOPIC
 from ..simulate import TERRAINS, Recording
 from . import ImportFormatError, read_columns
 

@@ -9,8 +9,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
+    from ..core.model import TerrainModel
     from .evaluation import Dataset, FoldOutcome
-    from .model import TerrainModel
 
 FRACTIONS = (0.1, 0.4, 0.7, 1.0)
 
@@ -42,7 +42,7 @@ def confusion_png(path: Path, name: str, figures: dict[str, Any]) -> Path:
 def hidden_states(model: TerrainModel, steps: list[np.ndarray], fractions: tuple[float, ...] = FRACTIONS) -> np.ndarray:
     """(fractions, steps, hidden): the last RNN layer's state after each fraction of every step,
     from the same streaming RNN the node runs."""
-    from .streaming import StreamingRNN
+    from ..core.streaming import StreamingRNN
 
     rnn = StreamingRNN(model)
     cols = model.channel_index

@@ -25,12 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from .bags import BagError, find_bags, read_label_track
-from .datasets import Step, StepSet, source_messages
-from .fusion import Fuser
-from .inputs import InputSpec
-from .model import NetConfig, TerrainModel
-from .segmentation import SegmentationConfig
+from ..core.fusion import Fuser
+from ..core.inputs import InputSpec
+from ..core.model import NetConfig, TerrainModel
+from ..core.segmentation import SegmentationConfig
+from ..data.bags import BagError, find_bags, read_label_track
+from ..data.datasets import Step, StepSet, source_messages
 from .training import FitConfig, fit
 
 PROTOCOLS = ("grouped", "partition")

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ...core.inputs import HUSKY_IMU_TOPIC, HUSKY_WHEELS_TOPIC
 from ..bags import BagWriter, imu_msg, joint_state_msg, write_labels_file
-from ..inputs import HUSKY_IMU_TOPIC, HUSKY_WHEELS_TOPIC
 from . import ImportFormatError, read_columns
 
 IMU_COLUMNS = ["time", "wx", "wy", "wz", "ax", "ay", "az"]

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.inputs import InputSpec, MessageDecoder
+from ..core.segmentation import SegmentationConfig, StepCutter, StepEnd
 from .bags import GROUND_TRUTH_TOPIC, BagError, check_topics, deserialize, find_bags, read_label_track, read_records
-from .inputs import InputSpec, MessageDecoder
-from .segmentation import SegmentationConfig, StepCutter, StepEnd
 
 
 @dataclass

@@ -19,8 +19,8 @@ import yaml
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from .cdr import TYPESTORE
-from .inputs import IMU, JOINT_STATE, WRENCH, InputSpec
+from ..core.cdr import TYPESTORE
+from ..core.inputs import IMU, JOINT_STATE, WRENCH, InputSpec
 
 LABELS_FILE = "labels.yaml"
 GROUND_TRUTH_TOPIC = "/dyret/ground_truth/step"

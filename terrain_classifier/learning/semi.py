@@ -23,10 +23,10 @@ from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence, pad_sequence
 from tqdm import tqdm
 
-from .datasets import StepSet, grouped_split
-from .inputs import InputSpec
-from .model import ModelFileError, load_tagged, normalise, save_atomic
-from .segmentation import SegmentationConfig
+from ..core.inputs import InputSpec
+from ..core.model import ModelFileError, load_tagged, normalise, save_atomic
+from ..core.segmentation import SegmentationConfig
+from ..data.datasets import StepSet, grouped_split
 from .training import FitConfig, set_normalisation
 
 PREDICTOR_FORMAT = "terrain_classifier.predictor"

@@ -9,10 +9,10 @@ from typing import Any
 
 import yaml
 
-from .inputs import InputSpec, robot_spec
-from .model import NetConfig
-from .resources import find_shared
-from .segmentation import SegmentationConfig
+from ..core.inputs import InputSpec, robot_spec
+from ..core.model import NetConfig
+from ..core.segmentation import SegmentationConfig
+from ..resources import find_shared
 from .training import FitConfig
 
 DEFAULT_TRAIN_CONFIG = find_shared("config/train.yaml")

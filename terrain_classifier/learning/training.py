@@ -16,10 +16,10 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from .datasets import StepSet, grouped_split
-from .inputs import InputSpec
-from .model import NetConfig, TerrainModel, TerrainRNN
-from .segmentation import SegmentationConfig
+from ..core.inputs import InputSpec
+from ..core.model import NetConfig, TerrainModel, TerrainRNN
+from ..core.segmentation import SegmentationConfig
+from ..data.datasets import StepSet, grouped_split
 
 
 @dataclass(frozen=True)

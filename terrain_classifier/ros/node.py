@@ -28,10 +28,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float32, String
 
-from .inputs import IMU, JOINT_STATE, WRENCH
-from .model import load_model
-from .resources import default_model_path
-from .streaming import StepClassifier, StepResult
+from ..core.inputs import IMU, JOINT_STATE, WRENCH
+from ..core.model import load_model
+from ..core.streaming import StepClassifier, StepResult
+from ..resources import default_model_path
 
 _MSG_TYPES = {WRENCH: WrenchStamped, IMU: Imu, JOINT_STATE: JointState}
 NODE_NAME = "terrain_classifier"

@@ -11,10 +11,10 @@ import sys
 import time
 from pathlib import Path
 
-from .bags import read_label_track
+from ..data.bags import read_label_track
+from ..data.simulate import TERRAINS, simulate_walk
+from ..resources import default_model_path
 from .live import run_live
-from .resources import default_model_path
-from .simulate import TERRAINS, simulate_walk
 
 
 def main(argv: list[str] | None = None) -> int:
