@@ -60,7 +60,7 @@ def test_malicious_file_refused(tmp_path: Path) -> None:
     marker = Path("/tmp/terrain_classifier_pwned")
     marker.unlink(missing_ok=True)
     path = tmp_path / "evil.pt"
-    torch.save({"format": "terrain_classifier.core.model", "payload": _Evil()}, path)
+    torch.save({"format": "terrain_classifier.model", "payload": _Evil()}, path)
     with pytest.raises(ModelFileError, match="safe loader"):
         load_model(path)
     assert not marker.exists()

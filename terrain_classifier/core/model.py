@@ -26,7 +26,7 @@ from torch.nn.utils.rnn import pack_padded_sequence, pad_sequence
 from .inputs import InputSpec
 from .segmentation import SegmentationConfig
 
-FORMAT = "terrain_classifier.core.model"
+FORMAT = "terrain_classifier.model"
 FORMAT_VERSION = 1
 
 
