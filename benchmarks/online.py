@@ -38,6 +38,7 @@ from terrain_classifier.core.segmentation import SegmentationConfig
 from terrain_classifier.core.streaming import StepClassifier, StreamingRNN
 from terrain_classifier.data.bags import read_messages
 from terrain_classifier.data.simulate import TERRAINS, simulate_walk
+from terrain_classifier.files import write_json
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
 from terrain_classifier.ros.live import NodeProcess, local_dds_env
@@ -363,7 +364,7 @@ def main() -> None:
         if k != "rates_tried":
             print(f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}")
     if a.json:
-        Path(a.json).write_text(json.dumps(out, indent=1))
+        write_json(a.json, out)
 
 
 if __name__ == "__main__":

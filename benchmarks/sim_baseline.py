@@ -7,7 +7,6 @@ versus the GRU model, both on the same held-out simulated trials.
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
 from sklearn.linear_model import LogisticRegression
@@ -16,10 +15,11 @@ from sklearn.preprocessing import StandardScaler
 
 from terrain_classifier.core.model import load_model
 from terrain_classifier.data.datasets import load_steps
+from terrain_classifier.files import write_json
 
 
-def step_stats(steps) -> np.ndarray:
-    return np.array([np.concatenate([s.data.mean(0), s.data.std(0)]) for s in steps])
+def step_stats(steps: list[np.ndarray]) -> np.ndarray:
+    return np.array([np.concatenate([x.mean(0), x.std(0)]) for x in steps])
 
 
 def main() -> None:
@@ -32,18 +32,16 @@ def main() -> None:
     model = load_model(a.model)
     train = load_steps([a.train], model.spec, model.segmentation)
     test = load_steps([a.test], model.spec, model.segmentation)
-    cols = model.channel_index
     clf = make_pipeline(StandardScaler(), LogisticRegression(max_iter=5000))
-    clf.fit(step_stats(train.steps)[:, np.concatenate([cols, cols + len(model.spec.channels)])], train.labels)
-    xt = step_stats(test.steps)[:, np.concatenate([cols, cols + len(model.spec.channels)])]
-    linear = float(np.mean(clf.predict(xt) == np.array(test.labels)))
-    pred = model.predict_proba([s.data[:, cols] for s in test.steps]).argmax(1)
+    clf.fit(step_stats(train.columns(model.channels)), train.labels)
+    test_x = test.columns(model.channels)
+    linear = float(np.mean(clf.predict(step_stats(test_x)) == np.array(test.labels)))
+    pred = model.predict_proba(test_x).argmax(1)
     gru = float(np.mean(np.array(model.classes)[pred] == np.array(test.labels)))
-    out = {"test_steps": len(test.steps), "train_steps": len(train.steps), "linear_mean_std": linear, "gru": gru}
-    print(f"held-out steps: {len(test.steps)}; linear on mean+std: {linear:.3f}; GRU model: {gru:.3f}")
+    out = {"test_steps": len(test), "train_steps": len(train), "linear_mean_std": linear, "gru": gru}
+    print(f"held-out steps: {len(test)}; linear on mean+std: {linear:.3f}; GRU model: {gru:.3f}")
     if a.json:
-        with open(a.json, "w") as f:
-            json.dump(out, f, indent=1)
+        write_json(a.json, out)
 
 
 if __name__ == "__main__":

@@ -9,10 +9,27 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
+from .files import write_json
 
 
 def _csv(text: str) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
+
+
+def _int_at_least(low: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{value} is below {low}")
+        return value
+
+    return parse
+
+
+_positive, _at_least_2 = _int_at_least(1), _int_at_least(2)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -33,14 +50,28 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report_load(examples) -> None:
+    for why in examples.report.skipped_bags.values():
+        print(f"skipped bag: {why}", file=sys.stderr)
+    print(f"data: {examples.summary()}", file=sys.stderr)
+
+
+def _provenance(args: argparse.Namespace) -> dict[str, Any]:
+    return {
+        "command": f"terrain {args.command}",
+        "data": [str(p) for p in args.data],
+        "config": str(args.config) if args.config else None,
+        "overrides": _overrides(args),
+        "version": __version__,
+    }
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from .core.model import save_model
     from .data.datasets import load_steps
     from .learning.training import fit
 
-    cfg = _train_config(args)
-    spec = cfg.spec
-    channels = spec.resolve_channels(cfg.sensors)
+    exp = _experiment(args)
     predictor = None
     if args.predictor or args.mode != "supervised":
         from .learning.semi import load_predictor
@@ -48,33 +79,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         if not args.predictor or args.mode == "supervised":
             raise ValueError("--predictor and --mode fe|fe-ft go together")
         predictor = load_predictor(args.predictor)
-        if predictor.spec.to_dict() != spec.to_dict() or predictor.segmentation != cfg.segmentation:
-            raise ValueError(f"{args.predictor}: its input spec or segmentation differs from this training config")
-        channels = predictor.channels
-    data = load_steps(args.data, spec, cfg.segmentation, cfg.label_topic)
-    for why in data.skipped_bags.values():
-        print(f"skipped bag: {why}", file=sys.stderr)
-    print(f"data: {data.summary()}", file=sys.stderr)
-    result = fit(
-        data,
-        spec,
-        cfg.segmentation,
-        channels,
-        cfg.net,
-        cfg.fit,
-        progress=not args.quiet,
-        info={
-            "provenance": {
-                "command": "terrain train",
-                "data": [str(p) for p in args.data],
-                "config": cfg.raw,
-                "version": __version__,
-                "predictor": str(args.predictor) if args.predictor else None,
-            }
-        },
-        predictor=predictor,
-        mode=args.mode,
-    )
+    data = load_steps(args.data, exp.spec, exp.segmentation, exp.data.label_topic)
+    _report_load(data)
+    provenance = _provenance(args) | {"predictor": str(args.predictor) if args.predictor else None}
+    result = fit(data, exp, predictor=predictor, mode=args.mode, progress=not args.quiet, provenance=provenance)
     save_model(result.model, args.out)
     print(
         f"saved {args.out}: {len(result.model.classes)} classes, best epoch {result.best_epoch}, "
@@ -87,156 +95,120 @@ NORM_HELP = (
     "normalisation: training statistics (default), + the step's running statistics (causal), or the "
     "whole step's (the paper's; offline only: the node refuses it)"
 )
-# config overrides a subcommand may offer: flag -> (section.key, argparse keywords)
+# config overrides a subcommand may offer: flag -> (section.key, argparse keywords); values are
+# checked with every other config value when the experiment config is read
 CONFIG_FLAGS: dict[str, tuple[str, dict[str, Any]]] = {
-    "cell": ("net.cell", {"choices": ["gru", "lstm"]}),
-    "hidden": ("net.hidden", {"type": int}),
-    "fc": ("net.fc", {"type": int, "help": "units of the fully connected layer (0: plain RNN)"}),
-    "l2": ("fit.l2", {"type": float}),
-    "dropout": ("net.dropout", {"type": float}),
-    "norm": ("net.norm", {"choices": ["train", "causal_step", "step"], "help": NORM_HELP}),
-    "lr_drop_factor": ("fit.lr_drop_factor", {"type": float, "help": "learning-rate decay on plateau"}),
-    "epochs": ("fit.max_epochs", {"type": int, "help": "maximum epochs"}),
+    "cell": ("net.cell", {"help": "gru | lstm"}),
+    "hidden": ("net.hidden", {"help": "RNN units"}),
+    "fc": ("net.fc", {"help": "units of the fully connected layer (0: plain RNN)"}),
+    "l2": ("fit.l2", {"help": "L2 weight on the weights"}),
+    "dropout": ("net.dropout", {"help": "dropout before the output layer, in [0, 1)"}),
+    "norm": ("net.norm", {"help": "train | causal_step | step: " + NORM_HELP}),
+    "lr_drop_factor": ("fit.lr_drop_factor", {"help": "learning-rate decay on plateau, in (0, 1)"}),
+    "epochs": ("fit.max_epochs", {"help": "maximum epochs"}),
     "sensors": ("data.sensors", {"help": "all | imu | force4 | force1 (husky: all | imu | wheels)"}),
-    "robot": ("data.robot", {"choices": ["dyret", "husky"], "help": "input spec (default from the config: dyret)"}),
-    "device": (
-        "fit.device",
-        {"choices": ["auto", "cpu", "cuda"], "help": "where RNNs train (auto: CUDA when present)"},
-    ),
-    "seed": ("fit.seed", {"type": int}),
+    "device": ("fit.device", {"help": "auto | cpu | cuda: where RNNs train (auto: CUDA when present)"}),
+    "seed": ("fit.seed", {"help": "training seed"}),
 }
 
 
 def _add_config_options(p: argparse.ArgumentParser, *flags: str) -> None:
-    """--config, --set and the given CONFIG_FLAGS, which _train_config turns into overrides."""
-    p.add_argument("--config", help="training YAML (default: config/train.yaml)")
+    """--config, --robot, --set and the given CONFIG_FLAGS, which _experiment turns into overrides."""
+    p.add_argument(
+        "--config",
+        help="experiment YAML, or a model file to retrain its experiment (default: the config of the robot "
+        "recorded with the data: config/train.yaml for dyret, config/vulpi.yaml for husky)",
+    )
+    p.add_argument("--robot", choices=["dyret", "husky"], help="input spec (default: recorded with the data)")
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config value")
     for flag in flags:
-        p.add_argument(f"--{flag.replace('_', '-')}", dest=flag, **CONFIG_FLAGS[flag][1])
+        p.add_argument(f"--{flag.replace('_', '-')}", dest=flag, metavar=flag.upper(), **CONFIG_FLAGS[flag][1])
     p.set_defaults(config_flags=flags)
 
 
-def _train_config(args: argparse.Namespace):
-    from .learning.config import load_train_config
-
+def _overrides(args: argparse.Namespace) -> list[str]:
     overrides = list(args.set or [])
     for flag in args.config_flags:
         value = getattr(args, flag)
         if value is not None:
             overrides.append(f"{CONFIG_FLAGS[flag][0]}={value}")
-    return load_train_config(args.config, overrides)
+    return overrides
+
+
+def _experiment(args: argparse.Namespace):
+    from .learning.config import experiment_for
+
+    return experiment_for(args.data, args.config, _overrides(args), args.robot)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .data.datasets import load_steps
-    from .learning.evaluation import (
-        BASELINES,
-        ModelChoice,
-        cross_validate,
-        format_table,
-        grouped_dataset,
-        make_folds,
-        paper_grid,
-        partition_dataset,
-    )
+    from .learning.crossval import cross_validate, fold_seed, load_protocol, protocol_summary
+    from .learning.protocols import make_folds
+    from .learning.tables import format_table
+    from .learning.zoo import choose
 
-    cfg = _train_config(args)
-    spec = cfg.spec
-    channels = spec.resolve_channels(cfg.sensors)
-    seed = cfg.fit.seed if args.seed is None else args.seed
-    if args.protocol == "partition":
-        ds, report = partition_dataset(args.data, spec, label_topic=cfg.label_topic)
-        fold_seed = 21 if args.seed is None else args.seed
-    else:
-        report = load_steps(args.data, spec, cfg.segmentation, cfg.label_topic)
-        ds = grouped_dataset(report, args.folds)
-        fold_seed = seed
-    for why in report.skipped_bags.values():
-        print(f"skipped bag: {why}", file=sys.stderr)
-    if len(ds.classes) < 2:
-        raise ValueError(f"need at least two classes to evaluate, found {ds.classes}")
+    exp = _experiment(args)
     if args.label_fractions:
-        return _label_fractions(args, cfg, spec, channels, report, seed)
-    folds = make_folds(ds, args.folds, fold_seed)
-    rnn_name = f"{cfg.net.cell}{cfg.net.hidden}" + (f"_fc{cfg.net.fc}" if cfg.net.fc else "")
-    choices = paper_grid(cfg.net, cfg.fit) if args.grid == "paper" else []
-    for name in args.models:
-        if name == "rnn":
-            choices.append(ModelChoice(rnn_name, "rnn", net=cfg.net, fit=cfg.fit))
-        elif name in BASELINES:
-            choices.append(BASELINES[name])
-        else:
-            raise ValueError(f"unknown model {name!r}; known: rnn, {', '.join(BASELINES)}")
-    if args.baselines:
-        choices += [b for b in BASELINES.values() if b not in choices]
-    protocol = {
-        "name": ds.protocol,
-        "folds": args.folds,
-        "fold_seed": fold_seed,
-        "examples": len(ds.examples),
-        "groups": len(set(ds.groups)),
-        "classes": ds.classes,
-        "class_counts": {c: ds.labels.count(c) for c in ds.classes},
-        "sensors": list(channels),
-        "notes": ds.notes,
-    }
-    print(f"protocol: {ds.protocol}, {args.folds} folds, {len(ds.examples)} examples in {len(set(ds.groups))} groups")
-    for note in ds.notes:
+        return _label_fractions(args, exp)
+    choices = choose(exp, args.models, args.baselines, args.grid)
+    examples = load_protocol(args.data, exp, args.protocol, args.folds)
+    for why in examples.report.skipped_bags.values():
+        print(f"skipped bag: {why}", file=sys.stderr)
+    if len(examples.classes) < 2:
+        raise ValueError(f"need at least two classes to evaluate, found {examples.classes}")
+    seed = exp.fit.seed  # --seed: the training seed, and with --protocol partition the fold seed too
+    folds_seed = fold_seed(args.protocol, seed if args.seed is not None else None, exp)
+    folds = make_folds(examples, args.folds, folds_seed)
+    groups = len(set(examples.groups))
+    print(f"protocol: {examples.protocol}, {args.folds} folds, {len(examples)} examples in {groups} groups")
+    for note in examples.notes:
         print(f"  note: {note}")
 
     def show(name: str, f: dict) -> None:
         a = f["accuracy"]
         print(f"{name}: {100 * a['mean']:.2f} +/- {100 * a['sd']:.2f} % ({f['seconds']:.0f} s)", flush=True)
 
-    figures, outcomes = cross_validate(
-        choices, ds, folds, spec, cfg.segmentation, channels, seed, progress=not args.quiet, on_model=show
-    )
+    figures, outcomes = cross_validate(choices, examples, folds, exp.channels, seed, not args.quiet, show)
     print(format_table(figures))
-    out = {"protocol": protocol, "models": figures}
+    out = {"protocol": protocol_summary(examples, args.folds, folds_seed, exp.channels), "models": figures}
+    out["experiment"] = exp.to_dict()
     if len(figures) == 1:
         out.update(next(iter(figures.values())))
     if args.json:  # before the figures: a failing plot must not cost the figures of a long run
-        _write_json(args.json, out)
+        write_json(args.json, out)
     if args.report:
         from .learning.figures import write_report
 
-        written = write_report(args.report, figures, outcomes, ds)
+        written = write_report(args.report, figures, outcomes, examples)
         print(f"figures: {', '.join(str(p) for p in written)}")
     return 0
 
 
-def _label_fractions(args: argparse.Namespace, cfg, spec, channels, data, seed: int) -> int:
-    from .learning.evaluation import format_fraction_table, label_fraction_experiment
-    from .learning.semi import PredictorConfig
+def _fractions(text: str) -> list[float]:
+    try:
+        fractions = [float(f) for f in _csv(text)]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of fractions") from None
+    if not fractions or not all(0 < f < 0.5 for f in fractions):
+        raise argparse.ArgumentTypeError(f"{text!r}: every label fraction must lie in (0, 0.5)")
+    return fractions
+
+
+def _label_fractions(args: argparse.Namespace, exp) -> int:
+    from .data.datasets import load_steps
+    from .learning.crossval import label_fraction_experiment
+    from .learning.tables import format_fraction_row, format_fraction_table
 
     if args.protocol != "grouped":
         raise ValueError("--label-fractions uses its own split, grouped by recording (no --protocol partition)")
-    fractions = [float(f) for f in args.label_fractions]
-
-    def show(row: dict) -> None:
-        print(format_fraction_table([row]).splitlines()[1], flush=True)
-
-    print(f"label fractions {fractions}, {args.repeats} random splits each; {data.summary()}")
+    data = load_steps(args.data, exp.spec, exp.segmentation, exp.data.label_topic)
+    _report_load(data)
+    print(f"label fractions {args.label_fractions}, {args.repeats} random splits each; {data.summary()}")
     rows = label_fraction_experiment(
-        data,
-        fractions,
-        args.repeats,
-        spec,
-        cfg.segmentation,
-        channels,
-        cfg.net,
-        cfg.fit,
-        PredictorConfig(hidden=cfg.net.hidden, deltas=cfg.net.deltas, norm=cfg.net.norm),
-        seed,
-        progress=not args.quiet,
-        on_row=show,
-    )
+        data, args.label_fractions, args.repeats, exp, exp.fit.seed, not args.quiet,
+        lambda row: print(format_fraction_row(row), flush=True),
+    )  # fmt: skip
     print(format_fraction_table(rows))
-    if args.report:
-        from .learning.figures import label_fraction_png
-
-        Path(args.report).mkdir(parents=True, exist_ok=True)
-        print(f"figure: {label_fraction_png(Path(args.report) / 'label_fractions.png', rows)}")
     if args.json:
         protocol = {
             "name": "label_fractions",
@@ -244,7 +216,11 @@ def _label_fractions(args: argparse.Namespace, cfg, spec, channels, data, seed: 
             "description": "per class ~2p of the recordings (time blocks for a class with fewer than 5) "
             "labelled, half train, half validation; the rest unlabelled for pretraining, and the test set",
         }
-        _write_json(args.json, {"protocol": protocol, "label_fractions": rows})
+        write_json(args.json, {"protocol": protocol, "label_fractions": rows, "experiment": exp.to_dict()})
+    if args.report:
+        from .learning.figures import label_fraction_png
+
+        print(f"figure: {label_fraction_png(Path(args.report) / 'label_fractions.png', rows)}")
     return 0
 
 
@@ -264,16 +240,11 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     from .data.datasets import load_steps
     from .learning.semi import PredictorConfig, pretrain, save_predictor
 
-    cfg = _train_config(args)
-    spec = cfg.spec
-    data = load_steps(args.data, spec, cfg.segmentation, cfg.label_topic, require_labels=False)
-    for why in data.skipped_bags.values():
-        print(f"skipped bag: {why}", file=sys.stderr)
-    print(f"data: {data.summary()}", file=sys.stderr)
-    pcfg = PredictorConfig(hidden=args.hidden or cfg.net.hidden, deltas=cfg.net.deltas, norm=cfg.net.norm)
-    info = {"provenance": {"command": "terrain pretrain", "data": [str(p) for p in args.data], "version": __version__}}
-    channels = spec.resolve_channels(cfg.sensors)
-    res = pretrain(data, spec, cfg.segmentation, channels, pcfg, cfg.fit, not args.quiet, info)
+    exp = _experiment(args)
+    data = load_steps(args.data, exp.spec, exp.segmentation, exp.data.label_topic, require_labels=False)
+    _report_load(data)
+    pcfg = PredictorConfig.for_experiment(exp, args.predictor_hidden)
+    res = pretrain(data, exp, pcfg, not args.quiet, _provenance(args))
     save_predictor(res.predictor, args.out)
     print(
         f"saved {args.out}: validation next-sample MSE {res.val_mse:.4f} "
@@ -310,21 +281,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if report.skipped:
         print(f"skipped steps: {report.skipped}", file=sys.stderr)
     if args.json:
-        _write_json(args.json, report.to_dict())
+        write_json(args.json, report.to_dict())
     print(f"accuracy {report.accuracy:.3f} over {len(report.scored)} steps")
     return 0
-
-
-def _write_json(path: str, data: object) -> None:
-    import os
-    import tempfile
-
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=1)
-    os.replace(tmp, p)
 
 
 def cmd_play(args: argparse.Namespace) -> int:
@@ -376,7 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train a model from bags (folders of bags with labels.yaml, or bags)")
     t.add_argument("data", nargs="+", help="bag folders, or folders holding bags and a labels.yaml")
     t.add_argument("--out", required=True, help="model file to write")
-    _add_config_options(t, "cell", "hidden", "norm", "epochs", "sensors", "seed", "robot")
+    _add_config_options(t, "cell", "hidden", "norm", "epochs", "sensors", "seed")
     t.add_argument("--predictor", help="a predictor from `terrain pretrain` (semi-supervised, with --mode)")
     t.add_argument(
         "--mode",
@@ -390,8 +349,10 @@ def build_parser() -> argparse.ArgumentParser:
     pt = sub.add_parser("pretrain", help="train the predictor RNN (next sample) on bags, labels not needed")
     pt.add_argument("data", nargs="+", help="bag folders, or folders holding bags")
     pt.add_argument("--out", required=True, help="predictor file to write")
-    pt.add_argument("--hidden", type=int, help="predictor GRU units (default: net.hidden)")
-    _add_config_options(pt, "epochs", "sensors", "robot")
+    pt.add_argument(
+        "--hidden", dest="predictor_hidden", type=_positive, help="predictor GRU units (default: net.hidden)"
+    )
+    _add_config_options(pt, "epochs", "sensors", "seed")
     pt.add_argument("--quiet", action="store_true", help="no progress bar")
     pt.set_defaults(func=cmd_pretrain)
 
@@ -401,7 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="k-fold cross-validation; prints Mean/SD/Min/Max %% of accuracy over the folds and macro-F1.",
     )
     e.add_argument("data", nargs="+", help="bag folders, or folders holding bags and a labels.yaml")
-    e.add_argument("--folds", type=int, default=5, help="number of folds (default 5; the paper uses 10)")
+    e.add_argument("--folds", type=_at_least_2, default=5, help="number of folds (default 5; the paper uses 10)")
     e.add_argument(
         "--protocol",
         choices=["grouped", "partition"],
@@ -419,15 +380,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--grid", choices=["paper"], help="add the paper's grid: GRU/LSTM x 50/100/350, L2, RNN+FCL")
     e.add_argument(
         "--label-fractions",
-        type=_csv,
+        type=_fractions,
         metavar="P,P,...",
         help="the semi-supervised experiment instead: supervised-only, FE and FE+FT at these labelled fractions",
     )
-    e.add_argument("--repeats", type=int, default=3, help="random splits per label fraction (default 3)")
+    e.add_argument("--repeats", type=_positive, default=3, help="random splits per label fraction (default 3)")
     _add_config_options(
-        e, "cell", "hidden", "fc", "l2", "dropout", "norm", "lr_drop_factor", "epochs", "sensors", "robot", "device"
+        e, "cell", "hidden", "fc", "l2", "dropout", "norm", "lr_drop_factor", "epochs", "sensors", "device", "seed"
     )
-    e.add_argument("--seed", type=int, help="training seed (and, with --protocol partition, the fold seed)")
     e.add_argument("--json", help="write every figure to this JSON file")
     e.add_argument("--report", help="folder for PNG figures (confusion matrices, PCA of the GRU state)")
     e.add_argument("--quiet", action="store_true", help="no progress bar")

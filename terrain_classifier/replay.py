@@ -8,7 +8,7 @@ from typing import Any
 
 from .core.model import TerrainModel
 from .core.streaming import StepClassifier, StepResult
-from .data.bags import GROUND_TRUTH_TOPIC, check_topics, find_bags, read_label_track
+from .data.bags import GROUND_TRUTH_TOPIC, BagError, check_topics, find_bags, read_label_track, recorded_robot
 from .data.datasets import source_messages
 
 
@@ -68,6 +68,13 @@ def replay_bag(
 
 
 def replay(model: TerrainModel, paths: list[str | Path], min_confidence: float = 0.0) -> ReplayReport:
+    """Every bag under ``paths``; bags recorded by another robot than the model's are refused."""
+    recorded = recorded_robot(list(paths))
+    if recorded and model.spec.robot and recorded != model.spec.robot:
+        raise BagError(
+            f"the bags were recorded by robot {recorded} (labels.yaml) but the model reads {model.spec.robot}'s "
+            f"inputs: pass a --model trained on {recorded} data"
+        )
     report = ReplayReport()
     for bag, label in find_bags(list(paths)):
         replay_bag(model, bag, label, min_confidence, report=report)

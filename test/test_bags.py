@@ -82,7 +82,7 @@ def test_corrupt_and_empty_bags(tmp_path: Path) -> None:
     with pytest.raises(BagError, match="missing topic /dyret/sensor/imu"):
         cut_steps(empty, spec, seg)
     out = load_steps([good, broken, garbage, empty], spec, seg)
-    assert len(out.steps) == 2 and set(out.skipped_bags) == {str(broken), str(garbage), str(empty)}
+    assert len(out) == 2 and set(out.report.skipped_bags) == {str(broken), str(garbage), str(empty)}
 
 
 def test_missing_topic_named(tmp_path: Path) -> None:

@@ -11,24 +11,24 @@ from test_importers import _write_wheeled  # noqa: I001
 
 from terrain_classifier.cli import main
 from terrain_classifier.core.inputs import husky_spec
-from terrain_classifier.data.datasets import Step, StepSet
+from terrain_classifier.data.datasets import Examples
 from terrain_classifier.data.importers.wheeled import import_wheeled
-from terrain_classifier.learning.evaluation import Dataset, grouped_dataset, make_folds, partition_dataset
+from terrain_classifier.learning.protocols import make_folds, partition_examples, time_blocks
 from terrain_classifier.learning.features import fft_features, psd_features, stat_features
 
 
-def _stepset(recordings: dict[str, tuple[str, int]]) -> StepSet:
-    out = StepSet()
+def _steps(recordings: dict[str, tuple[str, int]]) -> Examples:
+    out = Examples.empty(("a", "b"))
     for rec, (label, n) in recordings.items():
         for k in range(n):
-            out.steps.append(Step(rec, 10.0 * k, 10.0 * k + 4, np.zeros((5, 2), np.float32), label))
+            out.append(np.zeros((5, 2), np.float32), label, rec, (10.0 * k, 10.0 * k + 4))
     return out
 
 
 def test_grouped_folds_never_split_a_recording() -> None:
     recs = {f"{c}{i}": (c, 6) for c in "abc" for i in range(5)}
     recs["d0"] = ("d", 10)  # one recording only: cut into time blocks
-    ds = grouped_dataset(_stepset(recs), folds=5)
+    ds = time_blocks(_steps(recs), folds=5)
     assert any("class d has 1 recording" in n for n in ds.notes)
     folds = make_folds(ds, 5, seed=0)
     seen = np.zeros(len(ds.labels), int)
@@ -38,7 +38,7 @@ def test_grouped_folds_never_split_a_recording() -> None:
         seen[test] += 1
     assert (seen == 1).all()  # every example is tested exactly once
     with pytest.raises(ValueError, match="at least 5 recordings"):
-        make_folds(grouped_dataset(_stepset({"x": ("a", 3), "y": ("b", 3)}), 1), 5, 0)
+        make_folds(time_blocks(_steps({"x": ("a", 3), "y": ("b", 3)}), 1), 5, 0)
 
 
 def test_partition_protocol(tmp_path: Path) -> None:
@@ -47,15 +47,15 @@ def test_partition_protocol(tmp_path: Path) -> None:
         _write_wheeled(src, "CONCRETE", run, 21.0, run)  # 4 partitions each
     _write_wheeled(src, "SAND", 1, 10.5, 7)  # 2 partitions
     import_wheeled(src, tmp_path / "bags")
-    ds, report = partition_dataset([tmp_path / "bags"], husky_spec())
-    assert not report.skipped_bags
+    ds = partition_examples([tmp_path / "bags"], husky_spec())
+    assert not ds.report.skipped_bags and ds.protocol == "partition"
     parts = {g for g in ds.groups}
     assert len(parts) == 10
     # homogeneous: the class with the fewest partitions gets 34 windows per partition (3.3 s / 0.1 s
     # + 1), the others about as many in all: 8 concrete partitions x round(34 * 2 / 8) windows
     counts = {c: ds.labels.count(c) for c in ds.classes}
     assert counts == {"concrete": 8 * 8, "sand": 2 * 34}
-    assert all(80 <= len(x) <= 86 for x in ds.examples)
+    assert all(80 <= len(x) <= 86 for x in ds.x)
     folds = make_folds(ds, 2, seed=21)
     for train, test in folds:
         assert not {ds.groups[i] for i in train} & {ds.groups[i] for i in test}
@@ -110,22 +110,28 @@ def test_cli_evaluate_json_and_report(small_dataset: Path, tmp_path: Path, capsy
     assert pngs == ["confusion_gru8_fc8.png", "confusion_stats_svm.png", "pca_gru8_fc8.png"]
 
 
-def test_dataset_classes() -> None:
-    ds = Dataset([np.zeros((2, 1))] * 3, ["b", "a", "b"], ["x", "y", "z"], "grouped")
+def test_examples_classes_columns_subset() -> None:
+    ds = Examples.empty(("p", "q"))
+    for k, (lab, rec) in enumerate([("b", "x"), ("a", "y"), ("b", "z")]):
+        ds.append(np.full((2, 2), k, np.float32) + [0, 10], lab, rec, (k, k + 1))
     assert ds.classes == ["a", "b"]
+    assert [x[0, 0] for x in ds.columns(("q",))] == [10, 11, 12]
+    sub = ds.subset([2, 0])
+    assert sub.labels == ["b", "b"] and sub.groups == ["z", "x"] and sub.spans == [(2, 3), (0, 1)]
+    with pytest.raises(ValueError, match="not in the data"):
+        ds.columns(("r",))
 
 
 def test_paper_grid_and_configs() -> None:
-    from terrain_classifier.core.model import NetConfig
-    from terrain_classifier.learning.config import load_train_config
-    from terrain_classifier.learning.evaluation import paper_grid
-    from terrain_classifier.learning.training import FitConfig
+    from terrain_classifier.learning.config import ConfigError, ExperimentConfig, load_experiment
+    from terrain_classifier.learning.zoo import paper_grid
 
-    grid = paper_grid(NetConfig(), FitConfig())
+    grid = paper_grid(ExperimentConfig())
     assert len(grid) == 18 and len({c.name for c in grid}) == 18
-    assert {(c.net.cell, c.net.hidden) for c in grid} == {(c, h) for c in ("gru", "lstm") for h in (50, 100, 350)}
-    assert {c.fit.l2 for c in grid} == {0.0, 0.005} and {c.net.fc for c in grid} == {0, 100}
-    vulpi = load_train_config(Path(__file__).resolve().parents[1] / "config" / "vulpi.yaml")
-    assert vulpi.robot == "husky" and vulpi.segmentation.mode == "fixed" and vulpi.spec.sample_rate_hz == 50.0
-    with pytest.raises(ValueError, match="unknown robot"):
-        load_train_config(None, ["data.robot=tank"])
+    nets = [c.exp.net for c in grid if c.exp is not None]
+    assert {(n.cell, n.hidden) for n in nets} == {(c, h) for c in ("gru", "lstm") for h in (50, 100, 350)}
+    assert {c.exp.fit.l2 for c in grid if c.exp} == {0.0, 0.005} and {n.fc for n in nets} == {0, 100}
+    vulpi = load_experiment(Path(__file__).resolve().parents[1] / "config" / "vulpi.yaml")
+    assert vulpi.data.robot == "husky" and vulpi.segmentation.mode == "fixed" and vulpi.spec.sample_rate_hz == 50.0
+    with pytest.raises(ConfigError, match="data.robot = 'tank' is not allowed"):
+        load_experiment(None, ["data.robot=tank"])

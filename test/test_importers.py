@@ -10,7 +10,7 @@ import pytest
 from terrain_classifier.cli import main
 from terrain_classifier.core.inputs import dyret_spec, husky_spec
 from terrain_classifier.core.segmentation import SegmentationConfig
-from terrain_classifier.data.bags import read_label_track, read_labels_file, read_messages
+from terrain_classifier.data.bags import read_label_track, read_labels_file, read_messages, recorded_robot
 from terrain_classifier.data.datasets import load_steps
 from terrain_classifier.data.importers import ImportFormatError
 from terrain_classifier.data.importers.qcat import import_qcat, write_qcat_csv
@@ -29,6 +29,7 @@ def test_qcat_round_trip(tmp_path: Path) -> None:
     paths = import_qcat(src, tmp_path / "bags", storage="sqlite3")
     assert sorted(p.name for p in paths) == ["grass_s5_t00", "grass_s5_t01", "sand_s5_t00", "sand_s5_t01"]
     assert read_labels_file(tmp_path / "bags")["sand_s5_t01"] == "sand"
+    assert recorded_robot([tmp_path / "bags"]) == "dyret"  # the robot travels with the data
     # the values in the bag are the simulator's (to CSV precision), on the DyRET topics
     rec = recs["sand"][1]
     imu = [m.msg for m in read_messages(tmp_path / "bags" / "sand_s5_t01", ["/dyret/sensor/imu"])]
@@ -41,7 +42,7 @@ def test_qcat_round_trip(tmp_path: Path) -> None:
     assert track is not None and len(track) == 8 and set(track.labels) == {"sand"}
     # and the pipeline cuts the steps the simulator walked
     steps = load_steps([tmp_path / "bags"], dyret_spec(), SegmentationConfig())
-    assert len(steps.steps) >= 4 * 2 and set(steps.labels) == {"grass", "sand"}
+    assert len(steps) >= 4 * 2 and set(steps.labels) == {"grass", "sand"}
 
 
 def test_qcat_wrong_columns_say_what_differs(tmp_path: Path) -> None:
@@ -84,9 +85,9 @@ def test_wheeled_import_and_fixed_windows(tmp_path: Path) -> None:
     assert list(wheels[3].velocity) == [0.5, 0.5] and len(wheels[3].effort) == 2
     seg = SegmentationConfig(mode="fixed", period_s=1.7, min_duration_s=1.0, max_duration_s=2.0, max_gap_s=0.2)
     steps = load_steps([tmp_path / "bags"], husky_spec(), seg)
-    assert {s.label for s in steps.steps} == {"concrete", "dirt_road"}
-    assert all(80 <= len(s.data) <= 86 for s in steps.steps)  # 1.7 s at 50 Hz
-    assert len([s for s in steps.steps if s.label == "concrete"]) == 7  # floor(12 / 1.7); the open tail is no step
+    assert set(steps.labels) == {"concrete", "dirt_road"}
+    assert all(80 <= len(x) <= 86 for x in steps.x)  # 1.7 s at 50 Hz
+    assert steps.labels.count("concrete") == 7  # floor(12 / 1.7); the open tail is no step
 
 
 def test_wheeled_missing_pair_and_bad_layout(tmp_path: Path) -> None:
@@ -103,4 +104,5 @@ def test_wheeled_missing_pair_and_bad_layout(tmp_path: Path) -> None:
 def test_vulpi_real_data_imports(tmp_path: Path) -> None:
     paths = import_wheeled(SHARED / "datasets" / "vulpi", tmp_path / "bags")
     labels = read_labels_file(tmp_path / "bags")
+    assert recorded_robot([tmp_path / "bags"]) == "husky"
     assert len(paths) == 18 and sorted(set(labels.values())) == ["concrete", "dirt_road", "ploughed", "unploughed"]

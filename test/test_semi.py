@@ -11,26 +11,25 @@ import pytest
 import torch
 
 from terrain_classifier.cli import main
-from terrain_classifier.core.inputs import dyret_spec
 from terrain_classifier.core.model import ModelFileError, NetConfig, load_model, save_model
-from terrain_classifier.core.segmentation import SegmentationConfig
 from terrain_classifier.core.streaming import StreamingRNN
-from terrain_classifier.data.datasets import StepSet, load_steps
+from terrain_classifier.data.datasets import load_steps
 from terrain_classifier.data.simulate import simulate_dataset
-from terrain_classifier.learning.evaluation import label_fraction_split
+from terrain_classifier.learning.config import DataConfig, ExperimentConfig, FitConfig
+from terrain_classifier.learning.protocols import label_fraction_split
 from terrain_classifier.learning.semi import PredictorConfig, load_predictor, pretrain, save_predictor
-from terrain_classifier.learning.training import FitConfig, fit
+from terrain_classifier.learning.trainer import Outcome
+from terrain_classifier.learning.training import _fine_tune, build_net, fit
 
-SPEC, SEG = dyret_spec(), SegmentationConfig()
-CHANNELS = SPEC.subsets["imu"]
+IMU = ExperimentConfig(data=DataConfig(sensors="imu"))
+SPEC, SEG, CHANNELS = IMU.spec, IMU.segmentation, IMU.channels
 
 
 @pytest.fixture(scope="module")
 def predictor_and_data(small_dataset: Path, tmp_path_factory: pytest.TempPathFactory):
     data = load_steps([small_dataset], SPEC, SEG)
-    unlabelled = StepSet([replace(s, label=None) for s in data.steps])
     res = pretrain(
-        unlabelled, SPEC, SEG, CHANNELS, PredictorConfig(hidden=16), FitConfig(max_epochs=6, batch_size=16), False
+        data.unlabelled(), replace(IMU, fit=FitConfig(max_epochs=6, batch_size=16)), PredictorConfig(16), False
     )
     return res, data
 
@@ -39,10 +38,7 @@ def test_predictor_beats_copying_the_last_sample(predictor_and_data, tmp_path: P
     res, _ = predictor_and_data
     held = tmp_path / "held"
     simulate_dataset(held, ["grass", "gravel"], [5], trials=2, steps=3, seed=77, progress=False)
-    steps = [
-        torch.from_numpy(s.data[:, [SPEC.channels.index(c) for c in CHANNELS]])
-        for s in load_steps([held], SPEC, SEG).steps
-    ]
+    steps = [torch.from_numpy(x) for x in load_steps([held], SPEC, SEG).columns(CHANNELS)]
     with torch.no_grad():
         err, copy_err = res.predictor.net.losses(steps)
     assert float(err) < 0.9 * float(copy_err), (float(err), float(copy_err))
@@ -58,30 +54,53 @@ def test_predictor_beats_copying_the_last_sample(predictor_and_data, tmp_path: P
 def test_fe_keeps_the_predictor_frozen_and_the_stack_streams(predictor_and_data, tmp_path: Path) -> None:
     res, data = predictor_and_data
     pred = res.predictor
-    net = NetConfig(hidden=12, fc=8)
-    cfg = FitConfig(max_epochs=3, patience=3, batch_size=16)
-    fe = fit(data, SPEC, SEG, CHANNELS, net, cfg, progress=False, predictor=pred, mode="fe").model
+    exp = replace(IMU, net=NetConfig(hidden=12, fc=8), fit=FitConfig(max_epochs=3, patience=3, batch_size=16))
+    fe = fit(data, exp, progress=False, predictor=pred, mode="fe").model
     for k, v in pred.net.rnn.state_dict().items():
         assert torch.equal(fe.net.pre.state_dict()[k], v)  # frozen
-    ft = fit(data, SPEC, SEG, CHANNELS, net, replace(cfg, lr=0.05), progress=False, predictor=pred, mode="fe-ft").model
+    ft = fit(data, replace(exp, fit=replace(exp.fit, lr=0.05)), progress=False, predictor=pred, mode="fe-ft").model
     assert ft.info["training"]["mode"] == "fe-ft" and "fine_tune" in ft.info["training"]["stages"]
     # one model file holds the whole stack, and it streams exactly as it runs offline
     path = tmp_path / "stack.pt"
     save_model(ft, path)
     model = load_model(path)
     assert model.net.pre is not None and model.net.net.predictor_hidden == 16
-    steps = [s.data for s in data.steps[:12]]
-    offline = model.predict_proba([s[:, model.channel_index] for s in steps])
+    steps = data.subset(range(12)).columns(model.channels)
+    offline = model.predict_proba(steps)
     stream = StreamingRNN(model)
     worst = 0.0
     for step, expected in zip(steps, offline):
         stream.reset()
-        for x in step[:, model.channel_index]:
+        for x in step:
             stream.update(x)
         worst = max(worst, float(np.abs(stream.probabilities() - expected).max()))
     assert worst < 1e-5
     with pytest.raises(ValueError, match="need a predictor"):
-        fit(data, SPEC, SEG, CHANNELS, net, cfg, progress=False, mode="fe")
+        fit(data, exp, progress=False, mode="fe")
+    with pytest.raises(ValueError, match="predictor reads 10 channels"):
+        fit(data, ExperimentConfig(), progress=False, predictor=pred, mode="fe")
+
+
+def test_fe_ft_keeps_fe_weights_unless_fine_tuning_matches_them(predictor_and_data) -> None:
+    res, _ = predictor_and_data
+    exp = replace(IMU, net=NetConfig(hidden=6, fc=0))
+    net = build_net(len(CHANNELS), 3, exp, res.predictor)
+    fe_state = {k: v.clone() for k, v in net.state_dict().items()}
+    first = Outcome(fe_state, 0.75, 4, [{"epoch": e} for e in range(1, 7)])
+    ft_state = {k: v + 1.0 for k, v in fe_state.items()}
+    for ft_acc, keeps_fe in ((0.70, True), (0.75, False), (0.80, False)):
+        ran: list[float] = []
+
+        def run(lr: float, desc: str, acc: float = ft_acc) -> Outcome:
+            ran.append(lr)
+            assert all(p.requires_grad for p in net.parameters())  # the whole stack fine-tunes
+            return Outcome(ft_state, acc, 2, [{"epoch": 1}, {"epoch": 2}, {"epoch": 3}])
+
+        best, stage = _fine_tune(net, first, run, exp)
+        assert ran == [pytest.approx(exp.fit.lr * exp.fit.ft_lr_factor)]
+        assert best.state is (fe_state if keeps_fe else ft_state)
+        assert best.epoch == (4 if keeps_fe else 6 + 2) and len(best.history) == 9
+        assert stage == {"best_epoch": 2, "val_accuracy": ft_acc, "epochs": 3}
 
 
 def test_label_fraction_split_sizes() -> None:

@@ -7,37 +7,29 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from terrain_classifier.cli import main
-from terrain_classifier.core.inputs import dyret_spec
 from terrain_classifier.core.model import NetConfig, load_model
-from terrain_classifier.core.segmentation import SegmentationConfig
 from terrain_classifier.data.datasets import load_steps
 from terrain_classifier.data.simulate import simulate_dataset
-from terrain_classifier.learning.training import FitConfig, fit
+from terrain_classifier.learning.config import ExperimentConfig, FitConfig
+from terrain_classifier.learning.training import fit
 
 
 def test_small_train_learns(small_dataset: Path, tmp_path: Path) -> None:
-    spec, seg = dyret_spec(), SegmentationConfig()
-    data = load_steps([small_dataset], spec, seg)
-    assert len(data.steps) == 3 * 8 * 4
-    result = fit(
-        data,
-        spec,
-        seg,
-        spec.channels,
-        NetConfig(hidden=24, fc=16),
-        FitConfig(max_epochs=12, patience=12, batch_size=16, seed=0),
-        progress=False,
-    )
+    exp = ExperimentConfig(net=NetConfig(hidden=24, fc=16), fit=FitConfig(max_epochs=12, patience=12, batch_size=16))
+    data = load_steps([small_dataset], exp.spec, exp.segmentation)
+    assert len(data) == 3 * 8 * 4
+    result = fit(data, exp, progress=False)
     held_out = tmp_path / "held_out"
     simulate_dataset(held_out, ["concrete", "grass", "sand"], [5], trials=2, steps=4, seed=99, progress=False)
-    test = load_steps([held_out], spec, seg)
-    p = result.model.predict_proba([s.data for s in test.steps]).argmax(1)
-    y = np.array([result.model.classes.index(s.label) for s in test.steps])
-    acc = float((p == y).mean())
+    test = load_steps([held_out], exp.spec, exp.segmentation)
+    proba = result.model.predict_proba(test.columns(result.model.channels))
+    y = np.array([result.model.classes.index(lab) for lab in test.labels])
+    acc = float((proba.argmax(1) == y).mean())
     assert acc >= 0.6, acc  # chance is 1/3
-    assert np.isfinite(result.model.predict_proba([s.data for s in test.steps])).all()
+    assert np.isfinite(proba).all()
 
 
 def test_cli_simulate_train_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -71,7 +63,16 @@ def test_cli_simulate_train_info(tmp_path: Path, capsys: pytest.CaptureFixture[s
     meta = json.loads(capsys.readouterr().out)
     assert meta["classes"] == ["concrete", "sand"] and len(meta["channels"]) == 22
     assert meta["training"]["train_steps"] + meta["training"]["val_steps"] == 2 * 2 * 3
+    assert meta["experiment"]["net"]["hidden"] == 8 and meta["experiment"]["fit"]["max_epochs"] == 2
     assert load_model(model).net.net.hidden == 8
+    # the model file holds its experiment: retraining from it runs the same experiment, to the same weights
+    again = tmp_path / "again.pt"
+    assert main(["train", str(data), "--out", str(again), "--config", str(model), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["info", str(again)]) == 0
+    assert json.loads(capsys.readouterr().out)["experiment"] == meta["experiment"]
+    a, b = load_model(model).net.state_dict(), load_model(again).net.state_dict()
+    assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a)
 
 
 def test_cli_refuses_bad_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

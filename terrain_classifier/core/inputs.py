@@ -100,6 +100,7 @@ class InputSpec:
     sample_rate_hz: float
     staleness_s: float = 0.05
     subsets: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    robot: str = ""  # the robot's name (dyret, husky); empty in model files written before it was kept
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -134,7 +135,7 @@ class InputSpec:
         if unknown:
             raise ValueError(f"unknown sources {sorted(unknown)}; known: {[s.name for s in self.sources]}")
         new = tuple(Source(s.name, topics.get(s.name, s.topic), s.msg_type, s.fields, s.channels) for s in self.sources)
-        return InputSpec(new, self.clock, self.sample_rate_hz, self.staleness_s, dict(self.subsets))
+        return InputSpec(new, self.clock, self.sample_rate_hz, self.staleness_s, dict(self.subsets), self.robot)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -152,6 +153,7 @@ class InputSpec:
             "sample_rate_hz": self.sample_rate_hz,
             "staleness_s": self.staleness_s,
             "subsets": {k: list(v) for k, v in self.subsets.items()},
+            "robot": self.robot,
         }
 
     @classmethod
@@ -165,6 +167,7 @@ class InputSpec:
             float(d["sample_rate_hz"]),
             float(d.get("staleness_s", 0.05)),
             {k: tuple(v) for k, v in d.get("subsets", {}).items()},
+            str(d.get("robot", "")),
         )
         if spec.clock not in {s.name for s in sources}:
             raise ValueError(f"clock source {spec.clock!r} is not among the sources")
@@ -219,7 +222,7 @@ def dyret_spec() -> InputSpec:
     imu = Source("imu", IMU_TOPIC, IMU, _IMU_FIELDS, IMU_CHANNELS)
     force4 = tuple(c for foot in DYRET_FEET for c in foot_channels(foot))
     subsets = {"imu": IMU_CHANNELS, "force4": force4, "force1": foot_channels("fl")}
-    return InputSpec((*feet, imu), clock="imu", sample_rate_hz=100.0, staleness_s=0.05, subsets=subsets)
+    return InputSpec((*feet, imu), clock="imu", sample_rate_hz=100.0, staleness_s=0.05, subsets=subsets, robot="dyret")
 
 
 HUSKY_IMU_TOPIC = "/imu/data"
@@ -241,7 +244,7 @@ def husky_spec() -> InputSpec:
         HUSKY_WHEEL_CHANNELS,
     )
     subsets = {"imu": HUSKY_IMU_CHANNELS, "wheels": HUSKY_WHEEL_CHANNELS}
-    return InputSpec((imu, wheels), clock="imu", sample_rate_hz=50.0, staleness_s=0.2, subsets=subsets)
+    return InputSpec((imu, wheels), clock="imu", sample_rate_hz=50.0, staleness_s=0.2, subsets=subsets, robot="husky")
 
 
 ROBOTS: dict[str, Callable[[], InputSpec]] = {"dyret": dyret_spec, "husky": husky_spec}

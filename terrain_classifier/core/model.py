@@ -12,17 +12,17 @@ and the state dict. It is read with ``torch.load(weights_only=True)``, which exe
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import torch
+from annotated_types import Ge, Lt
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_sequence
 
+from ..files import write_atomic
 from .inputs import InputSpec
 from .segmentation import SegmentationConfig
 
@@ -36,15 +36,19 @@ class ModelFileError(ValueError):
 
 @dataclass(frozen=True)
 class NetConfig:
-    cell: str = "gru"  # "gru" or "lstm"
-    hidden: int = 48
-    layers: int = 1
-    fc: int = 32  # 0: no fully connected layer (plain RNN)
-    dropout: float = 0.1
+    """The network's shape (the field types and bounds are what the experiment config checks)."""
+
+    __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
+
+    cell: Literal["gru", "lstm"] = "gru"
+    hidden: Annotated[int, Ge(1)] = 48
+    layers: Annotated[int, Ge(1)] = 1
+    fc: Annotated[int, Ge(0)] = 32  # 0: no fully connected layer (plain RNN)
+    dropout: Annotated[float, Ge(0), Lt(1)] = 0.1
     deltas: bool = True  # also feed each channel's change since the previous sample of the step
-    norm: str = "train"  # train | causal_step | step (offline only), see normalise()
-    predictor_hidden: int = 0  # > 0: a pretrained predictor GRU runs first (semi-supervised stack)
-    predictor_layers: int = 1
+    norm: Literal["train", "causal_step", "step"] = "train"  # see normalise(); step is offline only
+    predictor_hidden: Annotated[int, Ge(0)] = 0  # > 0: a pretrained predictor GRU runs first (semi-supervised)
+    predictor_layers: Annotated[int, Ge(1)] = 1
 
     def __post_init__(self) -> None:
         if self.cell not in ("gru", "lstm"):
@@ -220,22 +224,25 @@ def save_model(model: TerrainModel, path: str | Path) -> None:
 
 
 def save_atomic(payload: dict[str, Any], path: str | Path) -> None:
-    """torch.save of plain data to a temporary file in the target folder, then a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; a model file is as readable as any other
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """torch.save of plain data, written atomically."""
+    write_atomic(path, lambda f: torch.save(payload, f))
+
+
+_TORCH_ADVICE = (
+    "Weights only load failed",
+    "Please file an issue",
+    "Check the documentation",
+    "WeightsUnpickler error:",
+)
+
+
+def _refusal(e: Exception) -> str:
+    """What the safe loader objected to, in one line, without torch's advice to load unsafely."""
+    lines = [line.strip() for line in str(e).splitlines() if line.strip()]
+    facts = [line for line in lines if not line.startswith(_TORCH_ADVICE)]
+    if "GLOBAL" in " ".join(facts):
+        return "it holds code or objects other than tensors and plain data: " + "; ".join(facts)
+    return "; ".join(facts) or type(e).__name__
 
 
 def load_tagged(path: Path, what: str, tag: str, version: int) -> dict[str, Any]:
@@ -245,8 +252,7 @@ def load_tagged(path: Path, what: str, tag: str, version: int) -> dict[str, Any]
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # pickle.UnpicklingError, RuntimeError, EOFError, zip errors...
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ModelFileError(f"{path}: not a loadable {what} file (refused by the safe loader: {first})") from e
+        raise ModelFileError(f"{path}: not a loadable {what} file (refused by the safe loader: {_refusal(e)})") from e
     if not isinstance(payload, dict) or payload.get("format") != tag:
         raise ModelFileError(f"{path}: not a terrain_classifier {what} file (no '{tag}' format tag)")
     if payload.get("format_version") != version:

@@ -16,9 +16,10 @@ import math
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
+from annotated_types import Ge, Gt
 
 from .fusion import Fuser
 from .inputs import InputSpec
@@ -26,15 +27,20 @@ from .inputs import InputSpec
 
 @dataclass(frozen=True)
 class SegmentationConfig:
-    mode: str = "contact"  # "contact" or "fixed"
+    """How steps are cut, online and offline alike (the field types and bounds are what the
+    experiment config checks; __post_init__ checks the relations between fields)."""
+
+    __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
+
+    mode: Literal["contact", "fixed"] = "contact"
     channel: str = "fl_force_z"
     on_threshold: float = 15.0
     off_threshold: float = 6.0
-    min_duration_s: float = 1.5
-    max_duration_s: float = 12.0
-    period_s: float = 2.0  # fixed mode: window length
-    max_gap_s: float = 0.1  # a longer gap between samples inside a step skips the step
-    min_swing_s: float = 0.1  # the foot must stay below off_threshold this long to re-arm (debounce)
+    min_duration_s: Annotated[float, Gt(0)] = 1.5
+    max_duration_s: Annotated[float, Gt(0)] = 12.0
+    period_s: Annotated[float, Gt(0)] = 2.0  # fixed mode: window length
+    max_gap_s: Annotated[float, Gt(0)] = 0.1  # a longer gap between samples inside a step skips the step
+    min_swing_s: Annotated[float, Ge(0)] = 0.1  # the foot must stay below off_threshold this long to re-arm
 
     def __post_init__(self) -> None:
         if self.mode not in ("contact", "fixed"):

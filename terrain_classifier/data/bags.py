@@ -21,6 +21,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from ..core.cdr import TYPESTORE
 from ..core.inputs import IMU, JOINT_STATE, WRENCH, InputSpec
+from ..files import write_text_atomic
 
 LABELS_FILE = "labels.yaml"
 GROUND_TRUTH_TOPIC = "/dyret/ground_truth/step"
@@ -264,8 +265,8 @@ def read_label_track(path: str | Path, topic: str = GROUND_TRUTH_TOPIC) -> Label
     return LabelTrack(times, labels)
 
 
-def read_labels_file(folder: str | Path) -> dict[str, str]:
-    """labels.yaml of a folder: ``labels: {bag_name: terrain}``; empty when there is none."""
+def _labels_yaml(folder: str | Path) -> dict[str, Any]:
+    """labels.yaml of a folder as a mapping (empty when there is none); malformed files refused."""
     p = Path(folder) / LABELS_FILE
     if not p.is_file():
         return {}
@@ -276,17 +277,33 @@ def read_labels_file(folder: str | Path) -> dict[str, str]:
     labels = data.get("labels") if isinstance(data, dict) else None
     if not isinstance(labels, dict) or not all(isinstance(v, str) for v in labels.values()):
         raise BagError(f"{p}: expected a mapping 'labels: {{bag_name: terrain}}'")
-    return {str(k): v for k, v in labels.items()}
+    if not isinstance(data.get("robot", ""), str):
+        raise BagError(f"{p}: 'robot' must be a robot name, not {data['robot']!r}")
+    return data
 
 
-def write_labels_file(folder: str | Path, labels: dict[str, str]) -> None:
-    p = Path(folder) / LABELS_FILE
-    tmp = p.with_name(f".{p.name}.tmp")
-    tmp.write_text(
-        "# terrain of each bag in this folder (bag folder name -> terrain)\n"
-        + yaml.safe_dump({"labels": dict(sorted(labels.items()))}, sort_keys=False)
+def read_labels_file(folder: str | Path) -> dict[str, str]:
+    """labels.yaml of a folder: ``labels: {bag_name: terrain}``; empty when there is none."""
+    return {str(k): v for k, v in _labels_yaml(folder).get("labels", {}).items()}
+
+
+def write_labels_file(folder: str | Path, labels: dict[str, str], robot: str) -> None:
+    """labels.yaml: each bag's terrain and the robot that recorded the bags (the input spec's name)."""
+    text = yaml.safe_dump({"robot": robot, "labels": dict(sorted(labels.items()))}, sort_keys=False)
+    write_text_atomic(
+        Path(folder) / LABELS_FILE, "# the robot that recorded these bags, and the terrain of each bag\n" + text
     )
-    tmp.replace(p)
+
+
+def recorded_robot(paths: list[str | Path]) -> str | None:
+    """The robot named by the labels.yaml of the bags under ``paths``; None when none names one.
+
+    Bags of two robots in one data set are refused: no one input spec reads both."""
+    folders = {b.parent for b, _ in find_bags(paths)}
+    robots = {r: f for f in sorted(folders) if (r := _labels_yaml(f).get("robot"))}
+    if len(robots) > 1:
+        raise BagError(f"the data mixes robots: {', '.join(f'{r} ({f})' for r, f in sorted(robots.items()))}")
+    return next(iter(robots), None)
 
 
 def find_bags(paths: list[str | Path]) -> list[tuple[Path, str | None]]:

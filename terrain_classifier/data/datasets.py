@@ -1,4 +1,4 @@
-"""Bags to labelled step sequences, cut by the same StepCutter the node uses; grouped splits.
+"""Bags to labelled examples (steps cut by the same StepCutter the node uses, or fused samples); grouped splits.
 
 Every step remembers its recording (the bag), so splits can keep a recording on one side only.
 Problems with a bag (damaged, missing topic, no labels) skip that bag and are reported; problems
@@ -9,48 +9,102 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from ..core.fusion import Fuser
 from ..core.inputs import InputSpec, MessageDecoder
 from ..core.segmentation import SegmentationConfig, StepCutter, StepEnd
 from .bags import GROUND_TRUTH_TOPIC, BagError, check_topics, deserialize, find_bags, read_label_track, read_records
 
 
 @dataclass
-class Step:
-    recording: str
-    start: float
-    end: float
-    data: np.ndarray  # (T, len(spec.channels)) float32
-    label: str | None
+class LoadReport:
+    """What loading left out: bags skipped (with the reason), steps skipped and samples dropped (counted)."""
 
-
-@dataclass
-class StepSet:
-    steps: list[Step] = field(default_factory=list)
     skipped_steps: Counter[str] = field(default_factory=Counter)
     dropped_samples: Counter[str] = field(default_factory=Counter)
     skipped_bags: dict[str, str] = field(default_factory=dict)
 
-    @property
-    def labels(self) -> list[str | None]:
-        return [s.label for s in self.steps]
-
-    @property
-    def groups(self) -> list[str]:
-        return [s.recording for s in self.steps]
-
-    def summary(self) -> str:
-        parts = [f"{len(self.steps)} steps from {len({s.recording for s in self.steps})} bags"]
+    def summary(self) -> list[str]:
+        parts = []
         if self.skipped_steps:
             parts.append(f"skipped steps: {dict(self.skipped_steps)}")
         if self.dropped_samples:
             parts.append(f"dropped samples: {dict(self.dropped_samples)}")
         if self.skipped_bags:
             parts.append(f"skipped bags: {len(self.skipped_bags)}")
+        return parts
+
+
+@dataclass
+class Examples:
+    """The one container the learning half reads: arrays, labels, and the groups a split keeps whole.
+
+    Every protocol makes these: the steps the node cuts (a group per recording, or per time block
+    of a recording), the windows of the partition protocol (a group per partition).
+    """
+
+    x: list[np.ndarray]  # (T, len(channels)) float32
+    labels: list[str | None]
+    groups: list[str]  # a split never puts one group on both sides
+    recordings: list[str]  # the bag each example comes from
+    spans: list[tuple[float, float]]  # header-stamp start and end
+    channels: tuple[str, ...]  # the columns of x
+    report: LoadReport = field(default_factory=LoadReport)
+    protocol: str = "steps"
+    notes: list[str] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+    @classmethod
+    def empty(cls, channels: tuple[str, ...]) -> Examples:
+        return cls([], [], [], [], [], channels)
+
+    def append(
+        self, x: np.ndarray, label: str | None, recording: str, span: tuple[float, float], group: str | None = None
+    ) -> None:
+        """One example; its group is its recording unless given."""
+        self.x.append(x)
+        self.labels.append(label)
+        self.groups.append(recording if group is None else group)
+        self.recordings.append(recording)
+        self.spans.append(span)
+
+    @property
+    def classes(self) -> list[str]:
+        return sorted({lab for lab in self.labels if lab is not None})
+
+    def columns(self, channels: tuple[str, ...] | list[str]) -> list[np.ndarray]:
+        """Every example's columns for ``channels`` (the one place a channel name becomes a column)."""
+        missing = [c for c in channels if c not in self.channels]
+        if missing:
+            raise ValueError(f"channels {missing} are not in the data (it has {list(self.channels)})")
+        cols = [self.channels.index(c) for c in channels]
+        return [x[:, cols] for x in self.x]
+
+    def subset(self, index: np.ndarray | list[int]) -> Examples:
+        take = lambda items: [items[i] for i in index]  # noqa: E731
+        return replace(
+            self,
+            x=take(self.x),
+            labels=take(self.labels),
+            groups=take(self.groups),
+            recordings=take(self.recordings),
+            spans=take(self.spans),
+        )
+
+    def unlabelled(self) -> Examples:
+        return replace(self, labels=[None] * len(self))
+
+    def summary(self) -> str:
+        parts = [
+            f"{len(self)} examples ({self.protocol}) from {len(set(self.recordings))} bags",
+            *self.report.summary(),
+        ]
         return "; ".join(parts)
 
 
@@ -95,9 +149,9 @@ def load_steps(
     seg: SegmentationConfig,
     label_topic: str = GROUND_TRUTH_TOPIC,
     require_labels: bool = True,
-) -> StepSet:
+) -> Examples:
     """Steps of every bag under ``paths``; labels from labels.yaml, else from the label topic."""
-    out = StepSet()
+    out = Examples.empty(spec.channels)
     for bag, file_label in find_bags(list(paths)):
         name = str(bag)
         try:
@@ -106,37 +160,48 @@ def load_steps(
                 raise BagError(f"{bag}: no label (not in labels.yaml, no {label_topic} topic)")
             steps, cutter = cut_steps(bag, spec, seg)
         except BagError as e:
-            out.skipped_bags[name] = str(e)
+            out.report.skipped_bags[name] = str(e)
             continue
-        out.skipped_steps.update(cutter.skipped)
-        out.dropped_samples.update(cutter.dropped)
+        out.report.skipped_steps.update(cutter.skipped)
+        out.report.dropped_samples.update(cutter.dropped)
         for end, data in steps:
             label = file_label if file_label is not None else (track.for_step(end.start, end.end) if track else None)
             if require_labels and label is None:
-                out.skipped_steps["unlabelled"] += 1
+                out.report.skipped_steps["unlabelled"] += 1
                 continue
-            out.steps.append(Step(name, end.start, end.end, data, label))
+            out.append(data, label, name, (end.start, end.end))
     return out
 
 
-def grouped_split(groups: list[str], labels: list[str], fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Indices (a, b) with about ``fraction`` of the recordings in b, stratified by label where possible.
+def fuse_bag(path: str | Path, spec: InputSpec) -> tuple[np.ndarray, np.ndarray, Counter[str]]:
+    """All fused samples of a bag as (stamps, samples), and the fuser's drop counts."""
+    check_topics(path, spec)
+    fuser = Fuser(spec)
+    ts, xs = [], []
+    for source, stamp, values in source_messages(path, spec):
+        for t, x in fuser.push(source, stamp, values):
+            ts.append(t)
+            xs.append(x)
+    return np.asarray(ts), np.asarray(xs, dtype=np.float32).reshape(-1, len(spec.channels)), fuser.dropped
 
-    Each recording lies wholly on one side. Used for validation splits carved from training data.
+
+def grouped_split(
+    groups: list[str], fraction: float, seed: int, labels: list[str | None] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (a, b) with about ``fraction`` of the groups in b, stratified by label when labels are given.
+
+    Each group lies wholly on one side. Used for validation splits carved from training data.
     """
-    from sklearn.model_selection import StratifiedGroupKFold
+    from sklearn.model_selection import GroupShuffleSplit, StratifiedGroupKFold
 
     n_groups = len(set(groups))
     if n_groups < 2:
         raise ValueError("a grouped split needs at least two recordings")
+    y = np.zeros(len(groups)) if labels is None else np.asarray(labels, dtype=object)
     k = max(2, min(n_groups, round(1 / fraction)))
-    min_class = min(Counter(labels).values())
-    if min_class >= 2 and k <= n_groups:
+    if min(Counter(y.tolist()).values()) >= 2:
         splitter = StratifiedGroupKFold(n_splits=k, shuffle=True, random_state=seed)
-        a, b = next(splitter.split(np.zeros(len(groups)), labels, groups))
     else:
-        from sklearn.model_selection import GroupShuffleSplit
-
         splitter = GroupShuffleSplit(n_splits=1, test_size=fraction, random_state=seed)
-        a, b = next(splitter.split(np.zeros(len(groups)), labels, groups))
+    a, b = next(splitter.split(np.zeros(len(groups)), y, groups))
     return np.asarray(a), np.asarray(b)

@@ -316,7 +316,7 @@ def simulate_dataset(
         write_bag(rec, out / name, storage, seed=s)
         labels[name] = terrain
         paths.append(out / name)
-    write_labels_file(out, {**_existing_labels(out), **labels})
+    write_labels_file(out, {**_existing_labels(out), **labels}, robot="dyret")
     return paths
 
 

@@ -1,78 +1,205 @@
-"""Training configuration: config/train.yaml, with ``section.key=value`` overrides from the CLI."""
+"""The experiment config: one typed, validated description of what is trained and how.
+
+Four sections (data, segmentation, net, fit), each a frozen dataclass whose field types and bounds
+are checked by pydantic when the config is read: from YAML (config/train.yaml, or the config
+stored in a model file), then ``section.key=value`` overrides and the CLI's flags. A bad value is
+one line that names the key, what was given and what is allowed (:class:`ConfigError`). The whole
+config is stored in every model file, so ``terrain train DATA --config MODEL.pt`` retrains the
+same experiment.
+"""
 
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import yaml
+from annotated_types import Ge, Gt, Le, Lt
 
-from ..core.inputs import InputSpec, robot_spec
+from ..core.inputs import ROBOTS, InputSpec, robot_spec
 from ..core.model import NetConfig
 from ..core.segmentation import SegmentationConfig
+from ..data.bags import GROUND_TRUTH_TOPIC
 from ..resources import find_shared
-from .training import FitConfig
 
-DEFAULT_TRAIN_CONFIG = find_shared("config/train.yaml")
-SECTIONS = ("data", "segmentation", "net", "fit")
+# the config each robot's data is read with when neither --config nor --robot is given
+ROBOT_CONFIGS = {"dyret": "config/train.yaml", "husky": "config/vulpi.yaml"}
 
 
-@dataclass
-class TrainConfig:
-    robot: str
-    sensors: str | list[str]
-    label_topic: str
-    segmentation: SegmentationConfig
-    net: NetConfig
-    fit: FitConfig
-    raw: dict[str, Any]
+class ConfigError(ValueError):
+    """A config value or file that cannot be used; the message is one line naming the key."""
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
+
+    robot: Literal["dyret", "husky"] = "dyret"  # the input spec: topics, fields, channels, rate
+    sensors: str | tuple[str, ...] = "all"  # a subset name of the robot, or channel names
+    label_topic: str = GROUND_TRUTH_TOPIC  # for bags that labels.yaml does not name
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
+
+    lr: Annotated[float, Gt(0)] = 5e-3
+    batch_size: Annotated[int, Ge(1)] = 64
+    l2: Annotated[float, Ge(0)] = 1e-4  # on weights (not biases), as in the paper
+    max_epochs: Annotated[int, Ge(1)] = 40
+    patience: Annotated[int, Ge(1)] = 15  # epochs without validation improvement before stopping
+    lr_drop_patience: Annotated[int, Ge(0)] = 5  # epochs without improvement before the learning rate drops
+    lr_drop_factor: Annotated[float, Gt(0), Lt(1)] = 0.2
+    min_lr: Annotated[float, Ge(0)] = 5e-5
+    val_fraction: Annotated[float, Gt(0), Le(0.5)] = 0.2  # of the training groups, for model selection
+    grad_clip: Annotated[float, Ge(0)] = 1.0  # 0: no clipping
+    seed: Annotated[int, Ge(0)] = 0
+    threads: Annotated[int, Ge(0)] = 0  # torch threads; 0 keeps torch's default
+    device: Literal["auto", "cpu", "cuda"] = "auto"  # auto: CUDA when present
+    augment_gain: Annotated[float, Ge(0), Le(1)] = 0.0  # sigma of a log-normal gain per channel and example
+    ft_lr_factor: Annotated[float, Gt(0), Le(1)] = 0.1  # FE+FT: fine-tuning learning rate / lr
+
+
+SECTIONS = {"data": DataConfig, "segmentation": SegmentationConfig, "net": NetConfig, "fit": FitConfig}
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
+
+    data: DataConfig = field(default_factory=DataConfig)
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    net: NetConfig = field(default_factory=NetConfig)
+    fit: FitConfig = field(default_factory=FitConfig)
 
     @property
     def spec(self) -> InputSpec:
-        return robot_spec(self.robot)
+        return robot_spec(self.data.robot)
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        return self.spec.resolve_channels(self.data.sensors)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        if isinstance(self.data.sensors, tuple):
+            d["data"]["sensors"] = list(self.data.sensors)
+        return d
 
 
-def apply_overrides(cfg: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    out = copy.deepcopy(cfg)
+def _one_line(e: Any, source: str) -> ConfigError:
+    """A pydantic ValidationError as one line: key, given value, what is allowed."""
+    err = e.errors(include_url=False)[0]
+    key = ".".join(str(p) for p in err["loc"] if not isinstance(p, int))
+    section = key.split(".")[0]
+    if err["type"] in ("unexpected_keyword_argument", "extra_forbidden"):
+        known = [f.name for f in fields(SECTIONS[section])] if section in SECTIONS else list(SECTIONS)
+        return ConfigError(f"{source}: unknown key {key}; known: {', '.join(known)}")
+    if err["type"] == "value_error":  # a relation between keys (SegmentationConfig.__post_init__)
+        return ConfigError(f"{source}: {err['msg'].removeprefix('Value error, ')}")
+    return ConfigError(f"{source}: {key} = {err['input']!r} is not allowed: {err['msg'].lower()}")
+
+
+def validate(raw: dict[str, Any], source: str) -> ExperimentConfig:
+    """The typed config from a mapping of sections; every key checked against its type and bounds."""
+    from pydantic import TypeAdapter, ValidationError
+
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{source}: expected a mapping of sections {list(SECTIONS)}, found {type(raw).__name__}")
+    unknown = sorted(set(raw) - set(SECTIONS))
+    if unknown:
+        raise ConfigError(f"{source}: unknown section {unknown[0]}; known: {', '.join(SECTIONS)}")
+    for name, value in raw.items():
+        if value is not None and not isinstance(value, dict):
+            raise ConfigError(f"{source}: section {name} must be a mapping of keys, not {value!r}")
+    sections = {k: v for k, v in raw.items() if v is not None}
+    try:
+        exp = TypeAdapter(ExperimentConfig).validate_python(sections)
+        exp.spec.resolve_channels(exp.data.sensors)  # a subset or channel the robot does not have
+    except ValidationError as e:
+        raise _one_line(e, source) from None
+    except ValueError as e:
+        raise ConfigError(f"{source}: data.sensors: {e}") from None
+    return exp
+
+
+def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """``section.key=value`` items (values in YAML syntax) over a mapping of sections."""
+    out = copy.deepcopy(raw)
     for item in overrides:
-        if "=" not in item or "." not in item.split("=", 1)[0]:
-            raise ValueError(f"override {item!r} is not of the form section.key=value")
-        key, value = item.split("=", 1)
-        section, name = key.split(".", 1)
+        key, sep, value = item.partition("=")
+        section, dot, name = key.partition(".")
+        if not sep or not dot or not name:
+            raise ConfigError(f"override {item!r} is not of the form section.key=value")
         if section not in SECTIONS:
-            raise ValueError(f"override {item!r}: unknown section {section!r}; known: {list(SECTIONS)}")
-        out.setdefault(section, {})[name] = yaml.safe_load(value)
+            raise ConfigError(f"override {item!r}: unknown section {section}; known: {', '.join(SECTIONS)}")
+        try:
+            parsed = yaml.safe_load(value)
+        except yaml.YAMLError:
+            parsed = value
+        out.setdefault(section, {})
+        if not isinstance(out[section], dict):
+            out[section] = {}
+        out[section][name] = parsed
     return out
 
 
-def load_train_config(path: str | Path | None = None, overrides: list[str] | None = None) -> TrainConfig:
-    p = Path(path) if path else DEFAULT_TRAIN_CONFIG
-    if p is not None and p.is_file():
-        raw = yaml.safe_load(p.read_text()) or {}
-    elif path is None:
-        raw = {}  # installed without the config folder: built-in defaults
-    else:
-        raise FileNotFoundError(f"{p}: no such config file")
-    if not isinstance(raw, dict) or set(raw) - set(SECTIONS):
-        raise ValueError(f"{p}: expected sections {list(SECTIONS)}, found {list(raw)}")
-    raw = apply_overrides(raw, overrides or [])
-    data = raw.get("data") or {}
-    unknown = set(data) - {"robot", "sensors", "label_topic"}
-    if unknown:
-        raise ValueError(f"unknown data settings {sorted(unknown)}; known: ['label_topic', 'robot', 'sensors']")
-    robot_spec(data.get("robot", "dyret"))  # an unknown robot is refused here, with the known ones
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """The sections of a YAML config file, or the config stored in a model file (``*.pt``)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: no such config file")
+    if p.suffix not in (".yaml", ".yml"):
+        from ..core.model import load_model
+
+        stored = load_model(p).info.get("experiment")
+        if not isinstance(stored, dict):
+            raise ConfigError(f"{p}: this model file holds no experiment config (written before configs were kept)")
+        return stored
     try:
-        net = NetConfig(**(raw.get("net") or {}))
-    except TypeError as e:
-        raise ValueError(f"bad net settings: {e}") from e
-    return TrainConfig(
-        robot=data.get("robot", "dyret"),
-        sensors=data.get("sensors", "all"),
-        label_topic=data.get("label_topic", "/dyret/ground_truth/step"),
-        segmentation=SegmentationConfig.from_dict(raw.get("segmentation") or {}),
-        net=net,
-        fit=FitConfig.from_dict(raw.get("fit") or {}),
-        raw=raw,
-    )
+        raw = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    return raw
+
+
+def default_config_path(robot: str = "dyret") -> Path | None:
+    """The config shipped for a robot's data (config/train.yaml for DyRET, config/vulpi.yaml for Husky)."""
+    if robot not in ROBOT_CONFIGS:
+        raise ConfigError(f"unknown robot {robot!r}; known: {', '.join(sorted(ROBOTS))}")
+    return find_shared(ROBOT_CONFIGS[robot])
+
+
+def load_experiment(
+    path: str | Path | None = None, overrides: list[str] | None = None, robot: str | None = None
+) -> ExperimentConfig:
+    """The config of ``path`` (default: the shipped config of ``robot``), with ``overrides`` applied.
+
+    Installed without the config folder, the built-in defaults stand in for the shipped file."""
+    p = Path(path) if path else default_config_path(robot or "dyret")
+    raw = read_config_file(p) if p is not None else {}
+    if robot:
+        raw = apply_overrides(raw, [f"data.robot={robot}"])
+    return validate(apply_overrides(raw, overrides or []), "config")
+
+
+def experiment_for(
+    data: list[str | Path], path: str | Path | None, overrides: list[str], robot: str | None = None
+) -> ExperimentConfig:
+    """The config for training or evaluating on ``data``: the robot recorded with the data (labels.yaml)
+    picks the default config when neither ``path`` nor ``robot`` is given; a config for another
+    robot than the data's is refused with the option that fixes it."""
+    from ..data.bags import recorded_robot
+
+    recorded = recorded_robot(list(data))
+    exp = load_experiment(path, overrides, robot or (None if path else recorded))
+    if recorded is not None and exp.data.robot != recorded:
+        fix = f"--config {ROBOT_CONFIGS.get(recorded, 'FILE (a config for that robot)')}" if path else ""
+        fix = fix or f"--robot {recorded} (or no --robot)"
+        raise ConfigError(
+            f"the data was recorded by robot {recorded} (labels.yaml) but the config is for {exp.data.robot}: "
+            f"pass {fix}"
+        )
+    return exp

@@ -10,7 +10,8 @@ import numpy as np
 
 if TYPE_CHECKING:
     from ..core.model import TerrainModel
-    from .evaluation import Dataset, FoldOutcome
+    from ..data.datasets import Examples
+    from .crossval import FoldOutcome
 
 FRACTIONS = (0.1, 0.4, 0.7, 1.0)
 
@@ -24,6 +25,16 @@ def _pyplot() -> Any:
     return plt
 
 
+def _save(fig: Any, path: str | Path) -> None:
+    """A figure to a PNG file, atomically (a failing plot leaves no half-written file)."""
+    from ..files import write_atomic
+
+    try:
+        write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=110))
+    finally:
+        _pyplot().close(fig)
+
+
 def confusion_png(path: Path, name: str, figures: dict[str, Any]) -> Path:
     from sklearn.metrics import ConfusionMatrixDisplay
 
@@ -34,23 +45,21 @@ def confusion_png(path: Path, name: str, figures: dict[str, Any]) -> Path:
     a = figures["accuracy"]
     ax.set_title(f"{name}: {100 * a['mean']:.1f} +/- {100 * a['sd']:.1f} % (pooled over folds)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
     return path
 
 
 def hidden_states(model: TerrainModel, steps: list[np.ndarray], fractions: tuple[float, ...] = FRACTIONS) -> np.ndarray:
-    """(fractions, steps, hidden): the last RNN layer's state after each fraction of every step,
-    from the same streaming RNN the node runs."""
+    """(fractions, steps, hidden): the last RNN layer's state after each fraction of every step
+    (the model's channels), from the same streaming RNN the node runs."""
     from ..core.streaming import StreamingRNN
 
     rnn = StreamingRNN(model)
-    cols = model.channel_index
     out = np.zeros((len(fractions), len(steps), rnn.hidden))
     for j, step in enumerate(steps):
         marks = {max(1, int(round(f * len(step)))): i for i, f in enumerate(fractions)}
         rnn.reset()
-        for n, x in enumerate(step[:, cols], start=1):
+        for n, x in enumerate(step, start=1):
             rnn.update(x)
             if n in marks:
                 out[marks[n], j] = rnn.h[-1]
@@ -74,13 +83,12 @@ def pca_png(path: Path, name: str, model: TerrainModel, steps: list[np.ndarray],
         ax.set_title(f"{name}: {int(100 * f)} % of the step")
     axes[0].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
     return path
 
 
 def write_report(
-    folder: str | Path, figures: dict[str, dict[str, Any]], outcomes: dict[str, list[FoldOutcome]], ds: Dataset
+    folder: str | Path, figures: dict[str, dict[str, Any]], outcomes: dict[str, list[FoldOutcome]], ds: Examples
 ) -> list[Path]:
     """A confusion matrix per model; the PCA of the first RNN's state (its last fold's test steps)."""
     out = Path(folder)
@@ -89,7 +97,7 @@ def write_report(
     for name, folds in outcomes.items():
         last = folds[-1]
         if last.model is not None and last.test_index is not None and len(last.test_index):
-            steps = [ds.examples[i] for i in last.test_index]
+            steps = ds.subset(last.test_index).columns(last.model.channels)
             written.append(pca_png(out / f"pca_{name}.png", name, last.model, steps, last.y_true))
             break
     return written
@@ -113,6 +121,5 @@ def label_fraction_png(path: str | Path, rows: list[dict[str, Any]], title: str 
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
     return Path(path)

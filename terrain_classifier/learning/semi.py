@@ -10,24 +10,24 @@ it statefully, both RNNs advancing per sample.
 
 from __future__ import annotations
 
-import copy
 import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence, pad_sequence
-from tqdm import tqdm
 
 from ..core.inputs import InputSpec
 from ..core.model import ModelFileError, load_tagged, normalise, save_atomic
 from ..core.segmentation import SegmentationConfig
-from ..data.datasets import StepSet, grouped_split
-from .training import FitConfig, set_normalisation
+from ..data.datasets import Examples, grouped_split
+from .config import ExperimentConfig
+from .trainer import batches, torch_device, train
+from .training import set_normalisation
 
 PREDICTOR_FORMAT = "terrain_classifier.predictor"
 PREDICTOR_VERSION = 1
@@ -39,6 +39,11 @@ class PredictorConfig:
     layers: int = 1
     deltas: bool = True
     norm: str = "train"  # train | causal_step (as NetConfig.norm; the classifier on top uses the same)
+
+    @classmethod
+    def for_experiment(cls, exp: ExperimentConfig, hidden: int | None = None) -> PredictorConfig:
+        """The predictor of an experiment: net.hidden units (unless given), its deltas and normalisation."""
+        return cls(hidden=hidden or exp.net.hidden, deltas=exp.net.deltas, norm=exp.net.norm)
 
 
 class PredictorRNN(nn.Module):
@@ -105,81 +110,59 @@ class PretrainResult:
     seconds: float
 
 
+@dataclass
+class PredictNext:
+    """The predictor's objective: next-sample MSE; selection by the lowest validation MSE."""
+
+    mode: Literal["max", "min"] = "min"
+
+    def loss(self, net: nn.Module, xs: list[torch.Tensor], y: torch.Tensor | None) -> torch.Tensor:
+        return net.losses(xs)[0]
+
+    def validate(self, net: nn.Module, xs: list[torch.Tensor], y: torch.Tensor | None) -> dict[str, float]:
+        parts = [(net.losses(b), len(b)) for b in batches(xs)]
+        weights = [n for _, n in parts]
+        mse = float(np.average([float(err) for (err, _), _ in parts], weights=weights))
+        copy_mse = float(np.average([float(copy) for (_, copy), _ in parts], weights=weights))
+        return {"monitor": mse, "val_mse": mse, "val_copy_mse": copy_mse}
+
+
 def pretrain(
-    data: StepSet,
-    spec: InputSpec,
-    seg: SegmentationConfig,
-    channels: tuple[str, ...],
+    examples: Examples,
+    exp: ExperimentConfig,
     cfg: PredictorConfig,
-    fit_cfg: FitConfig,
     progress: bool = True,
-    info: dict[str, Any] | None = None,
+    provenance: dict[str, Any] | None = None,
 ) -> PretrainResult:
-    """Train the predictor on steps with or without labels; early stopping on a grouped validation split."""
-    if len(data.steps) < 2 or len({s.recording for s in data.steps}) < 2:
-        raise ValueError(f"pretraining needs steps from at least two recordings ({data.summary()})")
-    started = time.perf_counter()
+    """Train the predictor on examples with or without labels; early stopping on a grouped validation split."""
+    usable = examples.subset([i for i, x in enumerate(examples.x) if len(x) >= 2])
+    if len(usable) < 2 or len(set(usable.groups)) < 2:
+        raise ValueError(f"pretraining needs steps from at least two recordings ({examples.summary()})")
+    started, fit_cfg = time.perf_counter(), exp.fit
     torch.manual_seed(fit_cfg.seed)
     if fit_cfg.threads:
         torch.set_num_threads(fit_cfg.threads)
-    cols = [spec.channels.index(c) for c in channels]
-    xs_np = [s.data[:, cols] for s in data.steps if len(s.data) >= 2]
-    groups = [s.recording for s in data.steps if len(s.data) >= 2]
-    tr, va = grouped_split(groups, ["any"] * len(groups), fit_cfg.val_fraction, fit_cfg.seed)
-    net = PredictorRNN(len(channels), cfg)
-    set_normalisation(net, [xs_np[i] for i in tr])
-    device = fit_cfg.torch_device()
+    xs_np = usable.columns(exp.channels)
+    split = grouped_split(usable.groups, fit_cfg.val_fraction, fit_cfg.seed)
+    net = PredictorRNN(len(exp.channels), cfg)
+    set_normalisation(net, [xs_np[i] for i in split[0]])
+    device = torch_device(fit_cfg)
     net.to(device)
     xs = [torch.from_numpy(np.ascontiguousarray(x)).to(device) for x in xs_np]
-    opt = torch.optim.Adam(net.parameters(), lr=fit_cfg.lr)
-    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
-        opt, factor=fit_cfg.lr_drop_factor, patience=fit_cfg.lr_drop_patience, min_lr=fit_cfg.min_lr
-    )
-    rng = np.random.default_rng(fit_cfg.seed)
-    best_state, best, best_copy, best_epoch = copy.deepcopy(net.state_dict()), np.inf, np.nan, 0
-    history: list[dict[str, float]] = []
-    bar = tqdm(range(1, fit_cfg.max_epochs + 1), desc="pretrain", unit="epoch", disable=not progress, leave=False)
-    for epoch in bar:
-        net.train()
-        order = rng.permutation(tr)
-        total = 0.0
-        for b in range(0, len(order), fit_cfg.batch_size):
-            idx = order[b : b + fit_cfg.batch_size]
-            loss, _ = net.losses([xs[i] for i in idx])
-            opt.zero_grad()
-            loss.backward()
-            if fit_cfg.grad_clip:
-                nn.utils.clip_grad_norm_(net.parameters(), fit_cfg.grad_clip)
-            opt.step()
-            total += loss.item() * len(idx)
-        with torch.no_grad():
-            net.eval()
-            pairs = [net.losses([xs[i] for i in va[k : k + 64]]) for k in range(0, len(va), 64)]
-            weights = [len(va[k : k + 64]) for k in range(0, len(va), 64)]
-            val = float(np.average([p[0].item() for p in pairs], weights=weights))
-            val_copy = float(np.average([p[1].item() for p in pairs], weights=weights))
-        sched.step(val)
-        history.append({"epoch": epoch, "train_mse": total / len(tr), "val_mse": val, "val_copy_mse": val_copy})
-        bar.set_postfix(val_mse=f"{val:.4f}", copy=f"{val_copy:.4f}")
-        if val < best:
-            best_state, best, best_copy, best_epoch = copy.deepcopy(net.state_dict()), val, val_copy, epoch
-        if epoch - best_epoch >= fit_cfg.patience:
-            break
-    bar.close()
-    net.load_state_dict(best_state)
-    net.to("cpu")
-    net.eval()
-    meta = dict(info or {})
-    meta["training"] = {
-        "fit": asdict(fit_cfg),
-        "best_epoch": best_epoch,
-        "val_mse": best,
-        "val_copy_last_mse": best_copy,
-        "train_steps": int(len(tr)),
-        "val_steps": int(len(va)),
+    best = train(net, PredictNext(), xs, None, split, fit_cfg, desc="pretrain", progress=progress)
+    net.load_state_dict(best.state)
+    net.to("cpu").eval()
+    copy_mse = best.history[best.epoch - 1]["val_copy_mse"]
+    training = {
+        "best_epoch": best.epoch,
+        "val_mse": best.monitor,
+        "val_copy_last_mse": copy_mse,
+        "train_steps": len(split[0]),
+        "val_steps": len(split[1]),
     }
-    predictor = Predictor(net, spec, tuple(channels), seg, meta)
-    return PretrainResult(predictor, history, best, best_copy, time.perf_counter() - started)
+    meta = {"experiment": exp.to_dict(), "training": training, "provenance": provenance or {}}
+    predictor = Predictor(net, exp.spec, exp.channels, exp.segmentation, meta)
+    return PretrainResult(predictor, best.history, best.monitor, copy_mse, time.perf_counter() - started)
 
 
 def save_predictor(predictor: Predictor, path: str | Path) -> None:

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ...core.inputs import DYRET_FEET, FOOT_TOPIC, IMU_TOPIC
+from ...files import write_text_atomic
 from ..bags import GROUND_TRUTH_TOPIC, BagWriter, header, imu_msg, wrench_msg, write_labels_file
 from ..simulate import TERRAINS, Recording
 from . import ImportFormatError, read_columns
@@ -92,7 +93,7 @@ def import_qcat(src: str | Path, out: str | Path, storage: str = "mcap") -> list
                     bag.add(GROUND_TRUTH_TOPIC, float(b), header(float(b), terrain))
             labels[name] = terrain
             paths.append(out / name)
-    write_labels_file(out, labels)
+    write_labels_file(out, labels, robot="dyret")
     return paths
 
 
@@ -114,8 +115,7 @@ def write_qcat_csv(folder: str | Path, terrain: str, speed: int, trials: list[Re
                 [1000 * (rec.foot_t["fl"][k] - t0), trial, *[x for f in DYRET_FEET for x in rec.foot[f][k]]]
             )
     for path, cols, rows in ((imu_path, IMU_COLUMNS, imu_rows), (raw_path, FORCE_COLUMNS, raw_rows)):
-        with open(path, "w") as f:
-            f.write(", ".join(cols) + "\n")  # QCAT's headers carry spaces after the commas
-            for r in rows:
-                f.write(",".join(f"{x:.9g}" if i != 1 else str(int(x)) for i, x in enumerate(r)) + "\n")
+        lines = [", ".join(cols)]  # QCAT's headers carry spaces after the commas
+        lines += [",".join(f"{x:.9g}" if i != 1 else str(int(x)) for i, x in enumerate(r)) for r in rows]
+        write_text_atomic(path, "\n".join(lines) + "\n")
     return imu_path, raw_path

@@ -60,5 +60,5 @@ def import_wheeled(src: str | Path, out: str | Path, storage: str = "mcap") -> l
                 bag.add(HUSKY_WHEELS_TOPIC, T0 + t, msg)
         labels[name] = cls.lower()
         paths.append(out / name)
-    write_labels_file(out, labels)
+    write_labels_file(out, labels, robot="husky")
     return paths

@@ -1,0 +1,44 @@
+"""The one atomic file writer: every file the tools write (models, predictors, JSON, labels.yaml,
+figures) appears whole or not at all, even when the writer fails or the machine loses power."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+
+def write_atomic(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
+    """Call ``write`` on a temporary file in the target folder, fsync it, then rename it over ``path``.
+
+    On any error the temporary file is removed and ``path`` is left as it was. The file gets the
+    permissions of any other new file (umask), not mkstemp's private 0600.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    return write_atomic(path, lambda f: f.write(text.encode()))
+
+
+def write_json(path: str | Path, data: object) -> Path:
+    """JSON with one-space indents."""
+    return write_text_atomic(path, json.dumps(data, indent=1))

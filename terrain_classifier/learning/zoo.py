@@ -1,0 +1,103 @@
+"""The model zoo of an evaluation: the configured RNN, the paper's grid, and the baselines on fixed
+features (FFT/PSD/statistics with an SVM or an MLP); each fits on training examples and predicts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+from ..core.model import TerrainModel
+from ..data.datasets import Examples
+from .config import ExperimentConfig
+
+
+@dataclass(frozen=True)
+class ModelChoice:
+    """One model of a comparison: an RNN (its experiment config) or a baseline on fixed features."""
+
+    name: str
+    kind: str  # "rnn", "svm", "mlp"
+    features: str = ""  # for svm/mlp: fft, psd, stats
+    exp: ExperimentConfig | None = None  # for rnn
+
+
+BASELINES = {
+    "fft_svm": ModelChoice("fft_svm", "svm", "fft"),
+    "fft_mlp": ModelChoice("fft_mlp", "mlp", "fft"),
+    "stats_svm": ModelChoice("stats_svm", "svm", "stats"),
+    "psd_svm": ModelChoice("psd_svm", "svm", "psd"),
+}
+MODEL_NAMES = ("rnn", *BASELINES)
+
+
+def rnn_choice(exp: ExperimentConfig, name: str | None = None) -> ModelChoice:
+    net = exp.net
+    return ModelChoice(name or f"{net.cell}{net.hidden}" + (f"_fc{net.fc}" if net.fc else ""), "rnn", exp=exp)
+
+
+def paper_grid(exp: ExperimentConfig) -> list[ModelChoice]:
+    """The paper's grid: GRU and LSTM at 50, 100, 350 units, without and with L2, and RNN+FCL."""
+    out = []
+    for cell in ("gru", "lstm"):
+        for hidden in (50, 100, 350):
+            for l2 in (0.0, 0.005):
+                e = replace(exp, net=replace(exp.net, cell=cell, hidden=hidden, fc=0), fit=replace(exp.fit, l2=l2))
+                out.append(rnn_choice(e, f"{cell}{hidden}{'_l2' if l2 else ''}"))
+            e = replace(exp, net=replace(exp.net, cell=cell, hidden=hidden, fc=100), fit=replace(exp.fit, l2=0.005))
+            out.append(rnn_choice(e, f"{cell}{hidden}_fcl_l2"))
+    return out
+
+
+def choose(
+    exp: ExperimentConfig, names: list[str], baselines: bool = False, grid: str | None = None
+) -> list[ModelChoice]:
+    """The models of an evaluation run: the paper's grid (if asked), then ``names``, then every baseline."""
+    unknown = [n for n in names if n not in MODEL_NAMES]
+    if unknown:
+        raise ValueError(f"unknown model {unknown[0]!r}; known: {', '.join(MODEL_NAMES)}")
+    choices = paper_grid(exp) if grid == "paper" else []
+    choices += [rnn_choice(exp) if n == "rnn" else BASELINES[n] for n in names]
+    if baselines:
+        choices += [b for b in BASELINES.values() if b not in choices]
+    return choices
+
+
+def _classical(choice: ModelChoice, seed: int) -> Any:
+    from sklearn.model_selection import GridSearchCV, StratifiedKFold
+    from sklearn.neural_network import MLPClassifier
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+    from sklearn.svm import SVC
+
+    if choice.kind == "svm":  # C chosen by an inner 3-fold search on the training folds
+        inner = StratifiedKFold(3, shuffle=True, random_state=seed)
+        return GridSearchCV(make_pipeline(StandardScaler(), SVC()), {"svc__C": [1.0, 10.0, 100.0]}, cv=inner)
+    if choice.kind == "mlp":
+        mlp = MLPClassifier((100,), early_stopping=True, max_iter=500, random_state=seed)
+        return make_pipeline(StandardScaler(), mlp)
+    raise ValueError(f"unknown model kind {choice.kind!r}")
+
+
+def fit_predict(
+    choice: ModelChoice,
+    train: Examples,
+    test: Examples,
+    channels: tuple[str, ...],
+    classes: list[str],
+    seed: int,
+    progress: bool = False,
+) -> tuple[list[str], TerrainModel | None]:
+    """Train ``choice`` on ``train`` and predict ``test``'s classes; the RNN's model too (for figures)."""
+    if choice.kind == "rnn":
+        from .training import fit
+
+        assert choice.exp is not None
+        exp = replace(choice.exp, fit=replace(choice.exp.fit, seed=seed))
+        model = fit(train, exp, classes=classes, progress=progress).model
+        proba = model.predict_proba(test.columns(model.channels))
+        return [model.classes[j] for j in proba.argmax(1)], model
+    from .features import feature_matrix
+
+    clf = _classical(choice, seed)
+    clf.fit(feature_matrix(train.columns(channels), choice.features), train.labels)
+    return [str(p) for p in clf.predict(feature_matrix(test.columns(channels), choice.features))], None
