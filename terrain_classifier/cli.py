@@ -305,6 +305,22 @@ def cmd_play(args: argparse.Namespace) -> int:
     return 0
 
 
+def _learning_parser(sub: Any, name: str, help: str, writes: str, **kwargs: Any) -> argparse.ArgumentParser:
+    """A subcommand that reads bags (folders of bags with a labels.yaml, or bags) and writes a ``writes`` file."""
+    p = sub.add_parser(name, help=help, **kwargs)
+    p.add_argument("data", nargs="+", help="bag folders, or folders holding bags and a labels.yaml")
+    if writes:
+        p.add_argument("--out", required=True, help=f"{writes} file to write")
+    return p
+
+
+def _runs(p: argparse.ArgumentParser, func: Any, quiet: bool = False) -> None:
+    """The function a subcommand runs; with ``quiet``, its --quiet flag (no progress bar)."""
+    if quiet:
+        p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=func)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .data.simulate import SPEEDS, TERRAINS
 
@@ -329,12 +345,9 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="one bag walking across --terrains in turn (first --speeds value, default 5)",
     )
-    s.add_argument("--quiet", action="store_true", help="no progress bar")
-    s.set_defaults(func=cmd_simulate)
+    _runs(s, cmd_simulate, quiet=True)
 
-    t = sub.add_parser("train", help="train a model from bags (folders of bags with labels.yaml, or bags)")
-    t.add_argument("data", nargs="+", help="bag folders, or folders holding bags and a labels.yaml")
-    t.add_argument("--out", required=True, help="model file to write")
+    t = _learning_parser(sub, "train", "train a model from bags (folders of bags with labels.yaml, or bags)", "model")
     _add_config_options(t, "cell", "hidden", "norm", "epochs", "sensors", "seed")
     t.add_argument("--predictor", help="a predictor from `terrain pretrain` (semi-supervised, with --mode)")
     t.add_argument(
@@ -343,25 +356,24 @@ def build_parser() -> argparse.ArgumentParser:
         default="supervised",
         help="fe: classifier on the frozen predictor; fe-ft: then fine-tune the stack (default supervised)",
     )
-    t.add_argument("--quiet", action="store_true", help="no progress bar")
-    t.set_defaults(func=cmd_train)
+    _runs(t, cmd_train, quiet=True)
 
-    pt = sub.add_parser("pretrain", help="train the predictor RNN (next sample) on bags, labels not needed")
-    pt.add_argument("data", nargs="+", help="bag folders, or folders holding bags")
-    pt.add_argument("--out", required=True, help="predictor file to write")
+    pt = _learning_parser(
+        sub, "pretrain", "train the predictor RNN (next sample) on bags, labels not needed", "predictor"
+    )
     pt.add_argument(
         "--hidden", dest="predictor_hidden", type=_positive, help="predictor GRU units (default: net.hidden)"
     )
     _add_config_options(pt, "epochs", "sensors", "seed")
-    pt.add_argument("--quiet", action="store_true", help="no progress bar")
-    pt.set_defaults(func=cmd_pretrain)
+    _runs(pt, cmd_pretrain, quiet=True)
 
-    e = sub.add_parser(
+    e = _learning_parser(
+        sub,
         "evaluate",
-        help="k-fold cross-validation of RNNs and baselines (the paper's tables)",
+        "k-fold cross-validation of RNNs and baselines (the paper's tables)",
+        "",
         description="k-fold cross-validation; prints Mean/SD/Min/Max %% of accuracy over the folds and macro-F1.",
     )
-    e.add_argument("data", nargs="+", help="bag folders, or folders holding bags and a labels.yaml")
     e.add_argument("--folds", type=_at_least_2, default=5, help="number of folds (default 5; the paper uses 10)")
     e.add_argument(
         "--protocol",
@@ -390,8 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument("--json", help="write every figure to this JSON file")
     e.add_argument("--report", help="folder for PNG figures (confusion matrices, PCA of the GRU state)")
-    e.add_argument("--quiet", action="store_true", help="no progress bar")
-    e.set_defaults(func=cmd_evaluate)
+    _runs(e, cmd_evaluate, quiet=True)
 
     im = sub.add_parser("import", help="convert a public dataset to rosbag2 (one bag per run) plus labels.yaml")
     im.add_argument("dataset", choices=["qcat", "vulpi", "borealtc"])

@@ -13,8 +13,8 @@ from terrain_classifier.cli import main
 from terrain_classifier.core.inputs import husky_spec
 from terrain_classifier.data.datasets import Examples
 from terrain_classifier.data.importers.wheeled import import_wheeled
-from terrain_classifier.learning.protocols import make_folds, partition_examples, time_blocks
 from terrain_classifier.learning.features import fft_features, psd_features, stat_features
+from terrain_classifier.learning.protocols import make_folds, partition_examples, time_blocks
 
 
 def _steps(recordings: dict[str, tuple[str, int]]) -> Examples:

@@ -91,7 +91,7 @@ def test_fe_ft_keeps_fe_weights_unless_fine_tuning_matches_them(predictor_and_da
     for ft_acc, keeps_fe in ((0.70, True), (0.75, False), (0.80, False)):
         ran: list[float] = []
 
-        def run(lr: float, desc: str, acc: float = ft_acc) -> Outcome:
+        def run(lr: float, desc: str, acc: float = ft_acc, ran: list[float] = ran) -> Outcome:
             ran.append(lr)
             assert all(p.requires_grad for p in net.parameters())  # the whole stack fine-tunes
             return Outcome(ft_state, acc, 2, [{"epoch": 1}, {"epoch": 2}, {"epoch": 3}])

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 WRENCH = "geometry_msgs/msg/WrenchStamped"
@@ -171,6 +171,11 @@ class InputSpec:
         )
         if spec.clock not in {s.name for s in sources}:
             raise ValueError(f"clock source {spec.clock!r} is not among the sources")
+        if not spec.robot:  # written before the robot's name was kept: the known robot it equals, if any
+            unnamed = spec.to_dict()
+            for name, make in ROBOTS.items():
+                if {**make().to_dict(), "robot": ""} == unnamed:
+                    return replace(spec, robot=name)
         return spec
 
 

@@ -214,17 +214,18 @@ class TerrainModel:
 
 def save_model(model: TerrainModel, path: str | Path) -> None:
     """Write the model file atomically: a temporary file in the same folder, then a rename."""
+    save_tagged(path, model.metadata(), model.net)
+
+
+def save_tagged(path: str | Path, metadata: dict[str, Any], net: nn.Module) -> None:
+    """A tagged file of plain data (format tag and version from ``metadata``, metadata as JSON, the
+    weights), written atomically; what :func:`load_tagged` reads."""
     payload = {
-        "format": FORMAT,
-        "format_version": FORMAT_VERSION,
-        "metadata": json.dumps(model.metadata()),
-        "state_dict": {k: v.detach().cpu().clone() for k, v in model.net.state_dict().items()},
+        "format": metadata["format"],
+        "format_version": metadata["format_version"],
+        "metadata": json.dumps(metadata),
+        "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
     }
-    save_atomic(payload, path)
-
-
-def save_atomic(payload: dict[str, Any], path: str | Path) -> None:
-    """torch.save of plain data, written atomically."""
     write_atomic(path, lambda f: torch.save(payload, f))
 
 
@@ -262,17 +263,26 @@ def load_tagged(path: Path, what: str, tag: str, version: int) -> dict[str, Any]
     return payload
 
 
+def tagged_parts(payload: dict[str, Any]) -> tuple[dict[str, Any], tuple[str, ...], InputSpec, SegmentationConfig]:
+    """The parts every tagged file holds: its metadata, channels, input spec and segmentation
+    (KeyError, TypeError or ValueError when one is missing or invalid)."""
+    meta = json.loads(payload["metadata"])
+    return (
+        meta,
+        tuple(meta["channels"]),
+        InputSpec.from_dict(meta["input_spec"]),
+        SegmentationConfig.from_dict(meta["segmentation"]),
+    )
+
+
 def load_model(path: str | Path) -> TerrainModel:
     """Read a model file without executing code; refuse anything that is not a complete model."""
     path = Path(path)
     payload = load_tagged(path, "model", FORMAT, FORMAT_VERSION)
     try:
-        meta = json.loads(payload["metadata"])
+        meta, channels, spec, seg = tagged_parts(payload)
         classes = list(meta["classes"])
-        channels = tuple(meta["channels"])
         net_cfg = NetConfig(**meta["net"])
-        spec = InputSpec.from_dict(meta["input_spec"])
-        seg = SegmentationConfig.from_dict(meta["segmentation"])
     except (KeyError, TypeError, ValueError) as e:
         raise ModelFileError(f"{path}: model metadata is incomplete or invalid ({e!r})") from e
     if len(set(classes)) != len(classes) or not classes:

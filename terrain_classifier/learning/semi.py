@@ -10,7 +10,6 @@ it statefully, both RNNs advancing per sample.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -22,7 +21,7 @@ from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence, pad_sequence
 
 from ..core.inputs import InputSpec
-from ..core.model import ModelFileError, load_tagged, normalise, save_atomic
+from ..core.model import ModelFileError, load_tagged, normalise, save_tagged, tagged_parts
 from ..core.segmentation import SegmentationConfig
 from ..data.datasets import Examples, grouped_split
 from .config import ExperimentConfig
@@ -167,13 +166,7 @@ def pretrain(
 
 def save_predictor(predictor: Predictor, path: str | Path) -> None:
     """Atomic write (temporary file, then rename), plain data only."""
-    payload = {
-        "format": PREDICTOR_FORMAT,
-        "format_version": PREDICTOR_VERSION,
-        "metadata": json.dumps(predictor.metadata()),
-        "state_dict": {k: v.detach().cpu().clone() for k, v in predictor.net.state_dict().items()},
-    }
-    save_atomic(payload, path)
+    save_tagged(path, predictor.metadata(), predictor.net)
 
 
 def load_predictor(path: str | Path) -> Predictor:
@@ -181,11 +174,8 @@ def load_predictor(path: str | Path) -> Predictor:
     path = Path(path)
     payload = load_tagged(path, "predictor", PREDICTOR_FORMAT, PREDICTOR_VERSION)
     try:
-        meta = json.loads(payload["metadata"])
-        channels = tuple(meta["channels"])
+        meta, channels, spec, seg = tagged_parts(payload)
         cfg = PredictorConfig(**meta["predictor"])
-        spec = InputSpec.from_dict(meta["input_spec"])
-        seg = SegmentationConfig.from_dict(meta["segmentation"])
         net = PredictorRNN(len(channels), cfg)
         net.load_state_dict(payload["state_dict"], strict=True)
     except (KeyError, TypeError, ValueError, RuntimeError) as e:

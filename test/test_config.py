@@ -1,0 +1,125 @@
+"""The experiment config: every kind of bad value is one line and exit 2; the robot travels with the data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from test_importers import _write_wheeled  # noqa: I001
+
+from terrain_classifier.cli import main
+from terrain_classifier.data.importers.wheeled import import_wheeled
+from terrain_classifier.learning.config import ConfigError, ExperimentConfig, experiment_for, load_experiment
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("fit.lr=abc", "fit.lr = 'abc' is not allowed: input should be a valid number"),
+        ("fit.val_fraction=0", "fit.val_fraction = 0 is not allowed: input should be greater than 0"),
+        ("fit.val_fraction=0.9", "fit.val_fraction = 0.9 is not allowed: input should be less than or equal to 0.5"),
+        ("fit.max_epochs=2.5", "fit.max_epochs = 2.5 is not allowed: input should be a valid integer"),
+        ("fit.device=tpu", "fit.device = 'tpu' is not allowed: input should be 'auto', 'cpu' or 'cuda'"),
+        ("net.cell=rnn", "net.cell = 'rnn' is not allowed: input should be 'gru' or 'lstm'"),
+        ("net.hidden=0", "net.hidden = 0 is not allowed: input should be greater than or equal to 1"),
+        ("net.deltas=maybe", "net.deltas = 'maybe' is not allowed: input should be a valid boolean"),
+        ("segmentation.period_s=-1", "segmentation.period_s = -1 is not allowed: input should be greater than 0"),
+        ("segmentation.off_threshold=20", "off_threshold must be below on_threshold"),
+        ("fit.foo=1", "unknown key fit.foo; known: lr, batch_size"),
+        ("trainer.lr=1", "unknown section trainer; known: data, segmentation, net, fit"),
+        ("fit.lr", "not of the form section.key=value"),
+        ("data.sensors=legs", "unknown sensor subset 'legs'"),
+        ("data.robot=tank", "data.robot = 'tank' is not allowed: input should be 'dyret' or 'husky'"),
+    ],
+)
+def test_bad_values_are_one_line_naming_the_key(override: str, message: str) -> None:
+    with pytest.raises(ConfigError) as e:
+        load_experiment(None, [override])
+    assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_bad_files_and_sections(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    for text, message in (
+        ("fit: [1, 2]", "section fit must be a mapping"),
+        ("- 1\n- 2", "expected a mapping of sections"),
+        ("fit: {lr: 0.1\n", "not valid YAML"),
+        ("net: {hidden: -3}", "net.hidden = -3 is not allowed"),
+    ):
+        bad.write_text(text)
+        with pytest.raises(ConfigError, match=message):
+            load_experiment(bad)
+    with pytest.raises(ConfigError, match="no such config file"):
+        load_experiment(tmp_path / "missing.yaml")
+    (tmp_path / "m.pt").write_bytes(b"not a model")
+    with pytest.raises(ValueError, match="not a loadable model file"):
+        load_experiment(tmp_path / "m.pt")
+
+
+def test_shipped_configs_read_and_round_trip() -> None:
+    for name, robot in (("train.yaml", "dyret"), ("vulpi.yaml", "husky")):
+        exp = load_experiment(CONFIG / name)
+        assert exp.data.robot == robot
+        assert load_experiment_from(exp.to_dict()) == exp
+    assert load_experiment(None).net == ExperimentConfig().net  # train.yaml holds the defaults
+
+
+def load_experiment_from(d: dict) -> ExperimentConfig:
+    from terrain_classifier.learning.config import validate
+
+    return validate(d, "test")
+
+
+def test_cli_bad_values_exit_2_with_one_line(small_dataset: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "m.pt"
+    for args in (["--set", "fit.lr=abc"], ["--set", "fit.val_fraction=0"], ["--hidden", "x"], ["--robot", "husky"]):
+        assert main(["train", str(small_dataset), "--out", str(out), "--quiet", *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("terrain train: error: ") and "\n" not in err and "Traceback" not in err, err
+    assert not out.exists()
+    for args in (["--folds", "1"], ["--label-fractions", "0.7"], ["--label-fractions", "a"], ["--models", "cnn"]):
+        code = main(["evaluate", str(small_dataset), "--quiet", *args]) if args[0] == "--models" else None
+        if code is None:
+            with pytest.raises(SystemExit) as e:
+                main(["evaluate", str(small_dataset), "--quiet", *args])
+            code = e.value.code
+        assert code == 2, args
+        assert "Traceback" not in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def husky_bags(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    src = tmp_path_factory.mktemp("vulpi") / "src"
+    for cls in ("CONCRETE", "SAND"):
+        for run in (1, 2, 3):
+            _write_wheeled(src, cls, run, 11.0, run + (10 if cls == "SAND" else 0))
+    out = src.parent / "bags"
+    import_wheeled(src, out)
+    return out
+
+
+def test_the_robot_comes_with_the_data(husky_bags: Path, small_dataset: Path) -> None:
+    exp = experiment_for([husky_bags], None, [])
+    assert exp.data.robot == "husky" and exp.segmentation.mode == "fixed"  # config/vulpi.yaml's settings
+    assert experiment_for([small_dataset], None, []).data.robot == "dyret"
+    with pytest.raises(ConfigError, match="recorded by robot husky .* pass --config config/vulpi.yaml"):
+        experiment_for([husky_bags], CONFIG / "train.yaml", [])
+    with pytest.raises(ConfigError, match=r"recorded by robot husky .* pass --robot husky \(or no --robot\)"):
+        experiment_for([husky_bags], None, [], robot="dyret")
+
+
+@pytest.mark.parametrize(
+    "protocol", [["--protocol", "grouped"], ["--protocol", "partition"], ["--label-fractions", "0.2"]]
+)
+def test_robot_mismatch_is_one_line_under_every_protocol(husky_bags: Path, capsys, protocol: list[str]) -> None:
+    rc = main(["evaluate", str(husky_bags), "--config", str(CONFIG / "train.yaml"), "--quiet", *protocol])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "recorded by robot husky" in err and "--config config/vulpi.yaml" in err and "\n" not in err
+
+
+def test_replay_refuses_bags_of_another_robot(husky_bags: Path, capsys) -> None:
+    assert main(["replay", str(husky_bags)]) == 2  # the shipped model reads DyRET's inputs
+    err = capsys.readouterr().err.strip()
+    assert "recorded by robot husky" in err and "model reads dyret" in err and "\n" not in err

@@ -1,0 +1,91 @@
+"""The one trainer: early stopping, the learning-rate drop, the best state kept; reproducible fits;
+grouped validation splits that never split a recording."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from terrain_classifier.core.model import NetConfig
+from terrain_classifier.data.datasets import grouped_split, load_steps
+from terrain_classifier.learning.config import ExperimentConfig, FitConfig
+from terrain_classifier.learning.trainer import train
+from terrain_classifier.learning.training import fit
+
+
+@dataclass
+class Scripted:
+    """A real loss (the weight's square) with validation figures read from a script."""
+
+    script: list[float]
+    mode: str = "max"
+    seen: list[torch.Tensor] = field(default_factory=list)
+
+    def loss(self, net: nn.Module, xs: list[torch.Tensor], y: torch.Tensor | None) -> torch.Tensor:
+        return (net.weight**2).sum() + 0 * net(torch.stack(xs)).sum()
+
+    def validate(self, net: nn.Module, xs: list[torch.Tensor], y: torch.Tensor | None) -> dict[str, float]:
+        self.seen.append(net.weight.detach().clone())
+        return {"monitor": self.script[len(self.seen) - 1]}
+
+
+def _run(script: list[float], mode: str, **cfg: float):
+    torch.manual_seed(0)
+    net = nn.Linear(3, 1)
+    objective = Scripted(script, mode)
+    xs = [torch.randn(3) for _ in range(8)]
+    fit_cfg = FitConfig(max_epochs=len(script), lr=0.1, min_lr=0.0, batch_size=4, **cfg)  # type: ignore[arg-type]
+    out = train(net, objective, xs, None, (np.arange(6), np.arange(6, 8)), fit_cfg, progress=False)
+    return out, objective
+
+
+def test_early_stop_lr_drop_and_best_state() -> None:
+    out, objective = _run(
+        [0.5, 0.6, 0.6, 0.6, 0.6, 0.6, 0.9, 0.9], "max", patience=4, lr_drop_patience=1, lr_drop_factor=0.5
+    )
+    assert [h["epoch"] for h in out.history] == [1, 2, 3, 4, 5, 6]  # 4 epochs without improvement after epoch 2
+    assert [h["lr"] for h in out.history] == pytest.approx([0.1, 0.1, 0.1, 0.05, 0.05, 0.025])
+    assert out.epoch == 2 and out.monitor == 0.6
+    assert torch.equal(out.state["weight"], objective.seen[1])  # the state validated at epoch 2
+    assert not torch.equal(objective.seen[1], objective.seen[-1])  # and training went on past it
+
+
+def test_lower_is_better_for_min_objectives() -> None:
+    out, objective = _run([3.0, 2.0, 2.5, 1.0, 1.5], "min", patience=10, lr_drop_patience=10)
+    assert out.epoch == 4 and out.monitor == 1.0 and len(out.history) == 5
+    assert torch.equal(out.state["weight"], objective.seen[3])
+
+
+def test_same_seed_same_data_same_model(small_dataset: Path) -> None:
+    exp = ExperimentConfig(net=NetConfig(hidden=6, fc=4), fit=FitConfig(max_epochs=2, batch_size=16, augment_gain=0.1))
+    data = load_steps([small_dataset], exp.spec, exp.segmentation)
+    a, b = (fit(data, exp, progress=False).model.net.state_dict() for _ in range(2))
+    assert all(torch.allclose(a[k], b[k], atol=1e-6, rtol=0) for k in a)
+    c = fit(data, replace(exp, fit=replace(exp.fit, seed=1)), progress=False).model.net.state_dict()
+    assert not all(torch.allclose(a[k], c[k], atol=1e-6, rtol=0) for k in a)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_grouped_split_keeps_each_recording_on_one_side(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    groups = [f"r{int(g)}" for g in rng.integers(0, 30, 400)]
+    label_of = {g: "abc"[int(g[1:]) % 3] for g in set(groups)}
+    labels = [label_of[g] for g in groups]
+    for lab in (labels, None):
+        a, b = grouped_split(groups, 0.2, seed, lab)
+        assert sorted(np.concatenate([a, b]).tolist()) == list(range(len(groups)))  # each example once
+        ga, gb = {groups[i] for i in a}, {groups[i] for i in b}
+        assert ga and gb and not ga & gb
+        assert 0.1 <= len(gb) / len(set(groups)) <= 0.35
+        if lab is not None:
+            assert {labels[i] for i in b} == {"a", "b", "c"}  # stratified
+    one = ["x", "x", "y", "z", "z"]  # a class with one recording: a plain grouped shuffle split
+    a, b = grouped_split(one, 0.4, seed, ["p", "p", "q", "p", "p"])
+    assert not {one[i] for i in a} & {one[i] for i in b}
+    with pytest.raises(ValueError, match="at least two recordings"):
+        grouped_split(["x", "x"], 0.2, seed)
