@@ -321,12 +321,8 @@ def _runs(p: argparse.ArgumentParser, func: Any, quiet: bool = False) -> None:
     p.set_defaults(func=func)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _add_simulate(sub: Any) -> None:
     from .data.simulate import SPEEDS, TERRAINS
-
-    p = argparse.ArgumentParser(prog="terrain", description="Terrain classification for the DyRET quadruped.")
-    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("simulate", help="write simulated DyRET rosbag2 recordings (one bag per trial)")
     s.add_argument("--out", required=True, help="output folder (or, with --walk, the bag path)")
@@ -347,6 +343,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _runs(s, cmd_simulate, quiet=True)
 
+
+def _add_train_and_pretrain(sub: Any) -> None:
     t = _learning_parser(sub, "train", "train a model from bags (folders of bags with labels.yaml, or bags)", "model")
     _add_config_options(t, "cell", "hidden", "norm", "epochs", "sensors", "seed")
     t.add_argument("--predictor", help="a predictor from `terrain pretrain` (semi-supervised, with --mode)")
@@ -367,6 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_options(pt, "epochs", "sensors", "seed")
     _runs(pt, cmd_pretrain, quiet=True)
 
+
+def _add_evaluate(sub: Any) -> None:
     e = _learning_parser(
         sub,
         "evaluate",
@@ -404,6 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--report", help="folder for PNG figures (confusion matrices, PCA of the GRU state)")
     _runs(e, cmd_evaluate, quiet=True)
 
+
+def _add_import_replay_play_info(sub: Any) -> None:
     im = sub.add_parser("import", help="convert a public dataset to rosbag2 (one bag per run) plus labels.yaml")
     im.add_argument("dataset", choices=["qcat", "vulpi", "borealtc"])
     im.add_argument("src", help="the dataset's folder as downloaded")
@@ -429,6 +431,16 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="print a model file's metadata as JSON")
     i.add_argument("model")
     i.set_defaults(func=cmd_info)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="terrain", description="Terrain classification for the DyRET quadruped.")
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    _add_simulate(sub)
+    _add_train_and_pretrain(sub)
+    _add_evaluate(sub)
+    _add_import_replay_play_info(sub)
     return p
 
 
