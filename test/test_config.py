@@ -123,3 +123,38 @@ def test_replay_refuses_bags_of_another_robot(husky_bags: Path, capsys) -> None:
     assert main(["replay", str(husky_bags)]) == 2  # the shipped model reads DyRET's inputs
     err = capsys.readouterr().err.strip()
     assert "recorded by robot husky" in err and "model reads dyret" in err and "\n" not in err
+
+
+def test_frontend_window_and_hop_are_checked_against_rate_and_step_length() -> None:
+    stft = ["net.frontend=stft"]
+    with pytest.raises(
+        ConfigError, match=r"net.window of 256 samples is 2.56 s at 100 Hz, longer than .*min_duration_s \(1.5 s\)"
+    ):
+        load_experiment(None, [*stft, "net.window=256", "net.bands=8"])
+    with pytest.raises(ConfigError, match=r"net.hop \(40\) must not exceed net.window \(32\)"):
+        load_experiment(None, [*stft, "net.hop=40"])
+    with pytest.raises(ConfigError, match=r"net.bands \(20\) exceeds the 16 frequency bins"):
+        load_experiment(None, [*stft, "net.bands=20"])
+    with pytest.raises(ConfigError, match="net.frontend = 'fft' is not allowed: input should be 'none' or 'stft'"):
+        load_experiment(None, ["net.frontend=fft"])
+    with pytest.raises(ConfigError, match="net.norm must be train"):
+        load_experiment(None, [*stft, "net.norm=causal_step"])
+    assert load_experiment(None, [*stft, "net.window=150"]).net.window == 150  # 1.5 s: exactly the shortest step
+
+
+def test_a_step_shorter_than_the_window_is_a_counted_skip(tmp_path: Path) -> None:
+    import torch
+
+    from terrain_classifier.core.model import NetConfig, TerrainModel, TerrainRNN
+    from terrain_classifier.core.segmentation import SegmentationConfig
+    from terrain_classifier.data.simulate import simulate_walk
+    from terrain_classifier.replay import replay
+
+    bag = simulate_walk(tmp_path / "walk", ["grass"], 3, speed=5, seed=4)
+    seg = SegmentationConfig(mode="fixed", period_s=1.0, min_duration_s=0.5, max_duration_s=2.0)
+    exp = ExperimentConfig(segmentation=seg)
+    torch.manual_seed(0)
+    net = TerrainRNN(len(exp.channels), 2, NetConfig(frontend="stft", window=150, hop=10, bands=8))
+    model = TerrainModel(net, ["grass", "sand"], exp.spec, exp.channels, seg)  # built by hand: no config check
+    report = replay(model, [bag])
+    assert not report.steps and report.skipped["too_short_for_frontend"] >= 5  # 1 s windows of 100 samples

@@ -53,3 +53,56 @@ def test_streaming_equals_batch(cell: str, layers: int, deltas: bool, fc: int, n
 def test_whole_step_normalisation_is_refused_online() -> None:
     with pytest.raises(ValueError, match="cannot run online"):
         StreamingRNN(_model("gru", 1, True, 8, "step"))
+
+
+def _frontend_model(cell: str, layers: int, window: int, hop: int, bands: int, fc: int) -> TerrainModel:
+    torch.manual_seed(2)
+    spec = dyret_spec()
+    channels = spec.subsets["imu"]
+    net_cfg = NetConfig(
+        cell=cell, hidden=16, layers=layers, fc=fc, frontend="stft", window=window, hop=hop, bands=bands
+    )
+    net = TerrainRNN(len(channels), 3, net_cfg)
+    with torch.no_grad():
+        for p in net.parameters():
+            p.mul_(2.0)
+        net.mean.copy_(torch.linspace(-1, 1, len(channels)))
+        net.std.copy_(torch.linspace(0.5, 2, len(channels)))
+        net.feat_mean.copy_(torch.linspace(-3, 1, len(net.feat_mean)))
+        net.feat_std.copy_(torch.linspace(0.5, 3, len(net.feat_std)))
+    return TerrainModel(net, ["a", "b", "c"], spec, channels, SegmentationConfig())
+
+
+@pytest.mark.parametrize(
+    "cell,layers,window,hop,bands,fc",
+    [("gru", 1, 32, 16, 8, 8), ("gru", 2, 16, 5, 3, 0), ("lstm", 1, 20, 20, 10, 8), ("lstm", 2, 8, 1, 4, 0)],
+)
+def test_frontend_streaming_equals_batch(cell: str, layers: int, window: int, hop: int, bands: int, fc: int) -> None:
+    """The node's ring buffer and per-frame update give what the batch forward gives, for every
+    step length from one window up, including lengths that end between two frames."""
+    model = _frontend_model(cell, layers, window, hop, bands, fc)
+    rng = np.random.default_rng(1)
+    lengths = [window, window + 1, window + hop - 1, window + hop, *rng.integers(window, 600, 20)]
+    steps = [(rng.normal(size=(n, 10)) * 2 + np.sin(np.arange(n) / 3)[:, None]).astype(np.float32) for n in lengths]
+    offline = model.predict_proba(steps)
+    stream = StreamingRNN(model)
+    worst = 0.0
+    for step, expected in zip(steps, offline):
+        for x in step:
+            stream.update(x)
+        assert stream.steps == (len(step) - window) // hop + 1  # one RNN update per frame, not per sample
+        worst = max(worst, float(np.abs(stream.probabilities() - expected).max()))
+        stream.reset()
+    assert worst < 1e-5
+    with pytest.raises(ValueError, match="shorter than one"):
+        model.predict_proba([steps[0][: window - 1]])
+
+
+def test_frontend_features_see_frequency() -> None:
+    from terrain_classifier.core.frontend import band_matrix, frame_features, taper
+
+    t = np.arange(64) / 100.0
+    frame = np.column_stack([np.sin(2 * np.pi * 30 * t), np.sin(2 * np.pi * 5 * t), np.full(64, 2.0)])
+    f = frame_features(frame, taper(64), band_matrix(64, 8)).reshape(3, 9)
+    assert f[0, :8].argmax() == 4 and f[1, :8].argmax() == 0  # 30 Hz: the fifth of eight 6.25 Hz bands
+    assert np.allclose(f[2, :8], np.log(1e-4)) and f[2, 8] == pytest.approx(2.0)  # flat: floor power, its mean

@@ -23,6 +23,7 @@ from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_sequence
 
 from ..files import write_atomic
+from . import frontend
 from .inputs import InputSpec
 from .segmentation import SegmentationConfig
 
@@ -49,6 +50,10 @@ class NetConfig:
     norm: Literal["train", "causal_step", "step"] = "train"  # see normalise(); step is offline only
     predictor_hidden: Annotated[int, Ge(0)] = 0  # > 0: a pretrained predictor GRU runs first (semi-supervised)
     predictor_layers: Annotated[int, Ge(1)] = 1
+    frontend: Literal["none", "stft"] = "none"  # stft: log band powers per frame (core/frontend.py)
+    window: Annotated[int, Ge(4)] = 32  # stft: samples per frame
+    hop: Annotated[int, Ge(1)] = 16  # stft: samples between frames (the GRU advances once per hop)
+    bands: Annotated[int, Ge(1)] = 8  # stft: frequency bands per channel
 
     def __post_init__(self) -> None:
         if self.cell not in ("gru", "lstm"):
@@ -59,6 +64,29 @@ class NetConfig:
             raise ValueError(f"norm must be one of {NORMS}, not {self.norm!r}")
         if self.predictor_hidden < 0 or self.predictor_layers < 1:
             raise ValueError(f"bad predictor size: {self}")
+        if self.frontend == "stft":
+            if self.hop > self.window:
+                raise ValueError(
+                    f"net.hop ({self.hop}) must not exceed net.window ({self.window}): samples would be skipped"
+                )
+            if self.bands > self.window // 2:
+                raise ValueError(
+                    f"net.bands ({self.bands}) exceeds the {self.window // 2} frequency bins "
+                    f"of a {self.window}-sample window"
+                )
+            if self.norm != "train":
+                raise ValueError(
+                    f"net.frontend stft normalises by the training statistics: net.norm must be train, not {self.norm}"
+                )
+            if self.predictor_hidden:
+                raise ValueError(
+                    "the semi-supervised stack runs per sample: net.frontend stft cannot carry a predictor"
+                )
+
+    @property
+    def frames(self) -> bool:
+        """Whether the RNN reads frames of the spectral front-end rather than samples."""
+        return self.frontend != "none"
 
 
 NORMS = ("train", "causal_step", "step")
@@ -105,6 +133,12 @@ class TerrainRNN(nn.Module):
         self.net = net
         rnn_cls = nn.GRU if net.cell == "gru" else nn.LSTM
         n_features = 2 * n_inputs if net.deltas else n_inputs
+        if net.frames:
+            n_features = frontend.n_features(n_inputs, net.bands)
+            self.register_buffer("band", torch.from_numpy(frontend.band_matrix(net.window, net.bands)).float())
+            self.register_buffer("hann", torch.from_numpy(frontend.taper(net.window)).float())
+            self.register_buffer("feat_mean", torch.zeros(n_features))
+            self.register_buffer("feat_std", torch.ones(n_features))
         # the semi-supervised stack: the predictor's GRU, whose outputs the classifier RNN reads
         self.pre = (
             nn.GRU(n_features, net.predictor_hidden, num_layers=net.predictor_layers, batch_first=True)
@@ -120,7 +154,20 @@ class TerrainRNN(nn.Module):
         self.register_buffer("std", torch.ones(n_inputs))
         self.register_buffer("delta_std", torch.ones(n_inputs))
 
+    def frame_features(self, step: torch.Tensor) -> torch.Tensor:
+        """The front-end's features of a step's frames (frames, features), before their normalisation."""
+        frames = ((step - self.mean) / self.std).unfold(0, self.net.window, self.net.hop)  # (K, C, window)
+        m = frames.mean(dim=-1, keepdim=True)
+        spec = torch.fft.rfft((frames - m) * self.hann, dim=-1)
+        power = (spec.real**2 + spec.imag**2) @ self.band
+        return torch.cat([torch.log(power + frontend.POWER_EPS), m], dim=-1).reshape(len(frames), -1)
+
     def features(self, step: torch.Tensor) -> torch.Tensor:
+        """What the RNN reads: normalised samples (and deltas), or normalised front-end frames."""
+        if self.net.frames:
+            if len(step) < self.net.window:
+                raise ValueError(f"a step of {len(step)} samples is shorter than one {self.net.window}-sample window")
+            return (self.frame_features(step) - self.feat_mean) / self.feat_std
         return normalise(step, self.mean, self.std, self.delta_std, self.net.deltas, self.net.norm)
 
     def head(self, h: torch.Tensor) -> torch.Tensor:
@@ -131,10 +178,11 @@ class TerrainRNN(nn.Module):
 
     def encode(self, steps: list[torch.Tensor]) -> torch.Tensor:
         """The last valid RNN output of each step (batch, hidden), padding never entering."""
-        lengths = torch.tensor([len(s) for s in steps])
-        if bool((lengths < 1).any()):
+        if any(len(s) < 1 for s in steps):
             raise ValueError("a step with no samples cannot be classified")
-        x = pad_sequence([self.features(s) for s in steps], batch_first=True)
+        feats = [self.features(s) for s in steps]
+        lengths = torch.tensor([len(f) for f in feats])
+        x = pad_sequence(feats, batch_first=True)
         packed = pack_padded_sequence(x, lengths, batch_first=True, enforce_sorted=False)
         if self.pre is not None:
             packed, _ = self.pre(packed)
@@ -298,7 +346,7 @@ def load_model(path: str | Path) -> TerrainModel:
     for name, tensor in net.state_dict().items():
         if not torch.isfinite(tensor).all():
             raise ModelFileError(f"{path}: weights {name} hold NaN or Inf")
-    if not bool((net.std > 0).all() and (net.delta_std > 0).all()):
+    if not bool((net.std > 0).all() and (net.delta_std > 0).all()) or (net_cfg.frames and not (net.feat_std > 0).all()):
         raise ModelFileError(f"{path}: normalisation std must be positive")
     net.eval()
     info = {k: v for k, v in meta.items() if k not in _BUILT_IN_KEYS}

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from scipy.special import expit
 
+from . import frontend
 from .inputs import InputSpec, MessageDecoder
 from .model import STEP_EPS, TerrainModel
 from .segmentation import StepCutter, StepEnd
@@ -51,6 +52,13 @@ class StreamingRNN:
                 b_ih, b_hh = f32(getattr(rnn, f"bias_ih_l{k}")), f32(getattr(rnn, f"bias_hh_l{k}"))
                 self.layers.append((cell, rnn.hidden_size, w_ih, w_hh, b_ih, b_hh))
         self.hidden = net.net.hidden
+        self.frames = net.net.frames  # the spectral front-end: the RNN advances once per hop
+        if self.frames:
+            self.window, self.hop = net.net.window, net.net.hop
+            self.band = frontend.band_matrix(self.window, net.net.bands)
+            self.hann = frontend.taper(self.window)
+            self.feat_mean, self.feat_std = f32(net.feat_mean), f32(net.feat_std)
+            self._order = np.arange(self.window)
         self.fc = (f32(net.fc.weight), f32(net.fc.bias)) if net.fc is not None else None
         self.out = (f32(net.out.weight), f32(net.out.bias))
         self._zeros = np.zeros_like(self.mean)  # the delta at a step's first sample
@@ -63,10 +71,16 @@ class StreamingRNN:
         self.count = 0
         n = len(self.mean)
         self.s1, self.s2, self.sd = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.steps = 0  # RNN updates: one per sample, or one per front-end frame
+        if self.frames:
+            self.ring = np.zeros((self.window, n), dtype=np.float32)  # the last window of normalised samples
 
     def update(self, x: np.ndarray) -> None:
         """Advance by one sample (the model's channels, raw units)."""
         x = np.asarray(x, dtype=np.float32)
+        if self.frames:
+            self._frame_update(x)
+            return
         f = (x - self.mean) / self.std
         d = self._zeros if self.prev is None else (x - self.prev) / self.delta_std
         self.prev = x
@@ -82,6 +96,21 @@ class StreamingRNN:
             d = (d64 / np.sqrt(self.sd / n + STEP_EPS)).astype(np.float32)
         if self.deltas:
             f = np.concatenate([f, d])
+        self._advance(f)
+        self.count += 1
+
+    def _frame_update(self, x: np.ndarray) -> None:
+        """Ring-buffer one sample; at the end of a frame, its features advance the RNN (O(window) once per hop)."""
+        self.ring[self.count % self.window] = (x - self.mean) / self.std
+        self.count += 1
+        if self.count >= self.window and (self.count - self.window) % self.hop == 0:
+            frame = self.ring[(self._order + self.count) % self.window]  # oldest first
+            f = frontend.frame_features(frame, self.hann, self.band).astype(np.float32)
+            self._advance((f - self.feat_mean) / self.feat_std)
+
+    def _advance(self, f: np.ndarray) -> None:
+        """One step of every recurrent layer on input ``f``."""
+        self.steps += 1
         for k, (cell, H, w_ih, w_hh, b_ih, b_hh) in enumerate(self.layers):
             gi = w_ih @ f + b_ih
             gh = w_hh @ self.h[k] + b_hh
@@ -95,7 +124,6 @@ class StreamingRNN:
                 self.c[k] = fg * self.c[k] + i * np.tanh(g[2 * H : 3 * H])
                 self.h[k] = o * np.tanh(self.c[k])
             f = self.h[k]
-        self.count += 1
 
     def probabilities(self) -> np.ndarray:
         """Class probabilities from the current state (float64, sums to 1)."""
@@ -191,6 +219,8 @@ class StepClassifier:
         n = self.rnn.count
         if closed.ok and n == 0:
             closed = StepEnd(closed.start, closed.end, "empty")
+        elif closed.ok and self.rnn.steps == 0:  # shorter than one front-end window: no state to classify from
+            closed = StepEnd(closed.start, closed.end, "too_short_for_frontend")
         if not closed.ok:
             self.rnn.reset()
             self.results[f"skipped_{closed.skipped}"] += 1

@@ -74,6 +74,16 @@ class ExperimentConfig:
     net: NetConfig = field(default_factory=NetConfig)
     fit: FitConfig = field(default_factory=FitConfig)
 
+    def __post_init__(self) -> None:
+        if self.net.frames:  # a front-end window must fit in the shortest step the segmenter passes
+            rate = robot_spec(self.data.robot).sample_rate_hz
+            window_s = self.net.window / rate
+            if window_s > self.segmentation.min_duration_s:
+                raise ValueError(
+                    f"net.window of {self.net.window} samples is {window_s:g} s at {rate:g} Hz, longer than "
+                    f"segmentation.min_duration_s ({self.segmentation.min_duration_s:g} s): no step would fill a window"
+                )
+
     @property
     def spec(self) -> InputSpec:
         return robot_spec(self.data.robot)

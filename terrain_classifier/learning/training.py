@@ -52,6 +52,12 @@ def set_normalisation(net: nn.Module, steps: list[np.ndarray]) -> None:
     net.mean.copy_(torch.from_numpy(mean))
     net.std.copy_(torch.from_numpy(std))
     net.delta_std.copy_(torch.from_numpy(delta_std))
+    if isinstance(net, TerrainRNN) and net.net.frames:  # the front-end's features, over the training frames
+        with torch.no_grad():
+            frames = [net.frame_features(torch.from_numpy(np.ascontiguousarray(x))).numpy() for x in steps]
+        feat_mean, feat_std = channel_stats(frames)
+        net.feat_mean.copy_(torch.from_numpy(feat_mean))
+        net.feat_std.copy_(torch.from_numpy(feat_std))
 
 
 def check_predictor(predictor: Predictor, exp: ExperimentConfig) -> None:
@@ -86,6 +92,23 @@ def build_net(n_inputs: int, n_classes: int, exp: ExperimentConfig, predictor: P
     return net
 
 
+def min_samples(exp: ExperimentConfig) -> int:
+    """The fewest samples an example needs: one front-end window, or one sample."""
+    return exp.net.window if exp.net.frames else 1
+
+
+def long_enough(examples: Examples, exp: ExperimentConfig) -> Examples:
+    """The examples the network can read (a step shorter than one front-end window has no frame)."""
+    need = min_samples(exp)
+    keep = [i for i, x in enumerate(examples.x) if len(x) >= need]
+    if len(keep) == len(examples):
+        return examples
+    out = examples.subset(keep)
+    out.report = replace(out.report, skipped_steps=out.report.skipped_steps.copy())
+    out.report.skipped_steps["too_short_for_frontend"] += len(examples) - len(keep)
+    return out
+
+
 def _examples(
     examples: Examples, val: Examples | None, exp: ExperimentConfig
 ) -> tuple[list[np.ndarray], list[str], tuple[np.ndarray, np.ndarray]]:
@@ -94,6 +117,7 @@ def _examples(
         raise ValueError(f"too few usable examples to train on ({examples.summary()})")
     if any(lab is None for lab in examples.labels):
         raise ValueError("the training examples must all be labelled")
+    examples, val = long_enough(examples, exp), None if val is None else long_enough(val, exp)
     xs, labels = examples.columns(exp.channels), [str(lab) for lab in examples.labels]
     if val is None:
         return xs, labels, grouped_split(examples.groups, exp.fit.val_fraction, exp.fit.seed, labels)

@@ -89,13 +89,17 @@ def fit_predict(
 ) -> tuple[list[str], TerrainModel | None]:
     """Train ``choice`` on ``train`` and predict ``test``'s classes; the RNN's model too (for figures)."""
     if choice.kind == "rnn":
-        from .training import fit
+        from .training import fit, min_samples
 
         assert choice.exp is not None
         exp = replace(choice.exp, fit=replace(choice.exp.fit, seed=seed))
         model = fit(train, exp, classes=classes, progress=progress).model
-        proba = model.predict_proba(test.columns(model.channels))
-        return [model.classes[j] for j in proba.argmax(1)], model
+        xs = test.columns(model.channels)
+        readable = [i for i, x in enumerate(xs) if len(x) >= min_samples(exp)]
+        guess = ["unknown"] * len(xs)  # a test step shorter than one front-end window counts as wrong
+        for i, p in zip(readable, model.predict_proba([xs[i] for i in readable])):
+            guess[i] = model.classes[int(p.argmax())]
+        return guess, model
     from .features import feature_matrix
 
     clf = _classical(choice, seed)

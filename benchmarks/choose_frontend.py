@@ -1,0 +1,70 @@
+"""Choose the front-end on validation splits of the training folds, never on a test fold.
+
+For each candidate network and each outer fold of the protocol, the model is trained on the fold's
+training part only; its figure is the accuracy on the validation split that ``fit`` carves from
+those training groups (what early stopping already uses). The test folds are not read. Prints a
+table (mean and SD over the folds of the validation accuracy, training seconds) and writes JSON.
+
+    python benchmarks/choose_frontend.py DATA [--config config/vulpi.yaml] [--protocol grouped|partition]
+        [--folds 5] [--candidates none,stft:32:16:8,...] --json FILE
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from terrain_classifier.files import write_json
+from terrain_classifier.learning.config import ExperimentConfig, experiment_for
+from terrain_classifier.learning.crossval import fold_seed, load_protocol
+from terrain_classifier.learning.protocols import make_folds
+from terrain_classifier.learning.training import fit
+
+
+def candidate(exp: ExperimentConfig, text: str) -> ExperimentConfig:
+    """``none`` (the per-sample GRU) or ``stft:WINDOW:HOP:BANDS``."""
+    if text == "none":
+        return replace(exp, net=replace(exp.net, frontend="none"))
+    _, window, hop, bands = text.split(":")
+    net = replace(exp.net, frontend="stft", window=int(window), hop=int(hop), bands=int(bands), norm="train")
+    return replace(exp, net=net)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("data", nargs="+")
+    p.add_argument("--config")
+    p.add_argument("--protocol", default="grouped", choices=["grouped", "partition"])
+    p.add_argument("--folds", type=int, default=5)
+    p.add_argument("--candidates", default="none,stft:16:8:4,stft:32:8:8,stft:32:16:8,stft:64:16:16")
+    p.add_argument("--set", action="append", default=[], help="config overrides for every candidate")
+    p.add_argument("--json", required=True)
+    a = p.parse_args()
+    exp = experiment_for(a.data, a.config, a.set)
+    examples = load_protocol(a.data, exp, a.protocol, a.folds)
+    folds = make_folds(examples, a.folds, fold_seed(a.protocol, None, exp))
+    rows = {}
+    for text in a.candidates.split(","):
+        cand = candidate(exp, text)
+        val, secs = [], []
+        for k, (train, _test) in enumerate(folds):  # the test part of each fold is never read
+            started = time.perf_counter()
+            res = fit(
+                examples.subset(train), replace(cand, fit=replace(cand.fit, seed=exp.fit.seed + k)), progress=False
+            )
+            val.append(res.val_accuracy)
+            secs.append(time.perf_counter() - started)
+        rows[text] = {"val_accuracy": val, "mean": float(np.mean(val)), "sd": float(np.std(val, ddof=1)),
+                      "seconds_per_fold": float(np.median(secs))}  # fmt: skip
+        print(f"{text:<16} validation {100 * np.mean(val):6.2f} +/- {100 * np.std(val, ddof=1):5.2f} %  "
+              f"({np.median(secs):.0f} s a fold)", flush=True)  # fmt: skip
+    best = max(rows, key=lambda t: rows[t]["mean"])
+    print(f"best on validation: {best}")
+    write_json(a.json, {"protocol": a.protocol, "folds": a.folds, "data": a.data, "candidates": rows, "best": best})
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,49 @@
+"""The causal spectral front-end: every ``hop`` samples, over the last ``window`` samples of each
+channel, the log power in ``bands`` frequency bands (Hann window, mean removed) and the window's
+mean. The GRU then advances once per frame instead of once per sample, and sees vibration
+frequency directly, as the spectral baselines do.
+
+Frame k of a step covers samples [k * hop, k * hop + window): it is complete at the sample that
+brings the step's count to window + k * hop. Both implementations (torch for training, numpy for
+the node) take their constants from here, so they compute the same features.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+POWER_EPS = 1e-4  # floor of a band's power (normalised units): a flat channel gives log(eps), not -inf
+
+
+def band_matrix(window: int, bands: int) -> np.ndarray:
+    """(window // 2 + 1, bands): averages the power of the rFFT bins above DC into equal-width bands."""
+    bins = np.arange(1, window // 2 + 1)
+    m = np.zeros((window // 2 + 1, bands))
+    for b, group in enumerate(np.array_split(bins, bands)):
+        m[group, b] = 1.0 / len(group)
+    return m
+
+
+def taper(window: int) -> np.ndarray:
+    """The Hann taper, scaled so that the band powers do not depend on the window length."""
+    w = np.hanning(window + 2)[1:-1]
+    return w / np.sqrt(np.sum(w * w))
+
+
+def n_features(n_channels: int, bands: int) -> int:
+    return n_channels * (bands + 1)
+
+
+def frame_features(frame: np.ndarray, hann: np.ndarray, band: np.ndarray) -> np.ndarray:
+    """One frame (window, channels) of normalised samples -> (channels * (bands + 1)) features:
+    per channel its log band powers, then its mean."""
+    f = frame.T.astype(np.float64)
+    m = f.mean(axis=1, keepdims=True)
+    spec = np.fft.rfft((f - m) * hann, axis=1)
+    power = (spec.real**2 + spec.imag**2) @ band
+    return np.concatenate([np.log(power + POWER_EPS), m], axis=1).reshape(-1)
+
+
+def frame_count(samples: int, window: int, hop: int) -> int:
+    """Frames a step of ``samples`` samples gives (0 when it is shorter than one window)."""
+    return 0 if samples < window else (samples - window) // hop + 1
