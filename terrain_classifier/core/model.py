@@ -78,10 +78,6 @@ class NetConfig:
                 raise ValueError(
                     f"net.frontend stft normalises by the training statistics: net.norm must be train, not {self.norm}"
                 )
-            if self.predictor_hidden:
-                raise ValueError(
-                    "the semi-supervised stack runs per sample: net.frontend stft cannot carry a predictor"
-                )
 
     @property
     def frames(self) -> bool:
@@ -125,6 +121,26 @@ def normalise(
     return torch.cat([z, d], dim=1) if deltas else z
 
 
+class SpectralFrontend(nn.Module):
+    """The causal spectral front-end in torch (core/frontend.py): normalised samples (T, C) ->
+    raw features of each complete frame (frames, C * (bands + 1))."""
+
+    def __init__(self, window: int, hop: int, bands: int) -> None:
+        super().__init__()
+        self.window, self.hop = window, hop
+        self.register_buffer("band", torch.from_numpy(frontend.band_matrix(window, bands)).float())
+        self.register_buffer("hann", torch.from_numpy(frontend.taper(window)).float())
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        if len(z) < self.window:
+            raise ValueError(f"a step of {len(z)} samples is shorter than one {self.window}-sample window")
+        frames = z.unfold(0, self.window, self.hop)  # (K, C, window)
+        m = frames.mean(dim=-1, keepdim=True)
+        spec = torch.fft.rfft((frames - m) * self.hann, dim=-1)
+        power = (spec.real**2 + spec.imag**2) @ self.band
+        return torch.cat([torch.log(power + frontend.POWER_EPS), m], dim=-1).reshape(len(frames), -1)
+
+
 class TerrainRNN(nn.Module):
     """RNN over a step's samples -> (FC tanh -> dropout) -> class logits from the last valid output."""
 
@@ -133,10 +149,9 @@ class TerrainRNN(nn.Module):
         self.net = net
         rnn_cls = nn.GRU if net.cell == "gru" else nn.LSTM
         n_features = 2 * n_inputs if net.deltas else n_inputs
+        self.spectral = SpectralFrontend(net.window, net.hop, net.bands) if net.frames else None
         if net.frames:
             n_features = frontend.n_features(n_inputs, net.bands)
-            self.register_buffer("band", torch.from_numpy(frontend.band_matrix(net.window, net.bands)).float())
-            self.register_buffer("hann", torch.from_numpy(frontend.taper(net.window)).float())
             self.register_buffer("feat_mean", torch.zeros(n_features))
             self.register_buffer("feat_std", torch.ones(n_features))
         # the semi-supervised stack: the predictor's GRU, whose outputs the classifier RNN reads
@@ -156,17 +171,12 @@ class TerrainRNN(nn.Module):
 
     def frame_features(self, step: torch.Tensor) -> torch.Tensor:
         """The front-end's features of a step's frames (frames, features), before their normalisation."""
-        frames = ((step - self.mean) / self.std).unfold(0, self.net.window, self.net.hop)  # (K, C, window)
-        m = frames.mean(dim=-1, keepdim=True)
-        spec = torch.fft.rfft((frames - m) * self.hann, dim=-1)
-        power = (spec.real**2 + spec.imag**2) @ self.band
-        return torch.cat([torch.log(power + frontend.POWER_EPS), m], dim=-1).reshape(len(frames), -1)
+        assert self.spectral is not None
+        return self.spectral((step - self.mean) / self.std)
 
     def features(self, step: torch.Tensor) -> torch.Tensor:
         """What the RNN reads: normalised samples (and deltas), or normalised front-end frames."""
-        if self.net.frames:
-            if len(step) < self.net.window:
-                raise ValueError(f"a step of {len(step)} samples is shorter than one {self.net.window}-sample window")
+        if self.spectral is not None:
             return (self.frame_features(step) - self.feat_mean) / self.feat_std
         return normalise(step, self.mean, self.std, self.delta_std, self.net.deltas, self.net.norm)
 

@@ -20,8 +20,9 @@ import torch
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence, pad_sequence
 
+from ..core import frontend
 from ..core.inputs import InputSpec
-from ..core.model import ModelFileError, load_tagged, normalise, save_tagged, tagged_parts
+from ..core.model import ModelFileError, SpectralFrontend, load_tagged, normalise, save_tagged, tagged_parts
 from ..core.segmentation import SegmentationConfig
 from ..data.datasets import Examples, grouped_split
 from .config import ExperimentConfig
@@ -38,16 +39,22 @@ class PredictorConfig:
     layers: int = 1
     deltas: bool = True
     norm: str = "train"  # train | causal_step (as NetConfig.norm; the classifier on top uses the same)
+    frontend: str = "none"  # stft: the predictor reads front-end frames and predicts the next frame
+    window: int = 32
+    hop: int = 16
+    bands: int = 8
 
     @classmethod
     def for_experiment(cls, exp: ExperimentConfig, hidden: int | None = None) -> PredictorConfig:
-        """The predictor of an experiment: net.hidden units (unless given), its deltas and normalisation."""
-        return cls(hidden=hidden or exp.net.hidden, deltas=exp.net.deltas, norm=exp.net.norm)
+        """The predictor of an experiment: net.hidden units (unless given), its inputs and normalisation."""
+        n = exp.net
+        return cls(hidden or n.hidden, 1, n.deltas, n.norm, n.frontend, n.window, n.hop, n.bands)
 
 
 class PredictorRNN(nn.Module):
-    """GRU over normalised samples whose head predicts the next normalised sample (as the change
-    from the current one, so an untrained head starts from the copy-last-sample guess)."""
+    """GRU over normalised samples (or front-end frames) whose head predicts the next normalised
+    sample (or frame), as the change from the current one, so an untrained head starts from the
+    copy-the-last guess."""
 
     def __init__(self, n_inputs: int, cfg: PredictorConfig) -> None:
         super().__init__()
@@ -55,23 +62,42 @@ class PredictorRNN(nn.Module):
         self.deltas = cfg.deltas
         self.norm = cfg.norm
         n_features = 2 * n_inputs if cfg.deltas else n_inputs
+        self.spectral = SpectralFrontend(cfg.window, cfg.hop, cfg.bands) if cfg.frontend == "stft" else None
+        n_targets = n_inputs
+        if self.spectral is not None:
+            n_features = n_targets = frontend.n_features(n_inputs, cfg.bands)
+            self.register_buffer("feat_mean", torch.zeros(n_features))
+            self.register_buffer("feat_std", torch.ones(n_features))
         self.rnn = nn.GRU(n_features, cfg.hidden, num_layers=cfg.layers, batch_first=True)
-        self.head = nn.Linear(cfg.hidden, n_inputs)
+        self.head = nn.Linear(cfg.hidden, n_targets)
         self.register_buffer("mean", torch.zeros(n_inputs))
         self.register_buffer("std", torch.ones(n_inputs))
         self.register_buffer("delta_std", torch.ones(n_inputs))
 
+    def frame_features(self, step: torch.Tensor) -> torch.Tensor:
+        assert self.spectral is not None
+        return self.spectral((step - self.mean) / self.std)
+
+    def _inputs_and_targets(self, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """What the GRU reads and what it predicts (the next row of), in normalised units."""
+        if self.spectral is not None:
+            f = (self.frame_features(step) - self.feat_mean) / self.feat_std
+            return f, f
+        z = (step - self.mean) / self.std
+        return normalise(step, self.mean, self.std, self.delta_std, self.deltas, self.norm), z
+
     def losses(self, steps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean squared error of predicting z[t+1] from the state at t, and of copying z[t] (baseline),
-        over every sample pair of the steps (normalised units)."""
-        feats = [normalise(s, self.mean, self.std, self.delta_std, self.deltas, self.norm) for s in steps]
-        lengths = torch.tensor([len(s) for s in steps])
+        over every pair of consecutive samples (or frames) of the steps (normalised units)."""
+        pairs = [self._inputs_and_targets(s) for s in steps]
+        feats = [f for f, _ in pairs]
+        lengths = torch.tensor([len(f) for f in feats])
         packed = pack_padded_sequence(
             pad_sequence(feats, batch_first=True), lengths, batch_first=True, enforce_sorted=False
         )
         out, _ = self.rnn(packed)
         h, _ = pad_packed_sequence(out, batch_first=True)
-        z = pad_sequence([(s - self.mean) / self.std for s in steps], batch_first=True)
+        z = pad_sequence([t for _, t in pairs], batch_first=True)
         pred = z[:, : h.shape[1]] + self.head(h)  # residual: the head predicts the change to the next sample
         mask = (torch.arange(z.shape[1])[None, :] < (lengths[:, None] - 1)).to(z.device)  # pairs t, t+1
         n = mask.sum().clamp(min=1) * z.shape[2]
@@ -134,7 +160,8 @@ def pretrain(
     provenance: dict[str, Any] | None = None,
 ) -> PretrainResult:
     """Train the predictor on examples with or without labels; early stopping on a grouped validation split."""
-    usable = examples.subset([i for i, x in enumerate(examples.x) if len(x) >= 2])
+    need = cfg.window + cfg.hop if cfg.frontend == "stft" else 2  # one pair of consecutive samples or frames
+    usable = examples.subset([i for i, x in enumerate(examples.x) if len(x) >= need])
     if len(usable) < 2 or len(set(usable.groups)) < 2:
         raise ValueError(f"pretraining needs steps from at least two recordings ({examples.summary()})")
     started, fit_cfg = time.perf_counter(), exp.fit

@@ -52,7 +52,7 @@ def set_normalisation(net: nn.Module, steps: list[np.ndarray]) -> None:
     net.mean.copy_(torch.from_numpy(mean))
     net.std.copy_(torch.from_numpy(std))
     net.delta_std.copy_(torch.from_numpy(delta_std))
-    if isinstance(net, TerrainRNN) and net.net.frames:  # the front-end's features, over the training frames
+    if getattr(net, "spectral", None) is not None:  # the front-end's features, over the training frames
         with torch.no_grad():
             frames = [net.frame_features(torch.from_numpy(np.ascontiguousarray(x))).numpy() for x in steps]
         feat_mean, feat_std = channel_stats(frames)
@@ -82,11 +82,15 @@ def build_net(n_inputs: int, n_classes: int, exp: ExperimentConfig, predictor: P
         norm=pre.norm,
         predictor_hidden=pre.rnn.hidden_size,
         predictor_layers=pre.rnn.num_layers,
+        frontend=pre.cfg.frontend,
+        window=pre.cfg.window,
+        hop=pre.cfg.hop,
+        bands=pre.cfg.bands,
     )
     net = TerrainRNN(n_inputs, n_classes, net_cfg)
     assert net.pre is not None
     net.pre.load_state_dict(pre.rnn.state_dict())
-    for name in ("mean", "std", "delta_std"):
+    for name in ("mean", "std", "delta_std", *(("feat_mean", "feat_std") if net_cfg.frames else ())):
         getattr(net, name).copy_(getattr(pre, name))
     net.pre.requires_grad_(False)
     return net
