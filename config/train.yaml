@@ -21,6 +21,10 @@ net:
   dropout: 0.1
   deltas: true              # also feed per-sample changes (helps the RNN see vibration frequency)
   norm: train               # train (training-set statistics) | causal_step (+ the step's running stats) | step (offline only)
+  frontend: stft            # stft: the GRU reads log band powers of a frame every hop samples | none: every sample (the paper's)
+  window: 64                # stft: samples per frame (0.64 s; chosen on validation splits of training folds, README)
+  hop: 32                   # stft: samples between frames: the GRU advances once per hop
+  bands: 16                 # stft: frequency bands per channel (equal width above DC), plus the frame's mean
 fit:
   lr: 0.005
   batch_size: 64
@@ -35,4 +39,4 @@ fit:
   seed: 0
   threads: 0
   device: auto              # auto (CUDA when present) | cpu | cuda
-  augment_gain: 0.0         # sigma of a random log-normal gain per channel and step (0: off)
+  augment_gain: 0.15        # sigma of a random log-normal gain per channel and example (0: off)

@@ -19,6 +19,10 @@ net:
   dropout: 0.1
   deltas: true
   norm: train
+  frontend: stft            # chosen on validation splits of the training folds (README)
+  window: 16                # 0.32 s at 50 Hz
+  hop: 8
+  bands: 4
 fit:
   lr: 0.005
   batch_size: 32

@@ -104,6 +104,7 @@ CONFIG_FLAGS: dict[str, tuple[str, dict[str, Any]]] = {
     "l2": ("fit.l2", {"help": "L2 weight on the weights"}),
     "dropout": ("net.dropout", {"help": "dropout before the output layer, in [0, 1)"}),
     "norm": ("net.norm", {"help": "train | causal_step | step: " + NORM_HELP}),
+    "frontend": ("net.frontend", {"help": "stft (log band powers per frame, the default) | none (every sample)"}),
     "lr_drop_factor": ("fit.lr_drop_factor", {"help": "learning-rate decay on plateau, in (0, 1)"}),
     "epochs": ("fit.max_epochs", {"help": "maximum epochs"}),
     "sensors": ("data.sensors", {"help": "all | imu | force4 | force1 (husky: all | imu | wheels)"}),
@@ -346,7 +347,7 @@ def _add_simulate(sub: Any) -> None:
 
 def _add_train_and_pretrain(sub: Any) -> None:
     t = _learning_parser(sub, "train", "train a model from bags (folders of bags with labels.yaml, or bags)", "model")
-    _add_config_options(t, "cell", "hidden", "norm", "epochs", "sensors", "seed")
+    _add_config_options(t, "cell", "hidden", "frontend", "norm", "epochs", "sensors", "seed")
     t.add_argument("--predictor", help="a predictor from `terrain pretrain` (semi-supervised, with --mode)")
     t.add_argument(
         "--mode",
@@ -398,7 +399,19 @@ def _add_evaluate(sub: Any) -> None:
     )
     e.add_argument("--repeats", type=_positive, default=3, help="random splits per label fraction (default 3)")
     _add_config_options(
-        e, "cell", "hidden", "fc", "l2", "dropout", "norm", "lr_drop_factor", "epochs", "sensors", "device", "seed"
+        e,
+        "cell",
+        "hidden",
+        "frontend",
+        "fc",
+        "l2",
+        "dropout",
+        "norm",
+        "lr_drop_factor",
+        "epochs",
+        "sensors",
+        "device",
+        "seed",
     )
     e.add_argument("--json", help="write every figure to this JSON file")
     e.add_argument("--report", help="folder for PNG figures (confusion matrices, PCA of the GRU state)")

@@ -131,6 +131,7 @@ def test_paper_grid_and_configs() -> None:
     nets = [c.exp.net for c in grid if c.exp is not None]
     assert {(n.cell, n.hidden) for n in nets} == {(c, h) for c in ("gru", "lstm") for h in (50, 100, 350)}
     assert {c.exp.fit.l2 for c in grid if c.exp} == {0.0, 0.005} and {n.fc for n in nets} == {0, 100}
+    assert {n.frontend for n in nets} == {"none"}  # the paper's per-sample RNN, whatever the default
     vulpi = load_experiment(Path(__file__).resolve().parents[1] / "config" / "vulpi.yaml")
     assert vulpi.data.robot == "husky" and vulpi.segmentation.mode == "fixed" and vulpi.spec.sample_rate_hz == 50.0
     with pytest.raises(ConfigError, match="data.robot = 'tank' is not allowed"):

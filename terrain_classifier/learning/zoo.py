@@ -36,8 +36,10 @@ def rnn_choice(exp: ExperimentConfig, name: str | None = None) -> ModelChoice:
 
 
 def paper_grid(exp: ExperimentConfig) -> list[ModelChoice]:
-    """The paper's grid: GRU and LSTM at 50, 100, 350 units, without and with L2, and RNN+FCL."""
+    """The paper's grid: GRU and LSTM at 50, 100, 350 units, without and with L2, and RNN+FCL; the
+    paper's method, so every sample goes into the RNN (no front-end)."""
     out = []
+    exp = replace(exp, net=replace(exp.net, frontend="none"))
     for cell in ("gru", "lstm"):
         for hidden in (50, 100, 350):
             for l2 in (0.0, 0.005):
