@@ -18,19 +18,22 @@ from dataclasses import replace
 import numpy as np
 
 from terrain_classifier.files import write_json
-from terrain_classifier.learning.config import ExperimentConfig, experiment_for
+from terrain_classifier.learning.config import ExperimentConfig, apply_overrides, experiment_for, validate
 from terrain_classifier.learning.crossval import fold_seed, load_protocol
 from terrain_classifier.learning.protocols import make_folds
 from terrain_classifier.learning.training import fit
 
 
 def candidate(exp: ExperimentConfig, text: str) -> ExperimentConfig:
-    """``none`` (the per-sample GRU) or ``stft:WINDOW:HOP:BANDS``."""
-    if text == "none":
-        return replace(exp, net=replace(exp.net, frontend="none"))
-    _, window, hop, bands = text.split(":")
-    net = replace(exp.net, frontend="stft", window=int(window), hop=int(hop), bands=int(bands), norm="train")
-    return replace(exp, net=net)
+    """``none`` (the per-sample GRU) or ``stft:WINDOW:HOP:BANDS``, then optional ``;section.key=value``
+    overrides (``stft:16:8:4;fit.augment_gain=0.15``)."""
+    front, *overrides = text.split(";")
+    if front == "none":
+        settings = ["net.frontend=none"]
+    else:
+        _, window, hop, bands = front.split(":")
+        settings = ["net.frontend=stft", f"net.window={window}", f"net.hop={hop}", f"net.bands={bands}"]
+    return validate(apply_overrides(exp.to_dict(), settings + overrides), text)
 
 
 def main() -> None:
@@ -39,7 +42,9 @@ def main() -> None:
     p.add_argument("--config")
     p.add_argument("--protocol", default="grouped", choices=["grouped", "partition"])
     p.add_argument("--folds", type=int, default=5)
-    p.add_argument("--candidates", default="none,stft:16:8:4,stft:32:8:8,stft:32:16:8,stft:64:16:16")
+    p.add_argument(
+        "--candidates", default="none,stft:16:8:4,stft:32:8:8,stft:32:16:8,stft:64:16:16", help="comma-separated"
+    )
     p.add_argument("--set", action="append", default=[], help="config overrides for every candidate")
     p.add_argument("--json", required=True)
     a = p.parse_args()

@@ -12,6 +12,8 @@
 - max_rate_msgs_per_s, max_rate_ratio_to_bare: the highest rate (of those tried) at which the node
   receives every message and publishes every step exactly as offline replay does, and the same
   for a bare rclpy subscriber (counting only) in its own process, both reliable with deep queues;
+- model_update_us_median / _p99 / _mean: the same per-sample update for the model under test (the
+  shipped one by default); with the front-end the mean is the amortised cost per sample;
 - replay_x_realtime: ``replay_bag`` on a simulated walk, stamp span over wall time.
 """
 
@@ -67,6 +69,23 @@ def streaming_update_us(n: int = 20000) -> tuple[float, float, float]:
             h = cell(xt[i], h)
             ref[i] = time.perf_counter() - t0
     return 1e6 * float(np.median(times)), 1e6 * float(np.percentile(times, 99)), 1e6 * float(np.median(ref))
+
+
+def model_update_us(model: TerrainModel, n: int = 20000) -> dict[str, float]:
+    """Per-sample cost of a model's streaming update on simulated-like input: median, p99, and the
+    mean (with the front-end, most samples only fill the ring buffer and every hop-th one runs the
+    spectrum and the GRU, so the mean is the amortised cost)."""
+    rnn = StreamingRNN(model)
+    xs = np.random.default_rng(1).normal(size=(n, len(model.channels))).astype(np.float32) * 10
+    times = np.empty(n)
+    for i, x in enumerate(xs):
+        if i % 600 == 0:
+            rnn.reset()  # a step of 6 s
+        t0 = time.perf_counter()
+        rnn.update(x)
+        times[i] = time.perf_counter() - t0
+    us = 1e6 * times
+    return {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)), "mean": float(us.mean())}
 
 
 def replay_speed(model: TerrainModel, bag: Path, repeats: int = 3) -> float:
@@ -355,6 +374,8 @@ def main() -> None:
     if model_path is None:
         sys.exit("no model given and none shipped")
     model = load_model(model_path)
+    for k, v in model_update_us(model).items():
+        out[f"model_update_us_{k}"] = v
     with tempfile.TemporaryDirectory() as d:
         bag = simulate_walk(Path(d) / "walk", list(TERRAINS), steps=a.steps, speed=5, seed=777)
         out["replay_x_realtime"] = replay_speed(model, bag)

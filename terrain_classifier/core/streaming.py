@@ -29,7 +29,8 @@ _sigmoid = expit  # one ufunc, stable for large |x|
 
 
 class StreamingRNN:
-    """The model's RNN and head as a per-sample state machine."""
+    """The model's front-end, RNN and head as a per-sample state machine (the RNN steps once per
+    sample, or with the front-end once per frame)."""
 
     def __init__(self, model: TerrainModel) -> None:
         net = model.net
@@ -59,6 +60,9 @@ class StreamingRNN:
             self.hann = frontend.taper(self.window)
             self.feat_mean, self.feat_std = f32(net.feat_mean), f32(net.feat_std)
             self._order = np.arange(self.window)
+            # the last window of normalised samples; a step's first frame is read only once the step has
+            # filled every slot, so nothing is cleared between steps
+            self.ring = np.zeros((self.window, len(self.mean)), dtype=np.float32)
         self.fc = (f32(net.fc.weight), f32(net.fc.bias)) if net.fc is not None else None
         self.out = (f32(net.out.weight), f32(net.out.bias))
         self._zeros = np.zeros_like(self.mean)  # the delta at a step's first sample
@@ -72,8 +76,6 @@ class StreamingRNN:
         n = len(self.mean)
         self.s1, self.s2, self.sd = np.zeros(n), np.zeros(n), np.zeros(n)
         self.steps = 0  # RNN updates: one per sample, or one per front-end frame
-        if self.frames:
-            self.ring = np.zeros((self.window, n), dtype=np.float32)  # the last window of normalised samples
 
     def update(self, x: np.ndarray) -> None:
         """Advance by one sample (the model's channels, raw units)."""
