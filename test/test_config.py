@@ -63,7 +63,13 @@ def test_shipped_configs_read_and_round_trip() -> None:
         exp = load_experiment(CONFIG / name)
         assert exp.data.robot == robot
         assert load_experiment_from(exp.to_dict()) == exp
-    assert load_experiment(None).net == ExperimentConfig().net  # train.yaml holds the defaults
+    from dataclasses import replace
+
+    from terrain_classifier.core.model import load_model
+    from terrain_classifier.resources import default_model_path
+
+    shipped = load_model(default_model_path()).net.net  # the shipped model has the shipped config's network
+    assert replace(load_experiment(None).net, predictor_hidden=0) == shipped and shipped.frontend == "stft"
 
 
 def load_experiment_from(d: dict) -> ExperimentConfig:
@@ -132,9 +138,9 @@ def test_frontend_window_and_hop_are_checked_against_rate_and_step_length() -> N
     ):
         load_experiment(None, [*stft, "net.window=256", "net.bands=8"])
     with pytest.raises(ConfigError, match=r"net.hop \(40\) must not exceed net.window \(32\)"):
-        load_experiment(None, [*stft, "net.hop=40"])
+        load_experiment(None, [*stft, "net.window=32", "net.hop=40"])
     with pytest.raises(ConfigError, match=r"net.bands \(20\) exceeds the 16 frequency bins"):
-        load_experiment(None, [*stft, "net.bands=20"])
+        load_experiment(None, [*stft, "net.window=32", "net.hop=8", "net.bands=20"])
     with pytest.raises(ConfigError, match="net.frontend = 'fft' is not allowed: input should be 'none' or 'stft'"):
         load_experiment(None, ["net.frontend=fft"])
     with pytest.raises(ConfigError, match="net.norm must be train"):

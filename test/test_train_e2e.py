@@ -17,8 +17,13 @@ from terrain_classifier.learning.config import ExperimentConfig, FitConfig
 from terrain_classifier.learning.training import fit
 
 
-def test_small_train_learns(small_dataset: Path, tmp_path: Path) -> None:
-    exp = ExperimentConfig(net=NetConfig(hidden=24, fc=16), fit=FitConfig(max_epochs=12, patience=12, batch_size=16))
+@pytest.mark.parametrize(
+    "net",
+    [NetConfig(hidden=24, fc=16), NetConfig(hidden=24, fc=16, frontend="stft", window=64, hop=32, bands=16)],
+    ids=["per-sample", "front-end"],
+)
+def test_small_train_learns(small_dataset: Path, tmp_path: Path, net: NetConfig) -> None:
+    exp = ExperimentConfig(net=net, fit=FitConfig(max_epochs=12, patience=12, batch_size=16))
     data = load_steps([small_dataset], exp.spec, exp.segmentation)
     assert len(data) == 3 * 8 * 4
     result = fit(data, exp, progress=False)
