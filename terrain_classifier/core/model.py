@@ -141,30 +141,19 @@ class SpectralFrontend(nn.Module):
         return torch.cat([torch.log(power + frontend.POWER_EPS), m], dim=-1).reshape(len(frames), -1)
 
 
-class TerrainRNN(nn.Module):
-    """RNN over a step's samples -> (FC tanh -> dropout) -> class logits from the last valid output."""
+class StepInputs(nn.Module):
+    """What turns a step's raw samples into what an RNN reads, for the classifier and the predictor
+    alike: the training statistics (mean, std, delta_std buffers), and the front-end with the
+    training statistics of its features (feat_mean, feat_std), all fixed after training (causal)."""
 
-    def __init__(self, n_inputs: int, n_classes: int, net: NetConfig) -> None:
+    def __init__(self, n_inputs: int, deltas: bool, norm: str, frames: tuple[int, int, int] | None) -> None:
         super().__init__()
-        self.net = net
-        rnn_cls = nn.GRU if net.cell == "gru" else nn.LSTM
-        n_features = 2 * n_inputs if net.deltas else n_inputs
-        self.spectral = SpectralFrontend(net.window, net.hop, net.bands) if net.frames else None
-        if net.frames:
-            n_features = frontend.n_features(n_inputs, net.bands)
-            self.register_buffer("feat_mean", torch.zeros(n_features))
-            self.register_buffer("feat_std", torch.ones(n_features))
-        # the semi-supervised stack: the predictor's GRU, whose outputs the classifier RNN reads
-        self.pre = (
-            nn.GRU(n_features, net.predictor_hidden, num_layers=net.predictor_layers, batch_first=True)
-            if net.predictor_hidden
-            else None
-        )
-        rnn_inputs = net.predictor_hidden or n_features
-        self.rnn = rnn_cls(rnn_inputs, net.hidden, num_layers=net.layers, batch_first=True)
-        self.fc = nn.Linear(net.hidden, net.fc) if net.fc else None
-        self.dropout = nn.Dropout(net.dropout)
-        self.out = nn.Linear(net.fc or net.hidden, n_classes)
+        self.deltas, self.norm = deltas, norm
+        self.spectral = SpectralFrontend(*frames) if frames else None
+        self.n_features = frontend.n_features(n_inputs, frames[2]) if frames else (2 if deltas else 1) * n_inputs
+        if frames:
+            self.register_buffer("feat_mean", torch.zeros(self.n_features))
+            self.register_buffer("feat_std", torch.ones(self.n_features))
         self.register_buffer("mean", torch.zeros(n_inputs))
         self.register_buffer("std", torch.ones(n_inputs))
         self.register_buffer("delta_std", torch.ones(n_inputs))
@@ -178,7 +167,28 @@ class TerrainRNN(nn.Module):
         """What the RNN reads: normalised samples (and deltas), or normalised front-end frames."""
         if self.spectral is not None:
             return (self.frame_features(step) - self.feat_mean) / self.feat_std
-        return normalise(step, self.mean, self.std, self.delta_std, self.net.deltas, self.net.norm)
+        return normalise(step, self.mean, self.std, self.delta_std, self.deltas, self.norm)
+
+
+class TerrainRNN(StepInputs):
+    """RNN over a step's samples -> (FC tanh -> dropout) -> class logits from the last valid output."""
+
+    def __init__(self, n_inputs: int, n_classes: int, net: NetConfig) -> None:
+        super().__init__(n_inputs, net.deltas, net.norm, (net.window, net.hop, net.bands) if net.frames else None)
+        self.net = net
+        rnn_cls = nn.GRU if net.cell == "gru" else nn.LSTM
+        n_features = self.n_features
+        # the semi-supervised stack: the predictor's GRU, whose outputs the classifier RNN reads
+        self.pre = (
+            nn.GRU(n_features, net.predictor_hidden, num_layers=net.predictor_layers, batch_first=True)
+            if net.predictor_hidden
+            else None
+        )
+        rnn_inputs = net.predictor_hidden or n_features
+        self.rnn = rnn_cls(rnn_inputs, net.hidden, num_layers=net.layers, batch_first=True)
+        self.fc = nn.Linear(net.hidden, net.fc) if net.fc else None
+        self.dropout = nn.Dropout(net.dropout)
+        self.out = nn.Linear(net.fc or net.hidden, n_classes)
 
     def head(self, h: torch.Tensor) -> torch.Tensor:
         """Logits from the RNN's last output (batch, hidden); shared with streaming inference."""

@@ -20,9 +20,8 @@ import torch
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence, pad_sequence
 
-from ..core import frontend
 from ..core.inputs import InputSpec
-from ..core.model import ModelFileError, SpectralFrontend, load_tagged, normalise, save_tagged, tagged_parts
+from ..core.model import ModelFileError, StepInputs, load_tagged, save_tagged, tagged_parts
 from ..core.segmentation import SegmentationConfig
 from ..data.datasets import Examples, grouped_split
 from .config import ExperimentConfig
@@ -51,40 +50,22 @@ class PredictorConfig:
         return cls(hidden or n.hidden, 1, n.deltas, n.norm, n.frontend, n.window, n.hop, n.bands)
 
 
-class PredictorRNN(nn.Module):
+class PredictorRNN(StepInputs):
     """GRU over normalised samples (or front-end frames) whose head predicts the next normalised
     sample (or frame), as the change from the current one, so an untrained head starts from the
     copy-the-last guess."""
 
     def __init__(self, n_inputs: int, cfg: PredictorConfig) -> None:
-        super().__init__()
+        frames = (cfg.window, cfg.hop, cfg.bands) if cfg.frontend == "stft" else None
+        super().__init__(n_inputs, cfg.deltas, cfg.norm, frames)
         self.cfg = cfg
-        self.deltas = cfg.deltas
-        self.norm = cfg.norm
-        n_features = 2 * n_inputs if cfg.deltas else n_inputs
-        self.spectral = SpectralFrontend(cfg.window, cfg.hop, cfg.bands) if cfg.frontend == "stft" else None
-        n_targets = n_inputs
-        if self.spectral is not None:
-            n_features = n_targets = frontend.n_features(n_inputs, cfg.bands)
-            self.register_buffer("feat_mean", torch.zeros(n_features))
-            self.register_buffer("feat_std", torch.ones(n_features))
-        self.rnn = nn.GRU(n_features, cfg.hidden, num_layers=cfg.layers, batch_first=True)
-        self.head = nn.Linear(cfg.hidden, n_targets)
-        self.register_buffer("mean", torch.zeros(n_inputs))
-        self.register_buffer("std", torch.ones(n_inputs))
-        self.register_buffer("delta_std", torch.ones(n_inputs))
-
-    def frame_features(self, step: torch.Tensor) -> torch.Tensor:
-        assert self.spectral is not None
-        return self.spectral((step - self.mean) / self.std)
+        self.rnn = nn.GRU(self.n_features, cfg.hidden, num_layers=cfg.layers, batch_first=True)
+        self.head = nn.Linear(cfg.hidden, self.n_features if frames else n_inputs)
 
     def _inputs_and_targets(self, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """What the GRU reads and what it predicts (the next row of), in normalised units."""
-        if self.spectral is not None:
-            f = (self.frame_features(step) - self.feat_mean) / self.feat_std
-            return f, f
-        z = (step - self.mean) / self.std
-        return normalise(step, self.mean, self.std, self.delta_std, self.deltas, self.norm), z
+        f = self.features(step)
+        return f, f if self.spectral is not None else (step - self.mean) / self.std
 
     def losses(self, steps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean squared error of predicting z[t+1] from the state at t, and of copying z[t] (baseline),
