@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
+from .core.estimate import DEFAULT_SWITCH_PROBABILITY
 from .files import write_json
 
 
@@ -30,6 +31,17 @@ def _int_at_least(low: int):
 
 
 _positive, _at_least_2 = _int_at_least(1), _int_at_least(2)
+
+
+def _unit(text: str) -> float:
+    """A probability in [0, 1)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"{value} is not in [0, 1)")
+    return value
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -276,13 +288,21 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from .replay import format_step, replay
 
     model = _model(args.model)
-    report = replay(model, args.bags, args.min_confidence)
+    report = replay(model, args.bags, args.min_confidence, args.switch_probability)
     for s in report.steps:
         print(format_step(s))
     if report.skipped:
         print(f"skipped steps: {report.skipped}", file=sys.stderr)
     if args.json:
         write_json(args.json, report.to_dict())
+    if report.scored:
+        e = report.estimate_figures()
+        found = e["true_changes"] - e["missed_changes"]
+        print(
+            f"estimate: accuracy {e['accuracy']:.3f}; terrain changes detected {found} of {e['true_changes']}, "
+            f"delay median {e['delay_median']:g} / p90 {e['delay_p90']:g} steps; "
+            f"{e['false_changes_per_100_steps']:.1f} false changes per 100 steps"
+        )
     print(f"accuracy {report.accuracy:.3f} over {len(report.scored)} steps")
     return 0
 
@@ -429,7 +449,14 @@ def _add_import_replay_play_info(sub: Any) -> None:
     r = sub.add_parser("replay", help="run bags through the node's pipeline offline, one line per step")
     r.add_argument("bags", nargs="+", help="bags, or folders of bags (labels.yaml or label topic give the truth)")
     r.add_argument("--model", help="model file (default: the shipped model)")
-    r.add_argument("--min-confidence", type=float, default=0.0, help="below it the class is 'unknown'")
+    r.add_argument("--min-confidence", type=_unit, default=0.0, help="below it the class is 'unknown'")
+    r.add_argument(
+        "--switch-probability",
+        type=_unit,
+        default=DEFAULT_SWITCH_PROBABILITY,
+        help="the terrain filter's prior that the terrain changes from one step to the next "
+        f"(default {DEFAULT_SWITCH_PROBABILITY})",
+    )
     r.add_argument("--json", help="also write the steps and accuracy to this JSON file")
     r.set_defaults(func=cmd_replay)
 

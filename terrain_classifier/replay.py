@@ -6,6 +6,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from .core.estimate import DEFAULT_SWITCH_PROBABILITY, change_figures
 from .core.model import TerrainModel
 from .core.streaming import StepClassifier, StepResult
 from .data.bags import GROUND_TRUTH_TOPIC, BagError, check_topics, find_bags, read_label_track, recorded_robot
@@ -27,11 +30,30 @@ class ReplayReport:
         scored = self.scored
         return sum(s["label"] == s["truth"] for s in scored) / len(scored) if scored else float("nan")
 
+    def estimate_figures(self) -> dict[str, Any]:
+        """The filtered estimate against the truth, bag by bag (the filter starts afresh in each):
+        accuracy, change-detection delays in steps (median, p90), false changes per 100 steps."""
+        per_bag: dict[str, list[dict[str, Any]]] = {}
+        for s in self.scored:
+            per_bag.setdefault(s["bag"], []).append(s)
+        figures = [change_figures([s["truth"] for s in st], [s["estimate"] for s in st]) for st in per_bag.values()]
+        steps = sum(f["steps"] for f in figures)
+        delays = [d for f in figures for d in f["delays"]]
+        return {
+            "accuracy": sum(f["accuracy"] * f["steps"] for f in figures) / steps if steps else float("nan"),
+            "true_changes": sum(f["true_changes"] for f in figures),
+            "missed_changes": sum(f["missed_changes"] for f in figures),
+            "delay_median": float(np.median(delays)) if delays else float("nan"),
+            "delay_p90": float(np.percentile(delays, 90)) if delays else float("nan"),
+            "false_changes_per_100_steps": 100 * sum(f["false_changes"] for f in figures) / steps if steps else 0.0,
+        }
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "steps": self.steps,
             "accuracy": self.accuracy,
             "scored_steps": len(self.scored),
+            "estimate": self.estimate_figures(),
             "skipped": self.skipped,
             "dropped": self.dropped,
         }
@@ -44,10 +66,11 @@ def replay_bag(
     min_confidence: float = 0.0,
     label_topic: str = GROUND_TRUTH_TOPIC,
     report: ReplayReport | None = None,
+    switch_probability: float = DEFAULT_SWITCH_PROBABILITY,
 ) -> ReplayReport:
     """Run one bag as the node would see it; truth from ``label`` or the bag's label topic."""
     report = report or ReplayReport()
-    pipeline = StepClassifier(model, model.spec, min_confidence)
+    pipeline = StepClassifier(model, model.spec, min_confidence, switch_probability)
     check_topics(bag, pipeline.spec)
     track = read_label_track(bag, label_topic) if label is None else None
     results: list[StepResult] = []
@@ -67,7 +90,12 @@ def replay_bag(
     return report
 
 
-def replay(model: TerrainModel, paths: list[str | Path], min_confidence: float = 0.0) -> ReplayReport:
+def replay(
+    model: TerrainModel,
+    paths: list[str | Path],
+    min_confidence: float = 0.0,
+    switch_probability: float = DEFAULT_SWITCH_PROBABILITY,
+) -> ReplayReport:
     """Every bag under ``paths``; bags recorded by another robot than the model's are refused."""
     recorded = recorded_robot(list(paths))
     if recorded and model.spec.robot and recorded != model.spec.robot:
@@ -77,10 +105,14 @@ def replay(model: TerrainModel, paths: list[str | Path], min_confidence: float =
         )
     report = ReplayReport()
     for bag, label in find_bags(list(paths)):
-        replay_bag(model, bag, label, min_confidence, report=report)
+        replay_bag(model, bag, label, min_confidence, report=report, switch_probability=switch_probability)
     return report
 
 
 def format_step(s: dict[str, Any]) -> str:
     truth = s["truth"] if s["truth"] is not None else "-"
-    return f"{s['start']:.3f} {s['end']:.3f} truth={truth} predicted={s['label']} p={s['probability']:.3f}"
+    change = f" (changed from {s['changed_from']})" if s["changed_from"] else ""
+    return (
+        f"{s['start']:.3f} {s['end']:.3f} truth={truth} predicted={s['label']} p={s['probability']:.3f} "
+        f"estimate={s['estimate']} p={s['estimate_probability']:.3f}{change}"
+    )

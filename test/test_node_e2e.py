@@ -30,6 +30,9 @@ def test_node_over_dds_equals_replay(tmp_path: Path, sim_time: bool) -> None:
         assert a["probabilities"].keys() == b["probabilities"].keys()
         for c in a["probabilities"]:
             assert abs(a["probabilities"][c] - b["probabilities"][c]) < 1e-5
+        # the filtered estimate (terrain/estimate) too
+        assert a["estimate"] == b["estimate"] and a["steps_since_change"] == b["steps_since_change"]
+        assert abs(a["estimate_probability"] - b["estimate_probability"]) < 1e-5
     # the subscriber's results score what the online issue asks of the shipped model
     track = read_label_track(bag)
     assert track is not None

@@ -18,6 +18,7 @@ import numpy as np
 from scipy.special import expit
 
 from . import frontend
+from .estimate import DEFAULT_SWITCH_PROBABILITY, Estimate, TerrainFilter
 from .inputs import InputSpec, MessageDecoder
 from .model import STEP_EPS, TerrainModel
 from .segmentation import StepCutter, StepEnd
@@ -148,6 +149,7 @@ class StepResult:
     probability: float = float("nan")
     probabilities: dict[str, float] = field(default_factory=dict)
     skipped: str = ""
+    estimate: Estimate | None = None  # the filtered terrain after this step (core/estimate.py)
 
     @property
     def ok(self) -> bool:
@@ -162,13 +164,23 @@ class StepResult:
             "probability": self.probability,
             "probabilities": self.probabilities,
             "skipped": self.skipped,
+            "estimate": self.estimate.label if self.estimate else "",
+            "estimate_probability": self.estimate.probability if self.estimate else float("nan"),
+            "steps_since_change": self.estimate.steps_since_change if self.estimate else -1,
+            "changed_from": self.estimate.changed_from if self.estimate else "",
         }
 
 
 class StepClassifier:
     """Messages in, one StepResult per step out: fusion, segmentation, streaming RNN."""
 
-    def __init__(self, model: TerrainModel, spec: InputSpec | None = None, min_confidence: float = 0.0) -> None:
+    def __init__(
+        self,
+        model: TerrainModel,
+        spec: InputSpec | None = None,
+        min_confidence: float = 0.0,
+        switch_probability: float = DEFAULT_SWITCH_PROBABILITY,
+    ) -> None:
         spec = spec or model.spec
         model.check_compatible(spec)
         self.model = model
@@ -177,6 +189,7 @@ class StepClassifier:
         self.rnn = StreamingRNN(model)
         self.columns = np.array([spec.channels.index(c) for c in model.channels])
         self.min_confidence = float(min_confidence)
+        self.filter = TerrainFilter(model.classes, switch_probability)
         self._decode = MessageDecoder(spec)
         self.results: Counter[str] = Counter()
         self.update_seconds = 0.0
@@ -235,11 +248,8 @@ class StepClassifier:
         best = int(np.argmax(p))
         label = self.model.classes[best] if p[best] >= self.min_confidence else UNKNOWN
         self.results["published"] += 1
-        return StepResult(
-            closed.start,
-            closed.end,
-            n,
-            label,
-            float(p[best]),
-            {c: float(v) for c, v in zip(self.model.classes, p)},
-        )
+        estimate = self.filter.update(p)
+        if estimate.changed_from:
+            self.results["changes"] += 1
+        probabilities = {c: float(v) for c, v in zip(self.model.classes, p)}
+        return StepResult(closed.start, closed.end, n, label, float(p[best]), probabilities, "", estimate)

@@ -68,7 +68,8 @@ def run_live(
     timeout_s: float = 300.0,
     clock: bool = False,
 ) -> tuple[list[dict[str, Any]], list[str]]:
-    """Play ``bag`` to a fresh classifier_node; return the step results it published, and its log.
+    """Play ``bag`` to a fresh classifier_node; return the step results it published (with the
+    estimate published for each step), and its log.
     With ``clock`` the player also publishes /clock (for a node with use_sim_time)."""
     env = local_dds_env()
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
@@ -99,7 +100,18 @@ def run_live(
             if on_result is not None:
                 on_result(r)
 
+        estimates: dict[tuple[float, float], dict[str, Any]] = {}
+
+        def on_estimate(msg: DiagnosticStatus) -> None:
+            kv = {v.key: v.value for v in msg.values}
+            estimates[(float(kv["start"]), float(kv["end"]))] = {
+                "estimate": kv["class"],
+                "estimate_probability": float(kv["probability"]),
+                "steps_since_change": int(kv["steps_since_change"]),
+            }
+
         node.create_subscription(DiagnosticStatus, "terrain/step", on_step, 1000)
+        node.create_subscription(DiagnosticStatus, "terrain/estimate", on_estimate, 1000)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -117,6 +129,8 @@ def run_live(
             time.sleep(0.1)
         executor.shutdown()
         node.destroy_node()
+        for res in results:  # each step's filtered estimate, published beside it
+            res.update(estimates.get((res["start"], res["end"]), {}))
     finally:
         rclpy.try_shutdown(context=context)
         node_proc.stop()

@@ -5,7 +5,12 @@ Publishes, for every step, the moment the message that ends it arrives:
 - ``terrain/probability`` (std_msgs/Float32): its probability;
 - ``terrain/step`` (diagnostic_msgs/DiagnosticStatus): name ``terrain_classifier/step``, message =
   class, values = ``class``, ``probability``, ``start``, ``end`` (header stamps, s), ``samples``
-  and ``p/<class>`` for every class (all as text, full float precision).
+  and ``p/<class>`` for every class (all as text, full float precision);
+- ``terrain/estimate`` (diagnostic_msgs/DiagnosticStatus): name ``terrain_classifier/estimate``,
+  message = the filtered terrain (core/estimate.py), values ``class``, ``probability``,
+  ``steps_since_change``, ``start``, ``end`` of the step it follows;
+- ``terrain/change`` (diagnostic_msgs/DiagnosticStatus), on the step where the estimate changes:
+  name ``terrain_classifier/change``, values ``from``, ``to``, ``start``, ``end`` of that step.
 Health goes to ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) about once a second.
 """
 
@@ -28,6 +33,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float32, String
 
+from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
 from ..core.inputs import IMU, JOINT_STATE, WRENCH
 from ..core.model import load_model
 from ..core.streaming import StepClassifier, StepResult
@@ -48,6 +54,29 @@ def step_status(result: StepResult, classes: list[str]) -> DiagnosticStatus:
     values += [KeyValue(key=f"p/{c}", value=repr(result.probabilities[c])) for c in classes]
     level = DiagnosticStatus.OK if result.label != "unknown" else DiagnosticStatus.WARN
     return DiagnosticStatus(level=level, name="terrain_classifier/step", message=result.label, values=values)
+
+
+def estimate_statuses(result: StepResult) -> tuple[DiagnosticStatus, DiagnosticStatus | None]:
+    """The ``terrain/estimate`` message of a step, and its ``terrain/change`` message if it changed."""
+    e = result.estimate
+    assert e is not None
+    span = [KeyValue(key="start", value=repr(result.start)), KeyValue(key="end", value=repr(result.end))]
+    values = [
+        KeyValue(key="class", value=e.label),
+        KeyValue(key="probability", value=repr(e.probability)),
+        KeyValue(key="steps_since_change", value=str(e.steps_since_change)),
+        *span,
+    ]
+    estimate = DiagnosticStatus(
+        level=DiagnosticStatus.OK, name="terrain_classifier/estimate", message=e.label, values=values
+    )
+    if not e.changed_from:
+        return estimate, None
+    values = [KeyValue(key="from", value=e.changed_from), KeyValue(key="to", value=e.label), *span]
+    message = f"{e.changed_from} -> {e.label}"
+    return estimate, DiagnosticStatus(
+        level=DiagnosticStatus.OK, name="terrain_classifier/change", message=message, values=values
+    )
 
 
 def parse_step_status(status: DiagnosticStatus) -> dict[str, Any]:
@@ -94,6 +123,15 @@ class ClassifierNode(Node):
             ParameterDescriptor(description="reliable subscriptions (default: best effort)", read_only=True),
         )
         d("diagnostics_period", 1.0, ParameterDescriptor(description="seconds between /diagnostics", read_only=True))
+        d(
+            "switch_probability",
+            DEFAULT_SWITCH_PROBABILITY,
+            ParameterDescriptor(
+                description="the terrain filter's prior that the terrain changes from one step to the next",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=0.99)],
+                read_only=True,
+            ),
+        )
 
         path = self.get_parameter("model_path").value or default_model_path()
         if not path:
@@ -104,7 +142,12 @@ class ClassifierNode(Node):
         for s in spec.sources:
             if s.msg_type not in _MSG_TYPES:
                 raise RuntimeError(f"model input {s.name} needs {s.msg_type}, which this node cannot subscribe")
-        self.pipeline = StepClassifier(self.model, spec, self.get_parameter("min_confidence").value)
+        self.pipeline = StepClassifier(
+            self.model,
+            spec,
+            self.get_parameter("min_confidence").value,
+            self.get_parameter("switch_probability").value,
+        )
         self.add_on_set_parameters_callback(self._on_parameters)
 
         qos = QoSProfile(
@@ -133,6 +176,8 @@ class ClassifierNode(Node):
         self.pub_class = self.create_publisher(String, "terrain/class", 10)
         self.pub_prob = self.create_publisher(Float32, "terrain/probability", 10)
         self.pub_step = self.create_publisher(DiagnosticStatus, "terrain/step", 10)
+        self.pub_estimate = self.create_publisher(DiagnosticStatus, "terrain/estimate", 10)
+        self.pub_change = self.create_publisher(DiagnosticStatus, "terrain/change", 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._diag_t = time.monotonic()
         self.create_timer(
@@ -170,6 +215,10 @@ class ClassifierNode(Node):
         self.pub_class.publish(String(data=result.label))
         self.pub_prob.publish(Float32(data=result.probability))
         self.pub_step.publish(step_status(result, self.model.classes))
+        estimate, change = estimate_statuses(result)
+        self.pub_estimate.publish(estimate)
+        if change is not None:
+            self.pub_change.publish(change)
 
     def _diagnostics(self) -> None:
         now = time.monotonic()

@@ -1,0 +1,107 @@
+"""The terrain estimate a gait controller can act on: a discrete Bayes filter (HMM forward pass)
+over the terrain classes, fed each step's class probabilities, and the change events it makes.
+
+The terrain is assumed to stay the same from one step to the next with probability
+1 - ``switch_probability`` and to switch to each other class with equal probability. One noisy
+step then moves the estimate only as far as its evidence outweighs that prior, while a real
+change, confirmed by the next steps, moves it within a step or two. O(classes) per step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+LIKELIHOOD_FLOOR = 1e-6  # no single step may rule a class out for good
+DEFAULT_SWITCH_PROBABILITY = 0.02  # chosen on validation walks (benchmarks/estimate.py, README)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The filtered terrain after a step; ``changed_from`` is set on the step where it changed."""
+
+    label: str
+    probability: float
+    steps_since_change: int
+    changed_from: str = ""
+
+
+class TerrainFilter:
+    """Forward pass of an HMM over the classes with a uniform switching prior."""
+
+    def __init__(self, classes: list[str], switch_probability: float = 0.05) -> None:
+        if not 0.0 <= switch_probability < 1.0:
+            raise ValueError(f"switch_probability must lie in [0, 1), not {switch_probability}")
+        if len(classes) < 2:
+            raise ValueError("a terrain filter needs at least two classes")
+        self.classes = list(classes)
+        self.switch = float(switch_probability)
+        # predicted = belief * (1 - s) + (1 - belief) * s / (k - 1) = belief * keep + spread
+        self._spread = self.switch / (len(classes) - 1)
+        self._keep = 1.0 - self.switch - self._spread
+        self.reset()
+
+    @property
+    def belief(self) -> np.ndarray:
+        """The posterior over the classes after the last step."""
+        return np.array(self._belief)
+
+    def reset(self) -> None:
+        self._belief = [1.0 / len(self.classes)] * len(self.classes)
+        self.label = ""
+        self.since = 0
+
+    def update(self, probabilities: np.ndarray | list[float]) -> Estimate:
+        """Take one step's class probabilities (in ``classes`` order); return the estimate after it.
+
+        Plain floats: for six classes this is several times faster than numpy's per-call overhead."""
+        keep, spread = self._keep, self._spread
+        predicted = [b * keep + spread for b in self._belief]
+        p = probabilities.tolist() if isinstance(probabilities, np.ndarray) else list(probabilities)
+        posterior = [q * max(x, LIKELIHOOD_FLOOR) for q, x in zip(predicted, p)]  # max(nan, floor) is nan
+        total = sum(posterior)
+        if not math.isfinite(total) or total <= 0.0:  # no usable evidence: the prediction stands
+            posterior, total = predicted, sum(predicted)
+        self._belief = [q / total for q in posterior]
+        best = max(range(len(self._belief)), key=self._belief.__getitem__)
+        label, previous = self.classes[best], self.label
+        if label != previous:
+            self.label, self.since = label, 0
+        else:
+            self.since += 1
+        return Estimate(label, self._belief[best], self.since, previous if previous != label else "")
+
+
+def change_figures(truth: list[str], estimate: list[str]) -> dict[str, object]:
+    """How the filtered estimate follows a walk's ground truth, step by step.
+
+    A true change is a step whose terrain differs from the step before; it is detected at the first
+    step from there on (before the next true change) where the estimate changes to the new terrain,
+    and its delay is the number of steps in between (0: on the step itself). Every other change of
+    the estimate is a false change."""
+    if len(truth) != len(estimate):
+        raise ValueError("truth and estimate must have one entry per step")
+    true_changes = [i for i in range(1, len(truth)) if truth[i] != truth[i - 1]]
+    est_changes = {j for j in range(1, len(estimate)) if estimate[j] != estimate[j - 1]}
+    delays: list[int] = []
+    missed = 0
+    detected: set[int] = set()
+    for n, i in enumerate(true_changes):
+        until = true_changes[n + 1] if n + 1 < len(true_changes) else len(truth)
+        hit = next((j for j in range(i, until) if j in est_changes and estimate[j] == truth[i]), None)
+        if hit is None:
+            missed += 1
+        else:
+            delays.append(hit - i)
+            detected.add(hit)
+    correct = sum(t == e for t, e in zip(truth, estimate))
+    return {
+        "steps": len(truth),
+        "accuracy": correct / len(truth) if truth else float("nan"),
+        "true_changes": len(true_changes),
+        "delays": delays,
+        "missed_changes": missed,
+        "false_changes": len(est_changes - detected),
+    }

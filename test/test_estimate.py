@@ -1,0 +1,57 @@
+"""The terrain estimate: the filter holds through one noisy step, follows a real change within a
+step, and the change figures count delays and false changes as the README defines them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from terrain_classifier.core.estimate import TerrainFilter, change_figures
+
+CLASSES = ["grass", "sand", "gravel"]
+
+
+def _p(label: str, confidence: float) -> np.ndarray:
+    p = np.full(3, (1 - confidence) / 2)
+    p[CLASSES.index(label)] = confidence
+    return p
+
+
+def test_one_noisy_step_does_not_flip_the_estimate_but_a_real_change_does() -> None:
+    f = TerrainFilter(CLASSES, switch_probability=0.05)
+    seq = ["grass"] * 5 + ["sand"] + ["grass"] * 3 + ["sand"] * 4  # one wrong step, then a real change
+    out = [f.update(_p(lab, 0.8)) for lab in seq]
+    labels = [e.label for e in out]
+    assert labels[:9] == ["grass"] * 9  # the single noisy "sand" step is outvoted by the prior
+    assert labels[9] == "grass" and labels[10:] == ["sand"] * 3  # 0.8-confident evidence: one step of delay
+    assert out[10].changed_from == "grass" and out[10].steps_since_change == 0
+    assert out[12].steps_since_change == 2 and not out[12].changed_from
+    assert abs(f.belief.sum() - 1) < 1e-12 and 0.5 < out[-1].probability <= 1
+
+
+def test_no_prior_follows_every_step_and_bad_evidence_is_ignored() -> None:
+    f = TerrainFilter(CLASSES, switch_probability=2 / 3)  # uniform transitions: the step alone decides
+    assert [f.update(_p(lab, 0.6)).label for lab in ["sand", "grass", "gravel"]] == ["sand", "grass", "gravel"]
+    g = TerrainFilter(CLASSES, switch_probability=0.1)
+    g.update(_p("sand", 0.9))
+    before = g.belief.copy()
+    e = g.update(np.array([np.nan, np.nan, np.nan]))
+    assert e.label == "sand" and np.isfinite(g.belief).all() and np.allclose(g.belief.sum(), 1)
+    assert np.allclose(g.belief, before * 0.9 + (1 - before) * 0.05)  # no evidence: the prediction stands
+    with pytest.raises(ValueError, match="switch_probability"):
+        TerrainFilter(CLASSES, 1.0)
+    with pytest.raises(ValueError, match="two classes"):
+        TerrainFilter(["grass"])
+
+
+def test_change_figures() -> None:
+    truth = ["a"] * 4 + ["b"] * 4 + ["c"] * 4
+    est = ["a"] * 5 + ["b"] * 3 + ["b", "c", "a", "c"]  # b one step late, c one late, then a false flip and back
+    f = change_figures(truth, est)
+    assert f["true_changes"] == 2 and f["delays"] == [1, 1] and f["missed_changes"] == 0
+    assert f["false_changes"] == 2  # c -> a and a -> c
+    assert f["accuracy"] == pytest.approx(9 / 12)
+    missed = change_figures(["a", "a", "b", "b"], ["a", "a", "a", "a"])
+    assert missed["missed_changes"] == 1 and missed["delays"] == [] and missed["false_changes"] == 0
+    with pytest.raises(ValueError):
+        change_figures(["a"], [])
