@@ -25,6 +25,7 @@ from torch.nn.utils.rnn import pack_padded_sequence, pad_sequence
 from ..files import write_atomic
 from . import frontend
 from .inputs import InputSpec
+from .novelty import Novelty
 from .segmentation import SegmentationConfig
 
 FORMAT = "terrain_classifier.model"
@@ -230,6 +231,12 @@ class TerrainModel:
         return self.spec.sample_rate_hz
 
     @property
+    def novelty(self) -> Novelty | None:
+        """The novelty statistics stored with the model (None in files written before they were)."""
+        d = self.info.get("novelty")
+        return Novelty.from_dict(d, self.net.net.hidden) if d else None
+
+    @property
     def channel_index(self) -> np.ndarray:
         """Columns of the fused sample (spec order) that the network reads."""
         return np.array([self.spec.channels.index(c) for c in self.channels], dtype=np.int64)
@@ -371,6 +378,10 @@ def load_model(path: str | Path) -> TerrainModel:
     net.eval()
     info = {k: v for k, v in meta.items() if k not in _BUILT_IN_KEYS}
     model = TerrainModel(net, classes, spec, channels, seg, info)
+    try:
+        model.novelty  # noqa: B018 (refuse a malformed entry at load, not at the first step)
+    except (KeyError, TypeError, ValueError) as e:
+        raise ModelFileError(f"{path}: novelty statistics are invalid ({e})") from e
     model.check_compatible(spec)
     return model
 

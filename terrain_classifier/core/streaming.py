@@ -150,6 +150,7 @@ class StepResult:
     probabilities: dict[str, float] = field(default_factory=dict)
     skipped: str = ""
     estimate: Estimate | None = None  # the filtered terrain after this step (core/estimate.py)
+    novelty: float = float("nan")  # how unlike the training terrains the step is (core/novelty.py)
 
     @property
     def ok(self) -> bool:
@@ -168,6 +169,7 @@ class StepResult:
             "estimate_probability": self.estimate.probability if self.estimate else float("nan"),
             "steps_since_change": self.estimate.steps_since_change if self.estimate else -1,
             "changed_from": self.estimate.changed_from if self.estimate else "",
+            "novelty": self.novelty,
         }
 
 
@@ -190,6 +192,7 @@ class StepClassifier:
         self.columns = np.array([spec.channels.index(c) for c in model.channels])
         self.min_confidence = float(min_confidence)
         self.filter = TerrainFilter(model.classes, switch_probability)
+        self.novelty = model.novelty
         self._decode = MessageDecoder(spec)
         self.results: Counter[str] = Counter()
         self.update_seconds = 0.0
@@ -241,15 +244,19 @@ class StepClassifier:
             self.results[f"skipped_{closed.skipped}"] += 1
             return StepResult(closed.start, closed.end, n, skipped=closed.skipped)
         p = self.rnn.probabilities()
+        score = self.novelty.score(self.rnn.h[-1]) if self.novelty is not None else float("nan")
         self.rnn.reset()
         if not np.isfinite(p).all():  # cannot happen with finite inputs and weights; never publish NaN
             self.results["skipped_nonfinite"] += 1
             return StepResult(closed.start, closed.end, n, skipped="nonfinite")
         best = int(np.argmax(p))
         label = self.model.classes[best] if p[best] >= self.min_confidence else UNKNOWN
+        if score > (self.novelty.threshold if self.novelty is not None else np.inf):
+            label = UNKNOWN  # unlike every training terrain
+            self.results["novel"] += 1
         self.results["published"] += 1
         estimate = self.filter.update(p)
         if estimate.changed_from:
             self.results["changes"] += 1
         probabilities = {c: float(v) for c, v in zip(self.model.classes, p)}
-        return StepResult(closed.start, closed.end, n, label, float(p[best]), probabilities, "", estimate)
+        return StepResult(closed.start, closed.end, n, label, float(p[best]), probabilities, "", estimate, score)

@@ -60,6 +60,7 @@ class FitConfig:
     device: Literal["auto", "cpu", "cuda"] = "auto"  # auto: CUDA when present
     augment_gain: Annotated[float, Ge(0), Le(1)] = 0.0  # sigma of a log-normal gain per channel and example
     ft_lr_factor: Annotated[float, Gt(0), Le(1)] = 0.1  # FE+FT: fine-tuning learning rate / lr
+    novelty_quantile: Annotated[float, Gt(0), Lt(1)] = 0.99  # of validation novelty scores: the unknown threshold
 
 
 SECTIONS = {"data": DataConfig, "segmentation": SegmentationConfig, "net": NetConfig, "fit": FitConfig}

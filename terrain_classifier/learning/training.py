@@ -17,8 +17,9 @@ import torch
 from torch import nn
 
 from ..core.model import TerrainModel, TerrainRNN
+from ..core.novelty import Novelty
 from ..data.datasets import Examples, grouped_split
-from .config import ExperimentConfig
+from .config import ExperimentConfig, FitConfig
 from .trainer import Classify, Outcome, torch_device, train
 
 if TYPE_CHECKING:
@@ -131,6 +132,25 @@ def _examples(
     return xs + val.columns(exp.channels), labels + [str(lab) for lab in val.labels], split
 
 
+def fit_novelty(
+    net: TerrainRNN,
+    train: list[np.ndarray],
+    val: list[np.ndarray],
+    y: np.ndarray,
+    split: tuple[np.ndarray, np.ndarray],
+    cfg: FitConfig,
+) -> Novelty:
+    """The novelty statistics of a trained network: class means and covariance of its final states
+    on the training examples, the threshold a quantile of the validation examples' scores."""
+
+    def states(xs: list[np.ndarray]) -> np.ndarray:
+        with torch.no_grad():
+            batches = [xs[i : i + 64] for i in range(0, len(xs), 64)]
+            return np.concatenate([net.encode([torch.from_numpy(x) for x in b]).numpy() for b in batches])
+
+    return Novelty.fit(states(train), y[split[0]], states(val), cfg.novelty_quantile)
+
+
 def _fine_tune(
     net: TerrainRNN, first: Outcome, run: Callable[[float, str], Outcome], exp: ExperimentConfig
 ) -> tuple[Outcome, dict[str, Any]]:
@@ -195,6 +215,7 @@ def fit(
         best, stages["fine_tune"] = _fine_tune(net, first, run, exp)
     net.load_state_dict(best.state)
     net.to("cpu").eval()
+    novelty = fit_novelty(net, [xs_np[i] for i in split[0]], [xs_np[i] for i in split[1]], y.cpu().numpy(), split, cfg)
     training = {
         "device": str(device),
         "mode": mode,
@@ -207,5 +228,6 @@ def fit(
         "recordings": sorted(set(examples.recordings) | set(val.recordings if val is not None else [])),
     }
     meta = {"experiment": exp.to_dict(), "training": training, "provenance": provenance or {}}
+    meta["novelty"] = novelty.to_dict()
     model = TerrainModel(net, classes, exp.spec, exp.channels, exp.segmentation, meta)
     return FitResult(model, best.history, best.epoch, best.monitor, time.perf_counter() - started)

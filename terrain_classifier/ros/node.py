@@ -4,8 +4,8 @@ Publishes, for every step, the moment the message that ends it arrives:
 - ``terrain/class`` (std_msgs/String): the class name, or ``unknown`` below ``min_confidence``;
 - ``terrain/probability`` (std_msgs/Float32): its probability;
 - ``terrain/step`` (diagnostic_msgs/DiagnosticStatus): name ``terrain_classifier/step``, message =
-  class, values = ``class``, ``probability``, ``start``, ``end`` (header stamps, s), ``samples``
-  and ``p/<class>`` for every class (all as text, full float precision);
+  class, values = ``class``, ``probability``, ``start``, ``end`` (header stamps, s), ``samples``,
+  ``novelty`` (core/novelty.py) and ``p/<class>`` for every class (all as text, full float precision);
 - ``terrain/estimate`` (diagnostic_msgs/DiagnosticStatus): name ``terrain_classifier/estimate``,
   message = the filtered terrain (core/estimate.py), values ``class``, ``probability``,
   ``steps_since_change``, ``start``, ``end`` of the step it follows;
@@ -50,6 +50,7 @@ def step_status(result: StepResult, classes: list[str]) -> DiagnosticStatus:
         KeyValue(key="start", value=repr(result.start)),
         KeyValue(key="end", value=repr(result.end)),
         KeyValue(key="samples", value=str(result.samples)),
+        KeyValue(key="novelty", value=repr(result.novelty)),
     ]
     values += [KeyValue(key=f"p/{c}", value=repr(result.probabilities[c])) for c in classes]
     level = DiagnosticStatus.OK if result.label != "unknown" else DiagnosticStatus.WARN
@@ -88,6 +89,7 @@ def parse_step_status(status: DiagnosticStatus) -> dict[str, Any]:
         "start": float(kv["start"]),
         "end": float(kv["end"]),
         "samples": int(kv["samples"]),
+        "novelty": float(kv.get("novelty", "nan")),
         "probabilities": {k[2:]: float(v) for k, v in kv.items() if k.startswith("p/")},
     }
 

@@ -1,0 +1,60 @@
+"""Novelty: a state unlike every class is scored high and published as unknown; the statistics
+travel in the model file and a malformed entry is refused at load."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from terrain_classifier.core.model import ModelFileError, load_model, save_model
+from terrain_classifier.core.novelty import Novelty
+from terrain_classifier.data.simulate import simulate_walk
+from terrain_classifier.replay import replay
+
+
+def test_scores_separate_an_unseen_cluster() -> None:
+    rng = np.random.default_rng(0)
+    centres = rng.normal(size=(3, 8)) * 4
+    labels = np.repeat(np.arange(3), 200)
+    states = centres[labels] + rng.normal(size=(600, 8))
+    val = centres[np.repeat(np.arange(3), 50)] + rng.normal(size=(150, 8))
+    nov = Novelty.fit(states, labels, val, quantile=0.95)
+    assert np.mean(nov.scores(val) > nov.threshold) == pytest.approx(0.05, abs=0.02)
+    unseen = rng.normal(size=(100, 8)) + 20.0
+    assert np.mean(nov.scores(unseen) > nov.threshold) == 1.0
+    assert nov.score(val[0]) == pytest.approx(nov.scores(val[:1])[0])
+    again = Novelty.from_dict(json.loads(json.dumps(nov.to_dict())), 8)
+    assert np.allclose(again.scores(val), nov.scores(val))
+    with pytest.raises(ValueError, match="do not fit a 5-unit"):
+        Novelty.from_dict(nov.to_dict(), 5)
+
+
+def test_trained_model_flags_novel_steps_and_refuses_bad_statistics(small_dataset: Path, tmp_path: Path) -> None:
+    from terrain_classifier.core.model import NetConfig
+    from terrain_classifier.data.datasets import load_steps
+    from terrain_classifier.learning.config import ExperimentConfig, FitConfig
+    from terrain_classifier.learning.training import fit
+
+    net = NetConfig(hidden=8, fc=0, frontend="stft", window=64, hop=32, bands=8)
+    exp = ExperimentConfig(net=net, fit=FitConfig(max_epochs=3, batch_size=16))
+    data = load_steps([small_dataset], exp.spec, exp.segmentation)
+    model = fit(data, exp, progress=False).model
+    assert model.novelty is not None and np.isfinite(model.novelty.threshold)
+    path = tmp_path / "m.pt"
+    save_model(model, path)
+    loaded = load_model(path)
+    assert loaded.novelty is not None and loaded.novelty.threshold == pytest.approx(model.novelty.threshold)
+    walk = simulate_walk(tmp_path / "walk", ["grass", "sand"], 3, speed=5, seed=8)
+    steps = replay(loaded, [walk]).steps
+    assert steps and all(np.isfinite(s["novelty"]) for s in steps)
+    # a threshold below every score: every step is published as unknown, and counted
+    strict = replace(loaded, info={**loaded.info, "novelty": {**loaded.info["novelty"], "threshold": -1.0}})
+    assert {s["label"] for s in replay(strict, [walk]).steps} == {"unknown"}
+    bad = replace(loaded, info={**loaded.info, "novelty": {**loaded.info["novelty"], "means": [[0.0]]}})
+    save_model(bad, path)
+    with pytest.raises(ModelFileError, match="novelty statistics are invalid"):
+        load_model(path)
