@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from terrain_classifier.core.estimate import TerrainFilter, change_figures
+from terrain_classifier.core.estimate import TerrainFilter, change_figures, pooled_change_figures
 from terrain_classifier.core.model import load_model
 from terrain_classifier.data.simulate import TERRAINS, simulate_walk
 from terrain_classifier.files import write_json
@@ -50,17 +50,9 @@ def figures(model, data, prior: float) -> dict[str, float]:
         per_walk.append(change_figures(truth, [f.update(row).label for row in p]))
         per_step_right += sum(t == lab for t, lab in zip(truth, labels))
         n += len(truth)
-    delays = [d for w in per_walk for d in w["delays"]]
-    return {
-        "steps": n,
-        "per_step_accuracy": per_step_right / n,
-        "filtered_accuracy": sum(w["accuracy"] * w["steps"] for w in per_walk) / n,
-        "delay_median": float(np.median(delays)) if delays else float("nan"),
-        "delay_p90": float(np.percentile(delays, 90)) if delays else float("nan"),
-        "missed_changes": sum(w["missed_changes"] for w in per_walk),
-        "true_changes": sum(w["true_changes"] for w in per_walk),
-        "false_changes_per_100_steps": 100 * sum(w["false_changes"] for w in per_walk) / n,
-    }
+    pooled = pooled_change_figures(per_walk)
+    pooled["filtered_accuracy"] = pooled.pop("accuracy")
+    return {"per_step_accuracy": per_step_right / n, **pooled}
 
 
 def summary(f: dict[str, float]) -> str:

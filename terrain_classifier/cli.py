@@ -163,6 +163,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     exp = _experiment(args)
     if args.label_fractions:
         return _label_fractions(args, exp)
+    if args.walks or args.novelty:
+        return _estimate_and_novelty(args, exp)
     choices = choose(exp, args.models, args.baselines, args.grid)
     examples = load_protocol(args.data, exp, args.protocol, args.folds)
     for why in examples.report.skipped_bags.values():
@@ -194,6 +196,37 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
         written = write_report(args.report, figures, outcomes, examples)
         print(f"figures: {', '.join(str(p) for p in written)}")
+    return 0
+
+
+def _estimate_and_novelty(args: argparse.Namespace, exp) -> int:
+    """--walks: the configured RNN trained on DATA, its filtered estimate on the walks; --novelty:
+    one terrain held out of training in turn, the test bags replayed."""
+    from .data.datasets import load_steps
+    from .learning.estimation import held_out_terrain_figures, walk_figures
+    from .learning.training import fit
+
+    data = load_steps(args.data, exp.spec, exp.segmentation, exp.data.label_topic)
+    _report_load(data)
+    out: dict[str, Any] = {"experiment": exp.to_dict()}
+    if args.walks:
+        out["walks"] = w = walk_figures(fit(data, exp, progress=not args.quiet).model, args.walks)
+        print(
+            f"walks: per-step accuracy {w['per_step_accuracy']:.3f}, filtered {w['accuracy']:.3f}; changes detected "
+            f"{w['true_changes'] - w['missed_changes']} of {w['true_changes']}, delay median {w['delay_median']:g} / "
+            f"p90 {w['delay_p90']:g} steps; {w['false_changes_per_100_steps']:.2f} false changes per 100 steps"
+        )
+    if args.novelty:
+
+        def show(held: str, r: dict) -> None:
+            flagged, known = r["held_out_flagged"], r["known_flagged"]
+            print(f"novelty, {held} held out: {flagged:.3f} of its steps flagged, {known:.3f} of the others")
+
+        out["novelty"] = n = held_out_terrain_figures(data, exp, args.novelty, not args.quiet, show)
+        mean = n["mean"]
+        print(f"novelty, mean: held-out {mean['held_out_flagged']:.3f} flagged, known {mean['known_flagged']:.3f}")
+    if args.json:
+        write_json(args.json, out)
     return 0
 
 
@@ -418,6 +451,20 @@ def _add_evaluate(sub: Any) -> None:
         help="the semi-supervised experiment instead: supervised-only, FE and FE+FT at these labelled fractions",
     )
     e.add_argument("--repeats", type=_positive, default=3, help="random splits per label fraction (default 3)")
+    e.add_argument(
+        "--walks",
+        nargs="+",
+        metavar="BAG",
+        help="instead of k-fold: train on DATA, report the filtered estimate on these walks (accuracy, "
+        "change delay, false changes)",
+    )
+    e.add_argument(
+        "--novelty",
+        nargs="+",
+        metavar="BAG",
+        help="instead of k-fold: hold each terrain out of training in turn, report how many of its steps "
+        "in these test bags are flagged unknown, and how many known ones",
+    )
     _add_config_options(
         e,
         "cell",

@@ -6,9 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from .core.estimate import DEFAULT_SWITCH_PROBABILITY, change_figures
+from .core.estimate import DEFAULT_SWITCH_PROBABILITY, change_figures, pooled_change_figures
 from .core.model import TerrainModel
 from .core.streaming import StepClassifier, StepResult
 from .data.bags import GROUND_TRUTH_TOPIC, BagError, check_topics, find_bags, read_label_track, recorded_robot
@@ -36,17 +34,9 @@ class ReplayReport:
         per_bag: dict[str, list[dict[str, Any]]] = {}
         for s in self.scored:
             per_bag.setdefault(s["bag"], []).append(s)
-        figures = [change_figures([s["truth"] for s in st], [s["estimate"] for s in st]) for st in per_bag.values()]
-        steps = sum(f["steps"] for f in figures)
-        delays = [d for f in figures for d in f["delays"]]
-        return {
-            "accuracy": sum(f["accuracy"] * f["steps"] for f in figures) / steps if steps else float("nan"),
-            "true_changes": sum(f["true_changes"] for f in figures),
-            "missed_changes": sum(f["missed_changes"] for f in figures),
-            "delay_median": float(np.median(delays)) if delays else float("nan"),
-            "delay_p90": float(np.percentile(delays, 90)) if delays else float("nan"),
-            "false_changes_per_100_steps": 100 * sum(f["false_changes"] for f in figures) / steps if steps else 0.0,
-        }
+        return pooled_change_figures(
+            [change_figures([s["truth"] for s in st], [s["estimate"] for s in st]) for st in per_bag.values()]
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -58,3 +58,28 @@ def test_trained_model_flags_novel_steps_and_refuses_bad_statistics(small_datase
     save_model(bad, path)
     with pytest.raises(ModelFileError, match="novelty statistics are invalid"):
         load_model(path)
+
+
+def test_cli_evaluate_walks_and_novelty(
+    small_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from terrain_classifier.cli import main
+
+    walk = simulate_walk(tmp_path / "walk", ["concrete", "grass", "sand"], 3, speed=5, seed=9)
+    held = tmp_path / "held"
+    from terrain_classifier.data.simulate import simulate_dataset
+
+    simulate_dataset(held, ["concrete", "grass", "sand"], [5], trials=1, steps=3, seed=31, progress=False)
+    out = tmp_path / "e.json"
+    fast = ["--set", "fit.max_epochs=2", "--hidden", "8", "--quiet"]
+    assert (
+        main(["evaluate", str(small_dataset), "--walks", str(walk), "--novelty", str(held), "--json", str(out), *fast])
+        == 0
+    )
+    text = capsys.readouterr().out
+    assert "walks: per-step accuracy" in text and "novelty, mean" in text
+    d = json.loads(out.read_text())
+    assert d["walks"]["true_changes"] == 2 and 0 <= d["walks"]["accuracy"] <= 1
+    assert set(d["novelty"]["terrains"]) == {"concrete", "grass", "sand"}
+    for r in d["novelty"]["terrains"].values():
+        assert 0 <= r["held_out_flagged"] <= 1 and r["held_out_steps"] > 0 and r["known_steps"] > 0

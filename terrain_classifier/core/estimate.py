@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -74,7 +75,7 @@ class TerrainFilter:
         return Estimate(label, self._belief[best], self.since, previous if previous != label else "")
 
 
-def change_figures(truth: list[str], estimate: list[str]) -> dict[str, object]:
+def change_figures(truth: list[str], estimate: list[str]) -> dict[str, Any]:
     """How the filtered estimate follows a walk's ground truth, step by step.
 
     A true change is a step whose terrain differs from the step before; it is detected at the first
@@ -104,4 +105,20 @@ def change_figures(truth: list[str], estimate: list[str]) -> dict[str, object]:
         "delays": delays,
         "missed_changes": missed,
         "false_changes": len(est_changes - detected),
+    }
+
+
+def pooled_change_figures(walks: list[dict[str, Any]]) -> dict[str, Any]:
+    """``change_figures`` of several walks as one: accuracy over all steps, delays pooled (median,
+    p90), missed and false changes summed (false ones per 100 steps)."""
+    steps = sum(int(w["steps"]) for w in walks)
+    delays = [d for w in walks for d in w["delays"]]
+    return {
+        "steps": steps,
+        "accuracy": sum(float(w["accuracy"]) * int(w["steps"]) for w in walks) / steps if steps else float("nan"),
+        "true_changes": sum(int(w["true_changes"]) for w in walks),
+        "missed_changes": sum(int(w["missed_changes"]) for w in walks),
+        "delay_median": float(np.median(delays)) if delays else float("nan"),
+        "delay_p90": float(np.percentile(delays, 90)) if delays else float("nan"),
+        "false_changes_per_100_steps": 100 * sum(int(w["false_changes"]) for w in walks) / steps if steps else 0.0,
     }
