@@ -117,3 +117,29 @@ def test_time_jump_back_resets() -> None:
     assert cutter.events["time_jump_back"] == 1
     assert [c.ok for c in first] == [True, True]
     assert sum(c.ok for c in second) == 2
+
+
+def test_a_fast_source_and_a_long_wait_lose_no_sample() -> None:
+    """A foot at 1 kHz while the IMU's messages arrive 0.4 s of stamps late: every IMU sample still
+    finds its foot readings (a fixed 64-reading history lost them as 'stale'); a foot that floods
+    while the IMU is silent is capped, and a sample that needed an evicted reading is counted."""
+    from terrain_classifier.core.fusion import MAX_HISTORY
+
+    spec = dyret_spec()
+    f = Fuser(spec)
+    imu_t = np.arange(0.0, 2.0, 0.01)
+    foot_t = np.arange(0.0, 2.0, 0.001)
+    events = [(t, 4, [0.0] * 10) for t in imu_t] + [(t, i, [1.0, 2.0, 3.0]) for t in foot_t for i in range(4)]
+    events.sort(key=lambda e: e[0] + (0.4 if e[1] == 4 else 0.0))  # the IMU arrives 0.4 s late
+    out = [s for t, i, v in events for s in f.push(i, t, v)]
+    out += [s for t in (2.5, 3.0) for s in f.push(4, t, [0.0] * 10)]  # later IMU messages flush the rest
+    assert len([s for s in out if s[0] < 2.0]) == len(imu_t) and not f.dropped
+    assert max(len(h) for h in f._times) < 1000  # history pruned by time, not by count
+    g = Fuser(spec)
+    g.push(4, 0.0, [0.0] * 10)  # one IMU sample waiting, then the IMU goes silent while fl floods
+    for k in range(MAX_HISTORY + 10):
+        g.push(0, 0.0005 * k, [1.0, 2.0, 3.0])
+    assert len(g._times[0]) == MAX_HISTORY
+    for i in range(1, 4):
+        g.push(i, 0.001, [1.0, 2.0, 3.0])
+    assert g.dropped["evicted_fl"] == 1

@@ -10,6 +10,10 @@ A reading older than ``staleness_s`` or a value that is not finite in float32 ne
 sample: the sample is dropped and the reason counted. A source whose stamps jump back by more than
 ``jump_back_s`` (a bag looping, a driver restart, one wild stamp before) starts its history afresh,
 so one bad stamp cannot block a sensor for good.
+A source's history keeps every reading a waiting or future clock message may still need (those
+since the newest one at or before the first waiting clock stamp, less ``jump_back_s``), however
+fast the source or long the wait; only a source that floods while the clock is silent is capped (``MAX_HISTORY``), and a
+sample that would have needed a reading dropped that way is counted as ``evicted_<source>``.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import numpy as np
 
 from .inputs import InputSpec
 
-_HISTORY = 64  # readings kept per source: enough to cover the staleness window at 100 Hz
+MAX_HISTORY = 20000  # readings per source at most (20 s at 1 kHz), for a clock that has gone silent
 _F32_MAX = float(np.finfo(np.float32).max)  # the RNN runs in float32: larger values would be inf
 
 
@@ -42,8 +46,9 @@ class Fuser:
         self.reset()
 
     def reset(self) -> None:
-        self._times: list[deque[float]] = [deque(maxlen=_HISTORY) for _ in self._names]
-        self._values: list[deque[Sequence[float]]] = [deque(maxlen=_HISTORY) for _ in self._names]
+        self._times: list[deque[float]] = [deque() for _ in self._names]
+        self._values: list[deque[Sequence[float]]] = [deque() for _ in self._names]
+        self._evicted = [False] * len(self._names)  # readings a waiting sample may need were dropped
         self._pending: deque[tuple[float, Sequence[float]]] = deque()
         self._newest_clock = -math.inf
         # newest stamp of each source (the clock's own is +inf, so min() is over the others)
@@ -71,6 +76,7 @@ class Fuser:
             if times and stamp < times[-1] - self.jump_back_s:
                 self.events[f"time_jump_back_{self._names[source]}"] += 1  # the readings before are void
                 times.clear()
+                self._evicted[source] = False
                 self._values[source].clear()
             elif times and stamp <= times[-1]:
                 self.dropped[f"out_of_order_{self._names[source]}"] += 1
@@ -78,7 +84,22 @@ class Fuser:
             times.append(stamp)
             self._values[source].append(values)
             self._latest[source] = stamp
+            self._prune(source)
         return self._drain()
+
+    def _prune(self, source: int) -> None:
+        """Forget the readings no clock message can use: all but the newest one at or before the oldest
+        clock stamp still to come (the first waiting one, else the newest seen, less jump_back_s for
+        clock messages that arrive out of order); cap a flood."""
+        times, values = self._times[source], self._values[source]
+        oldest = (self._pending[0][0] if self._pending else self._newest_clock) - self.jump_back_s
+        while len(times) > 1 and times[1] <= oldest:
+            times.popleft()
+            values.popleft()
+        if len(times) > MAX_HISTORY:
+            times.popleft()
+            values.popleft()
+            self._evicted[source] = True
 
     def _drain(self) -> list[tuple[float, np.ndarray]]:
         out = []
@@ -95,6 +116,9 @@ class Fuser:
                     parts += clock_values
                     continue
                 k = bisect.bisect_right(times, t) - 1
+                if k < 0 and self._evicted[i]:
+                    self.dropped[f"evicted_{self._names[i]}"] += 1
+                    break
                 if k < 0 or t - times[k] > staleness:
                     self.dropped["waiting" if not times else f"stale_{self._names[i]}"] += 1
                     break
