@@ -52,9 +52,11 @@ def test_trained_model_flags_novel_steps_and_refuses_bad_statistics(small_datase
     steps = replay(loaded, [walk]).steps
     assert steps and all(np.isfinite(s["novelty"]) for s in steps)
     # a threshold below every score: every step is published as unknown, and counted
-    strict = replace(loaded, info={**loaded.info, "novelty": {**loaded.info["novelty"], "threshold": -1.0}})
+    strict = replace(loaded, novelty=replace(loaded.novelty, threshold=-1.0))
     assert {s["label"] for s in replay(strict, [walk]).steps} == {"unknown"}
-    bad = replace(loaded, info={**loaded.info, "novelty": {**loaded.info["novelty"], "means": [[0.0]]}})
+    assert loaded.novelty.inputs == "state+frames"  # with the front-end: its mean frame features too
+    assert json.loads(json.dumps(loaded.metadata()))["novelty"]["dims"] == 8 + loaded.net.n_features
+    bad = replace(loaded, novelty=replace(loaded.novelty, means=np.zeros((1, 1))))
     save_model(bad, path)
     with pytest.raises(ModelFileError, match="novelty statistics are invalid"):
         load_model(path)

@@ -225,16 +225,11 @@ class TerrainModel:
     channels: tuple[str, ...]
     segmentation: SegmentationConfig
     info: dict[str, Any] = field(default_factory=dict)  # provenance, metrics, training config
+    novelty: Novelty | None = None  # the novelty statistics (None in files written before they were kept)
 
     @property
     def sample_rate_hz(self) -> float:
         return self.spec.sample_rate_hz
-
-    @property
-    def novelty(self) -> Novelty | None:
-        """The novelty statistics stored with the model (None in files written before they were)."""
-        d = self.info.get("novelty")
-        return Novelty.from_dict(d, self.net.net.hidden) if d else None
 
     @property
     def channel_index(self) -> np.ndarray:
@@ -257,6 +252,7 @@ class TerrainModel:
                 "delta_std": [float(v) for v in self.net.delta_std],
             },
             **self.info,
+            **({"novelty": self.novelty.summary()} if self.novelty is not None else {}),
         }
 
     @torch.no_grad()
@@ -289,17 +285,21 @@ class TerrainModel:
 
 def save_model(model: TerrainModel, path: str | Path) -> None:
     """Write the model file atomically: a temporary file in the same folder, then a rename."""
-    save_tagged(path, model.metadata(), model.net)
+    arrays = model.novelty.arrays() if model.novelty is not None else None
+    save_tagged(path, model.metadata(), model.net, {"novelty": arrays} if arrays else None)
 
 
-def save_tagged(path: str | Path, metadata: dict[str, Any], net: nn.Module) -> None:
+def save_tagged(
+    path: str | Path, metadata: dict[str, Any], net: nn.Module, extra: dict[str, Any] | None = None
+) -> None:
     """A tagged file of plain data (format tag and version from ``metadata``, metadata as JSON, the
-    weights), written atomically; what :func:`load_tagged` reads."""
+    weights, and ``extra`` entries of tensors), written atomically; what :func:`load_tagged` reads."""
     payload = {
         "format": metadata["format"],
         "format_version": metadata["format_version"],
         "metadata": json.dumps(metadata),
         "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
+        **(extra or {}),
     }
     write_atomic(path, lambda f: torch.save(payload, f))
 
@@ -377,11 +377,15 @@ def load_model(path: str | Path) -> TerrainModel:
         raise ModelFileError(f"{path}: normalisation std must be positive")
     net.eval()
     info = {k: v for k, v in meta.items() if k not in _BUILT_IN_KEYS}
-    model = TerrainModel(net, classes, spec, channels, seg, info)
-    try:
-        model.novelty  # noqa: B018 (refuse a malformed entry at load, not at the first step)
-    except (KeyError, TypeError, ValueError) as e:
-        raise ModelFileError(f"{path}: novelty statistics are invalid ({e})") from e
+    novelty = None
+    if "novelty" in meta:  # refuse a malformed entry at load, not at the first step
+        try:
+            arrays = {k: v.numpy() for k, v in payload["novelty"].items()}
+            frames = net.n_features if net_cfg.frames else 0
+            novelty = Novelty.from_summary(meta["novelty"], arrays, net_cfg.hidden, frames)
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            raise ModelFileError(f"{path}: novelty statistics are invalid ({e})") from e
+    model = TerrainModel(net, classes, spec, channels, seg, info, novelty)
     model.check_compatible(spec)
     return model
 
@@ -396,4 +400,5 @@ _BUILT_IN_KEYS = {
     "segmentation",
     "sample_rate_hz",
     "normalisation",
+    "novelty",
 }

@@ -1,6 +1,8 @@
-"""Novelty: how unlike every training terrain a step is, from the RNN's state at the step's end.
+"""Novelty: how unlike every training terrain a step is.
 
-The score is the squared Mahalanobis distance of that state to the nearest class mean, with one
+What is scored: the RNN's state at the step's end and, with the front-end, the step's mean of the
+(normalised) frame features beside it (``inputs: state+frames``; chosen on a validation set, see the
+README). The score is the squared Mahalanobis distance to the nearest class mean, with one
 covariance pooled over the classes (fitted on the training steps, stored in the model file). A step
 whose score exceeds the threshold (a quantile of the scores of the training data's validation
 steps, also stored) is published as ``unknown`` instead of being forced into a known class.
@@ -20,18 +22,21 @@ class Novelty:
     precision: np.ndarray  # (hidden, hidden), the inverse of the pooled covariance
     threshold: float
     quantile: float
+    inputs: str = "state"  # state | state+frames: what the score reads (StreamingRNN.novelty_input)
 
     @classmethod
-    def fit(cls, states: np.ndarray, labels: np.ndarray, val_states: np.ndarray, quantile: float) -> Novelty:
+    def fit(
+        cls, states: np.ndarray, labels: np.ndarray, val_states: np.ndarray, quantile: float, inputs: str = "state"
+    ) -> Novelty:
         """Class means and pooled covariance from training states; the threshold from validation states."""
         classes = np.unique(labels)
         means = np.stack([states[labels == c].mean(axis=0) for c in classes])
         centred = states - means[np.searchsorted(classes, labels)]
         cov = centred.T @ centred / max(len(states) - len(classes), 1)
         cov += np.eye(len(cov)) * (1e-3 * np.trace(cov) / len(cov) + 1e-9)  # a floor: states can be degenerate
-        novelty = cls(means, np.linalg.inv(cov), float("inf"), quantile)
+        novelty = cls(means, np.linalg.inv(cov), float("inf"), quantile, inputs)
         scores = novelty.scores(val_states)
-        return cls(means, novelty.precision, float(np.quantile(scores, quantile)), quantile)
+        return cls(means, novelty.precision, float(np.quantile(scores, quantile)), quantile, inputs)
 
     def scores(self, states: np.ndarray) -> np.ndarray:
         """The score of each state (rows)."""
@@ -42,20 +47,38 @@ class Novelty:
         d = np.asarray(state, dtype=np.float64)[None, :] - self.means
         return float(np.min(np.einsum("kh,hg,kg->k", d, self.precision, d)))
 
-    def to_dict(self) -> dict[str, Any]:
+    def summary(self) -> dict[str, Any]:
+        """What the model file's JSON metadata holds (the arrays are stored as tensors beside it)."""
         return {
-            "means": self.means.tolist(),
-            "precision": self.precision.tolist(),
             "threshold": self.threshold,
             "quantile": self.quantile,
+            "inputs": self.inputs,
+            "dims": len(self.precision),
         }
 
+    def arrays(self) -> dict[str, Any]:
+        import torch
+
+        return {"means": torch.from_numpy(self.means.copy()), "precision": torch.from_numpy(self.precision.copy())}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**self.summary(), "means": self.means.tolist(), "precision": self.precision.tolist()}
+
     @classmethod
-    def from_dict(cls, d: dict[str, Any], hidden: int) -> Novelty:
-        """Read from a model file's metadata; a malformed entry is refused (ValueError) with the reason."""
+    def from_summary(cls, summary: dict[str, Any], arrays: dict[str, np.ndarray], hidden: int, frames: int) -> Novelty:
+        return cls.from_dict({**summary, **arrays}, hidden, frames)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], hidden: int, frame_features: int = 0) -> Novelty:
+        """Read from a model file's metadata; a malformed entry is refused (ValueError) with the reason.
+        ``hidden``: the RNN's state size; ``frame_features``: the front-end's (0 without one)."""
+        inputs = str(d.get("inputs", "state"))
+        if inputs not in ("state", "state+frames") or (inputs == "state+frames" and not frame_features):
+            raise ValueError(f"novelty inputs {inputs!r} do not fit this network")
+        dim = hidden + (frame_features if inputs == "state+frames" else 0)
         means, precision = np.asarray(d["means"], dtype=np.float64), np.asarray(d["precision"], dtype=np.float64)
-        if means.ndim != 2 or means.shape[1] != hidden or precision.shape != (hidden, hidden):
-            raise ValueError(f"novelty statistics do not fit a {hidden}-unit RNN state")
+        if means.ndim != 2 or means.shape[1] != dim or precision.shape != (dim, dim):
+            raise ValueError(f"novelty statistics do not fit a {hidden}-unit RNN state ({inputs}: {dim} values)")
         if not (np.isfinite(means).all() and np.isfinite(precision).all() and np.isfinite(d["threshold"])):
             raise ValueError("novelty statistics hold NaN or Inf")
-        return cls(means, precision, float(d["threshold"]), float(d["quantile"]))
+        return cls(means, precision, float(d["threshold"]), float(d["quantile"]), inputs)

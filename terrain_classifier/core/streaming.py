@@ -77,6 +77,7 @@ class StreamingRNN:
         n = len(self.mean)
         self.s1, self.s2, self.sd = np.zeros(n), np.zeros(n), np.zeros(n)
         self.steps = 0  # RNN updates: one per sample, or one per front-end frame
+        self.frame_sum = np.zeros(len(self.feat_mean)) if self.frames else None  # for the novelty score
 
     def update(self, x: np.ndarray) -> None:
         """Advance by one sample (the model's channels, raw units)."""
@@ -108,8 +109,11 @@ class StreamingRNN:
         self.count += 1
         if self.count >= self.window and (self.count - self.window) % self.hop == 0:
             frame = self.ring[(self._order + self.count) % self.window]  # oldest first
-            f = frontend.frame_features(frame, self.hann, self.band).astype(np.float32)
-            self._advance((f - self.feat_mean) / self.feat_std)
+            f = (
+                frontend.frame_features(frame, self.hann, self.band).astype(np.float32) - self.feat_mean
+            ) / self.feat_std
+            self.frame_sum += f
+            self._advance(f)
 
     def _advance(self, f: np.ndarray) -> None:
         """One step of every recurrent layer on input ``f``."""
@@ -127,6 +131,13 @@ class StreamingRNN:
                 self.c[k] = fg * self.c[k] + i * np.tanh(g[2 * H : 3 * H])
                 self.h[k] = o * np.tanh(self.c[k])
             f = self.h[k]
+
+    def novelty_input(self, inputs: str) -> np.ndarray:
+        """What the novelty score reads at a step's end: the last layer's state, and for
+        ``state+frames`` the step's mean (normalised) frame features beside it."""
+        if inputs == "state+frames" and self.frame_sum is not None and self.steps:
+            return np.concatenate([self.h[-1], self.frame_sum / self.steps])
+        return self.h[-1]
 
     def probabilities(self) -> np.ndarray:
         """Class probabilities from the current state (float64, sums to 1)."""
@@ -244,7 +255,8 @@ class StepClassifier:
             self.results[f"skipped_{closed.skipped}"] += 1
             return StepResult(closed.start, closed.end, n, skipped=closed.skipped)
         p = self.rnn.probabilities()
-        score = self.novelty.score(self.rnn.h[-1]) if self.novelty is not None else float("nan")
+        novelty = self.novelty
+        score = novelty.score(self.rnn.novelty_input(novelty.inputs)) if novelty is not None else float("nan")
         self.rnn.reset()
         if not np.isfinite(p).all():  # cannot happen with finite inputs and weights; never publish NaN
             self.results["skipped_nonfinite"] += 1

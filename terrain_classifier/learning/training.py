@@ -140,15 +140,21 @@ def fit_novelty(
     split: tuple[np.ndarray, np.ndarray],
     cfg: FitConfig,
 ) -> Novelty:
-    """The novelty statistics of a trained network: class means and covariance of its final states
-    on the training examples, the threshold a quantile of the validation examples' scores."""
+    """The novelty statistics of a trained network: class means and covariance of what it scores
+    (its final state, and with the front-end the step's mean frame features) on the training
+    examples, the threshold a quantile of the validation examples' scores."""
 
     def states(xs: list[np.ndarray]) -> np.ndarray:
         with torch.no_grad():
             batches = [xs[i : i + 64] for i in range(0, len(xs), 64)]
-            return np.concatenate([net.encode([torch.from_numpy(x) for x in b]).numpy() for b in batches])
+            h = np.concatenate([net.encode([torch.from_numpy(x) for x in b]).numpy() for b in batches])
+            if not net.net.frames:
+                return h
+            frames = np.stack([net.features(torch.from_numpy(x)).double().mean(0).numpy() for x in xs])
+            return np.concatenate([h, frames], axis=1)
 
-    return Novelty.fit(states(train), y[split[0]], states(val), cfg.novelty_quantile)
+    inputs = "state+frames" if net.net.frames else "state"
+    return Novelty.fit(states(train), y[split[0]], states(val), cfg.novelty_quantile, inputs)
 
 
 def _fine_tune(
@@ -228,6 +234,5 @@ def fit(
         "recordings": sorted(set(examples.recordings) | set(val.recordings if val is not None else [])),
     }
     meta = {"experiment": exp.to_dict(), "training": training, "provenance": provenance or {}}
-    meta["novelty"] = novelty.to_dict()
-    model = TerrainModel(net, classes, exp.spec, exp.channels, exp.segmentation, meta)
+    model = TerrainModel(net, classes, exp.spec, exp.channels, exp.segmentation, meta, novelty)
     return FitResult(model, best.history, best.epoch, best.monitor, time.perf_counter() - started)
