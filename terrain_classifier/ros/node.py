@@ -278,6 +278,12 @@ def make_executor(kind: str | None = None) -> Any:
 
 
 def main(args: list[str] | None = None) -> int:
+    from threadpoolctl import threadpool_limits
+
+    # one BLAS thread: the node's products are small (the novelty score at a step's end is one
+    # 6 x 422 by 422 x 422 product, 0.2 ms), and waking OpenBLAS's worker threads for it cost the
+    # step-end latency milliseconds (median 5.4 ms, p99 25 ms against 1.8 / 2.8 ms measured)
+    threadpool_limits(limits=1, user_api="blas")
     rclpy.init(args=args)
     node = None
     try:
