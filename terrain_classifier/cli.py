@@ -420,6 +420,31 @@ def _add_train_and_pretrain(sub: Any) -> None:
     _runs(pt, cmd_pretrain, quiet=True)
 
 
+def _add_evaluate_instead(e: argparse.ArgumentParser) -> None:
+    """The experiments `terrain evaluate` runs instead of k-fold cross-validation."""
+    e.add_argument(
+        "--label-fractions",
+        type=_fractions,
+        metavar="P,P,...",
+        help="the semi-supervised experiment instead: supervised-only, FE and FE+FT at these labelled fractions",
+    )
+    e.add_argument("--repeats", type=_positive, default=3, help="random splits per label fraction (default 3)")
+    e.add_argument(
+        "--walks",
+        nargs="+",
+        metavar="BAG",
+        help="instead of k-fold: train on DATA, report the filtered estimate on these walks (accuracy, "
+        "change delay, false changes)",
+    )
+    e.add_argument(
+        "--novelty",
+        nargs="+",
+        metavar="BAG",
+        help="instead of k-fold: hold each terrain out of training in turn, report how many of its steps "
+        "in these test bags are flagged unknown, and how many known ones",
+    )
+
+
 def _add_evaluate(sub: Any) -> None:
     e = _learning_parser(
         sub,
@@ -444,27 +469,7 @@ def _add_evaluate(sub: Any) -> None:
     )
     e.add_argument("--baselines", action="store_true", help="add every baseline (fft_svm, fft_mlp, stats_svm, psd_svm)")
     e.add_argument("--grid", choices=["paper"], help="add the paper's grid: GRU/LSTM x 50/100/350, L2, RNN+FCL")
-    e.add_argument(
-        "--label-fractions",
-        type=_fractions,
-        metavar="P,P,...",
-        help="the semi-supervised experiment instead: supervised-only, FE and FE+FT at these labelled fractions",
-    )
-    e.add_argument("--repeats", type=_positive, default=3, help="random splits per label fraction (default 3)")
-    e.add_argument(
-        "--walks",
-        nargs="+",
-        metavar="BAG",
-        help="instead of k-fold: train on DATA, report the filtered estimate on these walks (accuracy, "
-        "change delay, false changes)",
-    )
-    e.add_argument(
-        "--novelty",
-        nargs="+",
-        metavar="BAG",
-        help="instead of k-fold: hold each terrain out of training in turn, report how many of its steps "
-        "in these test bags are flagged unknown, and how many known ones",
-    )
+    _add_evaluate_instead(e)
     _add_config_options(
         e,
         "cell",

@@ -222,17 +222,10 @@ def fit(
     net.load_state_dict(best.state)
     net.to("cpu").eval()
     novelty = fit_novelty(net, [xs_np[i] for i in split[0]], [xs_np[i] for i in split[1]], y.cpu().numpy(), split, cfg)
-    training = {
-        "device": str(device),
-        "mode": mode,
-        "stages": stages,
-        "best_epoch": best.epoch,
-        "epochs_run": len(best.history),
-        "val_accuracy": best.monitor,
-        "train_steps": len(split[0]),
-        "val_steps": len(split[1]),
-        "recordings": sorted(set(examples.recordings) | set(val.recordings if val is not None else [])),
-    }
+    recordings = sorted(set(examples.recordings) | set(val.recordings if val is not None else []))
+    training = {"device": str(device), "mode": mode, "stages": stages, "best_epoch": best.epoch}
+    training |= {"epochs_run": len(best.history), "val_accuracy": best.monitor, "recordings": recordings}
+    training |= {"train_steps": len(split[0]), "val_steps": len(split[1])}
     meta = {"experiment": exp.to_dict(), "training": training, "provenance": provenance or {}}
     model = TerrainModel(net, classes, exp.spec, exp.channels, exp.segmentation, meta, novelty)
     return FitResult(model, best.history, best.epoch, best.monitor, time.perf_counter() - started)
