@@ -34,7 +34,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float32, String
 
 from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
-from ..core.inputs import IMU, JOINT_STATE, WRENCH
+from ..core.inputs import IMU, JOINT_STATE, WRENCH, InputSpec
 from ..core.model import load_model
 from ..core.streaming import StepClassifier, StepResult
 from ..resources import default_model_path
@@ -99,6 +99,47 @@ class ClassifierNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        self._declare_parameters()
+        path = self.get_parameter("model_path").value or default_model_path()
+        if not path:
+            raise RuntimeError("no model_path given and no shipped model found")
+        self.model = load_model(path)  # ModelFileError says why a file is refused
+        overrides = dict(item.split("=", 1) for item in self.get_parameter("topics").value if item and "=" in item)
+        spec = self.model.spec.with_topics(overrides)
+        for s in spec.sources:
+            if s.msg_type not in _MSG_TYPES:
+                raise RuntimeError(f"model input {s.name} needs {s.msg_type}, which this node cannot subscribe")
+        self.pipeline = StepClassifier(
+            self.model,
+            spec,
+            self.get_parameter("min_confidence").value,
+            self.get_parameter("switch_probability").value,
+        )
+        self.add_on_set_parameters_callback(self._on_parameters)
+
+        self.received: Counter[str] = Counter()
+        self._last_received: Counter[str] = Counter()
+        self._latency_max = 0.0
+        self._subs = self._subscribe(spec)
+        self.pub_class = self.create_publisher(String, "terrain/class", 10)
+        self.pub_prob = self.create_publisher(Float32, "terrain/probability", 10)
+        self.pub_step = self.create_publisher(DiagnosticStatus, "terrain/step", 10)
+        self.pub_estimate = self.create_publisher(DiagnosticStatus, "terrain/estimate", 10)
+        self.pub_change = self.create_publisher(DiagnosticStatus, "terrain/change", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag_t = time.monotonic()
+        self.create_timer(
+            float(self.get_parameter("diagnostics_period").value),
+            self._diagnostics,
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
+        )
+        self.get_logger().info(
+            f"model {path}: classes {self.model.classes}, inputs {list(self.model.channels)}, "
+            f"topics {list(spec.topics)}"
+        )
+
+    def _declare_parameters(self) -> None:
+        """Every parameter, with its descriptor (ranges where they apply; read-only unless it can change live)."""
         d = self.declare_parameter
         d("model_path", "", ParameterDescriptor(description="model file; empty: the shipped model", read_only=True))
         d(
@@ -135,23 +176,8 @@ class ClassifierNode(Node):
             ),
         )
 
-        path = self.get_parameter("model_path").value or default_model_path()
-        if not path:
-            raise RuntimeError("no model_path given and no shipped model found")
-        self.model = load_model(path)  # ModelFileError says why a file is refused
-        overrides = dict(item.split("=", 1) for item in self.get_parameter("topics").value if item and "=" in item)
-        spec = self.model.spec.with_topics(overrides)
-        for s in spec.sources:
-            if s.msg_type not in _MSG_TYPES:
-                raise RuntimeError(f"model input {s.name} needs {s.msg_type}, which this node cannot subscribe")
-        self.pipeline = StepClassifier(
-            self.model,
-            spec,
-            self.get_parameter("min_confidence").value,
-            self.get_parameter("switch_probability").value,
-        )
-        self.add_on_set_parameters_callback(self._on_parameters)
-
+    def _subscribe(self, spec: InputSpec) -> list[Any]:
+        """One sensor-data subscription per input source (best effort unless ``reliable``)."""
         qos = QoSProfile(
             history=qos_profile_sensor_data.history,
             depth=int(self.get_parameter("qos_depth").value),
@@ -160,12 +186,9 @@ class ClassifierNode(Node):
             else ReliabilityPolicy.BEST_EFFORT,
             durability=qos_profile_sensor_data.durability,
         )
-        self.received: Counter[str] = Counter()
-        self._last_received: Counter[str] = Counter()
-        self._latency_max = 0.0
         # WrenchStamped and Imu arrive as CDR bytes and are read in place (as replay reads bags);
         # other types (JointState) as messages
-        self._subs = [
+        return [
             self.create_subscription(
                 _MSG_TYPES[s.msg_type],
                 s.topic,
@@ -175,22 +198,6 @@ class ClassifierNode(Node):
             )
             for s in spec.sources
         ]
-        self.pub_class = self.create_publisher(String, "terrain/class", 10)
-        self.pub_prob = self.create_publisher(Float32, "terrain/probability", 10)
-        self.pub_step = self.create_publisher(DiagnosticStatus, "terrain/step", 10)
-        self.pub_estimate = self.create_publisher(DiagnosticStatus, "terrain/estimate", 10)
-        self.pub_change = self.create_publisher(DiagnosticStatus, "terrain/change", 10)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._diag_t = time.monotonic()
-        self.create_timer(
-            float(self.get_parameter("diagnostics_period").value),
-            self._diagnostics,
-            clock=Clock(clock_type=ClockType.STEADY_TIME),
-        )
-        self.get_logger().info(
-            f"model {path}: classes {self.model.classes}, inputs {list(self.model.channels)}, "
-            f"topics {list(spec.topics)}"
-        )
 
     def _on_parameters(self, params: list[Any]) -> Any:
         from rcl_interfaces.msg import SetParametersResult
