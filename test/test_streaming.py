@@ -10,18 +10,28 @@ from terrain_classifier.core.segmentation import SegmentationConfig
 from terrain_classifier.core.streaming import StreamingRNN
 
 
-def _model(cell: str, layers: int, deltas: bool, fc: int, norm: str = "train") -> TerrainModel:
-    torch.manual_seed(1)
+def _lively(net_cfg: NetConfig, classes: list[str], seed: int) -> TerrainModel:
+    """A model on the IMU channels with livelier dynamics than the default init and uneven
+    normalisation statistics, to stress the streaming/batch comparison."""
+    torch.manual_seed(seed)
     spec = dyret_spec()
     channels = spec.subsets["imu"]
-    net = TerrainRNN(len(channels), 4, NetConfig(cell=cell, hidden=24, layers=layers, fc=fc, deltas=deltas, norm=norm))
+    net = TerrainRNN(len(channels), len(classes), net_cfg)
     with torch.no_grad():
         for p in net.parameters():
-            p.mul_(2.0)  # livelier dynamics than the default init, to stress the comparison
+            p.mul_(2.0)
         net.mean.copy_(torch.linspace(-1, 1, len(channels)))
         net.std.copy_(torch.linspace(0.5, 2, len(channels)))
         net.delta_std.copy_(torch.linspace(0.1, 0.3, len(channels)))
-    return TerrainModel(net, ["a", "b", "c", "d"], spec, channels, SegmentationConfig())
+        if net_cfg.frames:
+            net.feat_mean.copy_(torch.linspace(-3, 1, len(net.feat_mean)))
+            net.feat_std.copy_(torch.linspace(0.5, 3, len(net.feat_std)))
+    return TerrainModel(net, classes, spec, channels, SegmentationConfig())
+
+
+def _model(cell: str, layers: int, deltas: bool, fc: int, norm: str = "train") -> TerrainModel:
+    net_cfg = NetConfig(cell=cell, hidden=24, layers=layers, fc=fc, deltas=deltas, norm=norm)
+    return _lively(net_cfg, ["a", "b", "c", "d"], seed=1)
 
 
 @pytest.mark.parametrize(
@@ -56,21 +66,10 @@ def test_whole_step_normalisation_is_refused_online() -> None:
 
 
 def _frontend_model(cell: str, layers: int, window: int, hop: int, bands: int, fc: int) -> TerrainModel:
-    torch.manual_seed(2)
-    spec = dyret_spec()
-    channels = spec.subsets["imu"]
     net_cfg = NetConfig(
         cell=cell, hidden=16, layers=layers, fc=fc, frontend="stft", window=window, hop=hop, bands=bands
     )
-    net = TerrainRNN(len(channels), 3, net_cfg)
-    with torch.no_grad():
-        for p in net.parameters():
-            p.mul_(2.0)
-        net.mean.copy_(torch.linspace(-1, 1, len(channels)))
-        net.std.copy_(torch.linspace(0.5, 2, len(channels)))
-        net.feat_mean.copy_(torch.linspace(-3, 1, len(net.feat_mean)))
-        net.feat_std.copy_(torch.linspace(0.5, 3, len(net.feat_std)))
-    return TerrainModel(net, ["a", "b", "c"], spec, channels, SegmentationConfig())
+    return _lively(net_cfg, ["a", "b", "c"], seed=2)
 
 
 @pytest.mark.parametrize(

@@ -32,7 +32,7 @@ class Estimate:
 class TerrainFilter:
     """Forward pass of an HMM over the classes with a uniform switching prior."""
 
-    def __init__(self, classes: list[str], switch_probability: float = 0.05) -> None:
+    def __init__(self, classes: list[str], switch_probability: float = DEFAULT_SWITCH_PROBABILITY) -> None:
         if not 0.0 <= switch_probability < 1.0:
             raise ValueError(f"switch_probability must lie in [0, 1), not {switch_probability}")
         if len(classes) < 2:

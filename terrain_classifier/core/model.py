@@ -382,7 +382,7 @@ def load_model(path: str | Path) -> TerrainModel:
         try:
             arrays = {k: v.numpy() for k, v in payload["novelty"].items()}
             frames = net.n_features if net_cfg.frames else 0
-            novelty = Novelty.from_summary(meta["novelty"], arrays, net_cfg.hidden, frames)
+            novelty = Novelty.from_dict({**meta["novelty"], **arrays}, net_cfg.hidden, frames)
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise ModelFileError(f"{path}: novelty statistics are invalid ({e})") from e
     model = TerrainModel(net, classes, spec, channels, seg, info, novelty)

@@ -10,7 +10,7 @@ steps, also stored) is published as ``unknown`` instead of being forced into a k
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -34,9 +34,8 @@ class Novelty:
         centred = states - means[np.searchsorted(classes, labels)]
         cov = centred.T @ centred / max(len(states) - len(classes), 1)
         cov += np.eye(len(cov)) * (1e-3 * np.trace(cov) / len(cov) + 1e-9)  # a floor: states can be degenerate
-        novelty = cls(means, np.linalg.inv(cov), float("inf"), quantile, inputs)
-        scores = novelty.scores(val_states)
-        return cls(means, novelty.precision, float(np.quantile(scores, quantile)), quantile, inputs)
+        unthresholded = cls(means, np.linalg.inv(cov), float("inf"), quantile, inputs)
+        return replace(unthresholded, threshold=float(np.quantile(unthresholded.scores(val_states), quantile)))
 
     def scores(self, states: np.ndarray) -> np.ndarray:
         """The score of each state (rows)."""
@@ -63,10 +62,6 @@ class Novelty:
 
     def to_dict(self) -> dict[str, Any]:
         return {**self.summary(), "means": self.means.tolist(), "precision": self.precision.tolist()}
-
-    @classmethod
-    def from_summary(cls, summary: dict[str, Any], arrays: dict[str, np.ndarray], hidden: int, frames: int) -> Novelty:
-        return cls.from_dict({**summary, **arrays}, hidden, frames)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], hidden: int, frame_features: int = 0) -> Novelty:

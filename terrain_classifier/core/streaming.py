@@ -1,9 +1,11 @@
 """Stateful per-sample inference and the step result: the node's and replay's shared pipeline.
 
-:class:`StreamingRNN` advances the model's RNN by one sample at a time (numpy, O(1) per sample) and
-gives the class probabilities at a step's end from the state it holds, never re-running the step.
-It computes exactly what the batch forward of :class:`~terrain_classifier.core.model.TerrainRNN` does.
-:class:`StepClassifier` puts messages through the StepCutter and the streaming RNN.
+:class:`StreamingRNN` takes one sample at a time (numpy, amortised O(1) per sample): the RNN
+advances per sample, or with the front-end once per frame from a ring buffer, and gives the class
+probabilities at a step's end from the state it holds, never re-running the step. It computes
+exactly what the batch forward of :class:`~terrain_classifier.core.model.TerrainRNN` does.
+:class:`StepClassifier` puts messages through the StepCutter and the streaming RNN, then the
+novelty check and the terrain filter.
 """
 
 from __future__ import annotations

@@ -19,8 +19,8 @@ from torch import nn
 from ..core.model import TerrainModel, TerrainRNN
 from ..core.novelty import Novelty
 from ..data.datasets import Examples, grouped_split
-from .config import ExperimentConfig, FitConfig
-from .trainer import Classify, Outcome, torch_device, train
+from .config import ExperimentConfig
+from .trainer import Classify, Outcome, batches, torch_device, train
 
 if TYPE_CHECKING:
     from .semi import Predictor
@@ -133,12 +133,7 @@ def _examples(
 
 
 def fit_novelty(
-    net: TerrainRNN,
-    train: list[np.ndarray],
-    val: list[np.ndarray],
-    y: np.ndarray,
-    split: tuple[np.ndarray, np.ndarray],
-    cfg: FitConfig,
+    net: TerrainRNN, train: list[np.ndarray], train_labels: np.ndarray, val: list[np.ndarray], quantile: float
 ) -> Novelty:
     """The novelty statistics of a trained network: class means and covariance of what it scores
     (its final state, and with the front-end the step's mean frame features) on the training
@@ -146,15 +141,15 @@ def fit_novelty(
 
     def states(xs: list[np.ndarray]) -> np.ndarray:
         with torch.no_grad():
-            batches = [xs[i : i + 64] for i in range(0, len(xs), 64)]
-            h = np.concatenate([net.encode([torch.from_numpy(x) for x in b]).numpy() for b in batches])
+            tensors = [torch.from_numpy(x) for x in xs]
+            h = np.concatenate([net.encode(b).numpy() for b in batches(tensors)])
             if not net.net.frames:
                 return h
             frames = np.stack([net.features(torch.from_numpy(x)).double().mean(0).numpy() for x in xs])
             return np.concatenate([h, frames], axis=1)
 
     inputs = "state+frames" if net.net.frames else "state"
-    return Novelty.fit(states(train), y[split[0]], states(val), cfg.novelty_quantile, inputs)
+    return Novelty.fit(states(train), train_labels, states(val), quantile, inputs)
 
 
 def _fine_tune(
@@ -221,7 +216,8 @@ def fit(
         best, stages["fine_tune"] = _fine_tune(net, first, run, exp)
     net.load_state_dict(best.state)
     net.to("cpu").eval()
-    novelty = fit_novelty(net, [xs_np[i] for i in split[0]], [xs_np[i] for i in split[1]], y.cpu().numpy(), split, cfg)
+    train_x, val_x = [xs_np[i] for i in split[0]], [xs_np[i] for i in split[1]]
+    novelty = fit_novelty(net, train_x, y.cpu().numpy()[split[0]], val_x, cfg.novelty_quantile)
     recordings = sorted(set(examples.recordings) | set(val.recordings if val is not None else []))
     training = {"device": str(device), "mode": mode, "stages": stages, "best_epoch": best.epoch}
     training |= {"epochs_run": len(best.history), "val_accuracy": best.monitor, "recordings": recordings}
