@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from terrain_classifier.core.estimate import TerrainFilter, change_figures, pooled_change_figures
-from terrain_classifier.core.model import load_model
 from terrain_classifier.data.simulate import TERRAINS, simulate_walk
 from terrain_classifier.files import write_json
+from terrain_classifier.learning.network import load_model
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
 

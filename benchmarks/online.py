@@ -34,13 +34,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from terrain_classifier.core.inputs import dyret_spec
-from terrain_classifier.core.model import NetConfig, TerrainModel, TerrainRNN, load_model
+from terrain_classifier.core.netconfig import NetConfig
+from terrain_classifier.core.robots import robot_spec
 from terrain_classifier.core.segmentation import SegmentationConfig
 from terrain_classifier.core.streaming import StepClassifier, StreamingRNN
 from terrain_classifier.data.bags import read_messages
 from terrain_classifier.data.simulate import TERRAINS, simulate_walk
 from terrain_classifier.files import write_json
+from terrain_classifier.learning.network import TerrainModel, TerrainRNN, load_model
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
 from terrain_classifier.ros.live import NodeProcess, local_dds_env
@@ -50,7 +51,7 @@ DEPTH = 5000  # queue depth of every publisher and subscriber in the DDS runs
 
 def streaming_update_us(n: int = 20000) -> tuple[float, float, float]:
     torch.manual_seed(0)
-    spec = dyret_spec()
+    spec = robot_spec("dyret")
     net = TerrainRNN(22, 6, NetConfig(cell="gru", hidden=350, fc=100, deltas=False))
     rnn = StreamingRNN(TerrainModel(net, list(TERRAINS), spec, spec.channels, SegmentationConfig()))
     xs = np.random.default_rng(0).normal(size=(n, 22)).astype(np.float32)

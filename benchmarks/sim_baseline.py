@@ -13,9 +13,9 @@ from sklearn.linear_model import LogisticRegression
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
-from terrain_classifier.core.model import load_model
 from terrain_classifier.data.datasets import load_steps
 from terrain_classifier.files import write_json
+from terrain_classifier.learning.network import load_model
 
 
 def step_stats(steps: list[np.ndarray]) -> np.ndarray:

@@ -1,18 +1,10 @@
 # Training settings for `terrain train` (every key can be overridden: --set section.key=value).
 data:
-  robot: dyret              # input spec: dyret (4 feet + IMU, 100 Hz) | husky (IMU + wheels, 50 Hz)
+  robot: dyret              # config/robots/dyret.yaml (4 feet + IMU, 100 Hz); a name there or a robot FILE
   sensors: all              # all | imu | force4 | force1, or a list of channel names
   label_topic: /dyret/ground_truth/step   # used for bags that labels.yaml does not name
-segmentation:               # how steps are cut, online and offline alike
-  mode: contact             # contact (touchdown of a reference foot) | fixed (windows of period_s)
-  channel: fl_force_z       # the reference foot's normal force
-  on_threshold: 15.0        # N: touchdown when the force rises above this...
-  off_threshold: 6.0        # N: ...after it stayed below this for min_swing_s
-  min_swing_s: 0.1
-  min_duration_s: 1.5       # shorter steps are skipped (counted)
-  max_duration_s: 12.0      # longer steps are skipped (counted)
-  period_s: 2.0             # fixed mode only
-  max_gap_s: 0.1            # a longer gap between samples inside a step skips the step
+# segmentation: the robot file's (config/robots/dyret.yaml: contact steps of the front-left foot);
+# a segmentation section here overrides its keys, e.g. --set segmentation.on_threshold=20
 net:
   cell: gru                 # gru | lstm
   hidden: 48

@@ -1,16 +1,12 @@
 # Settings for the Husky datasets (Vulpi, BorealTC) imported with `terrain import vulpi|borealtc`:
 #   terrain evaluate DATA --config config/vulpi.yaml [--protocol partition]
-# A wheeled robot has no gait steps: the node and the grouped protocol cut fixed 1.7 s windows.
+# A wheeled robot has no gait steps: the node and the grouped protocol cut fixed 1.7 s windows
+# (config/robots/husky.yaml).
 data:
-  robot: husky              # /imu/data (Imu, 50 Hz) + /wheels (JointState velocity/effort, 15 Hz)
+  robot: husky              # config/robots/husky.yaml: /imu/data (Imu, 50 Hz) + /wheels (JointState, 15 Hz)
   sensors: all              # all | imu | wheels
   label_topic: /terrain/label
-segmentation:
-  mode: fixed
-  period_s: 1.7             # the window of the published protocol
-  min_duration_s: 1.0
-  max_duration_s: 2.0
-  max_gap_s: 0.2
+# segmentation: the robot file's (config/robots/husky.yaml: fixed 1.7 s windows, the published protocol)
 net:
   cell: gru
   hidden: 64

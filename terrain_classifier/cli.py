@@ -79,8 +79,8 @@ def _provenance(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .core.model import save_model
     from .data.datasets import load_steps
+    from .learning.network import save_model
     from .learning.training import fit
 
     exp = _experiment(args)
@@ -132,7 +132,11 @@ def _add_config_options(p: argparse.ArgumentParser, *flags: str) -> None:
         help="experiment YAML, or a model file to retrain its experiment (default: the config of the robot "
         "recorded with the data: config/train.yaml for dyret, config/vulpi.yaml for husky)",
     )
-    p.add_argument("--robot", choices=["dyret", "husky"], help="input spec (default: recorded with the data)")
+    p.add_argument(
+        "--robot",
+        metavar="NAME|FILE",
+        help="robot: a name in config/robots (dyret, husky) or a robot file (default: recorded with the data)",
+    )
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config value")
     for flag in flags:
         p.add_argument(f"--{flag.replace('_', '-')}", dest=flag, metavar=flag.upper(), **CONFIG_FLAGS[flag][1])
@@ -300,21 +304,31 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from .core.model import load_model
+    from .core.modelfile import load_model_file
 
-    model = load_model(args.model)
-    print(json.dumps(model.metadata(), indent=2))
+    model = load_model_file(args.model)
+    kind = {1: "1 (torch archive; terrain convert rewrites it)", 2: "2 (safetensors)"}[model.format_version]
+    print(json.dumps({"file_format": kind, **model.metadata()}, indent=2))
+    return 0
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    from .core.modelfile import load_model_file, save_model_file
+
+    model = load_model_file(args.model)
+    save_model_file(model, args.out)
+    print(f"wrote {args.out} (format 2, safetensors) from {args.model} (format {model.format_version})")
     return 0
 
 
 def _model(path: str | None):
-    from .core.model import ModelFileError, load_model
+    from .core.modelfile import ModelFileError, load_model_file
     from .resources import default_model_path
 
     path = path or default_model_path()
     if path is None:
         raise ModelFileError("no --model given and no shipped model found")
-    return load_model(path)
+    return load_model_file(path)
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -524,6 +538,11 @@ def _add_import_replay_play_info(sub: Any) -> None:
     i.add_argument("model")
     i.set_defaults(func=cmd_info)
 
+    c = sub.add_parser("convert", help="rewrite a model file as format 2 (safetensors, readable without torch)")
+    c.add_argument("model", help="a model file of either format")
+    c.add_argument("out", help="the new file")
+    c.set_defaults(func=cmd_convert)
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="terrain", description="Terrain classification for the DyRET quadruped.")
@@ -537,7 +556,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .core.model import ModelFileError
+    from .core.modelfile import ModelFileError
     from .data.bags import BagError
 
     args = build_parser().parse_args(argv)

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from .core.estimate import DEFAULT_SWITCH_PROBABILITY, change_figures, pooled_change_figures
-from .core.model import TerrainModel
+from .core.modelfile import ModelFile
 from .core.streaming import StepClassifier, StepResult
 from .data.bags import GROUND_TRUTH_TOPIC, BagError, check_topics, find_bags, read_label_track, recorded_robot
 from .data.datasets import source_messages
@@ -50,7 +50,7 @@ class ReplayReport:
 
 
 def replay_bag(
-    model: TerrainModel,
+    model: ModelFile,
     bag: str | Path,
     label: str | None = None,
     min_confidence: float = 0.0,
@@ -81,7 +81,7 @@ def replay_bag(
 
 
 def replay(
-    model: TerrainModel,
+    model: ModelFile,
     paths: list[str | Path],
     min_confidence: float = 0.0,
     switch_probability: float = DEFAULT_SWITCH_PROBABILITY,

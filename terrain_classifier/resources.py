@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 PACKAGE = "terrain_classifier"
-DEFAULT_MODEL_NAME = "dyret_gru.pt"
+DEFAULT_MODEL_NAME = "dyret_gru.safetensors"
 
 
 def share_dirs() -> list[Path]:

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from terrain_classifier.core.inputs import FOOT_TOPIC, IMU_TOPIC, dyret_spec
+from terrain_classifier.core.robots import robot_spec
 from terrain_classifier.core.segmentation import SegmentationConfig
 from terrain_classifier.data.bags import (
     GROUND_TRUTH_TOPIC,
@@ -30,9 +30,9 @@ def test_bag_round_trip(tmp_path: Path, storage: str) -> None:
     path = tmp_path / f"bag_{storage}"
     write_bag(rec, path, storage)
     topics = bag_topics(path)
-    assert topics[IMU_TOPIC] == "sensor_msgs/msg/Imu"
-    assert topics[FOOT_TOPIC.format(foot="bl")] == "geometry_msgs/msg/WrenchStamped"
-    fl = [m for m in read_messages(path, [FOOT_TOPIC.format(foot="fl")])]
+    assert topics["/dyret/sensor/imu"] == "sensor_msgs/msg/Imu"
+    assert topics["/dyret/sensor/contact/bl"] == "geometry_msgs/msg/WrenchStamped"
+    fl = [m for m in read_messages(path, ["/dyret/sensor/contact/fl"])]
     assert len(fl) == len(rec.foot_t["fl"])
     stamps = np.array([to_seconds(m.msg.header.stamp) for m in fl])
     forces = np.array([[m.msg.wrench.force.x, m.msg.wrench.force.y, m.msg.wrench.force.z] for m in fl])
@@ -60,7 +60,7 @@ def test_no_half_written_bag_on_error(tmp_path: Path) -> None:
 
 
 def test_corrupt_and_empty_bags(tmp_path: Path) -> None:
-    spec, seg = dyret_spec(), SegmentationConfig()
+    spec, seg = robot_spec("dyret"), SegmentationConfig()
     rec = simulate(["dirt"] * 2, speed=5, seed=2)
     good = tmp_path / "good"
     write_bag(rec, good)
@@ -90,9 +90,9 @@ def test_missing_topic_named(tmp_path: Path) -> None:
     path = tmp_path / "nofoot"
     with BagWriter(path) as w:
         for t, f in zip(rec.foot_t["fl"], rec.foot["fl"]):
-            w.add(FOOT_TOPIC.format(foot="fl"), t, wrench_msg(float(t), f, "fl"))
+            w.add("/dyret/sensor/contact/fl", t, wrench_msg(float(t), f, "fl"))
     with pytest.raises(BagError) as err:
-        cut_steps(path, dyret_spec(), SegmentationConfig())
+        cut_steps(path, robot_spec("dyret"), SegmentationConfig())
     assert "missing topic /dyret/sensor/contact/fr" in str(err.value) and "/dyret/sensor/imu" in str(err.value)
 
 
@@ -103,7 +103,7 @@ def test_nan_and_inf_messages_are_counted_not_learned(tmp_path: Path) -> None:
     rec.imu[1100:1120, 8] = math.nan  # 0.2 s without IMU: the third step is skipped as a gap
     path = tmp_path / "nan"
     write_bag(rec, path)
-    steps, cutter = cut_steps(path, dyret_spec(), SegmentationConfig())
+    steps, cutter = cut_steps(path, robot_spec("dyret"), SegmentationConfig())
     assert cutter.dropped["nonfinite_imu"] == 25 and cutter.dropped["nonfinite_br"] == 3
     assert len(steps) == 2 and cutter.skipped["gap"] == 1
     assert all(np.isfinite(d).all() for _, d in steps)
@@ -113,18 +113,18 @@ def test_label_topic_used_without_labels_file(tmp_path: Path) -> None:
     from terrain_classifier.data.simulate import simulate_walk
 
     path = simulate_walk(tmp_path / "walk", ["concrete", "sand"], steps=3, seed=6)
-    data = load_steps([path], dyret_spec(), SegmentationConfig(), GROUND_TRUTH_TOPIC)
+    data = load_steps([path], robot_spec("dyret"), SegmentationConfig(), GROUND_TRUTH_TOPIC)
     assert data.labels == ["concrete"] * 3 + ["sand"] * 3
 
 
 def test_cdr_fast_path_equals_deserialising(tmp_path: Path) -> None:
     """The node and replay read WrenchStamped/Imu straight from CDR: the same doubles as rosbags."""
-    from terrain_classifier.core.inputs import MessageDecoder, husky_spec
+    from terrain_classifier.core.inputs import MessageDecoder
     from terrain_classifier.data.bags import TYPESTORE, deserialize, read_records
 
     bag = tmp_path / "walk"
     simulate_walk(bag, ["gravel", "sand"], 1, speed=6, seed=4, storage="sqlite3")
-    spec = dyret_spec()
+    spec = robot_spec("dyret")
     decode = MessageDecoder(spec)
     assert all(decode.reads_raw(t) for t in spec.topics)
     n = 0
@@ -139,4 +139,4 @@ def test_cdr_fast_path_equals_deserialising(tmp_path: Path) -> None:
             assert decode.decode_raw(topic, big) == obj
             assert math.isnan(decode.decode_raw(topic, bytes(raw)[:20])[1])  # truncated
     assert n > 1000
-    assert not MessageDecoder(husky_spec()).reads_raw("/wheels")  # JointState: deserialised
+    assert not MessageDecoder(robot_spec("husky")).reads_raw("/wheels")  # JointState: deserialised

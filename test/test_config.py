@@ -31,7 +31,7 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
         ("trainer.lr=1", "unknown section trainer; known: data, segmentation, net, fit"),
         ("fit.lr", "not of the form section.key=value"),
         ("data.sensors=legs", "unknown sensor subset 'legs'"),
-        ("data.robot=tank", "data.robot = 'tank' is not allowed: input should be 'dyret' or 'husky'"),
+        ("data.robot=tank", "data.robot: unknown robot 'tank'; known: dyret, husky"),
     ],
 )
 def test_bad_values_are_one_line_naming_the_key(override: str, message: str) -> None:
@@ -65,7 +65,7 @@ def test_shipped_configs_read_and_round_trip() -> None:
         assert load_experiment_from(exp.to_dict()) == exp
     from dataclasses import replace
 
-    from terrain_classifier.core.model import load_model
+    from terrain_classifier.learning.network import load_model
     from terrain_classifier.resources import default_model_path
 
     shipped = load_model(default_model_path()).net.net  # the shipped model has the shipped config's network
@@ -151,9 +151,10 @@ def test_frontend_window_and_hop_are_checked_against_rate_and_step_length() -> N
 def test_a_step_shorter_than_the_window_is_a_counted_skip(tmp_path: Path) -> None:
     import torch
 
-    from terrain_classifier.core.model import NetConfig, TerrainModel, TerrainRNN
+    from terrain_classifier.core.netconfig import NetConfig
     from terrain_classifier.core.segmentation import SegmentationConfig
     from terrain_classifier.data.simulate import simulate_walk
+    from terrain_classifier.learning.network import TerrainModel, TerrainRNN
     from terrain_classifier.replay import replay
 
     bag = simulate_walk(tmp_path / "walk", ["grass"], 3, speed=5, seed=4)
@@ -162,5 +163,5 @@ def test_a_step_shorter_than_the_window_is_a_counted_skip(tmp_path: Path) -> Non
     torch.manual_seed(0)
     net = TerrainRNN(len(exp.channels), 2, NetConfig(frontend="stft", window=150, hop=10, bands=8))
     model = TerrainModel(net, ["grass", "sand"], exp.spec, exp.channels, seg)  # built by hand: no config check
-    report = replay(model, [bag])
+    report = replay(model.runtime(), [bag])
     assert not report.steps and report.skipped["too_short_for_frontend"] >= 5  # 1 s windows of 100 samples

@@ -10,7 +10,7 @@ import pytest
 from test_importers import _write_wheeled  # noqa: I001
 
 from terrain_classifier.cli import main
-from terrain_classifier.core.inputs import husky_spec
+from terrain_classifier.core.robots import robot_spec
 from terrain_classifier.data.datasets import Examples
 from terrain_classifier.data.importers.wheeled import import_wheeled
 from terrain_classifier.learning.features import fft_features, psd_features, stat_features
@@ -47,7 +47,7 @@ def test_partition_protocol(tmp_path: Path) -> None:
         _write_wheeled(src, "CONCRETE", run, 21.0, run)  # 4 partitions each
     _write_wheeled(src, "SAND", 1, 10.5, 7)  # 2 partitions
     import_wheeled(src, tmp_path / "bags")
-    ds = partition_examples([tmp_path / "bags"], husky_spec())
+    ds = partition_examples([tmp_path / "bags"], robot_spec("husky"))
     assert not ds.report.skipped_bags and ds.protocol == "partition"
     parts = {g for g in ds.groups}
     assert len(parts) == 10
@@ -134,5 +134,5 @@ def test_paper_grid_and_configs() -> None:
     assert {n.frontend for n in nets} == {"none"}  # the paper's per-sample RNN, whatever the default
     vulpi = load_experiment(Path(__file__).resolve().parents[1] / "config" / "vulpi.yaml")
     assert vulpi.data.robot == "husky" and vulpi.segmentation.mode == "fixed" and vulpi.spec.sample_rate_hz == 50.0
-    with pytest.raises(ConfigError, match="data.robot = 'tank' is not allowed"):
+    with pytest.raises(ConfigError, match="data.robot: unknown robot 'tank'"):
         load_experiment(None, ["data.robot=tank"])

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from terrain_classifier.cli import main
-from terrain_classifier.core.inputs import dyret_spec, husky_spec
+from terrain_classifier.core.robots import robot_spec
 from terrain_classifier.core.segmentation import SegmentationConfig
 from terrain_classifier.data.bags import read_label_track, read_labels_file, read_messages, recorded_robot
 from terrain_classifier.data.datasets import load_steps
@@ -41,7 +41,7 @@ def test_qcat_round_trip(tmp_path: Path) -> None:
     track = read_label_track(tmp_path / "bags" / "sand_s5_t01")
     assert track is not None and len(track) == 8 and set(track.labels) == {"sand"}
     # and the pipeline cuts the steps the simulator walked
-    steps = load_steps([tmp_path / "bags"], dyret_spec(), SegmentationConfig())
+    steps = load_steps([tmp_path / "bags"], robot_spec("dyret"), SegmentationConfig())
     assert len(steps) >= 4 * 2 and set(steps.labels) == {"grass", "sand"}
 
 
@@ -84,7 +84,7 @@ def test_wheeled_import_and_fixed_windows(tmp_path: Path) -> None:
     assert imu[0].orientation_covariance[0] == -1.0  # no orientation
     assert list(wheels[3].velocity) == [0.5, 0.5] and len(wheels[3].effort) == 2
     seg = SegmentationConfig(mode="fixed", period_s=1.7, min_duration_s=1.0, max_duration_s=2.0, max_gap_s=0.2)
-    steps = load_steps([tmp_path / "bags"], husky_spec(), seg)
+    steps = load_steps([tmp_path / "bags"], robot_spec("husky"), seg)
     assert set(steps.labels) == {"concrete", "dirt_road"}
     assert all(80 <= len(x) <= 86 for x in steps.x)  # 1.7 s at 50 Hz
     assert steps.labels.count("concrete") == 7  # floor(12 / 1.7); the open tail is no step

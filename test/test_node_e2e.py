@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from terrain_classifier.core.model import load_model
+from terrain_classifier.core.modelfile import load_model_file
 from terrain_classifier.data.bags import read_label_track
 from terrain_classifier.data.simulate import TERRAINS, simulate_walk
 from terrain_classifier.replay import replay_bag
@@ -20,7 +20,7 @@ MODEL = default_model_path()
 @pytest.mark.parametrize("sim_time", [False, True], ids=["wall-clock", "use_sim_time"])
 def test_node_over_dds_equals_replay(tmp_path: Path, sim_time: bool) -> None:
     bag = simulate_walk(tmp_path / "walk", list(TERRAINS), steps=2, speed=5, seed=4242)
-    offline = replay_bag(load_model(MODEL), bag)
+    offline = replay_bag(load_model_file(MODEL), bag)
     params = {"use_sim_time": True} if sim_time else {}
     live, log = run_live(bag, MODEL, rate=4.0, node_params=params, clock=sim_time)
     assert len(live) == len(offline.steps) >= 10, log

@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from terrain_classifier.core.model import ModelFileError, load_model, save_model
+from terrain_classifier.core.modelfile import ModelFileError, load_model_file, save_model_file
 from terrain_classifier.core.novelty import Novelty
 from terrain_classifier.data.simulate import simulate_walk
+from terrain_classifier.learning.network import save_model
 from terrain_classifier.replay import replay
 
 
@@ -34,7 +35,7 @@ def test_scores_separate_an_unseen_cluster() -> None:
 
 
 def test_trained_model_flags_novel_steps_and_refuses_bad_statistics(small_dataset: Path, tmp_path: Path) -> None:
-    from terrain_classifier.core.model import NetConfig
+    from terrain_classifier.core.netconfig import NetConfig
     from terrain_classifier.data.datasets import load_steps
     from terrain_classifier.learning.config import ExperimentConfig, FitConfig
     from terrain_classifier.learning.training import fit
@@ -46,7 +47,7 @@ def test_trained_model_flags_novel_steps_and_refuses_bad_statistics(small_datase
     assert model.novelty is not None and np.isfinite(model.novelty.threshold)
     path = tmp_path / "m.pt"
     save_model(model, path)
-    loaded = load_model(path)
+    loaded = load_model_file(path)  # the runtime's reader (no torch)
     assert loaded.novelty is not None and loaded.novelty.threshold == pytest.approx(model.novelty.threshold)
     walk = simulate_walk(tmp_path / "walk", ["grass", "sand"], 3, speed=5, seed=8)
     steps = replay(loaded, [walk]).steps
@@ -55,11 +56,11 @@ def test_trained_model_flags_novel_steps_and_refuses_bad_statistics(small_datase
     strict = replace(loaded, novelty=replace(loaded.novelty, threshold=-1.0))
     assert {s["label"] for s in replay(strict, [walk]).steps} == {"unknown"}
     assert loaded.novelty.inputs == "state+frames"  # with the front-end: its mean frame features too
-    assert json.loads(json.dumps(loaded.metadata()))["novelty"]["dims"] == 8 + loaded.net.n_features
+    assert json.loads(json.dumps(loaded.metadata()))["novelty"]["dims"] == 8 + model.net.n_features
     bad = replace(loaded, novelty=replace(loaded.novelty, means=np.zeros((1, 1))))
-    save_model(bad, path)
+    save_model_file(bad, path)
     with pytest.raises(ModelFileError, match="novelty statistics are invalid"):
-        load_model(path)
+        load_model_file(path)
 
 
 def test_cli_evaluate_walks_and_novelty(

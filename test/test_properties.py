@@ -9,12 +9,13 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from terrain_classifier.core.inputs import dyret_spec
-from terrain_classifier.core.model import NetConfig, TerrainModel, TerrainRNN
+from terrain_classifier.core.netconfig import NetConfig
+from terrain_classifier.core.robots import robot_spec
 from terrain_classifier.core.segmentation import SegmentationConfig
 from terrain_classifier.core.streaming import StepClassifier
+from terrain_classifier.learning.network import TerrainModel, TerrainRNN
 
-SPEC = dyret_spec()
+SPEC = robot_spec("dyret")
 SOURCE_SIZES = [len(s.channels) for s in SPEC.sources]
 
 
@@ -82,7 +83,7 @@ def _check(results: list, pipeline: StepClassifier) -> None:
 @given(stream())
 def test_malformed_streams_never_crash_or_publish_nan(case: tuple[list[tuple[int, float, list[float]]], int]) -> None:
     msgs, clean_from = case
-    pipeline = StepClassifier(MODEL)
+    pipeline = StepClassifier(MODEL.runtime())
     published = published_clean = 0
     for i, (source, stamp, values) in enumerate(msgs):
         results = pipeline.push(source, stamp, values)
@@ -100,7 +101,7 @@ def test_malformed_streams_never_crash_or_publish_nan(case: tuple[list[tuple[int
 @settings(max_examples=60, deadline=None)
 @given(st.lists(message(1000.0), max_size=200))
 def test_random_messages_never_crash(msgs: list[tuple[int, float, list[float]]]) -> None:
-    pipeline = StepClassifier(MODEL)
+    pipeline = StepClassifier(MODEL.runtime())
     for source, stamp, values in msgs:
         _check(pipeline.push(source, stamp, values), pipeline)
     pipeline.reset()

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from terrain_classifier.core.fusion import Fuser
-from terrain_classifier.core.inputs import dyret_spec
+from terrain_classifier.core.robots import robot_spec
 from terrain_classifier.core.segmentation import ContactSegmenter, FixedSegmenter, SegmentationConfig, StepCutter
 from terrain_classifier.data.simulate import SPEEDS, TERRAINS, simulate
 
@@ -29,7 +29,7 @@ def _feed(rec, cutter: StepCutter):
 def test_contact_segmentation_matches_ground_truth(speed: int) -> None:
     terrains = list(TERRAINS)
     rec = simulate(terrains, speed=speed, seed=10 + speed)
-    closed = _feed(rec, StepCutter(dyret_spec(), SegmentationConfig()))
+    closed = _feed(rec, StepCutter(robot_spec("dyret"), SegmentationConfig()))
     assert all(c.ok for c in closed)
     starts = np.array([c.start for c in closed])
     truth = rec.step_t
@@ -68,7 +68,7 @@ def test_fixed_segmenter_windows() -> None:
 
 
 def test_fusion_channel_order_and_staleness() -> None:
-    spec = dyret_spec()
+    spec = robot_spec("dyret")
     assert len(spec.channels) == 22 and spec.channels[:3] == ("fl_force_x", "fl_force_y", "fl_force_z")
     assert spec.channels[12:] == spec.subsets["imu"]
     f = Fuser(spec)
@@ -91,7 +91,7 @@ def test_fusion_channel_order_and_staleness() -> None:
 
 @pytest.mark.parametrize("scale", [1.0, 10.0], ids=["late-by-30ms", "late-by-300ms"])
 def test_fusion_does_not_depend_on_arrival_order(scale: float) -> None:
-    spec = dyret_spec()
+    spec = robot_spec("dyret")
     rec = simulate(["grass"] * 2, speed=5, seed=8)
     msgs = [(t, 4, list(v)) for t, v in zip(rec.imu_t, rec.imu)]
     for i, foot in enumerate(("fl", "fr", "br", "bl")):
@@ -109,7 +109,7 @@ def test_fusion_does_not_depend_on_arrival_order(scale: float) -> None:
 
 
 def test_time_jump_back_resets() -> None:
-    spec = dyret_spec()
+    spec = robot_spec("dyret")
     cutter = StepCutter(spec, SegmentationConfig())
     rec = simulate(["concrete"] * 2, speed=5, seed=7)
     first = _feed(rec, cutter)
@@ -125,7 +125,7 @@ def test_a_fast_source_and_a_long_wait_lose_no_sample() -> None:
     while the IMU is silent is capped, and a sample that needed an evicted reading is counted."""
     from terrain_classifier.core.fusion import MAX_HISTORY
 
-    spec = dyret_spec()
+    spec = robot_spec("dyret")
     f = Fuser(spec)
     imu_t = np.arange(0.0, 2.0, 0.01)
     foot_t = np.arange(0.0, 2.0, 0.001)

@@ -11,11 +11,13 @@ import pytest
 import torch
 
 from terrain_classifier.cli import main
-from terrain_classifier.core.model import ModelFileError, NetConfig, load_model, save_model
+from terrain_classifier.core.modelfile import ModelFileError
+from terrain_classifier.core.netconfig import NetConfig
 from terrain_classifier.core.streaming import StreamingRNN
 from terrain_classifier.data.datasets import load_steps
 from terrain_classifier.data.simulate import simulate_dataset
 from terrain_classifier.learning.config import DataConfig, ExperimentConfig, FitConfig
+from terrain_classifier.learning.network import load_model, save_model
 from terrain_classifier.learning.protocols import label_fraction_split
 from terrain_classifier.learning.semi import PredictorConfig, load_predictor, pretrain, save_predictor
 from terrain_classifier.learning.trainer import Outcome
@@ -67,7 +69,7 @@ def test_fe_keeps_the_predictor_frozen_and_the_stack_streams(predictor_and_data,
     assert model.net.pre is not None and model.net.net.predictor_hidden == 16
     steps = data.subset(range(12)).columns(model.channels)
     offline = model.predict_proba(steps)
-    stream = StreamingRNN(model)
+    stream = StreamingRNN(model.runtime())
     worst = 0.0
     for step, expected in zip(steps, offline):
         stream.reset()
@@ -153,7 +155,7 @@ def test_the_stack_runs_the_frontend_and_streams(small_dataset: Path) -> None:
     assert model.net.net.frames and model.net.net.predictor_hidden == 12
     steps = data.subset(range(10)).columns(model.channels)
     offline = model.predict_proba(steps)
-    stream = StreamingRNN(model)
+    stream = StreamingRNN(model.runtime())
     for step, expected in zip(steps, offline):
         stream.reset()
         for x in step:

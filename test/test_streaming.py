@@ -4,17 +4,18 @@ import numpy as np
 import pytest
 import torch
 
-from terrain_classifier.core.inputs import dyret_spec
-from terrain_classifier.core.model import NetConfig, TerrainModel, TerrainRNN
+from terrain_classifier.core.netconfig import NetConfig
+from terrain_classifier.core.robots import robot_spec
 from terrain_classifier.core.segmentation import SegmentationConfig
 from terrain_classifier.core.streaming import StreamingRNN
+from terrain_classifier.learning.network import TerrainModel, TerrainRNN
 
 
 def _lively(net_cfg: NetConfig, classes: list[str], seed: int) -> TerrainModel:
     """A model on the IMU channels with livelier dynamics than the default init and uneven
     normalisation statistics, to stress the streaming/batch comparison."""
     torch.manual_seed(seed)
-    spec = dyret_spec()
+    spec = robot_spec("dyret")
     channels = spec.subsets["imu"]
     net = TerrainRNN(len(channels), len(classes), net_cfg)
     with torch.no_grad():
@@ -50,7 +51,7 @@ def test_streaming_equals_batch(cell: str, layers: int, deltas: bool, fc: int, n
     rng = np.random.default_rng(0)
     steps = [rng.normal(size=(n, 10)).astype(np.float32) * 2 for n in rng.integers(1, 700, 40)]
     offline = model.predict_proba(steps)
-    stream = StreamingRNN(model)
+    stream = StreamingRNN(model.runtime())
     worst = 0.0
     for step, expected in zip(steps, offline):
         for x in step:
@@ -62,7 +63,7 @@ def test_streaming_equals_batch(cell: str, layers: int, deltas: bool, fc: int, n
 
 def test_whole_step_normalisation_is_refused_online() -> None:
     with pytest.raises(ValueError, match="cannot run online"):
-        StreamingRNN(_model("gru", 1, True, 8, "step"))
+        StreamingRNN(_model("gru", 1, True, 8, "step").runtime())
 
 
 def _frontend_model(cell: str, layers: int, window: int, hop: int, bands: int, fc: int) -> TerrainModel:
@@ -84,7 +85,7 @@ def test_frontend_streaming_equals_batch(cell: str, layers: int, window: int, ho
     lengths = [window, window + 1, window + hop - 1, window + hop, *rng.integers(window, 600, 20)]
     steps = [(rng.normal(size=(n, 10)) * 2 + np.sin(np.arange(n) / 3)[:, None]).astype(np.float32) for n in lengths]
     offline = model.predict_proba(steps)
-    stream = StreamingRNN(model)
+    stream = StreamingRNN(model.runtime())
     worst = 0.0
     for step, expected in zip(steps, offline):
         for x in step:

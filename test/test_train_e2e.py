@@ -10,10 +10,11 @@ import pytest
 import torch
 
 from terrain_classifier.cli import main
-from terrain_classifier.core.model import NetConfig, load_model
+from terrain_classifier.core.netconfig import NetConfig
 from terrain_classifier.data.datasets import load_steps
 from terrain_classifier.data.simulate import simulate_dataset
 from terrain_classifier.learning.config import ExperimentConfig, FitConfig
+from terrain_classifier.learning.network import load_model
 from terrain_classifier.learning.training import fit
 
 

@@ -11,7 +11,7 @@ import pytest
 import torch
 from torch import nn
 
-from terrain_classifier.core.model import NetConfig
+from terrain_classifier.core.netconfig import NetConfig
 from terrain_classifier.data.datasets import grouped_split, load_steps
 from terrain_classifier.learning.config import ExperimentConfig, FitConfig
 from terrain_classifier.learning.trainer import train

@@ -1,7 +1,8 @@
 """The input spec: which topics feed the model, which message fields, and in what channel order.
 
-One spec describes every sensor source; the fusion turns its messages into one sample vector whose
-channel order is the spec's. Models name the channels they use, so a subset (``imu``, ``force4``,
+A robot's spec is read from its robot file (core/robots.py, config/robots/). One spec describes
+every sensor source; the fusion turns its messages into one sample vector whose channel order is the
+spec's. Models name the channels they use, so a subset (``imu``, ``force4``,
 ``force1``, ``all``) is a list of channel names, checked against the spec when a model is loaded.
 """
 
@@ -15,40 +16,7 @@ from typing import Any
 WRENCH = "geometry_msgs/msg/WrenchStamped"
 IMU = "sensor_msgs/msg/Imu"
 JOINT_STATE = "sensor_msgs/msg/JointState"
-
-DYRET_FEET = ("fl", "fr", "br", "bl")
-FOOT_TOPIC = "/dyret/sensor/contact/{foot}"
-IMU_TOPIC = "/dyret/sensor/imu"
-
-_WRENCH_FIELDS = ("wrench.force.x", "wrench.force.y", "wrench.force.z")
-_IMU_FIELDS = (
-    "orientation.x",
-    "orientation.y",
-    "orientation.z",
-    "orientation.w",
-    "angular_velocity.x",
-    "angular_velocity.y",
-    "angular_velocity.z",
-    "linear_acceleration.x",
-    "linear_acceleration.y",
-    "linear_acceleration.z",
-)
-IMU_CHANNELS = (
-    "ori_x",
-    "ori_y",
-    "ori_z",
-    "ori_w",
-    "ang_vel_x",
-    "ang_vel_y",
-    "ang_vel_z",
-    "lin_acc_x",
-    "lin_acc_y",
-    "lin_acc_z",
-)
-
-
-def foot_channels(foot: str) -> tuple[str, ...]:
-    return (f"{foot}_force_x", f"{foot}_force_y", f"{foot}_force_z")
+VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
 
 
 @dataclass(frozen=True)
@@ -171,10 +139,12 @@ class InputSpec:
         )
         if spec.clock not in {s.name for s in sources}:
             raise ValueError(f"clock source {spec.clock!r} is not among the sources")
-        if not spec.robot:  # written before the robot's name was kept: the known robot it equals, if any
+        if not spec.robot:  # written before the robot's name was kept: the shipped robot it equals, if any
+            from .robots import known_robots, robot_spec
+
             unnamed = spec.to_dict()
-            for name, make in ROBOTS.items():
-                if {**make().to_dict(), "robot": ""} == unnamed:
+            for name in known_robots():
+                if {**robot_spec(name).to_dict(), "robot": ""} == unnamed:
                     return replace(spec, robot=name)
         return spec
 
@@ -217,46 +187,3 @@ class MessageDecoder:
         except (AttributeError, TypeError, ValueError):
             values = [math.nan]
         return source, stamp.sec + stamp.nanosec * 1e-9, values
-
-
-def dyret_spec() -> InputSpec:
-    """DyRET: four OptoForce feet (3-axis force) and the XSens IMU, 100 Hz, fused on the IMU clock."""
-    feet = tuple(
-        Source(foot, FOOT_TOPIC.format(foot=foot), WRENCH, _WRENCH_FIELDS, foot_channels(foot)) for foot in DYRET_FEET
-    )
-    imu = Source("imu", IMU_TOPIC, IMU, _IMU_FIELDS, IMU_CHANNELS)
-    force4 = tuple(c for foot in DYRET_FEET for c in foot_channels(foot))
-    subsets = {"imu": IMU_CHANNELS, "force4": force4, "force1": foot_channels("fl")}
-    return InputSpec((*feet, imu), clock="imu", sample_rate_hz=100.0, staleness_s=0.05, subsets=subsets, robot="dyret")
-
-
-HUSKY_IMU_TOPIC = "/imu/data"
-HUSKY_WHEELS_TOPIC = "/wheels"
-HUSKY_IMU_CHANNELS = ("ang_vel_x", "ang_vel_y", "ang_vel_z", "lin_acc_x", "lin_acc_y", "lin_acc_z")
-HUSKY_WHEEL_CHANNELS = ("vel_left", "vel_right", "cur_left", "cur_right")
-
-
-def husky_spec() -> InputSpec:
-    """A wheeled robot as in the Vulpi and BorealTC datasets: IMU without orientation (50 Hz) and
-    wheel velocity and motor current as JointState velocity/effort (15 Hz), on the IMU clock.
-    The wheel readings are 67 ms apart, so the staleness limit is 0.2 s."""
-    imu = Source("imu", HUSKY_IMU_TOPIC, IMU, _IMU_FIELDS[4:], HUSKY_IMU_CHANNELS)
-    wheels = Source(
-        "wheels",
-        HUSKY_WHEELS_TOPIC,
-        JOINT_STATE,
-        ("velocity[0]", "velocity[1]", "effort[0]", "effort[1]"),
-        HUSKY_WHEEL_CHANNELS,
-    )
-    subsets = {"imu": HUSKY_IMU_CHANNELS, "wheels": HUSKY_WHEEL_CHANNELS}
-    return InputSpec((imu, wheels), clock="imu", sample_rate_hz=50.0, staleness_s=0.2, subsets=subsets, robot="husky")
-
-
-ROBOTS: dict[str, Callable[[], InputSpec]] = {"dyret": dyret_spec, "husky": husky_spec}
-
-
-def robot_spec(name: str) -> InputSpec:
-    """The input spec of a robot by name (``dyret``, ``husky``)."""
-    if name not in ROBOTS:
-        raise ValueError(f"unknown robot {name!r}; known: {sorted(ROBOTS)}")
-    return ROBOTS[name]()

@@ -55,10 +55,9 @@ class Novelty:
             "dims": len(self.precision),
         }
 
-    def arrays(self) -> dict[str, Any]:
-        import torch
-
-        return {"means": torch.from_numpy(self.means.copy()), "precision": torch.from_numpy(self.precision.copy())}
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The statistics stored as tensors in the model file."""
+        return {"means": self.means, "precision": self.precision}
 
     def to_dict(self) -> dict[str, Any]:
         return {**self.summary(), "means": self.means.tolist(), "precision": self.precision.tolist()}

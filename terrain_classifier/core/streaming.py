@@ -3,7 +3,8 @@
 :class:`StreamingRNN` takes one sample at a time (numpy, amortised O(1) per sample): the RNN
 advances per sample, or with the front-end once per frame from a ring buffer, and gives the class
 probabilities at a step's end from the state it holds, never re-running the step. It computes
-exactly what the batch forward of :class:`~terrain_classifier.core.model.TerrainRNN` does.
+exactly what the batch forward of the torch network (learning/network.py) does, from the model
+file's numpy weights: no torch on the robot.
 :class:`StepClassifier` puts messages through the StepCutter and the streaming RNN, then the
 novelty check and the terrain filter.
 """
@@ -17,57 +18,59 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.special import expit
 
 from . import frontend
 from .estimate import DEFAULT_SWITCH_PROBABILITY, Estimate, TerrainFilter
 from .inputs import InputSpec, MessageDecoder
-from .model import STEP_EPS, TerrainModel
+from .modelfile import ModelFile
+from .netconfig import STEP_EPS
 from .segmentation import StepCutter, StepEnd
 
 UNKNOWN = "unknown"
 
 
-_sigmoid = expit  # one ufunc, stable for large |x|
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    """The logistic function through tanh: two ufuncs, stable for large |x|, no scipy on the robot."""
+    return 0.5 + 0.5 * np.tanh(0.5 * x)
 
 
 class StreamingRNN:
     """The model's front-end, RNN and head as a per-sample state machine (the RNN steps once per
     sample, or with the front-end once per frame)."""
 
-    def __init__(self, model: TerrainModel) -> None:
-        net = model.net
-        self.cell = net.net.cell
-        self.deltas = net.net.deltas
-        self.norm = net.net.norm
+    def __init__(self, model: ModelFile) -> None:
+        cfg, w = model.config, model.weights
+        self.cell = cfg.cell
+        self.deltas = cfg.deltas
+        self.norm = cfg.norm
         if self.norm == "step":
             raise ValueError(
                 "this model normalises each step by its own whole-step statistics (norm: step), which needs "
                 "the step's end: it cannot run online; train with norm train or causal_step"
             )
-        f32 = lambda t: t.detach().cpu().numpy().astype(np.float32)  # noqa: E731
-        self.mean, self.std, self.delta_std = f32(net.mean), f32(net.std), f32(net.delta_std)
+        f32 = lambda name: np.asarray(w[name], dtype=np.float32)  # noqa: E731
+        self.mean, self.std, self.delta_std = f32("mean"), f32("std"), f32("delta_std")
         # every recurrent layer in order: the predictor's (semi-supervised stack), then the classifier's
-        stacks = [(net.pre, "gru"), (net.rnn, self.cell)] if net.pre is not None else [(net.rnn, self.cell)]
+        stacks = [("pre", "gru", cfg.predictor_hidden, cfg.predictor_layers)] if cfg.predictor_hidden else []
+        stacks.append(("rnn", self.cell, cfg.hidden, cfg.layers))
         self.layers: list[tuple[str, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
-        for rnn, cell in stacks:
-            for k in range(rnn.num_layers):
-                w_ih, w_hh = f32(getattr(rnn, f"weight_ih_l{k}")), f32(getattr(rnn, f"weight_hh_l{k}"))
-                b_ih, b_hh = f32(getattr(rnn, f"bias_ih_l{k}")), f32(getattr(rnn, f"bias_hh_l{k}"))
-                self.layers.append((cell, rnn.hidden_size, w_ih, w_hh, b_ih, b_hh))
-        self.hidden = net.net.hidden
-        self.frames = net.net.frames  # the spectral front-end: the RNN advances once per hop
+        for prefix, cell, hidden, layers in stacks:
+            for k in range(layers):
+                names = [f"{prefix}.{kind}_l{k}" for kind in ("weight_ih", "weight_hh", "bias_ih", "bias_hh")]
+                self.layers.append((cell, hidden, *(f32(n) for n in names)))
+        self.hidden = cfg.hidden
+        self.frames = cfg.frames  # the spectral front-end: the RNN advances once per hop
         if self.frames:
-            self.window, self.hop = net.net.window, net.net.hop
-            self.band = frontend.band_matrix(self.window, net.net.bands)
+            self.window, self.hop = cfg.window, cfg.hop
+            self.band = frontend.band_matrix(self.window, cfg.bands)
             self.hann = frontend.taper(self.window)
-            self.feat_mean, self.feat_std = f32(net.feat_mean), f32(net.feat_std)
+            self.feat_mean, self.feat_std = f32("feat_mean"), f32("feat_std")
             self._order = np.arange(self.window)
             # the last window of normalised samples; a step's first frame is read only once the step has
             # filled every slot, so nothing is cleared between steps
             self.ring = np.zeros((self.window, len(self.mean)), dtype=np.float32)
-        self.fc = (f32(net.fc.weight), f32(net.fc.bias)) if net.fc is not None else None
-        self.out = (f32(net.out.weight), f32(net.out.bias))
+        self.fc = (f32("fc.weight"), f32("fc.bias")) if cfg.fc else None
+        self.out = (f32("out.weight"), f32("out.bias"))
         self._zeros = np.zeros_like(self.mean)  # the delta at a step's first sample
         self.reset()
 
@@ -191,7 +194,7 @@ class StepClassifier:
 
     def __init__(
         self,
-        model: TerrainModel,
+        model: ModelFile,
         spec: InputSpec | None = None,
         min_confidence: float = 0.0,
         switch_probability: float = DEFAULT_SWITCH_PROBABILITY,

@@ -20,7 +20,7 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from ..core.cdr import TYPESTORE
-from ..core.inputs import IMU, JOINT_STATE, WRENCH, InputSpec
+from ..core.inputs import IMU, JOINT_STATE, WRENCH, InputSpec, MessageDecoder
 from ..files import write_text_atomic
 
 LABELS_FILE = "labels.yaml"
@@ -212,6 +212,22 @@ def deserialize(path: str | Path, topic: str, msgtype: str, data: Any) -> Any:
         return TYPESTORE.deserialize_cdr(data, msgtype)
     except Exception as e:  # truncated or foreign CDR
         raise BagError(f"{path}: cannot decode a {msgtype} message on {topic} ({e})") from e
+
+
+def source_messages(path: str | Path, spec: InputSpec) -> Iterator[tuple[int, float, list[float]]]:
+    """(source index, header stamp, values) for each message of the spec's topics, in log-time order.
+
+    Read from the CDR bytes where the message layout allows (as the node does), else deserialised."""
+    decode = MessageDecoder(spec)
+    raw_readers = {t: decode.raw_reader(t) for t in spec.topics if decode.reads_raw(t)}
+    for topic, msgtype, raw in read_records(path, list(spec.topics)):
+        reader = raw_readers.get(topic)
+        if reader is not None:
+            source, read = reader
+            stamp, values = read(raw)
+            yield source, stamp, values
+        else:
+            yield decode(topic, deserialize(path, topic, msgtype, raw))
 
 
 def check_topics(path: str | Path, spec: InputSpec) -> None:

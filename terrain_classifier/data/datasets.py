@@ -8,16 +8,15 @@ with a step (too short, too long, a gap, NaN samples) skip the step and are coun
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..core.fusion import Fuser
-from ..core.inputs import InputSpec, MessageDecoder
+from ..core.inputs import InputSpec
 from ..core.segmentation import SegmentationConfig, StepCutter, StepEnd
-from .bags import GROUND_TRUTH_TOPIC, BagError, check_topics, deserialize, find_bags, read_label_track, read_records
+from .bags import GROUND_TRUTH_TOPIC, BagError, check_topics, find_bags, read_label_track, source_messages
 
 
 @dataclass
@@ -106,22 +105,6 @@ class Examples:
             *self.report.summary(),
         ]
         return "; ".join(parts)
-
-
-def source_messages(path: str | Path, spec: InputSpec) -> Iterator[tuple[int, float, list[float]]]:
-    """(source index, header stamp, values) for each message of the spec's topics, in log-time order.
-
-    Read from the CDR bytes where the message layout allows (as the node does), else deserialised."""
-    decode = MessageDecoder(spec)
-    raw_readers = {t: decode.raw_reader(t) for t in spec.topics if decode.reads_raw(t)}
-    for topic, msgtype, raw in read_records(path, list(spec.topics)):
-        reader = raw_readers.get(topic)
-        if reader is not None:
-            source, read = reader
-            stamp, values = read(raw)
-            yield source, stamp, values
-        else:
-            yield decode(topic, deserialize(path, topic, msgtype, raw))
 
 
 def cut_steps(

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.inputs import DYRET_FEET
+DYRET_FEET = ("fl", "fr", "br", "bl")  # the source names of the feet in config/robots/dyret.yaml
+
 
 TERRAINS = ("concrete", "grass", "gravel", "mulch", "dirt", "sand")
 # QCAT's six speeds: step frequency (Hz) x step length (m), numbered 1..6 as in the dataset.
@@ -265,20 +266,21 @@ def _euler_to_quat(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.n
 
 def write_bag(rec: Recording, path: str | Path, storage: str = "mcap", seed: int = 0) -> None:
     """Write a recording as DyRET would record it, plus the ground truth on GROUND_TRUTH_TOPIC."""
-    from ..core.inputs import FOOT_TOPIC, IMU_TOPIC
+    from ..core.robots import robot_spec
     from .bags import GROUND_TRUTH_TOPIC, BagWriter, header, imu_msg, wrench_msg
 
+    spec = robot_spec("dyret")  # the topics
     rng = np.random.default_rng(seed)
     with BagWriter(path, storage) as bag:
         for foot in DYRET_FEET:
-            topic = FOOT_TOPIC.format(foot=foot)
+            topic = spec.source(foot).topic
             frame = f"{foot}_foot"
             lat = rng.uniform(0.0005, 0.003, len(rec.foot_t[foot]))
             for t, f, d in zip(rec.foot_t[foot], rec.foot[foot], lat):
                 bag.add(topic, t + d, wrench_msg(float(t), f, frame))
         lat = rng.uniform(0.0005, 0.002, len(rec.imu_t))
         for t, v, d in zip(rec.imu_t, rec.imu, lat):
-            bag.add(IMU_TOPIC, t + d, imu_msg(float(t), v[:4], v[4:7], v[7:10]))
+            bag.add(spec.source("imu").topic, t + d, imu_msg(float(t), v[:4], v[4:7], v[7:10]))
         for t, terrain in zip(rec.step_t, rec.step_terrain):
             bag.add(GROUND_TRUTH_TOPIC, float(t), header(float(t), terrain))
 

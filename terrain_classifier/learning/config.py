@@ -4,7 +4,7 @@ Four sections (data, segmentation, net, fit), each a frozen dataclass whose fiel
 are checked by pydantic when the config is read: from YAML (config/train.yaml, or the config
 stored in a model file), then ``section.key=value`` overrides and the CLI's flags. A bad value is
 one line that names the key, what was given and what is allowed (:class:`ConfigError`). The whole
-config is stored in every model file, so ``terrain train DATA --config MODEL.pt`` retrains the
+config is stored in every model file, so ``terrain train DATA --config MODEL`` retrains the
 same experiment.
 """
 
@@ -18,13 +18,15 @@ from typing import Annotated, Any, Literal
 import yaml
 from annotated_types import Ge, Gt, Le, Lt
 
-from ..core.inputs import ROBOTS, InputSpec, robot_spec
-from ..core.model import NetConfig
+from ..core.inputs import InputSpec
+from ..core.netconfig import NetConfig
+from ..core.robots import RobotFileError, load_robot, robot_spec
 from ..core.segmentation import SegmentationConfig
 from ..data.bags import GROUND_TRUTH_TOPIC
 from ..resources import find_shared
 
-# the config each robot's data is read with when neither --config nor --robot is given
+# the config each shipped robot's data is read with when neither --config nor --robot is given (other
+# robots: the built-in defaults, with the robot file's segmentation)
 ROBOT_CONFIGS = {"dyret": "config/train.yaml", "husky": "config/vulpi.yaml"}
 
 
@@ -36,7 +38,7 @@ class ConfigError(ValueError):
 class DataConfig:
     __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
 
-    robot: Literal["dyret", "husky"] = "dyret"  # the input spec: topics, fields, channels, rate
+    robot: str = "dyret"  # a robot name (config/robots/NAME.yaml) or a robot file: topics, fields, channels, rate
     sensors: str | tuple[str, ...] = "all"  # a subset name of the robot, or channel names
     label_topic: str = GROUND_TRUTH_TOPIC  # for bags that labels.yaml does not name
 
@@ -126,6 +128,12 @@ def validate(raw: dict[str, Any], source: str) -> ExperimentConfig:
         if value is not None and not isinstance(value, dict):
             raise ConfigError(f"{source}: section {name} must be a mapping of keys, not {value!r}")
     sections = {k: v for k, v in raw.items() if v is not None}
+    robot = (sections.get("data") or {}).get("robot", DataConfig.robot)
+    try:  # the robot file's segmentation is the default; the config's segmentation keys override it
+        defaults = load_robot(str(robot)).segmentation
+    except RobotFileError as e:
+        raise ConfigError(f"{source}: data.robot: {e}") from None
+    sections["segmentation"] = {**defaults, **(sections.get("segmentation") or {})}
     try:
         exp = TypeAdapter(ExperimentConfig).validate_python(sections)
         exp.spec.resolve_channels(exp.data.sensors)  # a subset or channel the robot does not have
@@ -158,14 +166,14 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]
 
 
 def read_config_file(path: str | Path) -> dict[str, Any]:
-    """The sections of a YAML config file, or the config stored in a model file (``*.pt``)."""
+    """The sections of a YAML config file, or the config stored in a model file (any other suffix)."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"{p}: no such config file")
     if p.suffix not in (".yaml", ".yml"):
-        from ..core.model import load_model
+        from ..core.modelfile import load_model_file
 
-        stored = load_model(p).info.get("experiment")
+        stored = load_model_file(p).info.get("experiment")
         if not isinstance(stored, dict):
             raise ConfigError(f"{p}: this model file holds no experiment config (written before configs were kept)")
         return stored
@@ -177,10 +185,9 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
 
 
 def default_config_path(robot: str = "dyret") -> Path | None:
-    """The config shipped for a robot's data (config/train.yaml for DyRET, config/vulpi.yaml for Husky)."""
-    if robot not in ROBOT_CONFIGS:
-        raise ConfigError(f"unknown robot {robot!r}; known: {', '.join(sorted(ROBOTS))}")
-    return find_shared(ROBOT_CONFIGS[robot])
+    """The config shipped for a robot's data (config/train.yaml for DyRET, config/vulpi.yaml for Husky);
+    None for other robots (the built-in defaults)."""
+    return find_shared(ROBOT_CONFIGS[robot]) if robot in ROBOT_CONFIGS else None
 
 
 def load_experiment(
@@ -206,11 +213,11 @@ def experiment_for(
 
     recorded = recorded_robot(list(data))
     exp = load_experiment(path, overrides, robot or (None if path else recorded))
-    if recorded is not None and exp.data.robot != recorded:
+    if recorded is not None and exp.spec.robot != recorded:
         fix = f"--config {ROBOT_CONFIGS.get(recorded, 'FILE (a config for that robot)')}" if path else ""
         fix = fix or f"--robot {recorded} (or no --robot)"
         raise ConfigError(
-            f"the data was recorded by robot {recorded} (labels.yaml) but the config is for {exp.data.robot}: "
+            f"the data was recorded by robot {recorded} (labels.yaml) but the config is for {exp.spec.robot}: "
             f"pass {fix}"
         )
     return exp

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from ..core.model import TerrainModel
 from ..data.datasets import Examples, load_steps
 from .config import ExperimentConfig
+from .network import TerrainModel
 from .protocols import PARTITION_FOLD_SEED, label_fraction_split, partition_examples, time_blocks
 from .zoo import ModelChoice, fit_predict
 

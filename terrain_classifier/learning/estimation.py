@@ -10,10 +10,10 @@ from typing import Any
 import numpy as np
 
 from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
-from ..core.model import TerrainModel
 from ..data.datasets import Examples
 from ..replay import replay
 from .config import ExperimentConfig
+from .network import TerrainModel
 from .training import fit
 
 
@@ -21,7 +21,7 @@ def walk_figures(
     model: TerrainModel, walks: list[str | Path], switch_probability: float = DEFAULT_SWITCH_PROBABILITY
 ) -> dict[str, Any]:
     """Per-step accuracy and the filtered estimate's figures on walks, through the node's pipeline."""
-    report = replay(model, walks, switch_probability=switch_probability)
+    report = replay(model.runtime(), walks, switch_probability=switch_probability)
     if not report.scored:
         raise ValueError("the walks have no steps with ground truth (a label topic or labels.yaml)")
     return {"per_step_accuracy": report.accuracy, "switch_probability": switch_probability, **report.estimate_figures()}
@@ -40,7 +40,7 @@ def held_out_terrain_figures(
     for held in examples.classes:
         train = examples.subset([i for i, lab in enumerate(examples.labels) if lab != held])
         model = fit(train, exp, progress=progress).model
-        steps = replay(model, test).scored
+        steps = replay(model.runtime(), test).scored
         novel = [s["label"] == "unknown" for s in steps if s["truth"] == held]
         known = [s for s in steps if s["truth"] != held]
         if not novel or not known:

@@ -9,9 +9,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from ..core.model import TerrainModel
     from ..data.datasets import Examples
     from .crossval import FoldOutcome
+    from .network import TerrainModel
 
 FRACTIONS = (0.1, 0.4, 0.7, 1.0)
 
@@ -54,7 +54,7 @@ def hidden_states(model: TerrainModel, steps: list[np.ndarray], fractions: tuple
     (the model's channels), from the same streaming RNN the node runs."""
     from ..core.streaming import StreamingRNN
 
-    rnn = StreamingRNN(model)
+    rnn = StreamingRNN(model.runtime())
     out = np.zeros((len(fractions), len(steps), rnn.hidden))
     for j, step in enumerate(steps):
         marks = {max(1, int(round(f * len(step)))): i for i, f in enumerate(fractions)}

@@ -21,15 +21,16 @@ from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence, pad_sequence
 
 from ..core.inputs import InputSpec
-from ..core.model import ModelFileError, StepInputs, load_tagged, save_tagged, tagged_parts
+from ..core.modelfile import ModelFileError, read_tagged, tagged_parts, write_tagged
 from ..core.segmentation import SegmentationConfig
 from ..data.datasets import Examples, grouped_split
 from .config import ExperimentConfig
+from .network import StepInputs
 from .trainer import batches, torch_device, train
 from .training import set_normalisation
 
 PREDICTOR_FORMAT = "terrain_classifier.predictor"
-PREDICTOR_VERSION = 1
+PREDICTOR_VERSION = 2  # 1: torch archive (still read, with torch); 2: safetensors
 
 
 @dataclass(frozen=True)
@@ -173,19 +174,21 @@ def pretrain(
 
 
 def save_predictor(predictor: Predictor, path: str | Path) -> None:
-    """Atomic write (temporary file, then rename), plain data only."""
-    save_tagged(path, predictor.metadata(), predictor.net)
+    """Atomic write (temporary file, then rename): safetensors, as model files."""
+    write_tagged(
+        path, predictor.metadata(), {k: v.detach().cpu().numpy() for k, v in predictor.net.state_dict().items()}
+    )
 
 
 def load_predictor(path: str | Path) -> Predictor:
     """Read a predictor file with the safe loader; refuse anything else with the reason."""
     path = Path(path)
-    payload = load_tagged(path, "predictor", PREDICTOR_FORMAT, PREDICTOR_VERSION)
+    meta, tensors, _ = read_tagged(path, "predictor", PREDICTOR_FORMAT)
     try:
-        meta, channels, spec, seg = tagged_parts(payload)
+        channels, spec, seg = tagged_parts(meta)
         cfg = PredictorConfig(**meta["predictor"])
         net = PredictorRNN(len(channels), cfg)
-        net.load_state_dict(payload["state_dict"], strict=True)
+        net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in tensors.items()}, strict=True)
     except (KeyError, TypeError, ValueError, RuntimeError) as e:
         raise ModelFileError(f"{path}: predictor file is incomplete or inconsistent ({e})") from e
     if not all(torch.isfinite(t).all() for t in net.state_dict().values()):

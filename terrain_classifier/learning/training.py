@@ -16,10 +16,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..core.model import TerrainModel, TerrainRNN
 from ..core.novelty import Novelty
 from ..data.datasets import Examples, grouped_split
 from .config import ExperimentConfig
+from .network import TerrainModel, TerrainRNN
 from .trainer import Classify, Outcome, batches, torch_device, train
 
 if TYPE_CHECKING:

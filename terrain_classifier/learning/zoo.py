@@ -6,9 +6,9 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
-from ..core.model import TerrainModel
 from ..data.datasets import Examples
 from .config import ExperimentConfig
+from .network import TerrainModel
 
 
 @dataclass(frozen=True)

@@ -77,7 +77,7 @@ def run_live(
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor
 
-    from ..core.model import load_model
+    from ..core.modelfile import load_model_file
     from .node import parse_step_status
     from .player import play
 
@@ -122,7 +122,9 @@ def run_live(
                 raise RuntimeError("classifier_node did not start:\n" + "\n".join(node_proc.output))
             time.sleep(0.1)
         # wait for the node's inputs only: nobody subscribes the bag's ground-truth topic
-        play(node, bag, rate=rate, clock=clock, depth=QUEUE_DEPTH, wait_for=list(load_model(model_path).spec.topics))
+        play(
+            node, bag, rate=rate, clock=clock, depth=QUEUE_DEPTH, wait_for=list(load_model_file(model_path).spec.topics)
+        )
         last[0] = time.monotonic()
         end = time.monotonic() + timeout_s
         while time.monotonic() - last[0] < settle_s and time.monotonic() < end:

@@ -16,6 +16,7 @@ Health goes to ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) about once a s
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 import time
@@ -24,23 +25,31 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float32, String
 
 from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
-from ..core.inputs import IMU, JOINT_STATE, WRENCH, InputSpec
-from ..core.model import load_model
+from ..core.inputs import InputSpec
+from ..core.modelfile import load_model_file
 from ..core.streaming import StepClassifier, StepResult
 from ..resources import default_model_path
 
-_MSG_TYPES = {WRENCH: WrenchStamped, IMU: Imu, JOINT_STATE: JointState}
 NODE_NAME = "terrain_classifier"
+
+
+def message_class(msg_type: str) -> Any:
+    """The rclpy class of a ROS type name (``geometry_msgs/msg/WrenchStamped``), or RuntimeError naming it."""
+    package, _, name = msg_type.partition("/msg/")
+    try:
+        return getattr(importlib.import_module(f"{package}.msg"), name)
+    except (ImportError, AttributeError, ValueError):
+        raise RuntimeError(
+            f"message type {msg_type} is not installed (ros-jazzy-common-interfaces has the common ones)"
+        ) from None
 
 
 def step_status(result: StepResult, classes: list[str]) -> DiagnosticStatus:
@@ -103,12 +112,10 @@ class ClassifierNode(Node):
         path = self.get_parameter("model_path").value or default_model_path()
         if not path:
             raise RuntimeError("no model_path given and no shipped model found")
-        self.model = load_model(path)  # ModelFileError says why a file is refused
+        self.model = load_model_file(path)  # ModelFileError says why a file is refused
         overrides = dict(item.split("=", 1) for item in self.get_parameter("topics").value if item and "=" in item)
         spec = self.model.spec.with_topics(overrides)
-        for s in spec.sources:
-            if s.msg_type not in _MSG_TYPES:
-                raise RuntimeError(f"model input {s.name} needs {s.msg_type}, which this node cannot subscribe")
+        self._classes = {s.msg_type: message_class(s.msg_type) for s in spec.sources}
         self.pipeline = StepClassifier(
             self.model,
             spec,
@@ -186,11 +193,11 @@ class ClassifierNode(Node):
             else ReliabilityPolicy.BEST_EFFORT,
             durability=qos_profile_sensor_data.durability,
         )
-        # WrenchStamped and Imu arrive as CDR bytes and are read in place (as replay reads bags);
-        # other types (JointState) as messages
+        # a header followed by float64 fields (WrenchStamped, Imu, Vector3Stamped) arrives as CDR bytes and
+        # is read in place (as replay reads bags); other types (JointState) as messages
         return [
             self.create_subscription(
-                _MSG_TYPES[s.msg_type],
+                self._classes[s.msg_type],
                 s.topic,
                 self._callback(s.topic),
                 qos,
@@ -261,7 +268,11 @@ class ClassifierNode(Node):
         else:
             level, message = DiagnosticStatus.OK, "ok" if not stale else f"ok (stale seen: {', '.join(stale)})"
         status = DiagnosticStatus(
-            level=level, name=f"{self.get_name()}: inputs and steps", message=message, hardware_id="dyret", values=kv
+            level=level,
+            name=f"{self.get_name()}: inputs and steps",
+            message=message,
+            hardware_id=self.model.spec.robot,
+            values=kv,
         )
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = self.get_clock().now().to_msg()

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ...core.inputs import DYRET_FEET, FOOT_TOPIC, IMU_TOPIC
+from ...core.robots import robot_spec
 from ...files import write_text_atomic
 from ..bags import GROUND_TRUTH_TOPIC, BagWriter, header, imu_msg, wrench_msg, write_labels_file
-from ..simulate import TERRAINS, Recording
+from ..simulate import DYRET_FEET, TERRAINS, Recording
 from . import ImportFormatError, read_columns
 
 IMU_COLUMNS = [
@@ -78,16 +78,17 @@ def import_qcat(src: str | Path, out: str | Path, storage: str = "mcap") -> list
             ti = T0 + (imu["time (ms)"][mi] - start) / 1000.0
             tf = T0 + (force["time (ms)"][mf] - start) / 1000.0
             name = f"{terrain}_s{s}_t{trial:02d}"
+            dyret = robot_spec("dyret")  # the topics
             with BagWriter(out / name, storage) as bag:
                 gyro = np.stack([imu[f"ang_vel_{a}"][mi] for a in "xyz"], 1)
                 acc = np.stack([imu[f"lin_acc_{a}"][mi] for a in "xyz"], 1)
                 ori = np.stack([imu[f"ori_{a}"][mi] for a in "xyzw"], 1)
                 for k, tt in enumerate(ti):
-                    bag.add(IMU_TOPIC, tt, imu_msg(float(tt), ori[k], gyro[k], acc[k]))
+                    bag.add(dyret.source("imu").topic, tt, imu_msg(float(tt), ori[k], gyro[k], acc[k]))
                 for foot in DYRET_FEET:
                     xyz = np.stack([force[f"{foot.upper()}_{a} (N)"][mf] for a in "xyz"], 1)
                     for k, tt in enumerate(tf):
-                        bag.add(FOOT_TOPIC.format(foot=foot), tt, wrench_msg(float(tt), xyz[k], f"{foot}_foot"))
+                        bag.add(dyret.source(foot).topic, tt, wrench_msg(float(tt), xyz[k], f"{foot}_foot"))
                 t_end = max(ti.max(), tf.max())
                 for b in np.linspace(T0, t_end, STEPS_PER_TRIAL + 1)[:-1]:
                     bag.add(GROUND_TRUTH_TOPIC, float(b), header(float(b), terrain))

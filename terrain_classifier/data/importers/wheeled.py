@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...core.inputs import HUSKY_IMU_TOPIC, HUSKY_WHEELS_TOPIC
+from ...core.robots import robot_spec
 from ..bags import BagWriter, imu_msg, joint_state_msg, write_labels_file
 from . import ImportFormatError, read_columns
 
@@ -48,16 +48,17 @@ def import_wheeled(src: str | Path, out: str | Path, storage: str = "mcap") -> l
     ]
     labels: dict[str, str] = {}
     paths = []
+    husky = robot_spec("husky")  # the topics
     for cls, run, imu, pro in runs:
         name = f"{cls.lower()}_{run}"
         with BagWriter(out / name, storage) as bag:
             gyro = np.stack([imu["wx"], imu["wy"], imu["wz"]], 1)
             acc = np.stack([imu["ax"], imu["ay"], imu["az"]], 1)
             for t, g, a in zip(imu["time"], gyro, acc):
-                bag.add(HUSKY_IMU_TOPIC, T0 + t, imu_msg(T0 + float(t), None, g, a))
+                bag.add(husky.source("imu").topic, T0 + t, imu_msg(T0 + float(t), None, g, a))
             for t, vl, vr, cl, cr in zip(pro["time"], pro["velL"], pro["velR"], pro["curL"], pro["curR"]):
                 msg = joint_state_msg(T0 + float(t), ["left", "right"], np.array([vl, vr]), np.array([cl, cr]))
-                bag.add(HUSKY_WHEELS_TOPIC, T0 + t, msg)
+                bag.add(husky.source("wheels").topic, T0 + t, msg)
         labels[name] = cls.lower()
         paths.append(out / name)
     write_labels_file(out, labels, robot="husky")

@@ -1,0 +1,307 @@
+"""The model file and what the runtime holds of it: numpy weights and the description to run them.
+
+Format 2 (written since 0.2) is safetensors: the weights (and the novelty statistics) as tensors,
+and a JSON metadata string in the header. Nothing in it can execute code, and it reads without
+torch, so the node and ``terrain replay`` need numpy and safetensors only. Format 1 (a
+``torch.save`` archive of plain data) still loads, through ``torch.load(weights_only=True)``, where
+torch is installed; ``terrain convert`` rewrites it as format 2.
+
+Predictor files (learning/semi.py) use the same tagged writer and reader with their own tag.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..files import write_atomic
+from . import frontend
+from .inputs import InputSpec
+from .netconfig import NetConfig
+from .novelty import Novelty
+from .segmentation import SegmentationConfig
+
+FORMAT = "terrain_classifier.model"
+FORMAT_VERSION = 2  # 1: torch.save archive (read with torch); 2: safetensors
+_ZIP = b"PK\x03\x04"  # what a torch.save archive (format 1) starts with
+
+
+class ModelFileError(ValueError):
+    """A model file that cannot be used, with the reason."""
+
+
+def expected_weights(config: NetConfig, n_inputs: int, n_classes: int) -> dict[str, tuple[int, ...]]:
+    """The name and shape of every tensor a network of this description holds (the torch network's
+    state dict: learning/network.py; a test keeps the two equal)."""
+    shapes: dict[str, tuple[int, ...]] = {}
+    if config.frames:
+        n_features = frontend.n_features(n_inputs, config.bands)
+        shapes |= {"spectral.band": (config.window // 2 + 1, config.bands), "spectral.hann": (config.window,)}
+        shapes |= {"feat_mean": (n_features,), "feat_std": (n_features,)}
+    else:
+        n_features = (2 if config.deltas else 1) * n_inputs
+    shapes |= {"mean": (n_inputs,), "std": (n_inputs,), "delta_std": (n_inputs,)}
+
+    def rnn(prefix: str, gates: int, inputs: int, hidden: int, layers: int) -> None:
+        for k in range(layers):
+            shapes[f"{prefix}.weight_ih_l{k}"] = (gates * hidden, inputs if k == 0 else hidden)
+            shapes[f"{prefix}.weight_hh_l{k}"] = (gates * hidden, hidden)
+            shapes[f"{prefix}.bias_ih_l{k}"] = (gates * hidden,)
+            shapes[f"{prefix}.bias_hh_l{k}"] = (gates * hidden,)
+
+    if config.predictor_hidden:
+        rnn("pre", 3, n_features, config.predictor_hidden, config.predictor_layers)
+    rnn("rnn", 3 if config.cell == "gru" else 4, config.predictor_hidden or n_features, config.hidden, config.layers)
+    if config.fc:
+        shapes |= {"fc.weight": (config.fc, config.hidden), "fc.bias": (config.fc,)}
+    shapes |= {"out.weight": (n_classes, config.fc or config.hidden), "out.bias": (n_classes,)}
+    return shapes
+
+
+@dataclass(kw_only=True)
+class ModelFile:
+    """A model as the runtime runs it: numpy weights, keyed as the torch network's state dict."""
+
+    classes: list[str]
+    spec: InputSpec
+    channels: tuple[str, ...]
+    segmentation: SegmentationConfig
+    config: NetConfig
+    weights: dict[str, np.ndarray]
+    info: dict[str, Any] = field(default_factory=dict)  # provenance, metrics, training config
+    novelty: Novelty | None = None  # None in files written before the novelty statistics were kept
+    format_version: int = FORMAT_VERSION  # of the file it was read from
+
+    @property
+    def sample_rate_hz(self) -> float:
+        return self.spec.sample_rate_hz
+
+    def metadata(self) -> dict[str, Any]:
+        """What the file's JSON metadata holds (``terrain info`` prints it)."""
+        w = self.weights
+        return {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "classes": list(self.classes),
+            "channels": list(self.channels),
+            "net": asdict(self.config),
+            "input_spec": self.spec.to_dict(),
+            "segmentation": self.segmentation.to_dict(),
+            "sample_rate_hz": self.sample_rate_hz,
+            "normalisation": {k: [float(v) for v in w[k]] for k in ("mean", "std", "delta_std")},
+            **self.info,
+            **({"novelty": self.novelty.summary()} if self.novelty is not None else {}),
+        }
+
+    def check_compatible(self, spec: InputSpec, segmentation: SegmentationConfig | None = None) -> None:
+        """Refuse a spec (and segmentation) that does not give this model the inputs it was trained on."""
+        problems = []
+        missing = [c for c in self.channels if c not in spec.channels]
+        if missing:
+            problems.append(f"channels {missing} are not provided (the inputs give {list(spec.channels)})")
+        if abs(spec.sample_rate_hz - self.sample_rate_hz) > 1e-6:
+            problems.append(f"sample rate {spec.sample_rate_hz} Hz, model trained at {self.sample_rate_hz} Hz")
+        if spec.clock != self.spec.clock:
+            problems.append(f"clock source {spec.clock!r}, model trained on {self.spec.clock!r}")
+        if segmentation is not None and segmentation != self.segmentation:
+            mine, theirs = self.segmentation.to_dict(), segmentation.to_dict()
+            diff = {k: (theirs[k], mine[k]) for k in mine if mine[k] != theirs[k]}
+            problems.append(f"segmentation differs (given, model): {diff}")
+        if problems:
+            raise ModelFileError("model does not fit the inputs: " + "; ".join(problems))
+
+
+def write_tagged(path: str | Path, metadata: dict[str, Any], tensors: dict[str, np.ndarray]) -> None:
+    """A safetensors file: ``tensors``, and in its header the format tag, version and ``metadata``
+    as JSON; written atomically (what :func:`read_tagged` reads)."""
+    from safetensors.numpy import save
+
+    header = {
+        "format": str(metadata["format"]),
+        "format_version": str(metadata["format_version"]),
+        "metadata": json.dumps(metadata),
+    }
+    data = save({k: np.ascontiguousarray(v) for k, v in tensors.items()}, metadata=header)
+    write_atomic(path, lambda f: f.write(data))
+
+
+def file_format(path: str | Path) -> int:
+    """1 for a torch.save archive, 2 for a safetensors file, 0 for anything else (by content)."""
+    with open(path, "rb") as f:
+        head = f.read(9)
+    if head.startswith(_ZIP):
+        return 1
+    if len(head) == 9 and head[8:9] == b"{":
+        size = int.from_bytes(head[:8], "little")
+        if 8 + size <= Path(path).stat().st_size:
+            return 2
+    return 0
+
+
+def read_tagged(path: Path, what: str, tag: str) -> tuple[dict[str, Any], dict[str, np.ndarray], int]:
+    """(metadata, tensors, format version) of a tagged file, its tag checked; no code runs."""
+    if not path.is_file():
+        raise ModelFileError(f"{path}: no such {what} file")
+    version = file_format(path)
+    if version == 2:
+        header, tensors = _read_safetensors(path, what)
+    else:
+        header, tensors = _read_torch_archive(path, what)
+    if header.get("format") != tag:
+        raise ModelFileError(f"{path}: not a terrain_classifier {what} file (no '{tag}' format tag)")
+    if str(header.get("format_version")) != str(version):
+        raise ModelFileError(
+            f"{path}: {what} format version {header.get('format_version')}, this version reads 1 and 2"
+        )
+    try:
+        meta = json.loads(header["metadata"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ModelFileError(f"{path}: {what} metadata is not valid JSON ({e})") from e
+    if not isinstance(meta, dict):
+        raise ModelFileError(f"{path}: {what} metadata is not a mapping")
+    return meta, tensors, version
+
+
+def _read_safetensors(path: Path, what: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    from safetensors import safe_open
+
+    try:
+        with safe_open(str(path), framework="numpy") as f:
+            header = dict(f.metadata() or {})
+            tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (a safe_open handle, not a dict)
+    except Exception as e:  # SafetensorError, a header that is not JSON, a truncated body
+        raise ModelFileError(f"{path}: not a readable {what} file (damaged safetensors: {e})") from e
+    return header, tensors
+
+
+_TORCH_ADVICE = (
+    "Weights only load failed",
+    "Please file an issue",
+    "Check the documentation",
+    "WeightsUnpickler error:",
+)
+
+
+def _refusal(e: Exception) -> str:
+    """What the safe loader objected to, in one line, without torch's advice to load unsafely."""
+    lines = [line.strip() for line in str(e).splitlines() if line.strip()]
+    facts = [line for line in lines if not line.startswith(_TORCH_ADVICE)]
+    if "GLOBAL" in " ".join(facts):
+        return "it holds code or objects other than tensors and plain data: " + "; ".join(facts)
+    return "; ".join(facts) or type(e).__name__
+
+
+def _read_torch_archive(path: Path, what: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Format 1: torch.load with weights_only=True (no code runs); the tensors as numpy arrays."""
+    try:
+        import torch
+    except ImportError:
+        raise ModelFileError(
+            f"{path}: not a safetensors {what} file; reading an old (format 1, torch) file needs torch: "
+            "convert it once where torch is installed (terrain convert OLD NEW)"
+        ) from None
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # pickle.UnpicklingError, RuntimeError, EOFError, zip errors...
+        raise ModelFileError(f"{path}: not a loadable {what} file (refused by the safe loader: {_refusal(e)})") from e
+    if not isinstance(payload, dict):
+        raise ModelFileError(f"{path}: not a terrain_classifier {what} file (not a mapping)")
+    tensors: dict[str, np.ndarray] = {}
+    for group, prefix in (("state_dict", ""), ("novelty", "novelty.")):
+        entries = payload.get(group) or {}
+        if not isinstance(entries, dict) or not all(isinstance(v, torch.Tensor) for v in entries.values()):
+            raise ModelFileError(f"{path}: {what} file entry {group!r} is not a mapping of tensors")
+        tensors |= {prefix + k: v.numpy() for k, v in entries.items()}
+    return {k: payload.get(k) for k in ("format", "format_version", "metadata")}, tensors
+
+
+def tagged_parts(meta: dict[str, Any]) -> tuple[tuple[str, ...], InputSpec, SegmentationConfig]:
+    """The parts every tagged file's metadata holds: channels, input spec and segmentation
+    (KeyError, TypeError or ValueError when one is missing or invalid)."""
+    return (
+        tuple(meta["channels"]),
+        InputSpec.from_dict(meta["input_spec"]),
+        SegmentationConfig.from_dict(meta["segmentation"]),
+    )
+
+
+def check_weights(path: Path, tensors: dict[str, np.ndarray], shapes: dict[str, tuple[int, ...]]) -> None:
+    """The tensors must be exactly those of the description, with its shapes, and finite."""
+    missing, extra = sorted(set(shapes) - set(tensors)), sorted(set(tensors) - set(shapes))
+    if missing or extra:
+        raise ModelFileError(
+            f"{path}: weights do not match the model's own description (missing {missing}, unexpected {extra})"
+        )
+    for name, shape in shapes.items():
+        if tuple(tensors[name].shape) != shape:
+            raise ModelFileError(f"{path}: weights {name} have shape {tuple(tensors[name].shape)}, expected {shape}")
+        if not np.isfinite(tensors[name]).all():
+            raise ModelFileError(f"{path}: weights {name} hold NaN or Inf")
+
+
+def load_model_file(path: str | Path) -> ModelFile:
+    """Read a model file (format 2, or format 1 with torch) without executing code; refuse anything
+    that is not a complete model, with the reason."""
+    path = Path(path)
+    meta, tensors, version = read_tagged(path, "model", FORMAT)
+    try:
+        channels, spec, seg = tagged_parts(meta)
+        classes = list(meta["classes"])
+        config = NetConfig(**meta["net"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ModelFileError(f"{path}: model metadata is incomplete or invalid ({e!r})") from e
+    if len(set(classes)) != len(classes) or not classes:
+        raise ModelFileError(f"{path}: model classes {classes} are empty or repeated")
+    weights = {k: v for k, v in tensors.items() if not k.startswith("novelty.")}
+    check_weights(path, weights, expected_weights(config, len(channels), len(classes)))
+    positive = ["std", "delta_std", *(["feat_std"] if config.frames else [])]
+    if not all((weights[k] > 0).all() for k in positive):
+        raise ModelFileError(f"{path}: normalisation std must be positive")
+    novelty = None
+    if "novelty" in meta:  # refuse a malformed entry at load, not at the first step
+        try:
+            arrays = {k.removeprefix("novelty."): v for k, v in tensors.items() if k.startswith("novelty.")}
+            frames = frontend.n_features(len(channels), config.bands) if config.frames else 0
+            novelty = Novelty.from_dict({**meta["novelty"], **arrays}, config.hidden, frames)
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            raise ModelFileError(f"{path}: novelty statistics are invalid ({e})") from e
+    info = {k: v for k, v in meta.items() if k not in _BUILT_IN_KEYS}
+    model = ModelFile(
+        classes=classes,
+        spec=spec,
+        channels=channels,
+        segmentation=seg,
+        config=config,
+        weights=weights,
+        info=info,
+        novelty=novelty,
+        format_version=version,
+    )
+    model.check_compatible(spec)
+    return model
+
+
+def save_model_file(model: ModelFile, path: str | Path) -> None:
+    """Write a model file (format 2), atomically: a temporary file in the same folder, then a rename."""
+    tensors = dict(model.weights)
+    if model.novelty is not None:
+        tensors |= {f"novelty.{k}": v for k, v in model.novelty.arrays().items()}
+    write_tagged(path, model.metadata(), tensors)
+
+
+_BUILT_IN_KEYS = {
+    "format",
+    "format_version",
+    "classes",
+    "channels",
+    "net",
+    "input_spec",
+    "segmentation",
+    "sample_rate_hz",
+    "normalisation",
+    "novelty",
+}

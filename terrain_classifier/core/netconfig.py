@@ -1,0 +1,66 @@
+"""The network's description: what the model file records and the experiment config's ``net`` section.
+
+No torch here: the runtime reads it to run the network in numpy (core/streaming.py), training builds
+the torch network from it (learning/network.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated, Literal
+
+from annotated_types import Ge, Lt
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """The network's shape (the field types and bounds are what the experiment config checks)."""
+
+    __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
+
+    cell: Literal["gru", "lstm"] = "gru"
+    hidden: Annotated[int, Ge(1)] = 48
+    layers: Annotated[int, Ge(1)] = 1
+    fc: Annotated[int, Ge(0)] = 32  # 0: no fully connected layer (plain RNN)
+    dropout: Annotated[float, Ge(0), Lt(1)] = 0.1
+    deltas: bool = True  # also feed each channel's change since the previous sample of the step
+    norm: Literal["train", "causal_step", "step"] = "train"  # see normalise(); step is offline only
+    predictor_hidden: Annotated[int, Ge(0)] = 0  # > 0: a pretrained predictor GRU runs first (semi-supervised)
+    predictor_layers: Annotated[int, Ge(1)] = 1
+    frontend: Literal["none", "stft"] = "none"  # stft: log band powers per frame (core/frontend.py)
+    window: Annotated[int, Ge(4)] = 32  # stft: samples per frame
+    hop: Annotated[int, Ge(1)] = 16  # stft: samples between frames (the GRU advances once per hop)
+    bands: Annotated[int, Ge(1)] = 8  # stft: frequency bands per channel
+
+    def __post_init__(self) -> None:
+        if self.cell not in ("gru", "lstm"):
+            raise ValueError(f"cell must be 'gru' or 'lstm', not {self.cell!r}")
+        if self.hidden < 1 or self.layers < 1 or self.fc < 0 or not 0 <= self.dropout < 1:
+            raise ValueError(f"bad network size: {self}")
+        if self.norm not in NORMS:
+            raise ValueError(f"norm must be one of {NORMS}, not {self.norm!r}")
+        if self.predictor_hidden < 0 or self.predictor_layers < 1:
+            raise ValueError(f"bad predictor size: {self}")
+        if self.frontend == "stft":
+            if self.hop > self.window:
+                raise ValueError(
+                    f"net.hop ({self.hop}) must not exceed net.window ({self.window}): samples would be skipped"
+                )
+            if self.bands > self.window // 2:
+                raise ValueError(
+                    f"net.bands ({self.bands}) exceeds the {self.window // 2} frequency bins "
+                    f"of a {self.window}-sample window"
+                )
+            if self.norm != "train":
+                raise ValueError(
+                    f"net.frontend stft normalises by the training statistics: net.norm must be train, not {self.norm}"
+                )
+
+    @property
+    def frames(self) -> bool:
+        """Whether the RNN reads frames of the spectral front-end rather than samples."""
+        return self.frontend != "none"
+
+
+NORMS = ("train", "causal_step", "step")
+STEP_EPS = 1e-4  # floor of a step's variance in training-normalised units: a flat channel stays 0

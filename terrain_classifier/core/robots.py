@@ -1,0 +1,231 @@
+"""Robot description files: what a robot publishes and how its steps are cut, without code.
+
+A robot file (config/robots/dyret.yaml, husky.yaml, or any file given as ``--robot FILE``) names
+its sources (topic, message type, the fields read and the channel each becomes), named channel
+subsets, the fusion clock, sample rate and staleness limit, and the default segmentation. It is the
+input spec that model files carry (``InputSpec.to_dict`` plus ``segmentation``), checked when read:
+every problem is one line naming the key (unknown message type, a field the type does not have, a
+duplicate channel, a subset naming a missing channel, ...).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import yaml
+from annotated_types import Gt, MinLen
+from rosbags.interfaces import Nodetype
+
+from ..resources import find_shared
+from .cdr import TYPESTORE
+from .inputs import InputSpec, Source
+from .segmentation import SegmentationConfig
+
+ROBOTS_DIR = "config/robots"
+HEADER = "std_msgs/msg/Header"
+NUMERIC = {"float32", "float64", "int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64", "bool"}
+TESTED_TYPES = (
+    "geometry_msgs/msg/WrenchStamped",
+    "sensor_msgs/msg/Imu",
+    "sensor_msgs/msg/JointState",
+    "geometry_msgs/msg/Vector3Stamped",
+)
+
+
+class RobotFileError(ValueError):
+    """A robot file that cannot be used; the message is one line naming the key."""
+
+
+Name = Annotated[str, MinLen(1)]
+
+
+@dataclass(frozen=True)
+class SourceEntry:
+    __pydantic_config__ = {"extra": "forbid"}
+
+    name: Name
+    topic: Name
+    msg_type: Name
+    fields: tuple[Name, ...]
+    channels: tuple[Name, ...]
+
+
+@dataclass(frozen=True)
+class RobotEntry:
+    """The file's shape (pydantic checks the types); :func:`load_robot` checks the meaning."""
+
+    __pydantic_config__ = {"extra": "forbid"}
+
+    robot: Name
+    sample_rate_hz: Annotated[float, Gt(0)]
+    clock: Name
+    sources: Annotated[tuple[SourceEntry, ...], MinLen(1)]
+    staleness_s: Annotated[float, Gt(0)] = 0.05
+    subsets: dict[Name, tuple[Name, ...]] = field(default_factory=dict)
+    segmentation: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Robot:
+    name: str
+    spec: InputSpec
+    segmentation: dict[str, Any]  # the default segmentation's keys (an experiment config may override them)
+    path: Path
+
+
+def known_robots() -> list[str]:
+    folder = find_shared(ROBOTS_DIR)
+    return sorted(p.stem for p in folder.glob("*.yaml")) if folder else []
+
+
+def robot_path(name_or_file: str | Path) -> Path:
+    """A robot file: a path as given, or a name looked up in config/robots."""
+    text = str(name_or_file)
+    if Path(text).suffix in (".yaml", ".yml") or "/" in text or Path(text).is_file():
+        if not Path(text).is_file():
+            raise RobotFileError(f"{text}: no such robot file")
+        return Path(text)
+    found = find_shared(f"{ROBOTS_DIR}/{text}.yaml")
+    if found is None:
+        known = ", ".join(known_robots())
+        raise RobotFileError(f"unknown robot {text!r}; known: {known} ({ROBOTS_DIR}), or a robot FILE.yaml")
+    return found
+
+
+def load_robot(name_or_file: str | Path) -> Robot:
+    """The robot of a name or file, validated (one RobotFileError line per problem found first)."""
+    return _load(str(robot_path(name_or_file).resolve()))
+
+
+@functools.lru_cache(maxsize=32)
+def _load(path: str) -> Robot:
+    where = Path(path).name
+    try:
+        raw = yaml.safe_load(Path(path).read_text())
+    except yaml.YAMLError as e:
+        raise RobotFileError(f"{where}: not valid YAML ({str(e).splitlines()[0]})") from None
+    entry = _typed(raw, where)
+    spec = _spec(entry, where)
+    seg = dict(entry.segmentation)
+    _check_segmentation(seg, spec, where)
+    return Robot(entry.robot, spec, seg, Path(path))
+
+
+def robot_spec(name_or_file: str | Path) -> InputSpec:
+    """The input spec of a robot by name (``dyret``, ``husky``) or robot file."""
+    return load_robot(name_or_file).spec
+
+
+def _typed(raw: Any, where: str) -> RobotEntry:
+    from pydantic import TypeAdapter, ValidationError
+
+    if not isinstance(raw, dict):
+        raise RobotFileError(f"{where}: expected a mapping with robot, sample_rate_hz, clock, sources")
+    try:
+        return TypeAdapter(RobotEntry).validate_python(raw)
+    except ValidationError as e:
+        err = e.errors(include_url=False)[0]
+        key = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err["loc"]).lstrip(".")
+        if err["type"] == "missing":
+            raise RobotFileError(f"{where}: {key} is missing") from None
+        if err["type"] in ("unexpected_keyword_argument", "extra_forbidden"):
+            raise RobotFileError(f"{where}: unknown key {key}") from None
+        raise RobotFileError(f"{where}: {key} = {err['input']!r} is not allowed: {err['msg'].lower()}") from None
+
+
+def _spec(entry: RobotEntry, where: str) -> InputSpec:
+    names: set[str] = set()
+    owner: dict[str, str] = {}
+    sources = []
+    for s in entry.sources:
+        key = f"{where}: sources[{s.name}]"
+        if s.name in names:
+            raise RobotFileError(f"{key}.name: duplicate source name {s.name!r}")
+        names.add(s.name)
+        problem = _type_problem(s.msg_type)
+        if problem:
+            raise RobotFileError(f"{key}.msg_type: {problem}")
+        if len(s.fields) != len(s.channels):
+            raise RobotFileError(f"{key}: {len(s.fields)} fields but {len(s.channels)} channels (one per field)")
+        for f in s.fields:
+            problem = field_problem(s.msg_type, f)
+            if problem:
+                raise RobotFileError(f"{key}.fields: {problem}")
+        for c in s.channels:
+            if c in owner:
+                raise RobotFileError(f"{key}.channels: duplicate channel {c!r} (also in source {owner[c]})")
+            owner[c] = s.name
+        sources.append(Source(s.name, s.topic, s.msg_type, tuple(s.fields), tuple(s.channels)))
+    if entry.clock not in names:
+        raise RobotFileError(f"{where}: clock {entry.clock!r} is not a source (sources: {', '.join(names)})")
+    for subset, chans in entry.subsets.items():
+        if subset == "all":
+            raise RobotFileError(f"{where}: subsets.all: 'all' is every channel already; name the subset otherwise")
+        missing = [c for c in chans if c not in owner]
+        if missing:
+            raise RobotFileError(f"{where}: subsets.{subset}: {missing[0]!r} is not a channel of this robot")
+    return InputSpec(
+        tuple(sources), entry.clock, entry.sample_rate_hz, entry.staleness_s, dict(entry.subsets), entry.robot
+    )
+
+
+def _type_problem(msg_type: str) -> str | None:
+    try:
+        fields = TYPESTORE.get_msgdef(msg_type).fields
+    except KeyError:
+        return f"unknown message type {msg_type!r} (a ROS 2 Jazzy type, e.g. {', '.join(TESTED_TYPES)})"
+    if not fields or fields[0][1] != (Nodetype.NAME, HEADER):
+        return f"{msg_type} has no std_msgs/Header first: its messages carry no time stamp to fuse by"
+    return None
+
+
+def field_problem(msg_type: str, path: str) -> str | None:
+    """Why ``path`` (``a.b``, ``effort[2]``) is not a numeric field of the message type, or None."""
+    defs = TYPESTORE.get_msgdef(msg_type).fields
+    at = msg_type
+    parts = path.split(".")
+    for i, part in enumerate(parts):
+        name, _, index = part.partition("[")
+        kinds = dict(defs)
+        if name not in kinds:
+            return f"{path!r} is not a field of {msg_type} ({at} has: {', '.join(kinds)})"
+        kind, spec = kinds[name]
+        last = i == len(parts) - 1
+        if index:
+            if kind not in (Nodetype.ARRAY, Nodetype.SEQUENCE) or not index.endswith("]"):
+                return f"{path!r}: {name} of {at} is not an array to index"
+            try:
+                k = int(index[:-1])
+            except ValueError:
+                return f"{path!r}: index {index[:-1]!r} is not a whole number"
+            if k < 0 or (kind == Nodetype.ARRAY and k >= spec[1]):
+                return f"{path!r}: index {k} is outside {name} of {at}"
+            kind, spec = spec[0]
+        if kind == Nodetype.NAME:
+            if last:
+                return f"{path!r} is a {spec} message, not a number: name one of its fields"
+            defs, at = TYPESTORE.get_msgdef(spec).fields, spec
+        elif kind == Nodetype.BASE and spec[0] in NUMERIC:
+            if not last:
+                return f"{path!r}: {name} of {at} is a number, it has no fields"
+        else:
+            return f"{path!r} is not a number (an array needs an index: {name}[0])"
+    return None
+
+
+def _check_segmentation(seg: dict[str, Any], spec: InputSpec, where: str) -> None:
+    from pydantic import TypeAdapter, ValidationError
+
+    try:
+        cfg = TypeAdapter(SegmentationConfig).validate_python(seg)
+    except ValidationError as e:
+        err = e.errors(include_url=False)[0]
+        key = ".".join(str(p) for p in err["loc"])
+        raise RobotFileError(f"{where}: segmentation.{key}: {err['msg'].removeprefix('Value error, ')}") from None
+    if cfg.mode == "contact" and cfg.channel not in spec.channels:
+        raise RobotFileError(
+            f"{where}: segmentation.channel {cfg.channel!r} is not a channel of this robot (contact mode needs one)"
+        )

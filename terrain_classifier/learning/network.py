@@ -1,0 +1,216 @@
+"""The RNN classifier in torch (GRU or LSTM, then a fully connected tanh layer), for training.
+
+The network reads whole steps of varying length through packed sequences, so padding never enters
+the result, and classifies from the last valid output. Inputs are normalised with per-channel
+statistics of the training set held in the model (causal, so the node can do the same online),
+optionally then by the step's own running statistics (also causal). The runtime runs the same
+network in numpy from the model file (core/modelfile.py, core/streaming.py); torch is for training.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.utils.rnn import pack_padded_sequence, pad_sequence
+
+from ..core import frontend
+from ..core.inputs import InputSpec
+from ..core.modelfile import ModelFile, load_model_file, save_model_file
+from ..core.netconfig import STEP_EPS, NetConfig
+from ..core.novelty import Novelty
+from ..core.segmentation import SegmentationConfig
+
+
+def normalise(
+    step: torch.Tensor,
+    mean: torch.Tensor,
+    std: torch.Tensor,
+    delta_std: torch.Tensor,
+    deltas: bool,
+    norm: str = "train",
+) -> torch.Tensor:
+    """Normalised samples of one step (T, inputs), with their deltas (0 at the step's first sample).
+
+    ``train``: training-set statistics. ``causal_step``: then, at each sample, the step's own running
+    mean and std so far (and the running RMS of the deltas), so trial-to-trial gains and offsets drop
+    out and the node can do it online. ``step``: the paper's normalisation by the whole step's mean
+    and std, which needs the step's end: offline comparison only.
+    """
+    z = (step - mean) / std
+    d = torch.zeros_like(step)
+    d[1:] = (step[1:] - step[:-1]) / delta_std
+    if norm != "train":
+        z64, d64 = z.double(), d.double()
+        if norm == "causal_step":
+            n = torch.arange(1, len(z) + 1, dtype=torch.float64, device=z.device)[:, None]
+            m = torch.cumsum(z64, 0) / n
+            v = (torch.cumsum(z64 * z64, 0) / n - m * m).clamp(min=0.0)
+            r = torch.cumsum(d64 * d64, 0) / n
+        else:
+            m, v, r = z64.mean(0), z64.var(0, unbiased=False), (d64 * d64).mean(0)
+        z = ((z64 - m) / torch.sqrt(v + STEP_EPS)).float()
+        d = (d64 / torch.sqrt(r + STEP_EPS)).float()
+    return torch.cat([z, d], dim=1) if deltas else z
+
+
+class SpectralFrontend(nn.Module):
+    """The causal spectral front-end in torch (core/frontend.py): normalised samples (T, C) ->
+    raw features of each complete frame (frames, C * (bands + 1))."""
+
+    def __init__(self, window: int, hop: int, bands: int) -> None:
+        super().__init__()
+        self.window, self.hop = window, hop
+        self.register_buffer("band", torch.from_numpy(frontend.band_matrix(window, bands)).float())
+        self.register_buffer("hann", torch.from_numpy(frontend.taper(window)).float())
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        if len(z) < self.window:
+            raise ValueError(f"a step of {len(z)} samples is shorter than one {self.window}-sample window")
+        frames = z.unfold(0, self.window, self.hop)  # (K, C, window)
+        m = frames.mean(dim=-1, keepdim=True)
+        spec = torch.fft.rfft((frames - m) * self.hann, dim=-1)
+        power = (spec.real**2 + spec.imag**2) @ self.band
+        return torch.cat([torch.log(power + frontend.POWER_EPS), m], dim=-1).reshape(len(frames), -1)
+
+
+class StepInputs(nn.Module):
+    """What turns a step's raw samples into what an RNN reads, for the classifier and the predictor
+    alike: the training statistics (mean, std, delta_std buffers), and the front-end with the
+    training statistics of its features (feat_mean, feat_std), all fixed after training (causal)."""
+
+    def __init__(self, n_inputs: int, deltas: bool, norm: str, frames: tuple[int, int, int] | None) -> None:
+        super().__init__()
+        self.deltas, self.norm = deltas, norm
+        self.spectral = SpectralFrontend(*frames) if frames else None
+        self.n_features = frontend.n_features(n_inputs, frames[2]) if frames else (2 if deltas else 1) * n_inputs
+        if frames:
+            self.register_buffer("feat_mean", torch.zeros(self.n_features))
+            self.register_buffer("feat_std", torch.ones(self.n_features))
+        self.register_buffer("mean", torch.zeros(n_inputs))
+        self.register_buffer("std", torch.ones(n_inputs))
+        self.register_buffer("delta_std", torch.ones(n_inputs))
+
+    def frame_features(self, step: torch.Tensor) -> torch.Tensor:
+        """The front-end's features of a step's frames (frames, features), before their normalisation."""
+        assert self.spectral is not None
+        return self.spectral((step - self.mean) / self.std)
+
+    def features(self, step: torch.Tensor) -> torch.Tensor:
+        """What the RNN reads: normalised samples (and deltas), or normalised front-end frames."""
+        if self.spectral is not None:
+            return (self.frame_features(step) - self.feat_mean) / self.feat_std
+        return normalise(step, self.mean, self.std, self.delta_std, self.deltas, self.norm)
+
+
+class TerrainRNN(StepInputs):
+    """RNN over a step's samples -> (FC tanh -> dropout) -> class logits from the last valid output."""
+
+    def __init__(self, n_inputs: int, n_classes: int, net: NetConfig) -> None:
+        super().__init__(n_inputs, net.deltas, net.norm, (net.window, net.hop, net.bands) if net.frames else None)
+        self.net = net
+        rnn_cls = nn.GRU if net.cell == "gru" else nn.LSTM
+        n_features = self.n_features
+        # the semi-supervised stack: the predictor's GRU, whose outputs the classifier RNN reads
+        self.pre = (
+            nn.GRU(n_features, net.predictor_hidden, num_layers=net.predictor_layers, batch_first=True)
+            if net.predictor_hidden
+            else None
+        )
+        rnn_inputs = net.predictor_hidden or n_features
+        self.rnn = rnn_cls(rnn_inputs, net.hidden, num_layers=net.layers, batch_first=True)
+        self.fc = nn.Linear(net.hidden, net.fc) if net.fc else None
+        self.dropout = nn.Dropout(net.dropout)
+        self.out = nn.Linear(net.fc or net.hidden, n_classes)
+
+    def head(self, h: torch.Tensor) -> torch.Tensor:
+        """Logits from the RNN's last output (batch, hidden); shared with streaming inference."""
+        if self.fc is not None:
+            h = torch.tanh(self.fc(h))
+        return self.out(self.dropout(h))
+
+    def encode(self, steps: list[torch.Tensor]) -> torch.Tensor:
+        """The last valid RNN output of each step (batch, hidden), padding never entering."""
+        if any(len(s) < 1 for s in steps):
+            raise ValueError("a step with no samples cannot be classified")
+        feats = [self.features(s) for s in steps]
+        lengths = torch.tensor([len(f) for f in feats])
+        x = pad_sequence(feats, batch_first=True)
+        packed = pack_padded_sequence(x, lengths, batch_first=True, enforce_sorted=False)
+        if self.pre is not None:
+            packed, _ = self.pre(packed)
+        _, state = self.rnn(packed)
+        h = state[0] if isinstance(state, tuple) else state
+        return h[-1]
+
+    def forward(self, steps: list[torch.Tensor]) -> torch.Tensor:
+        return self.head(self.encode(steps))
+
+
+@dataclass
+class TerrainModel:
+    """A torch network with everything needed to run it on a robot (:meth:`runtime`)."""
+
+    net: TerrainRNN
+    classes: list[str]
+    spec: InputSpec
+    channels: tuple[str, ...]
+    segmentation: SegmentationConfig
+    info: dict[str, Any] = field(default_factory=dict)  # provenance, metrics, training config
+    novelty: Novelty | None = None
+
+    @property
+    def sample_rate_hz(self) -> float:
+        return self.spec.sample_rate_hz
+
+    def runtime(self) -> ModelFile:
+        """What the model file holds and the node runs: the same model with numpy weights."""
+        weights = {k: v.detach().cpu().numpy().copy() for k, v in self.net.state_dict().items()}
+        return ModelFile(
+            classes=list(self.classes),
+            spec=self.spec,
+            channels=tuple(self.channels),
+            segmentation=self.segmentation,
+            config=self.net.net,
+            weights=weights,
+            info=dict(self.info),
+            novelty=self.novelty,
+        )
+
+    def metadata(self) -> dict[str, Any]:
+        return self.runtime().metadata()
+
+    @torch.no_grad()
+    def predict_proba(self, steps: list[np.ndarray], batch_size: int = 64) -> np.ndarray:
+        """Class probabilities for steps given as (T, len(channels)) arrays."""
+        self.net.eval()
+        out = []
+        for i in range(0, len(steps), batch_size):
+            batch = [torch.as_tensor(s, dtype=torch.float32) for s in steps[i : i + batch_size]]
+            out.append(torch.softmax(self.net(batch), dim=1).numpy())
+        return np.concatenate(out) if out else np.zeros((0, len(self.classes)), dtype=np.float32)
+
+
+def from_runtime(model: ModelFile) -> TerrainModel:
+    """The torch network of a model file's weights (checked against its description when read)."""
+    net = TerrainRNN(len(model.channels), len(model.classes), model.config)
+    net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in model.weights.items()}, strict=True)
+    net.eval()
+    return TerrainModel(
+        net, model.classes, model.spec, model.channels, model.segmentation, dict(model.info), model.novelty
+    )
+
+
+def load_model(path: str | Path) -> TerrainModel:
+    """A model file as a torch network (for evaluation and retraining; the node reads
+    :func:`~terrain_classifier.core.modelfile.load_model_file` without torch)."""
+    return from_runtime(load_model_file(path))
+
+
+def save_model(model: TerrainModel, path: str | Path) -> None:
+    """Write the model file (safetensors, format 2) atomically."""
+    save_model_file(model.runtime(), path)
