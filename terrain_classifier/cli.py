@@ -1,4 +1,4 @@
-"""The ``terrain`` command: simulate, train, pretrain, evaluate, import, replay, play, info."""
+"""The ``terrain`` command: simulate, train, pretrain, evaluate, import, replay, play, info, convert."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from typing import Any
 
 from . import __version__
 from .core.estimate import DEFAULT_SWITCH_PROBABILITY
+from .data.bags import GROUND_TRUTH_TOPIC
 from .files import write_json
 
 
@@ -278,7 +279,13 @@ def cmd_import(args: argparse.Namespace) -> int:
     from .data.importers.qcat import import_qcat
     from .data.importers.wheeled import import_wheeled
 
-    if args.dataset == "qcat":
+    if (args.dataset == "csv") != bool(args.robot and args.columns):
+        raise ValueError("--robot FILE and --columns MAP.yaml go with csv (and only with csv)")
+    if args.dataset == "csv":
+        from .data.importers.csvlogs import import_csv
+
+        paths = import_csv(args.src, args.robot, args.columns, args.out, args.storage, args.label_topic)
+    elif args.dataset == "qcat":
         paths = import_qcat(args.src, args.out, args.storage)
     else:
         paths = import_wheeled(args.src, args.out, args.storage)
@@ -505,9 +512,21 @@ def _add_evaluate(sub: Any) -> None:
 
 
 def _add_import_replay_play_info(sub: Any) -> None:
-    im = sub.add_parser("import", help="convert a public dataset to rosbag2 (one bag per run) plus labels.yaml")
-    im.add_argument("dataset", choices=["qcat", "vulpi", "borealtc"])
-    im.add_argument("src", help="the dataset's folder as downloaded")
+    im = sub.add_parser(
+        "import",
+        help="convert a public dataset, or any robot's CSV logs, to rosbag2 (one bag per run) plus labels.yaml",
+    )
+    im.add_argument("dataset", choices=["qcat", "vulpi", "borealtc", "csv"], help="csv: any layout, see --columns")
+    im.add_argument("src", help="the dataset's folder as downloaded (csv: every *.csv under it is one bag)")
+    im.add_argument("--robot", metavar="NAME|FILE", help="csv: the robot file the bags are for")
+    im.add_argument(
+        "--columns", metavar="MAP.yaml", help="csv: time, channel and label columns (README: Importing CSV logs)"
+    )
+    im.add_argument(
+        "--label-topic",
+        default=GROUND_TRUTH_TOPIC,
+        help=f"csv: topic for labels that change (default {GROUND_TRUTH_TOPIC})",
+    )
     im.add_argument("--out", required=True, help="output folder")
     im.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     im.set_defaults(func=cmd_import)

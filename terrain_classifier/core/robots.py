@@ -223,8 +223,8 @@ def _check_segmentation(seg: dict[str, Any], spec: InputSpec, where: str) -> Non
         cfg = TypeAdapter(SegmentationConfig).validate_python(seg)
     except ValidationError as e:
         err = e.errors(include_url=False)[0]
-        key = ".".join(str(p) for p in err["loc"])
-        raise RobotFileError(f"{where}: segmentation.{key}: {err['msg'].removeprefix('Value error, ')}") from None
+        key = "".join(f".{p}" for p in err["loc"])
+        raise RobotFileError(f"{where}: segmentation{key}: {err['msg'].removeprefix('Value error, ')}") from None
     if cfg.mode == "contact" and cfg.channel not in spec.channels:
         raise RobotFileError(
             f"{where}: segmentation.channel {cfg.channel!r} is not a channel of this robot (contact mode needs one)"

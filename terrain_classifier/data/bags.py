@@ -92,6 +92,54 @@ def joint_state_msg(t: float, names: list[str], velocity: np.ndarray, effort: np
     )
 
 
+_DTYPES = {
+    "float32": np.float32,
+    "float64": np.float64,
+    "int8": np.int8,
+    "int16": np.int16,
+    "int32": np.int32,
+    "int64": np.int64,
+    "uint8": np.uint8,
+    "uint16": np.uint16,
+    "uint32": np.uint32,
+    "uint64": np.uint64,
+    "bool": np.bool_,
+}
+
+
+def build_message(msgtype: str, t: float, values: dict[str, float]) -> Any:
+    """A message of any header-first type: its header stamped ``t``, the fields named in ``values``
+    (paths as robot files write them: ``wrench.force.x``, ``effort[2]``) set, every other field zero or
+    empty; a sequence is as long as the highest index given (what the CSV importer writes)."""
+    from rosbags.interfaces import Nodetype
+
+    def make(typename: str, prefix: str) -> Any:
+        kwargs: dict[str, Any] = {}
+        for name, (kind, spec) in TYPESTORE.get_msgdef(typename).fields:
+            path = prefix + name
+            if kind == Nodetype.NAME:
+                kwargs[name] = header(t) if spec == HEADER and not prefix else make(spec, path + ".")
+            elif kind == Nodetype.BASE:
+                kwargs[name] = "" if spec[0] == "string" else _DTYPES[spec[0]](values.get(path, 0)).item()
+            else:  # ARRAY (fixed length) or SEQUENCE
+                (inner_kind, inner), length = spec
+                if kind == Nodetype.SEQUENCE:
+                    given = [int(k[len(path) + 1 : -1]) for k in values if k.startswith(path + "[")]
+                    length = max(given, default=-1) + 1
+                if inner_kind == Nodetype.BASE and inner[0] in _DTYPES:
+                    array = np.zeros(length, dtype=_DTYPES[inner[0]])
+                    for i in range(length):
+                        array[i] = values.get(f"{path}[{i}]", 0)
+                    kwargs[name] = array
+                elif inner_kind == Nodetype.BASE:
+                    kwargs[name] = [""] * length
+                else:
+                    kwargs[name] = [make(inner, f"{path}[{i}].") for i in range(length)]
+        return TYPESTORE.types[typename](**kwargs)
+
+    return make(msgtype, "")
+
+
 class BagWriter:
     """Writes messages to a new bag; the bag appears only when complete (written aside, renamed)."""
 

@@ -1,0 +1,217 @@
+"""Any robot's CSV logs -> rosbag2, without code: a robot file says what the bags carry, a columns
+file says where each channel, the time and the terrain label are in the CSV.
+
+One bag per CSV file (found recursively under SRC). Each row gives one message per source whose
+columns hold numbers (a row whose cells for a source are all empty gives none: logs that interleave
+sensors at different rates leave them blank). The terrain comes from a column (it may change inside
+a file: the bag carries it on the label topic, stamped at the row where it changes), from the name
+of the folder the CSV is in, or from a CSV file of ``file,terrain`` rows. Every file is read and
+checked before any bag is written.
+
+The columns file (YAML)::
+
+    time: t              # the column of the row's time
+    time_unit: s         # s | ms | us | ns
+    channels:            # every channel of the robot file: the CSV column it is read from
+      ang_vel_x: gyro_x
+    label:
+      column: terrain    # or  folder: true  or  file: labels.csv
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import yaml
+from annotated_types import MinLen
+
+from ...core.robots import Robot, load_robot
+from ..bags import GROUND_TRUTH_TOPIC, BagWriter, build_message, header, write_labels_file
+from . import ImportFormatError
+
+UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+
+
+@dataclass(frozen=True)
+class LabelSource:
+    __pydantic_config__ = {"extra": "forbid"}
+
+    column: str | None = None
+    folder: bool = False
+    file: str | None = None
+
+
+@dataclass(frozen=True)
+class ColumnsMap:
+    __pydantic_config__ = {"extra": "forbid"}
+
+    time: Annotated[str, MinLen(1)]
+    channels: dict[str, str]
+    label: LabelSource
+    time_unit: Literal["s", "ms", "us", "ns"] = "s"
+
+
+@dataclass
+class Log:
+    """One CSV file's rows, read and checked."""
+
+    path: Path
+    times: np.ndarray  # s
+    values: dict[str, np.ndarray]  # channel -> column (NaN where the cell is empty)
+    lines: list[int]  # each row's line in the file
+    labels: list[str] = field(default_factory=list)  # per row (label column), else empty
+
+
+def read_columns_map(path: str | Path, robot: Robot) -> ColumnsMap:
+    """The columns file, checked against the robot: one line per problem."""
+    from pydantic import TypeAdapter, ValidationError
+
+    p = Path(path)
+    if not p.is_file():
+        raise ImportFormatError(f"{p}: no such columns file")
+    try:
+        raw = yaml.safe_load(p.read_text())
+        cmap = TypeAdapter(ColumnsMap).validate_python(raw)
+    except yaml.YAMLError as e:
+        raise ImportFormatError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    except ValidationError as e:
+        err = e.errors(include_url=False)[0]
+        key = ".".join(str(x) for x in err["loc"])
+        raise ImportFormatError(f"{p}: {key}: {err['msg'].lower()} (keys: time, time_unit, channels, label)") from None
+    given = [cmap.label.column is not None, cmap.label.folder, cmap.label.file is not None]
+    if sum(given) != 1:
+        raise ImportFormatError(f"{p}: label: give exactly one of column: NAME, folder: true, file: FILE")
+    unknown = [c for c in cmap.channels if c not in robot.spec.channels]
+    if unknown:
+        raise ImportFormatError(f"{p}: channels.{unknown[0]}: not a channel of robot {robot.name}")
+    missing = [c for c in robot.spec.channels if c not in cmap.channels]
+    if missing:
+        raise ImportFormatError(f"{p}: channels: robot {robot.name}'s channels {missing} have no column")
+    return cmap
+
+
+def _read_log(path: Path, cmap: ColumnsMap) -> Log:
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+    except UnicodeDecodeError as e:
+        raise ImportFormatError(f"{path}: not a text CSV file ({e})") from None
+    if not rows:
+        raise ImportFormatError(f"{path}: empty file")
+    head = [h.strip() for h in rows[0]]
+    wanted = {"time": cmap.time, **cmap.channels, **({"label": cmap.label.column} if cmap.label.column else {})}
+    missing = sorted({col for col in wanted.values() if col not in head})
+    if missing:
+        raise ImportFormatError(f"{path}: missing columns {missing} (found {head})")
+    index = {key: head.index(col) for key, col in wanted.items()}
+    body = [(n, r) for n, r in enumerate(rows[1:], start=2) if any(v.strip() for v in r)]
+    if not body:
+        raise ImportFormatError(f"{path}: no rows")
+    numbers = np.full((len(body), len(cmap.channels) + 1), np.nan)
+    keys = ["time", *cmap.channels]
+    for i, (line, row) in enumerate(body):
+        for j, key in enumerate(keys):
+            cell = row[index[key]].strip() if index[key] < len(row) else ""
+            if cell:
+                try:
+                    numbers[i, j] = float(cell)
+                except ValueError:
+                    raise ImportFormatError(f"{path}:{line}: column {wanted[key]}: {cell!r} is not a number") from None
+    times = numbers[:, 0] * UNITS[cmap.time_unit]
+    bad = np.flatnonzero(~np.isfinite(times))
+    if len(bad):
+        raise ImportFormatError(f"{path}:{body[bad[0]][0]}: column {cmap.time}: no time")
+    back = np.flatnonzero(np.diff(times) < 0)
+    if len(back):
+        raise ImportFormatError(f"{path}:{body[back[0] + 1][0]}: column {cmap.time}: time goes backwards")
+    labels = [row[index["label"]].strip() for _, row in body] if cmap.label.column else []
+    if labels and not all(labels):
+        line = body[labels.index("")][0]
+        raise ImportFormatError(f"{path}:{line}: column {cmap.label.column}: no terrain label")
+    values = {c: numbers[:, j + 1] for j, c in enumerate(cmap.channels)}
+    return Log(path, times, values, [line for line, _ in body], labels)
+
+
+def _check_sources(log: Log, robot: Robot) -> None:
+    """A row must give all of a source's channels or none."""
+    for s in robot.spec.sources:
+        present = np.stack([np.isfinite(log.values[c]) for c in s.channels])
+        partial = np.flatnonzero(present.any(axis=0) & ~present.all(axis=0))
+        if len(partial):
+            raise ImportFormatError(
+                f"{log.path}:{log.lines[partial[0]]}: source {s.name} has some of its channels' cells filled, not all"
+            )
+
+
+def _file_labels(src: Path, name: str) -> dict[str, str]:
+    p = src / name
+    if not p.is_file():
+        raise ImportFormatError(f"{p}: no such labels file")
+    with open(p, newline="") as f:
+        rows = [r for r in csv.reader(f) if r and any(v.strip() for v in r)]
+    bad = [r for r in rows if len(r) != 2 or not r[1].strip()]
+    if bad:
+        raise ImportFormatError(f"{p}: expected file,terrain rows; found {bad[0]}")
+    return {r[0].strip(): r[1].strip() for r in rows}
+
+
+def import_csv(
+    src: str | Path,
+    robot_file: str | Path,
+    columns: str | Path,
+    out: str | Path,
+    storage: str = "mcap",
+    label_topic: str = GROUND_TRUTH_TOPIC,
+) -> list[Path]:
+    """Every CSV under ``src`` -> a bag under ``out``; labels.yaml names the robot and each bag's
+    terrain where it is one for the whole file. Returns the bags written."""
+    src, out = Path(src), Path(out)
+    robot = load_robot(robot_file)
+    cmap = read_columns_map(columns, robot)
+    label_file = cmap.label.file
+    files = sorted(p for p in src.rglob("*.csv") if p.is_file() and not (label_file and p == src / label_file))
+    if not files:
+        raise ImportFormatError(f"{src}: no .csv files inside")
+    by_file = _file_labels(src, label_file) if label_file else {}
+    logs = []
+    for path in files:
+        log = _read_log(path, cmap)
+        _check_sources(log, robot)
+        rel = str(path.relative_to(src))
+        if cmap.label.folder:
+            log.labels = [path.parent.name] * len(log.times)
+        elif label_file:
+            if rel not in by_file:
+                raise ImportFormatError(f"{src / label_file}: no terrain for {rel}")
+            log.labels = [by_file[rel]] * len(log.times)
+        logs.append(log)
+    names = [str(p.relative_to(src).with_suffix("")).replace("/", "_") for p in files]
+    labels: dict[str, str] = {}
+    written = []
+    for name, log in zip(names, logs):
+        _write_bag(out / name, log, robot, storage, label_topic)
+        if len(set(log.labels)) == 1:
+            labels[name] = log.labels[0]
+        written.append(out / name)
+    write_labels_file(out, labels, robot.name)
+    return written
+
+
+def _write_bag(path: Path, log: Log, robot: Robot, storage: str, label_topic: str) -> None:
+    t0 = max(0.0, -float(log.times.min()))  # log times must not be negative: shift a log that starts below 0
+    with BagWriter(path, storage) as bag:
+        for s in robot.spec.sources:
+            cols = np.stack([log.values[c] for c in s.channels], axis=1)
+            for t, row in zip(log.times, cols):
+                if np.isfinite(row).all():
+                    fields: dict[str, Any] = dict(zip(s.fields, row.tolist()))
+                    bag.add(s.topic, t0 + float(t), build_message(s.msg_type, t0 + float(t), fields))
+        last = None
+        for t, label in zip(log.times, log.labels):
+            if label != last:  # the label topic carries each change, stamped at its row
+                bag.add(label_topic, t0 + float(t), header(t0 + float(t), label))
+                last = label

@@ -1,0 +1,247 @@
+"""Robot files: the shipped ones, one-line refusals, and a robot the package has never seen
+(Vector3Stamped feet, a JointState, an IMU) taken from CSV logs to a trained model and a replay."""
+
+from __future__ import annotations
+
+import copy
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from terrain_classifier.cli import main
+from terrain_classifier.core.inputs import MessageDecoder
+from terrain_classifier.core.robots import RobotFileError, load_robot, robot_path
+from terrain_classifier.data.bags import TYPESTORE, bag_topics, read_records, source_messages
+from terrain_classifier.data.importers import ImportFormatError
+from terrain_classifier.data.importers.csvlogs import import_csv
+from terrain_classifier.data.simulate import simulate
+
+DYRET = yaml.safe_load(robot_path("dyret").read_text())
+
+
+def test_shipped_robots() -> None:
+    dyret, husky = load_robot("dyret"), load_robot("husky")
+    assert len(dyret.spec.channels) == 22 and dyret.spec.clock == "imu" and dyret.spec.sample_rate_hz == 100.0
+    assert dyret.spec.subsets["force1"] == ("fl_force_x", "fl_force_y", "fl_force_z")
+    assert husky.spec.source("wheels").fields[2] == "effort[0]" and husky.segmentation["mode"] == "fixed"
+    assert not MessageDecoder(husky.spec).reads_raw("/wheels")  # JointState: the message path
+    assert MessageDecoder(dyret.spec).reads_raw("/dyret/sensor/imu")  # Imu: the CDR fast path
+
+
+def _edit(path: str, value: object) -> dict:
+    """DyRET's robot file with one key (a/b/0/c path) set to ``value``."""
+    d = copy.deepcopy(DYRET)
+    *parents, last = path.split("/")
+    node = d
+    for p in parents:
+        node = node[int(p)] if p.isdigit() else node[p]
+    if value is None:
+        del node[int(last) if last.isdigit() else last]
+    else:
+        node[int(last) if last.isdigit() else last] = value
+    return d
+
+
+@pytest.mark.parametrize(
+    "path,value,message",
+    [
+        ("sources/0/msg_type", "geometry_msgs/msg/Wrenchy", "sources[fl].msg_type: unknown message type"),
+        ("sources/0/msg_type", "geometry_msgs/msg/Vector3", "has no std_msgs/Header first"),
+        ("sources/0/fields/2", "wrench.force.w", "sources[fl].fields: 'wrench.force.w' is not a field"),
+        ("sources/0/fields/2", "wrench.force", "is a geometry_msgs/msg/Vector3 message, not a number"),
+        ("sources/0/fields/2", "header.frame_id", "is not a number"),
+        ("sources/4/fields/0", "orientation_covariance[9]", "index 9 is outside orientation_covariance"),
+        ("sources/0/fields/2", "wrench[0]", "is not an array to index"),
+        (
+            "sources/1/channels/0",
+            "fl_force_x",
+            "sources[fr].channels: duplicate channel 'fl_force_x' (also in source fl)",
+        ),
+        ("sources/1/name", "fl", "sources[fl].name: duplicate source name 'fl'"),
+        ("sources/0/channels", ["a", "b"], "sources[fl]: 3 fields but 2 channels"),
+        ("subsets/force4/0", "knee_z", "subsets.force4: 'knee_z' is not a channel"),
+        ("subsets/all", ["ori_x"], "subsets.all:"),
+        ("clock", "gps", "clock 'gps' is not a source"),
+        ("sample_rate_hz", -5, "sample_rate_hz = -5 is not allowed"),
+        ("sources/2/topic", None, "sources[2].topic is missing"),
+        ("colour", "red", "unknown key colour"),
+        ("segmentation/channel", "knee_z", "segmentation.channel 'knee_z' is not a channel"),
+        ("segmentation/off_threshold", 20.0, "segmentation: segmentation off_threshold must be below on_threshold"),
+    ],
+)
+def test_bad_robot_files_are_one_line_naming_the_key(tmp_path: Path, path: str, value: object, message: str) -> None:
+    f = tmp_path / "bad.yaml"
+    f.write_text(yaml.safe_dump(_edit(path, value)))
+    with pytest.raises(RobotFileError) as e:
+        load_robot(f)
+    assert message in str(e.value) and "\n" not in str(e.value) and str(e.value).startswith("bad.yaml:")
+
+
+def test_unknown_robot_and_cli(small_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(RobotFileError, match="unknown robot 'tank'; known: dyret, husky"):
+        load_robot("tank")
+    with pytest.raises(RobotFileError, match="no such robot file"):
+        load_robot(tmp_path / "absent.yaml")
+    assert main(["train", str(small_dataset), "--robot", "tank", "--out", str(tmp_path / "m")]) == 2
+    assert "unknown robot 'tank'" in capsys.readouterr().err
+
+
+QUAD = {
+    "robot": "quad",
+    "sample_rate_hz": 100.0,
+    "clock": "imu",
+    "staleness_s": 0.05,
+    "sources": [
+        {
+            "name": foot,
+            "topic": f"/quad/{foot}/force",
+            "msg_type": "geometry_msgs/msg/Vector3Stamped",
+            "fields": ["vector.x", "vector.y", "vector.z"],
+            "channels": [f"{foot}_x", f"{foot}_y", f"{foot}_z"],
+        }
+        for foot in ("fl", "fr")
+    ]
+    + [
+        {
+            "name": "legs",
+            "topic": "/quad/joint_states",
+            "msg_type": "sensor_msgs/msg/JointState",
+            "fields": ["effort[0]", "effort[1]"],
+            "channels": ["br_effort", "bl_effort"],
+        },
+        {
+            "name": "imu",
+            "topic": "/quad/imu",
+            "msg_type": "sensor_msgs/msg/Imu",
+            "fields": ["angular_velocity.x", "angular_velocity.y", "angular_velocity.z", "linear_acceleration.z"],
+            "channels": ["gx", "gy", "gz", "az"],
+        },
+    ],
+    "subsets": {"imu": ["gx", "gy", "gz", "az"]},
+    "segmentation": {"mode": "contact", "channel": "fl_z", "on_threshold": 15.0, "off_threshold": 6.0},
+}
+COLUMNS = {
+    "time": "t_ms",
+    "time_unit": "ms",
+    "channels": {
+        **{f"{f}_{a}": f"{f.upper()}_{a}" for f in ("fl", "fr") for a in "xyz"},
+        "br_effort": "BR_z",
+        "bl_effort": "BL_z",
+        "gx": "gyro_x",
+        "gy": "gyro_y",
+        "gz": "gyro_z",
+        "az": "acc_z",
+    },
+}
+
+
+def _write_log(path: Path, terrains: list[str], seed: int, label_column: bool) -> None:
+    """A simulated walk as a robot's CSV log: one row per sensor reading, other sensors' cells blank."""
+    rec = simulate(terrains, 5, seed)
+    header = ["t_ms", *[f"{f.upper()}_{a}" for f in ("fl", "fr") for a in "xyz"], "BR_z", "BL_z"]
+    header += ["gyro_x", "gyro_y", "gyro_z", "acc_z", *(["terrain"] if label_column else [])]
+    rows: list[tuple[float, dict[str, float]]] = []
+    for foot in ("fl", "fr"):
+        for t, f in zip(rec.foot_t[foot], rec.foot[foot]):
+            rows.append((t, {f"{foot.upper()}_{a}": v for a, v in zip("xyz", f)}))
+    for t, br, bl in zip(rec.foot_t["br"], rec.foot["br"], rec.foot["bl"]):
+        rows.append((t, {"BR_z": br[2], "BL_z": bl[2]}))
+    for t, v in zip(rec.imu_t, rec.imu):
+        rows.append((t, {"gyro_x": v[4], "gyro_y": v[5], "gyro_z": v[6], "acc_z": v[9]}))
+    rows.sort(key=lambda r: r[0])
+    starts = list(rec.step_t)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for t, cells in rows:
+            k = max(0, int(np.searchsorted(starts, t, side="right")) - 1)
+            row = [f"{(t - 900.0) * 1000:.3f}", *[repr(float(cells[h])) if h in cells else "" for h in header[1:13]]]
+            w.writerow(row + ([rec.step_terrain[k]] if label_column else []))
+
+
+def test_a_new_robot_from_csv_logs_to_a_trained_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    robot = tmp_path / "quad.yaml"
+    robot.write_text(yaml.safe_dump(QUAD, sort_keys=False))
+    cols = tmp_path / "columns.yaml"
+    cols.write_text(yaml.safe_dump({**COLUMNS, "label": {"folder": True}}))
+    logs = tmp_path / "logs"
+    for terrain in ("concrete", "sand"):
+        for trial in range(4):
+            _write_log(logs / terrain / f"trial{trial}.csv", [terrain] * 4, 100 * trial + len(terrain), False)
+    out = tmp_path / "bags"
+    argv = ["import", "csv", str(logs), "--robot", str(robot), "--columns", str(cols), "--out", str(out)]
+    assert main(argv) == 0
+    bags = sorted(p.name for p in out.iterdir() if p.is_dir())
+    assert bags == [f"{t}_trial{k}" for t in ("concrete", "sand") for k in range(4)]
+    topics = bag_topics(out / "sand_trial0")
+    assert topics["/quad/fl/force"] == "geometry_msgs/msg/Vector3Stamped"
+    assert topics["/quad/joint_states"] == "sensor_msgs/msg/JointState"
+    labels = yaml.safe_load((out / "labels.yaml").read_text())
+    assert labels["robot"] == "quad" and labels["labels"]["sand_trial3"] == "sand"
+
+    # Vector3Stamped through the CDR fast path gives what deserialising gives
+    spec = load_robot(robot).spec
+    decode = MessageDecoder(spec)
+    assert decode.reads_raw("/quad/fl/force") and not decode.reads_raw("/quad/joint_states")
+    n = 0
+    for topic, msgtype, raw in read_records(out / "sand_trial0", ["/quad/fl/force"]):
+        source, stamp, values = decode.decode_raw(topic, raw)
+        assert (source, stamp, list(values)) == decode(topic, TYPESTORE.deserialize_cdr(raw, msgtype))
+        n += 1
+    assert n > 100
+    first = next(source_messages(out / "sand_trial0", spec))
+    assert np.all(np.isfinite(first[2]))
+
+    # train on it with the robot file, then replay a walk logged with a label column
+    model = tmp_path / "quad.safetensors"
+    sets = ["--set", "fit.max_epochs=12", "--set", "net.hidden=12", "--set", "fit.val_fraction=0.25"]
+    argv = ["train", str(out), "--robot", str(robot), "--out", str(model), "--frontend", "stft", *sets]
+    assert main([*argv, "--set", "net.window=32", "--set", "net.hop=16", "--set", "net.bands=8", "--quiet"]) == 0
+    walk_logs = tmp_path / "walklogs"
+    _write_log(walk_logs / "walk.csv", ["concrete"] * 5 + ["sand"] * 5, 999, True)
+    cols.write_text(yaml.safe_dump({**COLUMNS, "label": {"column": "terrain"}}))
+    walk = tmp_path / "walk"
+    argv = ["import", "csv", str(walk_logs), "--robot", str(robot), "--columns", str(cols), "--out", str(walk)]
+    assert main(argv) == 0
+    capsys.readouterr()
+    assert main(["replay", str(walk), "--model", str(model), "--json", str(tmp_path / "r.json")]) == 0
+    import json
+
+    report = json.loads((tmp_path / "r.json").read_text())
+    truths = [s["truth"] for s in report["steps"]]
+    assert len(report["steps"]) >= 7 and set(truths) == {"concrete", "sand"}
+    assert report["accuracy"] >= 0.8  # two terrains the simulator tells apart; chance is 0.5
+
+
+def test_csv_import_refusals(tmp_path: Path) -> None:
+    robot = tmp_path / "quad.yaml"
+    robot.write_text(yaml.safe_dump(QUAD, sort_keys=False))
+    logs = tmp_path / "logs"
+    _write_log(logs / "grass" / "a.csv", ["grass"] * 2, 1, False)
+    cols = tmp_path / "columns.yaml"
+
+    def refused(columns: dict, match: str) -> None:
+        cols.write_text(yaml.safe_dump(columns))
+        with pytest.raises(ImportFormatError, match=match):
+            import_csv(logs, robot, cols, tmp_path / "out")
+        assert not (tmp_path / "out").exists()  # nothing written
+
+    refused({**COLUMNS, "label": {}}, "give exactly one of")
+    refused({**COLUMNS, "label": {"folder": True, "column": "x"}}, "give exactly one of")
+    partial = {k: v for k, v in COLUMNS["channels"].items() if k != "gz"}
+    refused({**COLUMNS, "channels": partial, "label": {"folder": True}}, r"channels \['gz'\] have no column")
+    refused({**COLUMNS, "channels": {**COLUMNS["channels"], "knee": "K"}, "label": {"folder": True}}, "channels.knee")
+    refused({**COLUMNS, "time": "clock", "label": {"folder": True}}, r"missing columns \['clock'\]")
+    refused({**COLUMNS, "time_unit": "h", "label": {"folder": True}}, "time_unit")
+    refused({**COLUMNS, "label": {"column": "terrain"}}, r"missing columns \['terrain'\]")
+    refused({**COLUMNS, "label": {"file": "labels.csv"}}, "no such labels file")
+    text = (logs / "grass" / "a.csv").read_text().splitlines()
+    cells = text[5].split(",")
+    cells[1] = "n/a" if cells[1] else cells[1]
+    cells[7] = "abc" if not cells[1] else cells[7]
+    (logs / "grass" / "a.csv").write_text("\n".join([*text[:5], ",".join(cells), *text[6:]]) + "\n")
+    refused({**COLUMNS, "label": {"folder": True}}, r"a.csv:6: column .*: '(n/a|abc)' is not a number")
