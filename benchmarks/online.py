@@ -14,7 +14,12 @@
   for a bare rclpy subscriber (counting only) in its own process, both reliable with deep queues;
 - model_update_us_median / _p99 / _mean: the same per-sample update for the model under test (the
   shipped one by default); with the front-end the mean is the amortised cost per sample;
-- replay_x_realtime: ``replay_bag`` on a simulated walk, stamp span over wall time.
+- replay_x_realtime: ``replay_bag`` on a simulated walk, stamp span over wall time;
+- startup_s_median, rss_mb_median (and _torch_path): classifier_node from process start to its
+  subscriptions and publishers made (the log line it writes then), and its resident memory (VmRSS)
+  a moment later, for the model file as shipped (format 2, read with numpy and safetensors) and for
+  the same model as a format-1 file (torch.save: reading it imports torch, as every node did before
+  0.2); runs alternate, medians of ``--startups`` each.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from terrain_classifier.core.modelfile import ModelFile, load_model_file
 from terrain_classifier.core.netconfig import NetConfig
 from terrain_classifier.core.robots import robot_spec
 from terrain_classifier.core.segmentation import SegmentationConfig
@@ -41,7 +47,7 @@ from terrain_classifier.core.streaming import StepClassifier, StreamingRNN
 from terrain_classifier.data.bags import read_messages
 from terrain_classifier.data.simulate import TERRAINS, simulate_walk
 from terrain_classifier.files import write_json
-from terrain_classifier.learning.network import TerrainModel, TerrainRNN, load_model
+from terrain_classifier.learning.network import TerrainModel, TerrainRNN
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
 from terrain_classifier.ros.live import NodeProcess, local_dds_env
@@ -53,7 +59,7 @@ def streaming_update_us(n: int = 20000) -> tuple[float, float, float]:
     torch.manual_seed(0)
     spec = robot_spec("dyret")
     net = TerrainRNN(22, 6, NetConfig(cell="gru", hidden=350, fc=100, deltas=False))
-    rnn = StreamingRNN(TerrainModel(net, list(TERRAINS), spec, spec.channels, SegmentationConfig()))
+    rnn = StreamingRNN(TerrainModel(net, list(TERRAINS), spec, spec.channels, SegmentationConfig()).runtime())
     xs = np.random.default_rng(0).normal(size=(n, 22)).astype(np.float32)
     times = np.empty(n)
     for i, x in enumerate(xs):
@@ -72,7 +78,7 @@ def streaming_update_us(n: int = 20000) -> tuple[float, float, float]:
     return 1e6 * float(np.median(times)), 1e6 * float(np.percentile(times, 99)), 1e6 * float(np.median(ref))
 
 
-def model_update_us(model: TerrainModel, n: int = 20000) -> dict[str, float]:
+def model_update_us(model: ModelFile, n: int = 20000) -> dict[str, float]:
     """Per-sample cost of a model's streaming update on simulated-like input: median, p99, and the
     mean (with the front-end, most samples only fill the ring buffer and every hop-th one runs the
     spectrum and the GRU, so the mean is the amortised cost)."""
@@ -89,7 +95,7 @@ def model_update_us(model: TerrainModel, n: int = 20000) -> dict[str, float]:
     return {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)), "mean": float(us.mean())}
 
 
-def replay_speed(model: TerrainModel, bag: Path, repeats: int = 3) -> float:
+def replay_speed(model: ModelFile, bag: Path, repeats: int = 3) -> float:
     """Median over ``repeats`` runs of stamp span / wall time."""
     speeds = []
     for _ in range(repeats):
@@ -100,10 +106,74 @@ def replay_speed(model: TerrainModel, bag: Path, repeats: int = 3) -> float:
     return float(np.median(speeds))
 
 
+# --- start-up ----------------------------------------------------------------------------------
+
+
+def write_format1(model_path: Path, out: Path) -> Path:
+    """The same model as a format-1 file (a torch.save archive of plain data, as before 0.2)."""
+    model = load_model_file(model_path)
+    meta = {**model.metadata(), "format_version": 1}
+    payload = {
+        "format": meta["format"],
+        "format_version": 1,
+        "metadata": json.dumps(meta),
+        "state_dict": {k: torch.from_numpy(np.array(v)) for k, v in model.weights.items()},
+    }
+    if model.novelty is not None:
+        payload["novelty"] = {k: torch.from_numpy(np.array(v)) for k, v in model.novelty.arrays().items()}
+    torch.save(payload, out)
+    if load_model_file(out).metadata() != model.metadata():
+        raise RuntimeError("the format-1 copy does not read back as the same model")
+    return out
+
+
+def node_startup(model_path: Path, timeout: float = 30.0) -> tuple[float, float]:
+    """(seconds from process start to the node's 'model ...' log line, VmRSS in MB just after)."""
+    env = local_dds_env()
+    cmd = [sys.executable, "-m", "terrain_classifier.ros.node", "--ros-args", "-p", f"model_path:={model_path}"]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:  # the node logs this line at the end of __init__: subscriptions are made
+            if "] [terrain_classifier]: model " in line:
+                ready = time.perf_counter() - t0
+                break
+        else:
+            raise RuntimeError(f"classifier_node exited with {proc.wait()} before it was ready")
+        time.sleep(0.3)
+        status = Path(f"/proc/{proc.pid}/status").read_text()
+        rss = next(int(x.split()[1]) for x in status.splitlines() if x.startswith("VmRSS:")) / 1024
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return ready, rss
+
+
+def startup_figures(model_path: Path, tmp: Path, repeats: int) -> dict[str, float]:
+    old = write_format1(model_path, tmp / "format1.pt")
+    runs: dict[str, list[tuple[float, float]]] = {"": [], "_torch_path": []}
+    node_startup(model_path)  # one untimed start: the files in the page cache for both
+    for _ in range(repeats):
+        runs[""].append(node_startup(model_path))
+        runs["_torch_path"].append(node_startup(old))
+    out = {}
+    for suffix, values in runs.items():
+        out[f"startup_s_median{suffix}"] = float(np.median([v[0] for v in values]))
+        out[f"rss_mb_median{suffix}"] = float(np.median([v[1] for v in values]))
+    out["startup_ratio_torch_to_numpy"] = out["startup_s_median_torch_path"] / out["startup_s_median"]
+    out["rss_ratio_torch_to_numpy"] = out["rss_mb_median_torch_path"] / out["rss_mb_median"]
+    return out
+
+
 # --- DDS -------------------------------------------------------------------------------------
 
 
-def offline_run(model: TerrainModel, bag: Path) -> tuple[list[tuple[str, bytes]], list[tuple[int, dict[str, Any]]]]:
+def offline_run(model: ModelFile, bag: Path) -> tuple[list[tuple[str, bytes]], list[tuple[int, dict[str, Any]]]]:
     """The bag's input messages (topic, raw CDR) in log order, and each step result with the index
     of the message that produced it, from the node's pipeline run offline."""
     pipeline = StepClassifier(model)
@@ -299,7 +369,7 @@ def bare_run(driver: Driver, env: dict[str, str], msgs: list[tuple[str, bytes]],
     return (got[0] if got else -1), achieved
 
 
-def dds_figures(model_path: Path, model: TerrainModel, bag: Path, rates: list[float]) -> dict[str, Any]:
+def dds_figures(model_path: Path, model: ModelFile, bag: Path, rates: list[float]) -> dict[str, Any]:
     env = local_dds_env()
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     msgs, offline = offline_run(model, bag)
@@ -362,6 +432,7 @@ def main() -> None:
     p.add_argument("--model", default=None)
     p.add_argument("--rates", default="2500,5000,7500,10000,15000,20000", help="input rates to try, messages/s")
     p.add_argument("--steps", type=int, default=4, help="steps per terrain in the simulated walk")
+    p.add_argument("--startups", type=int, default=7, help="node start-ups timed per model file format")
     a = p.parse_args()
     torch.set_num_threads(1)
     started = time.monotonic()
@@ -374,13 +445,14 @@ def main() -> None:
     model_path = Path(a.model) if a.model else default_model_path()
     if model_path is None:
         sys.exit("no model given and none shipped")
-    model = load_model(model_path)
+    model = load_model_file(model_path)
     for k, v in model_update_us(model).items():
         out[f"model_update_us_{k}"] = v
     with tempfile.TemporaryDirectory() as d:
         bag = simulate_walk(Path(d) / "walk", list(TERRAINS), steps=a.steps, speed=5, seed=777)
         out["replay_x_realtime"] = replay_speed(model, bag)
         out.update(dds_figures(model_path, model, bag, [float(r) for r in a.rates.split(",")]))
+        out.update(startup_figures(model_path, Path(d), a.startups))
     out["seconds"] = time.monotonic() - started
     for k, v in out.items():
         if k != "rates_tried":

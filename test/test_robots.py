@@ -245,3 +245,26 @@ def test_csv_import_refusals(tmp_path: Path) -> None:
     cells[7] = "abc" if not cells[1] else cells[7]
     (logs / "grass" / "a.csv").write_text("\n".join([*text[:5], ",".join(cells), *text[6:]]) + "\n")
     refused({**COLUMNS, "label": {"folder": True}}, r"a.csv:6: column .*: '(n/a|abc)' is not a number")
+
+
+def test_the_node_subscribes_every_tested_message_type() -> None:
+    from terrain_classifier.core.robots import TESTED_TYPES
+    from terrain_classifier.ros.node import message_class
+
+    for msg_type in TESTED_TYPES:
+        cls = message_class(msg_type)
+        assert cls.__name__ == msg_type.rsplit("/", 1)[1] and hasattr(cls(), "header")
+    with pytest.raises(RuntimeError, match="foo_msgs/msg/Bar is not installed"):
+        message_class("foo_msgs/msg/Bar")
+
+
+def test_the_nodes_message_layouts_equal_rosbags() -> None:
+    """The node reads CDR layouts from rclpy's classes, replay from rosbags' definitions: the same."""
+    from terrain_classifier.core.cdr import layout, rclpy_layout, typestore
+    from terrain_classifier.core.robots import TESTED_TYPES
+
+    others = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TwistStamped", "sensor_msgs/msg/MagneticField")
+    for msg_type in (*TESTED_TYPES, *others, "std_msgs/msg/Header", "sensor_msgs/msg/NavSatFix"):
+        assert rclpy_layout(msg_type) == layout(typestore(), msg_type), msg_type
+    assert rclpy_layout("sensor_msgs/msg/JointState") is None and len(rclpy_layout("sensor_msgs/msg/Imu")) == 37
+    assert rclpy_layout("foo_msgs/msg/Bar") is None

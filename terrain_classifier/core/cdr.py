@@ -5,28 +5,45 @@ pipeline does with it, and the node (rclpy raw subscriptions) and replay (raw ba
 hold the CDR bytes anyway. For a message that is a ``std_msgs/Header`` followed by float64 fields
 only (nested messages and fixed arrays of float64: WrenchStamped, Imu), the layout is fixed after
 the frame_id string, so one ``struct.unpack_from`` reads the body. The layout comes from the
-message definitions in rosbags' typestore; other types (JointState: sequences) return None from
-:func:`layout` and are deserialised the usual way.
+message definitions in rosbags' typestore (:func:`layout`: replay, training) or from the rclpy
+message classes (:func:`rclpy_layout`: the node, which then never builds rosbags' typestore of
+every ROS 2 type, 0.13 s of its start-up); a test keeps the two equal. Other types (JointState:
+sequences) have no layout (None) and are deserialised the usual way.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib
 import math
 import operator
+import re
 import struct
 from typing import Any
 
-from rosbags.interfaces import Nodetype
-from rosbags.typesys import Stores, get_typestore
-
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)  # the message definitions of ROS 2 Jazzy
 _HEADER = "std_msgs/msg/Header"
 _HEAD_LE, _HEAD_BE = struct.Struct("<iII"), struct.Struct(">iII")  # stamp sec, nanosec, frame_id length
+
+
+@functools.cache
+def typestore() -> Any:
+    """The message definitions of ROS 2 Jazzy (rosbags), built on first use."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def __getattr__(name: str) -> Any:  # ``from .cdr import TYPESTORE`` builds it then, not at import
+    if name == "TYPESTORE":
+        return typestore()
+    raise AttributeError(name)
 
 
 def layout(typestore: Any, msgtype: str) -> dict[str, int] | None:
     """Index of every float64 field path (``a.b``, ``c[3]``) in the body after the header, or None
     when the message is not a header followed by float64 fields only."""
+    from rosbags.interfaces import Nodetype
+
     try:
         fields = typestore.get_msgdef(msgtype).fields
     except KeyError:
@@ -46,6 +63,46 @@ def layout(typestore: Any, msgtype: str) -> dict[str, int] | None:
             elif kind == Nodetype.ARRAY and spec[0] == (Nodetype.BASE, ("float64", 0)):
                 for i in range(spec[1]):
                     out[f"{path}[{i}]"] = len(out)
+            else:
+                return False
+        return True
+
+    return out if walk("", fields[1:]) else None
+
+
+_FIXED_DOUBLES = re.compile(r"double\[(\d+)\]")
+
+
+def _rclpy_fields(type_name: str) -> list[tuple[str, str]] | None:
+    """``pkg/Name`` or ``pkg/msg/Name`` -> the rclpy class's (field, type) pairs, None if not installed."""
+    package, _, name = type_name.replace("/msg/", "/").partition("/")
+    try:
+        cls = getattr(importlib.import_module(f"{package}.msg"), name)
+    except (ImportError, AttributeError, ValueError):
+        return None
+    return list(cls.get_fields_and_field_types().items())
+
+
+def rclpy_layout(msgtype: str) -> dict[str, int] | None:
+    """What :func:`layout` gives, from the rclpy message classes' field types."""
+    fields = _rclpy_fields(msgtype)
+    if not fields or fields[0] != ("header", "std_msgs/Header"):
+        return None
+    out: dict[str, int] = {}
+
+    def walk(prefix: str, defs: list[tuple[str, str]]) -> bool:
+        for name, kind in defs:
+            path = f"{prefix}{name}"
+            fixed = _FIXED_DOUBLES.fullmatch(kind)
+            if kind == "double":
+                out[path] = len(out)
+            elif fixed:
+                for i in range(int(fixed.group(1))):
+                    out[f"{path}[{i}]"] = len(out)
+            elif "/" in kind and "<" not in kind and "[" not in kind:
+                inner = _rclpy_fields(kind)
+                if inner is None or not walk(f"{path}.", inner):
+                    return False
             else:
                 return False
         return True

@@ -158,13 +158,15 @@ class MessageDecoder:
     doubles. A message whose fields cannot be read gives a NaN value, which the fusion drops and counts.
     """
 
-    def __init__(self, spec: InputSpec) -> None:
-        from .cdr import TYPESTORE, CdrFieldReader, layout
+    def __init__(self, spec: InputSpec, layouts: Callable[[str], dict[str, int] | None] | None = None) -> None:
+        """``layouts``: message type -> its float64 layout (default: rosbags' definitions, cdr.layout)."""
+        from .cdr import CdrFieldReader, layout, typestore
 
+        layout_of = layouts or (lambda msgtype: layout(typestore(), msgtype))
         self._by_topic = {s.topic: (i, s.extractor()) for i, s in enumerate(spec.sources)}
         self._raw: dict[str, tuple[int, CdrFieldReader]] = {}
         for i, s in enumerate(spec.sources):
-            body = layout(TYPESTORE, s.msg_type)
+            body = layout_of(s.msg_type)
             if body is not None and all(f in body for f in s.fields):
                 self._raw[s.topic] = (i, CdrFieldReader(body, s.fields))
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -198,7 +198,9 @@ class StepClassifier:
         spec: InputSpec | None = None,
         min_confidence: float = 0.0,
         switch_probability: float = DEFAULT_SWITCH_PROBABILITY,
+        layouts: Callable[[str], dict[str, int] | None] | None = None,
     ) -> None:
+        """``layouts``: where the CDR fast path finds message layouts (MessageDecoder; the node: rclpy's)."""
         spec = spec or model.spec
         model.check_compatible(spec)
         self.model = model
@@ -209,7 +211,7 @@ class StepClassifier:
         self.min_confidence = float(min_confidence)
         self.filter = TerrainFilter(model.classes, switch_probability)
         self.novelty = model.novelty
-        self._decode = MessageDecoder(spec)
+        self._decode = MessageDecoder(spec, layouts)
         self.results: Counter[str] = Counter()
         self.update_seconds = 0.0
         self.updates = 0

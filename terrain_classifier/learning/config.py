@@ -212,7 +212,15 @@ def experiment_for(
     from ..data.bags import recorded_robot
 
     recorded = recorded_robot(list(data))
-    exp = load_experiment(path, overrides, robot or (None if path else recorded))
+    try:
+        exp = load_experiment(path, overrides, robot or (None if path else recorded))
+    except ConfigError as e:
+        if robot or path or not recorded or "unknown robot" not in str(e):
+            raise
+        raise ConfigError(
+            f"the data was recorded by robot {recorded} (labels.yaml), which has no file in config/robots: "
+            "pass --robot FILE (its robot file)"
+        ) from None
     if recorded is not None and exp.spec.robot != recorded:
         fix = f"--config {ROBOT_CONFIGS.get(recorded, 'FILE (a config for that robot)')}" if path else ""
         fix = fix or f"--robot {recorded} (or no --robot)"

@@ -32,6 +32,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import Float32, String
 
+from ..core.cdr import rclpy_layout
 from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
 from ..core.inputs import InputSpec
 from ..core.modelfile import load_model_file
@@ -121,6 +122,7 @@ class ClassifierNode(Node):
             spec,
             self.get_parameter("min_confidence").value,
             self.get_parameter("switch_probability").value,
+            layouts=rclpy_layout,  # from the rclpy classes: rosbags' typestore is not built in the node
         )
         self.add_on_set_parameters_callback(self._on_parameters)
 

@@ -1,0 +1,67 @@
+"""The robot's runtime needs only requirements-runtime.txt: the node and `terrain replay` run with
+torch (and every other offline-only package) made unimportable."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from terrain_classifier.data.simulate import simulate_walk
+from terrain_classifier.resources import default_model_path
+
+ROOT = Path(__file__).resolve().parents[1]
+OFFLINE_ONLY = ("torch", "scipy", "sklearn", "matplotlib", "tqdm", "hypothesis")
+
+BLOCKER = f"""
+import importlib.abc, sys
+class Offline(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in {OFFLINE_ONLY!r}:
+            raise ImportError(f"{{name}} is not a runtime requirement")
+sys.meta_path.insert(0, Offline())
+"""
+
+RUN = """
+import rclpy
+from terrain_classifier.cli import main
+from terrain_classifier.ros.node import ClassifierNode
+
+rc = main(["replay", sys.argv[1], "--json", sys.argv[2]])
+rclpy.init()
+node = ClassifierNode()  # the shipped model, subscriptions and publishers
+subscribed = sorted(s.topic_name for s in node.subscriptions)
+node.destroy_node()
+rclpy.shutdown()
+print("RESULT", rc, subscribed, sorted(m for m in sys.modules if m.split(".")[0] in {blocked!r}))
+"""
+
+
+def test_node_and_replay_run_without_torch(tmp_path: Path) -> None:
+    walk = simulate_walk(tmp_path / "walk", ["grass", "sand"], 3, speed=5, seed=5)
+    out = tmp_path / "replay.json"
+    code = BLOCKER + RUN.format(blocked=OFFLINE_ONLY)
+    run = subprocess.run(
+        [sys.executable, "-c", code, str(walk), str(out)], capture_output=True, text=True, timeout=120, cwd=tmp_path
+    )
+    assert run.returncode == 0, run.stderr
+    line = [x for x in run.stdout.splitlines() if x.startswith("RESULT")][-1]
+    assert line.startswith("RESULT 0 ['/dyret/sensor/contact/bl'") and line.endswith("[]")  # nothing offline loaded
+    report = json.loads(out.read_text())
+    assert report["scored_steps"] >= 5 and report["accuracy"] > 0.5
+    # the same answers as replay with everything installed
+    from terrain_classifier.core.modelfile import load_model_file
+    from terrain_classifier.replay import replay
+
+    full = replay(load_model_file(default_model_path()), [walk]).to_dict()
+    assert [s["label"] for s in full["steps"]] == [s["label"] for s in report["steps"]]
+
+
+def test_offline_tools_are_not_runtime_requirements() -> None:
+    """requirements-runtime.txt names none of the offline-only packages; requirements.txt includes it."""
+    runtime = (ROOT / "requirements-runtime.txt").read_text().lower()
+    names = {line.split("==")[0].strip() for line in runtime.splitlines() if "==" in line and not line.startswith("#")}
+    assert not names & {"torch", "scipy", "scikit-learn", "matplotlib", "tqdm", "hypothesis", "pytest"}
+    assert {"numpy", "safetensors", "ros-jazzy-rclpy", "rosbags"} <= names
+    assert "-r requirements-runtime.txt" in (ROOT / "requirements.txt").read_text()
