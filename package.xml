@@ -3,7 +3,7 @@
 <package format="3">
   <name>terrain_classifier</name>
   <version>0.1.0</version>
-  <description>Step-by-step terrain classification for the DyRET quadruped from its foot force sensors and IMU, with a stateful GRU (after Ahmadi et al., RA-L 2021).</description>
+  <description>Step-by-step terrain classification for the DyRET quadruped from its foot force sensors and IMU, with a stateful GRU (after Ahmadi et al., RA-L 2021); other robots through robot files.</description>
   <maintainer email="terrain-classifier@example.com">terrain_classifier developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -15,6 +15,8 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- the node and replay also need safetensors and pydantic (requirements-runtime.txt, from PyPI);
+       torch, scikit-learn, scipy, tqdm and matplotlib are for training and evaluation only -->
   <exec_depend>python3-pytorch-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-sklearn</exec_depend>
