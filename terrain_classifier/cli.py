@@ -82,7 +82,7 @@ def _provenance(args: argparse.Namespace) -> dict[str, Any]:
 def cmd_train(args: argparse.Namespace) -> int:
     from .data.datasets import load_steps
     from .learning.network import save_model
-    from .learning.training import fit
+    from .learning.training import check_fallbacks, fit, fit_fallbacks
 
     exp = _experiment(args)
     predictor = None
@@ -95,11 +95,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     data = load_steps(args.data, exp.spec, exp.segmentation, exp.data.label_topic)
     _report_load(data)
     provenance = _provenance(args) | {"predictor": str(args.predictor) if args.predictor else None}
+    if args.fallbacks and predictor is not None:
+        raise ValueError("--fallbacks trains supervised models; it does not go with --predictor")
+    check_fallbacks(exp, args.fallbacks)  # before the main model trains
     result = fit(data, exp, predictor=predictor, mode=args.mode, progress=not args.quiet, provenance=provenance)
-    save_model(result.model, args.out)
+    model = result.model
+    if args.fallbacks:
+        model.fallbacks = fit_fallbacks(data, exp, args.fallbacks, not args.quiet, provenance)
+    save_model(model, args.out)
+    fallbacks = "".join(f", fallback {f.name} {f.info['val_accuracy']:.3f}" for f in model.fallbacks)
     print(
-        f"saved {args.out}: {len(result.model.classes)} classes, best epoch {result.best_epoch}, "
-        f"validation accuracy {result.val_accuracy:.3f}, {result.seconds:.0f} s"
+        f"saved {args.out}: {len(model.classes)} classes, best epoch {result.best_epoch}, "
+        f"validation accuracy {result.val_accuracy:.3f}{fallbacks}, {result.seconds:.0f} s"
     )
     return 0
 
@@ -428,6 +435,14 @@ def _add_train_and_pretrain(sub: Any) -> None:
         choices=["supervised", "fe", "fe-ft"],
         default="supervised",
         help="fe: classifier on the frozen predictor; fe-ft: then fine-tune the stack (default supervised)",
+    )
+    t.add_argument(
+        "--fallbacks",
+        type=_csv,
+        default=[],
+        metavar="SUBSET,...",
+        help="also train a model on each of these sensor subsets (e.g. imu,force4), in the same file: the node "
+        "uses the best one whose inputs are there while a sensor is silent (degraded mode)",
     )
     _runs(t, cmd_train, quiet=True)
 

@@ -38,11 +38,21 @@ class ReplayReport:
             [change_figures([s["truth"] for s in st], [s["estimate"] for s in st]) for st in per_bag.values()]
         )
 
+    def by_model(self) -> dict[str, dict[str, Any]]:
+        """Steps and accuracy per model that classified them (primary, a fallback, none)."""
+        out: dict[str, dict[str, Any]] = {}
+        for s in self.scored:
+            row = out.setdefault(s["model"], {"steps": 0, "correct": 0})
+            row["steps"] += 1
+            row["correct"] += s["label"] == s["truth"]
+        return {m: {"steps": r["steps"], "accuracy": r["correct"] / r["steps"]} for m, r in sorted(out.items())}
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "steps": self.steps,
             "accuracy": self.accuracy,
             "scored_steps": len(self.scored),
+            "by_model": self.by_model(),
             "estimate": self.estimate_figures(),
             "skipped": self.skipped,
             "dropped": self.dropped,
@@ -102,7 +112,8 @@ def replay(
 def format_step(s: dict[str, Any]) -> str:
     truth = s["truth"] if s["truth"] is not None else "-"
     change = f" (changed from {s['changed_from']})" if s["changed_from"] else ""
+    degraded = f" degraded: model {s['model']} ({','.join(s['missing']) or 'inputs'} silent)" if s["degraded"] else ""
     return (
         f"{s['start']:.3f} {s['end']:.3f} truth={truth} predicted={s['label']} p={s['probability']:.3f} "
-        f"estimate={s['estimate']} p={s['estimate_probability']:.3f}{change}"
+        f"estimate={s['estimate']} p={s['estimate_probability']:.3f}{change}{degraded}"
     )

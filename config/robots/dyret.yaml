@@ -5,6 +5,7 @@ robot: dyret                # the name recorded in labels.yaml and in model file
 sample_rate_hz: 100.0       # the fused sample rate: one sample per message of the clock source
 clock: imu                  # the source whose messages set the sample times
 staleness_s: 0.05           # a reading older than this (s) at a clock tick is stale: the sample is dropped (counted)
+clock_fallbacks: [fl, fr, br, bl]   # the clock while the IMU is silent (the node's degraded mode; same 100 Hz)
 sources:                    # in channel order; fields are message paths (a.b, name[i]), one channel each
   - name: fl
     topic: /dyret/sensor/contact/fl
@@ -41,6 +42,7 @@ subsets:                    # named channel lists for data.sensors / --sensors (
 segmentation:               # the default step cutting (an experiment config's segmentation keys override it)
   mode: contact             # contact (touchdown of a reference foot) | fixed (windows of period_s)
   channel: fl_force_z       # the reference foot's normal force
+  fallback_channels: [br_force_z, fr_force_z, bl_force_z]  # while fl is silent (degraded mode): br is its diagonal pair
   on_threshold: 15.0        # N: touchdown when the force rises above this...
   off_threshold: 6.0        # N: ...after it stayed below this for min_swing_s
   min_swing_s: 0.1

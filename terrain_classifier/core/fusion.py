@@ -14,6 +14,13 @@ A source's history keeps every reading a waiting or future clock message may sti
 since the newest one at or before the first waiting clock stamp, less ``jump_back_s``), however
 fast the source or long the wait; only a source that floods while the clock is silent is capped (``MAX_HISTORY``), and a
 sample that would have needed a reading dropped that way is counted as ``evicted_<source>``.
+
+Degraded mode (``fill_missing``, the node and replay): a source that is stale or silent does not
+drop the sample; its channels are NaN (counted as ``missing_<source>``) and the models that need
+it skip the sample (core/streaming.py). A source silent for ``silent_after_s`` of clock time is
+no longer waited for. While the clock source itself is silent (five sample periods), the first
+of the spec's ``clock_fallbacks`` that is still publishing becomes the clock, until the clock
+source publishes again (counted as events ``clock_<source>``).
 """
 
 from __future__ import annotations
@@ -34,29 +41,69 @@ _F32_MAX = float(np.finfo(np.float32).max)  # the RNN runs in float32: larger va
 class Fuser:
     """Fuses the latest value of each source on the clock source's stamps."""
 
-    def __init__(self, spec: InputSpec, jump_back_s: float = 0.5, wait_s: float = 0.5) -> None:
+    def __init__(
+        self,
+        spec: InputSpec,
+        jump_back_s: float = 0.5,
+        wait_s: float = 0.5,
+        fill_missing: bool = False,
+        silent_after_s: float = math.inf,
+    ) -> None:
         self.spec = spec
         self.jump_back_s = jump_back_s
         self.wait_s = max(wait_s, spec.staleness_s)
+        self.fill_missing = fill_missing
+        self.silent_after_s = silent_after_s
+        # a silent clock is replaced sooner: five sample periods, so the switch leaves no gap in a step
+        self.clock_after_s = min(silent_after_s, 5.0 / spec.sample_rate_hz)
         self._names = [s.name for s in spec.sources]
-        self._clock = self._names.index(spec.clock)
+        self._primary = self._names.index(spec.clock)
+        # the clock and, in degraded mode, the sources that stand in for it, in order of preference
+        self._clocks = [self._primary] + ([self._names.index(n) for n in spec.clock_fallbacks] if fill_missing else [])
         self._sizes = [len(s.channels) for s in spec.sources]
+        self._nan = [[math.nan] * n for n in self._sizes]
         self.dropped: Counter[str] = Counter()
+        self.missing: Counter[str] = Counter()  # samples given with a source's channels NaN (degraded mode)
         self.events: Counter[str] = Counter()
         self.reset()
 
     def reset(self) -> None:
+        self._clock = self._primary
         self._times: list[deque[float]] = [deque() for _ in self._names]
         self._values: list[deque[Sequence[float]]] = [deque() for _ in self._names]
         self._evicted = [False] * len(self._names)  # readings a waiting sample may need were dropped
         self._pending: deque[tuple[float, Sequence[float]]] = deque()
         self._newest_clock = -math.inf
-        # newest stamp of each source (the clock's own is +inf, so min() is over the others)
-        self._latest = [math.inf if i == self._clock else -math.inf for i in range(len(self._names))]
+        self._first_clock = math.inf
+        self._latest = [-math.inf] * len(self._names)  # newest stamp of each source
 
     @property
     def pending(self) -> int:
         return len(self._pending)
+
+    @property
+    def clock(self) -> int:
+        """The source whose messages are the clock now (the spec's, or a fallback in degraded mode)."""
+        return self._clock
+
+    def _silent(self, i: int, t: float) -> bool:
+        """Whether source ``i`` has been silent for silent_after_s of clock time at ``t``."""
+        last = self._latest[i] if self._latest[i] > -math.inf else self._first_clock
+        return t - last > self.silent_after_s
+
+    def _switch_clock(self, source: int, stamp: float) -> None:
+        """Degraded mode: ``source`` becomes the clock (a fallback while the clock is silent, or the
+        clock source back); what waits is released first, and the old clock is an ordinary source."""
+        if source not in self._clocks or source == self._clock:
+            return
+        better = self._clocks.index(source) < self._clocks.index(self._clock)
+        if not (better or (stamp - self._newest_clock > self.clock_after_s and self._newest_clock > -math.inf)):
+            return
+        self._released = self._drain(force=True)
+        self._times[source].clear()
+        self._values[source].clear()
+        self._clock = source
+        self.events[f"clock_{self._names[source]}"] += 1
 
     def push(self, source: int, stamp: float, values: Sequence[float]) -> list[tuple[float, np.ndarray]]:
         """Take one message's values; return the (stamp, sample) pairs that became complete."""
@@ -68,9 +115,14 @@ class Fuser:
         if len(values) != self._sizes[source]:
             self.dropped[f"malformed_{self._names[source]}"] += 1
             return []
+        self._released: list[tuple[float, np.ndarray]] = []
+        if len(self._clocks) > 1:
+            self._switch_clock(source, stamp)
+        self._latest[source] = max(self._latest[source], stamp)
         if source == self._clock:
             self._pending.append((stamp, values))
             self._newest_clock = max(self._newest_clock, stamp)
+            self._first_clock = min(self._first_clock, stamp)
         else:
             times = self._times[source]
             if times and stamp < times[-1] - self.jump_back_s:
@@ -83,9 +135,8 @@ class Fuser:
                 return []
             times.append(stamp)
             self._values[source].append(values)
-            self._latest[source] = stamp
             self._prune(source)
-        return self._drain()
+        return self._released + self._drain()
 
     def _prune(self, source: int) -> None:
         """Forget the readings no clock message can use: all but the newest one at or before the oldest
@@ -101,14 +152,17 @@ class Fuser:
             values.popleft()
             self._evicted[source] = True
 
-    def _drain(self) -> list[tuple[float, np.ndarray]]:
+    def _ready(self, t: float) -> bool:
+        """Every other source has reported at or after t (or, in degraded mode, is silent), or the
+        clock is wait_s past t."""
+        if self._newest_clock - t > self.wait_s:
+            return True
+        return all(latest >= t or i == self._clock or self._silent(i, t) for i, latest in enumerate(self._latest))
+
+    def _drain(self, force: bool = False) -> list[tuple[float, np.ndarray]]:
         out = []
         pending, staleness = self._pending, self.spec.staleness_s
-        while pending:
-            t = pending[0][0]
-            # ready when every other source has reported at or after t, or the clock is wait_s past t
-            if min(self._latest) < t and self._newest_clock - t <= self.wait_s:
-                break
+        while pending and (force or self._ready(pending[0][0])):
             t, clock_values = pending.popleft()
             parts: list[float] = []
             for i, times in enumerate(self._times):
@@ -116,13 +170,18 @@ class Fuser:
                     parts += clock_values
                     continue
                 k = bisect.bisect_right(times, t) - 1
+                if k >= 0 and t - times[k] <= staleness:
+                    parts += self._values[i][k]
+                    continue
+                if self.fill_missing:  # degraded mode: the sample goes on without this source
+                    self.missing[self._names[i]] += 1
+                    parts += self._nan[i]
+                    continue
                 if k < 0 and self._evicted[i]:
                     self.dropped[f"evicted_{self._names[i]}"] += 1
-                    break
-                if k < 0 or t - times[k] > staleness:
+                elif k < 0 or t - times[k] > staleness:
                     self.dropped["waiting" if not times else f"stale_{self._names[i]}"] += 1
-                    break
-                parts += self._values[i][k]
+                break
             else:
                 out.append((t, np.array(parts, dtype=np.float64)))
         return out

@@ -69,6 +69,7 @@ class InputSpec:
     staleness_s: float = 0.05
     subsets: dict[str, tuple[str, ...]] = field(default_factory=dict)
     robot: str = ""  # the robot's name (dyret, husky); empty in model files written before it was kept
+    clock_fallbacks: tuple[str, ...] = ()  # sources that can be the clock while the clock source is silent
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -103,7 +104,7 @@ class InputSpec:
         if unknown:
             raise ValueError(f"unknown sources {sorted(unknown)}; known: {[s.name for s in self.sources]}")
         new = tuple(Source(s.name, topics.get(s.name, s.topic), s.msg_type, s.fields, s.channels) for s in self.sources)
-        return InputSpec(new, self.clock, self.sample_rate_hz, self.staleness_s, dict(self.subsets), self.robot)
+        return replace(self, sources=new)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -122,6 +123,7 @@ class InputSpec:
             "staleness_s": self.staleness_s,
             "subsets": {k: list(v) for k, v in self.subsets.items()},
             "robot": self.robot,
+            "clock_fallbacks": list(self.clock_fallbacks),
         }
 
     @classmethod
@@ -136,15 +138,18 @@ class InputSpec:
             float(d.get("staleness_s", 0.05)),
             {k: tuple(v) for k, v in d.get("subsets", {}).items()},
             str(d.get("robot", "")),
+            tuple(d.get("clock_fallbacks", ())),
         )
         if spec.clock not in {s.name for s in sources}:
             raise ValueError(f"clock source {spec.clock!r} is not among the sources")
+        if not set(spec.clock_fallbacks) <= {s.name for s in sources} - {spec.clock}:
+            raise ValueError(f"clock fallbacks {list(spec.clock_fallbacks)} are not all other sources")
         if not spec.robot:  # written before the robot's name was kept: the shipped robot it equals, if any
             from .robots import known_robots, robot_spec
 
-            unnamed = spec.to_dict()
+            unnamed = {**spec.to_dict(), "clock_fallbacks": []}  # files before it was kept have none
             for name in known_robots():
-                if {**robot_spec(name).to_dict(), "robot": ""} == unnamed:
+                if {**robot_spec(name).to_dict(), "robot": "", "clock_fallbacks": []} == unnamed:
                     return replace(spec, robot=name)
         return spec
 

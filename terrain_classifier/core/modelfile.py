@@ -27,6 +27,7 @@ from .segmentation import SegmentationConfig
 
 FORMAT = "terrain_classifier.model"
 FORMAT_VERSION = 2  # 1: torch.save archive (read with torch); 2: safetensors
+PRIMARY = "primary"  # the model's own name among its fallbacks
 _ZIP = b"PK\x03\x04"  # what a torch.save archive (format 1) starts with
 
 
@@ -75,6 +76,9 @@ class ModelFile:
     info: dict[str, Any] = field(default_factory=dict)  # provenance, metrics, training config
     novelty: Novelty | None = None  # None in files written before the novelty statistics were kept
     format_version: int = FORMAT_VERSION  # of the file it was read from
+    name: str = PRIMARY  # the fallbacks' names are their sensor subsets
+    # degraded mode: models on sensor subsets, best first, for steps the inputs of this one lacked
+    fallbacks: list[ModelFile] = field(default_factory=list)
 
     @property
     def sample_rate_hz(self) -> float:
@@ -95,7 +99,12 @@ class ModelFile:
             "normalisation": {k: [float(v) for v in w[k]] for k in ("mean", "std", "delta_std")},
             **self.info,
             **({"novelty": self.novelty.summary()} if self.novelty is not None else {}),
+            **({"fallbacks": [f.fallback_entry() for f in self.fallbacks]} if self.fallbacks else {}),
         }
+
+    def fallback_entry(self) -> dict[str, Any]:
+        """What the metadata says of a fallback (its tensors are stored as ``fallback.<name>.*``)."""
+        return {"name": self.name, "channels": list(self.channels), "net": asdict(self.config), "info": self.info}
 
     def check_compatible(self, spec: InputSpec, segmentation: SegmentationConfig | None = None) -> None:
         """Refuse a spec (and segmentation) that does not give this model the inputs it was trained on."""
@@ -256,7 +265,7 @@ def load_model_file(path: str | Path) -> ModelFile:
         raise ModelFileError(f"{path}: model metadata is incomplete or invalid ({e!r})") from e
     if len(set(classes)) != len(classes) or not classes:
         raise ModelFileError(f"{path}: model classes {classes} are empty or repeated")
-    weights = {k: v for k, v in tensors.items() if not k.startswith("novelty.")}
+    weights = {k: v for k, v in tensors.items() if not k.startswith(("novelty.", "fallback."))}
     check_weights(path, weights, expected_weights(config, len(channels), len(classes)))
     positive = ["std", "delta_std", *(["feat_std"] if config.frames else [])]
     if not all((weights[k] > 0).all() for k in positive):
@@ -270,6 +279,7 @@ def load_model_file(path: str | Path) -> ModelFile:
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise ModelFileError(f"{path}: novelty statistics are invalid ({e})") from e
     info = {k: v for k, v in meta.items() if k not in _BUILT_IN_KEYS}
+    fallbacks = [_fallback(path, entry, tensors, classes, spec, seg) for entry in meta.get("fallbacks", [])]
     model = ModelFile(
         classes=classes,
         spec=spec,
@@ -280,9 +290,40 @@ def load_model_file(path: str | Path) -> ModelFile:
         info=info,
         novelty=novelty,
         format_version=version,
+        fallbacks=fallbacks,
     )
     model.check_compatible(spec)
     return model
+
+
+def _fallback(
+    path: Path,
+    entry: Any,
+    tensors: dict[str, np.ndarray],
+    classes: list[str],
+    spec: InputSpec,
+    seg: SegmentationConfig,
+) -> ModelFile:
+    """One fallback model of a file: its entry in the metadata and its ``fallback.<name>.`` tensors."""
+    try:
+        name, channels, config = str(entry["name"]), tuple(entry["channels"]), NetConfig(**entry["net"])
+        spec.resolve_channels(channels)
+    except (KeyError, TypeError, ValueError) as e:
+        raise ModelFileError(f"{path}: a fallback entry is incomplete or invalid ({e!r})") from e
+    prefix = f"fallback.{name}."
+    weights = {k.removeprefix(prefix): v for k, v in tensors.items() if k.startswith(prefix)}
+    check_weights(path, weights, expected_weights(config, len(channels), len(classes)))
+    info = dict(entry.get("info", {}))
+    return ModelFile(
+        classes=classes,
+        spec=spec,
+        channels=channels,
+        segmentation=seg,
+        config=config,
+        weights=weights,
+        info=info,
+        name=name,
+    )
 
 
 def save_model_file(model: ModelFile, path: str | Path) -> None:
@@ -290,6 +331,8 @@ def save_model_file(model: ModelFile, path: str | Path) -> None:
     tensors = dict(model.weights)
     if model.novelty is not None:
         tensors |= {f"novelty.{k}": v for k, v in model.novelty.arrays().items()}
+    for f in model.fallbacks:
+        tensors |= {f"fallback.{f.name}.{k}": v for k, v in f.weights.items()}
     write_tagged(path, model.metadata(), tensors)
 
 
@@ -304,4 +347,5 @@ _BUILT_IN_KEYS = {
     "sample_rate_hz",
     "normalisation",
     "novelty",
+    "fallbacks",
 }

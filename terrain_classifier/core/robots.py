@@ -64,6 +64,7 @@ class RobotEntry:
     clock: Name
     sources: Annotated[tuple[SourceEntry, ...], MinLen(1)]
     staleness_s: Annotated[float, Gt(0)] = 0.05
+    clock_fallbacks: tuple[Name, ...] = ()
     subsets: dict[Name, tuple[Name, ...]] = field(default_factory=dict)
     segmentation: dict[str, Any] = field(default_factory=dict)
 
@@ -161,6 +162,9 @@ def _spec(entry: RobotEntry, where: str) -> InputSpec:
         sources.append(Source(s.name, s.topic, s.msg_type, tuple(s.fields), tuple(s.channels)))
     if entry.clock not in names:
         raise RobotFileError(f"{where}: clock {entry.clock!r} is not a source (sources: {', '.join(names)})")
+    for fallback in entry.clock_fallbacks:
+        if fallback not in names or fallback == entry.clock:
+            raise RobotFileError(f"{where}: clock_fallbacks: {fallback!r} is not another source")
     for subset, chans in entry.subsets.items():
         if subset == "all":
             raise RobotFileError(f"{where}: subsets.all: 'all' is every channel already; name the subset otherwise")
@@ -168,7 +172,13 @@ def _spec(entry: RobotEntry, where: str) -> InputSpec:
         if missing:
             raise RobotFileError(f"{where}: subsets.{subset}: {missing[0]!r} is not a channel of this robot")
     return InputSpec(
-        tuple(sources), entry.clock, entry.sample_rate_hz, entry.staleness_s, dict(entry.subsets), entry.robot
+        tuple(sources),
+        entry.clock,
+        entry.sample_rate_hz,
+        entry.staleness_s,
+        dict(entry.subsets),
+        entry.robot,
+        tuple(entry.clock_fallbacks),
     )
 
 
@@ -229,3 +239,6 @@ def _check_segmentation(seg: dict[str, Any], spec: InputSpec, where: str) -> Non
         raise RobotFileError(
             f"{where}: segmentation.channel {cfg.channel!r} is not a channel of this robot (contact mode needs one)"
         )
+    for c in cfg.fallback_channels:
+        if c not in spec.channels:
+            raise RobotFileError(f"{where}: segmentation.fallback_channels: {c!r} is not a channel of this robot")

@@ -41,6 +41,8 @@ class SegmentationConfig:
     period_s: Annotated[float, Gt(0)] = 2.0  # fixed mode: window length
     max_gap_s: Annotated[float, Gt(0)] = 0.1  # a longer gap between samples inside a step skips the step
     min_swing_s: Annotated[float, Ge(0)] = 0.1  # the foot must stay below off_threshold this long to re-arm
+    # degraded mode: the reference channels in order while ``channel``'s source is silent
+    fallback_channels: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.mode not in ("contact", "fixed"):
@@ -53,7 +55,7 @@ class SegmentationConfig:
             raise ValueError("segmentation period_s and max_gap_s must be positive")
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        return {**asdict(self), "fallback_channels": list(self.fallback_channels)}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SegmentationConfig:
@@ -61,7 +63,7 @@ class SegmentationConfig:
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"unknown segmentation settings {sorted(unknown)}; known: {sorted(known)}")
-        return cls(**d)
+        return cls(**{**d, "fallback_channels": tuple(d.get("fallback_channels", ()))})
 
 
 @dataclass(frozen=True)
@@ -152,16 +154,30 @@ class StepCutter:
     skipped and starts afresh.
     """
 
-    def __init__(self, spec: InputSpec, seg: SegmentationConfig, jump_back_s: float = 0.5) -> None:
-        if seg.mode == "contact" and seg.channel not in spec.channels:
-            raise ValueError(f"segmentation channel {seg.channel!r} is not in the input spec")
+    def __init__(
+        self,
+        spec: InputSpec,
+        seg: SegmentationConfig,
+        jump_back_s: float = 0.5,
+        fill_missing: bool = False,
+        silent_after_s: float = math.inf,
+    ) -> None:
+        """``fill_missing``, ``silent_after_s``: degraded mode (core/fusion.py); the contact reference
+        then falls back to ``seg.fallback_channels`` in order while its own source is missing."""
+        refs = (seg.channel, *seg.fallback_channels) if seg.mode == "contact" else ()
+        missing = [c for c in refs if c not in spec.channels]
+        if missing:
+            raise ValueError(f"segmentation channels {missing} are not in the input spec")
         self.spec = spec
         self.seg_cfg = seg
-        self.fuser = Fuser(spec, jump_back_s)
+        self.fuser = Fuser(spec, jump_back_s, fill_missing=fill_missing, silent_after_s=silent_after_s)
+        self._silent_after_s = silent_after_s
         self.segmenter = make_segmenter(seg)
-        self._ref = spec.channels.index(seg.channel) if seg.mode == "contact" else 0
+        self._refs = (
+            [spec.channels.index(c) for c in refs] if fill_missing else [spec.channels.index(c) for c in refs[:1]]
+        )
+        self._refs = self._refs or [0]
         self._jump_back = jump_back_s
-        self._clock = [s.name for s in spec.sources].index(spec.clock)
         self.events = self.fuser.events  # time jumps, the fuser's per source and the clock's
         self.skipped: Counter[str] = Counter()
         self._reset_state()
@@ -171,6 +187,8 @@ class StepCutter:
         self.segmenter.reset()
         self._last_clock: float | None = None
         self._last_sample_t: float | None = None
+        self.last_t = math.nan  # stamp of the last fused sample
+        self._ref_missing_since: float | None = None
         self._open_start: float | None = None
         self._gap = False
 
@@ -196,7 +214,7 @@ class StepCutter:
         sample if it belongs to the open step (or None). A time jump back yields ``(skipped, None)``.
         """
         out: list[tuple[StepEnd | None, np.ndarray | None]] = []
-        if source == self._clock and math.isfinite(stamp):  # the fuser drops and counts the others
+        if source == self.fuser.clock and math.isfinite(stamp):  # the fuser drops and counts the others
             if self._last_clock is not None and stamp < self._last_clock - self._jump_back:
                 self.events["time_jump_back"] += 1
                 jumped = self.reset()
@@ -218,8 +236,17 @@ class StepCutter:
     def _segment(self, t: float, sample: np.ndarray) -> tuple[StepEnd | None, np.ndarray | None]:
         if self._last_sample_t is not None and t - self._last_sample_t > self.seg_cfg.max_gap_s:
             self._gap = True
-        self._last_sample_t = t
-        closed, in_step = self.segmenter.update(t, float(sample[self._ref]))
+        self._last_sample_t = self.last_t = t
+        force = float(sample[self._refs[0]])
+        if math.isnan(force):  # degraded mode: the reference's source is missing
+            if self._ref_missing_since is None:
+                self._ref_missing_since = t
+            if t - self._ref_missing_since <= self._silent_after_s:  # a moment: as if the sample were not there
+                return None, (sample if self._open_start is not None else None)
+            force = next((float(sample[r]) for r in self._refs[1:] if not math.isnan(sample[r])), math.nan)
+        else:
+            self._ref_missing_since = None
+        closed, in_step = self.segmenter.update(t, force)
         if closed is not None:
             if closed.ok and self._gap:
                 closed = StepEnd(closed.start, closed.end, "gap")

@@ -11,6 +11,7 @@ novelty check and the terrain filter.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -22,7 +23,7 @@ import numpy as np
 from . import frontend
 from .estimate import DEFAULT_SWITCH_PROBABILITY, Estimate, TerrainFilter
 from .inputs import InputSpec, MessageDecoder
-from .modelfile import ModelFile
+from .modelfile import PRIMARY, ModelFile
 from .netconfig import STEP_EPS
 from .segmentation import StepCutter, StepEnd
 
@@ -167,6 +168,12 @@ class StepResult:
     skipped: str = ""
     estimate: Estimate | None = None  # the filtered terrain after this step (core/estimate.py)
     novelty: float = float("nan")  # how unlike the training terrains the step is (core/novelty.py)
+    model: str = ""  # which model classified it: primary, a fallback's subset, or none (unknown)
+    missing: tuple[str, ...] = ()  # sources silent during the step (degraded mode)
+
+    @property
+    def degraded(self) -> bool:
+        return self.model not in ("", PRIMARY)
 
     @property
     def ok(self) -> bool:
@@ -186,11 +193,40 @@ class StepResult:
             "steps_since_change": self.estimate.steps_since_change if self.estimate else -1,
             "changed_from": self.estimate.changed_from if self.estimate else "",
             "novelty": self.novelty,
+            "model": self.model,
+            "degraded": self.degraded,
+            "missing": list(self.missing),
         }
 
 
+@dataclass
+class _Run:
+    """One model of the step classifier (the primary or a fallback) streaming through a step."""
+
+    model: ModelFile
+    rnn: StreamingRNN
+    columns: np.ndarray  # of the fused sample
+    missing_since: float | None = None  # stamp of the first sample of the current run without its inputs
+    broken: bool = False  # its inputs were missing longer than the limit in this step
+
+    def reset(self) -> None:
+        self.rnn.reset()
+        self.missing_since = None
+        self.broken = False
+
+
+DEFAULT_SILENT_AFTER_S = 0.1  # a source missing this long in a step takes the models that need it out
+
+
 class StepClassifier:
-    """Messages in, one StepResult per step out: fusion, segmentation, streaming RNN."""
+    """Messages in, one StepResult per step out: fusion, segmentation, streaming RNN.
+
+    Degraded mode (``degraded``, on in the node and replay): a source that is stale or silent does not
+    stop the pipeline. The fused samples carry NaN for it; each model (the primary and the model
+    file's fallbacks, all streaming side by side) skips the samples it cannot read, and is out for
+    the step once its inputs have been missing for ``silent_after_s``. A step is classified by the
+    first model still in (the primary, else the fallbacks best first), or published ``unknown``
+    (uniform probabilities, model ``none``) when none is, so steps keep coming."""
 
     def __init__(
         self,
@@ -199,15 +235,26 @@ class StepClassifier:
         min_confidence: float = 0.0,
         switch_probability: float = DEFAULT_SWITCH_PROBABILITY,
         layouts: Callable[[str], dict[str, int] | None] | None = None,
+        degraded: bool = True,
+        silent_after_s: float = DEFAULT_SILENT_AFTER_S,
     ) -> None:
         """``layouts``: where the CDR fast path finds message layouts (MessageDecoder; the node: rclpy's)."""
         spec = spec or model.spec
         model.check_compatible(spec)
         self.model = model
         self.spec = spec
-        self.cutter = StepCutter(spec, model.segmentation)
-        self.rnn = StreamingRNN(model)
-        self.columns = np.array([spec.channels.index(c) for c in model.channels])
+        self.degraded = degraded
+        self.silent_after_s = float(silent_after_s)
+        limit = self.silent_after_s if degraded else math.inf
+        self.cutter = StepCutter(spec, model.segmentation, fill_missing=degraded, silent_after_s=limit)
+        models = [model, *model.fallbacks] if degraded else [model]
+        self.runs = [_Run(m, StreamingRNN(m), np.array([spec.channels.index(c) for c in m.channels])) for m in models]
+        self.rnn = self.runs[0].rnn  # the primary's
+        self.columns = self.runs[0].columns
+        self._samples = 0  # of the open step
+        self._missing_at_start: Counter[str] = Counter()
+        self.last_model = PRIMARY  # of the last published step (diagnostics)
+        self.last_missing: tuple[str, ...] = ()
         self.min_confidence = float(min_confidence)
         self.filter = TerrainFilter(model.classes, switch_probability)
         self.novelty = model.novelty
@@ -240,42 +287,88 @@ class StepClassifier:
                 results.append(self._close(closed))
             if sample is not None:
                 t0 = time.perf_counter()
-                self.rnn.update(sample[self.columns])
+                self._update(self.cutter.last_t, sample)
                 self.update_seconds += time.perf_counter() - t0
                 self.updates += 1
         return results
 
+    def _update(self, t: float, sample: np.ndarray) -> None:
+        self._samples += 1
+        if not self.degraded:
+            self.rnn.update(sample[self.columns])
+            return
+        for run in self.runs:
+            if run.broken:
+                continue
+            x = sample[run.columns]
+            if np.isfinite(x).all():
+                run.rnn.update(x)
+                run.missing_since = None
+            elif run.missing_since is None:
+                run.missing_since = t
+            elif t - run.missing_since > self.silent_after_s:
+                run.broken = True
+
     def reset(self) -> StepResult | None:
         closed = self.cutter.reset()
         result = self._close(closed) if closed is not None else None
-        self.rnn.reset()
+        self._reset_runs()
         return result
 
+    def _reset_runs(self) -> None:
+        for run in self.runs:
+            run.reset()
+        self._samples = 0
+        self._missing_at_start = Counter(self.cutter.fuser.missing)
+
     def _close(self, closed: StepEnd) -> StepResult:
-        n = self.rnn.count
+        n = self._samples
         if closed.ok and n == 0:
             closed = StepEnd(closed.start, closed.end, "empty")
-        elif closed.ok and self.rnn.steps == 0:  # shorter than one front-end window: no state to classify from
+        run = next((r for r in self.runs if not r.broken and r.rnn.count), None)
+        if closed.ok and run is not None and run.rnn.steps == 0:  # shorter than one front-end window
             closed = StepEnd(closed.start, closed.end, "too_short_for_frontend")
+        missing = self._missing_sources()
         if not closed.ok:
-            self.rnn.reset()
+            self._reset_runs()
             self.results[f"skipped_{closed.skipped}"] += 1
-            return StepResult(closed.start, closed.end, n, skipped=closed.skipped)
-        p = self.rnn.probabilities()
-        novelty = self.novelty
-        score = novelty.score(self.rnn.novelty_input(novelty.inputs)) if novelty is not None else float("nan")
-        self.rnn.reset()
+            return StepResult(closed.start, closed.end, n, skipped=closed.skipped, missing=missing)
+        if run is None:  # no model has its inputs: unknown, so that consumers see the step
+            self._reset_runs()
+            return self._publish(
+                closed, n, np.full(len(self.model.classes), 1.0 / len(self.model.classes)), "none", missing
+            )
+        p = run.rnn.probabilities()
+        novelty = self.novelty if run.model is self.model else None
+        score = novelty.score(run.rnn.novelty_input(novelty.inputs)) if novelty is not None else float("nan")
+        self._reset_runs()
         if not np.isfinite(p).all():  # cannot happen with finite inputs and weights; never publish NaN
             self.results["skipped_nonfinite"] += 1
             return StepResult(closed.start, closed.end, n, skipped="nonfinite")
+        return self._publish(closed, n, p, run.model.name, missing, score)
+
+    def _missing_sources(self) -> tuple[str, ...]:
+        """Sources that were missing for longer than the limit in the step just closed."""
+        limit = self.silent_after_s * self.spec.sample_rate_hz
+        now = self.cutter.fuser.missing
+        return tuple(s for s in now if now[s] - self._missing_at_start[s] > limit)
+
+    def _publish(
+        self, closed: StepEnd, n: int, p: np.ndarray, model: str, missing: tuple[str, ...], score: float = math.nan
+    ) -> StepResult:
         best = int(np.argmax(p))
-        label = self.model.classes[best] if p[best] >= self.min_confidence else UNKNOWN
+        label = self.model.classes[best] if p[best] >= self.min_confidence and model != "none" else UNKNOWN
         if score > (self.novelty.threshold if self.novelty is not None else np.inf):
             label = UNKNOWN  # unlike every training terrain
             self.results["novel"] += 1
         self.results["published"] += 1
+        if model != PRIMARY:
+            self.results[f"degraded_{model}"] += 1
+        self.last_model, self.last_missing = model, missing
         estimate = self.filter.update(p)
         if estimate.changed_from:
             self.results["changes"] += 1
         probabilities = {c: float(v) for c, v in zip(self.model.classes, p)}
-        return StepResult(closed.start, closed.end, n, label, float(p[best]), probabilities, "", estimate, score)
+        return StepResult(
+            closed.start, closed.end, n, label, float(p[best]), probabilities, "", estimate, score, model, missing
+        )

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import bisect
 import shutil
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -162,11 +162,14 @@ class BagWriter:
 
     def add(self, topic: str, log_time: float, msg: Any) -> None:
         """Queue one message; messages are written in log-time order on close."""
+        self.add_raw(topic, msg.__msgtype__, log_time, TYPESTORE.serialize_cdr(msg, msg.__msgtype__))
+
+    def add_raw(self, topic: str, msgtype: str, log_time: float, data: bytes) -> None:
+        """Queue one message given as its CDR bytes."""
         if not log_time >= 0:
             raise ValueError(f"log time {log_time} of a message on {topic} is negative or NaN")
         if topic not in self._connections:
-            self._connections[topic] = self._writer.add_connection(topic, msg.__msgtype__, typestore=TYPESTORE)
-        data = TYPESTORE.serialize_cdr(msg, msg.__msgtype__)
+            self._connections[topic] = self._writer.add_connection(topic, msgtype, typestore=TYPESTORE)
         self._pending.append((int(round(log_time * 1e9)), len(self._pending), topic, data))
 
     def __exit__(self, exc_type: Any, *_: Any) -> None:
@@ -276,6 +279,22 @@ def source_messages(path: str | Path, spec: InputSpec) -> Iterator[tuple[int, fl
             yield source, stamp, values
         else:
             yield decode(topic, deserialize(path, topic, msgtype, raw))
+
+
+def copy_bag(
+    src: str | Path, dst: str | Path, keep: Callable[[str, float], bool], storage: str = "mcap"
+) -> tuple[int, int]:
+    """A copy of a bag with only the messages ``keep(topic, log_time)`` accepts (a sensor that dies,
+    for tests and benchmarks); returns (kept, left out)."""
+    kept = left = 0
+    with open_bag(src) as reader, BagWriter(dst, storage) as out:
+        for conn, ts, raw in reader.messages():
+            if keep(conn.topic, ts * 1e-9):
+                out.add_raw(conn.topic, conn.msgtype, ts * 1e-9, bytes(raw))
+                kept += 1
+            else:
+                left += 1
+    return kept, left
 
 
 def check_topics(path: str | Path, spec: InputSpec) -> None:

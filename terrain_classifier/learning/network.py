@@ -20,7 +20,7 @@ from torch.nn.utils.rnn import pack_padded_sequence, pad_sequence
 
 from ..core import frontend
 from ..core.inputs import InputSpec
-from ..core.modelfile import ModelFile, load_model_file, save_model_file
+from ..core.modelfile import PRIMARY, ModelFile, load_model_file, save_model_file
 from ..core.netconfig import STEP_EPS, NetConfig
 from ..core.novelty import Novelty
 from ..core.segmentation import SegmentationConfig
@@ -162,6 +162,8 @@ class TerrainModel:
     segmentation: SegmentationConfig
     info: dict[str, Any] = field(default_factory=dict)  # provenance, metrics, training config
     novelty: Novelty | None = None
+    name: str = PRIMARY
+    fallbacks: list[TerrainModel] = field(default_factory=list)  # on sensor subsets, best first
 
     @property
     def sample_rate_hz(self) -> float:
@@ -179,6 +181,8 @@ class TerrainModel:
             weights=weights,
             info=dict(self.info),
             novelty=self.novelty,
+            name=self.name,
+            fallbacks=[f.runtime() for f in self.fallbacks],
         )
 
     def metadata(self) -> dict[str, Any]:
@@ -200,8 +204,17 @@ def from_runtime(model: ModelFile) -> TerrainModel:
     net = TerrainRNN(len(model.channels), len(model.classes), model.config)
     net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in model.weights.items()}, strict=True)
     net.eval()
+    fallbacks = [from_runtime(f) for f in model.fallbacks]
     return TerrainModel(
-        net, model.classes, model.spec, model.channels, model.segmentation, dict(model.info), model.novelty
+        net,
+        model.classes,
+        model.spec,
+        model.channels,
+        model.segmentation,
+        dict(model.info),
+        model.novelty,
+        model.name,
+        fallbacks,
     )
 
 

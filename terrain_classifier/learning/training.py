@@ -225,3 +225,30 @@ def fit(
     meta = {"experiment": exp.to_dict(), "training": training, "provenance": provenance or {}}
     model = TerrainModel(net, classes, exp.spec, exp.channels, exp.segmentation, meta, novelty)
     return FitResult(model, best.history, best.epoch, best.monitor, time.perf_counter() - started)
+
+
+def check_fallbacks(exp: ExperimentConfig, subsets: list[str]) -> None:
+    """Fallbacks are named sensor subsets of the robot (ValueError naming the bad one)."""
+    known = sorted(exp.spec.subsets)
+    bad = [s for s in subsets if s not in known]
+    if bad:
+        raise ValueError(f"--fallbacks {bad[0]!r} is not a sensor subset of robot {exp.spec.robot}; known: {known}")
+
+
+def fit_fallbacks(
+    examples: Examples,
+    exp: ExperimentConfig,
+    subsets: list[str],
+    progress: bool = True,
+    provenance: dict[str, Any] | None = None,
+) -> list[TerrainModel]:
+    """The degraded mode's models: the same experiment on each sensor subset of the robot (the same
+    data and seed), best validation accuracy first. Novelty statistics are the primary's only."""
+    check_fallbacks(exp, subsets)
+    models = []
+    for subset in subsets:
+        sub_exp = replace(exp, data=replace(exp.data, sensors=subset))
+        result = fit(examples, sub_exp, progress=progress, provenance=provenance)
+        info = {"val_accuracy": result.val_accuracy, "best_epoch": result.best_epoch, "sensors": subset}
+        models.append(replace(result.model, name=subset, novelty=None, info=info))
+    return sorted(models, key=lambda m: -m.info["val_accuracy"])

@@ -35,8 +35,8 @@ from std_msgs.msg import Float32, String
 from ..core.cdr import rclpy_layout
 from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
 from ..core.inputs import InputSpec
-from ..core.modelfile import load_model_file
-from ..core.streaming import StepClassifier, StepResult
+from ..core.modelfile import PRIMARY, load_model_file
+from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
 
 NODE_NAME = "terrain_classifier"
@@ -61,9 +61,12 @@ def step_status(result: StepResult, classes: list[str]) -> DiagnosticStatus:
         KeyValue(key="end", value=repr(result.end)),
         KeyValue(key="samples", value=str(result.samples)),
         KeyValue(key="novelty", value=repr(result.novelty)),
+        KeyValue(key="model", value=result.model),
+        KeyValue(key="degraded", value=str(result.degraded).lower()),
+        KeyValue(key="missing", value=",".join(result.missing)),
     ]
     values += [KeyValue(key=f"p/{c}", value=repr(result.probabilities[c])) for c in classes]
-    level = DiagnosticStatus.OK if result.label != "unknown" else DiagnosticStatus.WARN
+    level = DiagnosticStatus.OK if result.label != "unknown" and not result.degraded else DiagnosticStatus.WARN
     return DiagnosticStatus(level=level, name="terrain_classifier/step", message=result.label, values=values)
 
 
@@ -100,6 +103,9 @@ def parse_step_status(status: DiagnosticStatus) -> dict[str, Any]:
         "end": float(kv["end"]),
         "samples": int(kv["samples"]),
         "novelty": float(kv.get("novelty", "nan")),
+        "model": kv.get("model", ""),
+        "degraded": kv.get("degraded") == "true",
+        "missing": [m for m in kv.get("missing", "").split(",") if m],
         "probabilities": {k[2:]: float(v) for k, v in kv.items() if k.startswith("p/")},
     }
 
@@ -123,6 +129,8 @@ class ClassifierNode(Node):
             self.get_parameter("min_confidence").value,
             self.get_parameter("switch_probability").value,
             layouts=rclpy_layout,  # from the rclpy classes: rosbags' typestore is not built in the node
+            degraded=self.get_parameter("degraded").value,
+            silent_after_s=self.get_parameter("silent_after_s").value,
         )
         self.add_on_set_parameters_callback(self._on_parameters)
 
@@ -173,6 +181,23 @@ class ClassifierNode(Node):
             "reliable",
             False,
             ParameterDescriptor(description="reliable subscriptions (default: best effort)", read_only=True),
+        )
+        d(
+            "degraded",
+            True,
+            ParameterDescriptor(
+                description="go on without a silent source: the model file's fallbacks, else 'unknown' steps",
+                read_only=True,
+            ),
+        )
+        d(
+            "silent_after_s",
+            DEFAULT_SILENT_AFTER_S,
+            ParameterDescriptor(
+                description="a source missing this long in a step takes the models that need it out (degraded mode)",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)],
+                read_only=True,
+            ),
         )
         d("diagnostics_period", 1.0, ParameterDescriptor(description="seconds between /diagnostics", read_only=True))
         d(
@@ -262,9 +287,15 @@ class ClassifierNode(Node):
         kv.append(KeyValue(key="inference us per sample (mean)", value=f"{mean_us:.1f}"))
         kv.append(KeyValue(key="callback ms (max since last)", value=f"{1e3 * self._latency_max:.3f}"))
         self._latency_max = 0.0
+        for source, n in sorted(p.cutter.fuser.missing.items()):
+            kv.append(KeyValue(key=f"samples without {source}", value=str(n)))
+        kv.append(KeyValue(key="model (last step)", value=p.last_model))
         stale = [k for k in p.cutter.dropped if k.startswith("stale_")]
         if silent and len(silent) == len(p.topics):
             level, message = DiagnosticStatus.WARN, "no input"
+        elif p.last_model != PRIMARY:
+            gone = ", ".join(p.last_missing) or "an input"
+            level, message = DiagnosticStatus.WARN, f"degraded: {gone} silent, classifying with model {p.last_model}"
         elif silent:
             level, message = DiagnosticStatus.WARN, f"silent: {', '.join(silent)}"
         else:
