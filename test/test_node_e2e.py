@@ -38,3 +38,74 @@ def test_node_over_dds_equals_replay(tmp_path: Path, sim_time: bool) -> None:
     assert track is not None
     correct = sum(track.for_step(r["start"], r["end"]) == r["label"] for r in live)
     assert correct / len(live) >= 0.90, (correct, len(live))
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+def test_managed_node_over_dds(tmp_path: Path) -> None:
+    """classifier_node --no-autostart: configure, activate, deactivate, cleanup through its lifecycle
+    services; it publishes only while active, every step of a bag played then, and /diagnostics says
+    which state it is in."""
+    import os
+    import threading
+    import time
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    from rclpy.executors import SingleThreadedExecutor
+
+    from terrain_classifier.ros.live import NodeProcess, local_dds_env
+    from terrain_classifier.ros.player import play
+
+    bag = simulate_walk(tmp_path / "walk", ["grass", "sand"], 3, speed=5, seed=77)
+    expected = len(replay_bag(load_model_file(MODEL), bag).steps)
+    env = local_dds_env()
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    proc = NodeProcess(env, {"model_path": str(MODEL), "reliable": True, "qos_depth": 10000}, ("--no-autostart",))
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("lifecycle_test", context=context)
+        steps: list[DiagnosticStatus] = []
+        states: list[str] = []
+        node.create_subscription(DiagnosticStatus, "terrain/step", steps.append, 1000)
+        node.create_subscription(
+            DiagnosticArray,
+            "/diagnostics",
+            lambda m: states.extend(v.value for v in m.status[0].values if v.key == "state"),
+            100,
+        )
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        threading.Thread(target=executor.spin, daemon=True).start()
+        change = node.create_client(ChangeState, "/terrain_classifier/change_state")
+        get = node.create_client(GetState, "/terrain_classifier/get_state")
+        assert change.wait_for_service(timeout_sec=30) and get.wait_for_service(timeout_sec=30), proc.output
+
+        def state() -> str:
+            return get.call(GetState.Request(), timeout_sec=10).current_state.label
+
+        def transition(t: int) -> bool:
+            return change.call(ChangeState.Request(transition=Transition(id=t)), timeout_sec=30).success
+
+        assert state() == "unconfigured"
+        assert transition(Transition.TRANSITION_CONFIGURE) and state() == "inactive"
+        play(node, bag, rate=8.0, wait_for=[])  # inactive: nothing subscribed, nothing published
+        time.sleep(1.0)
+        assert steps == []
+        assert transition(Transition.TRANSITION_ACTIVATE) and state() == "active"
+        play(node, bag, rate=8.0)
+        deadline = time.monotonic() + 20
+        while len(steps) < expected and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(1.0)
+        assert len(steps) == expected >= 4, proc.output
+        assert transition(Transition.TRANSITION_DEACTIVATE) and state() == "inactive"
+        assert transition(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
+        time.sleep(1.5)  # one more /diagnostics
+        assert {"inactive", "active", "unconfigured"} <= set(states), states
+        executor.shutdown()
+    finally:
+        rclpy.try_shutdown(context=context)
+        proc.stop()

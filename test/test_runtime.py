@@ -31,6 +31,8 @@ from terrain_classifier.ros.node import ClassifierNode
 rc = main(["replay", sys.argv[1], "--json", sys.argv[2]])
 rclpy.init()
 node = ClassifierNode()  # the shipped model, subscriptions and publishers
+node.trigger_configure()
+node.trigger_activate()
 subscribed = sorted(s.topic_name for s in node.subscriptions)
 node.destroy_node()
 rclpy.shutdown()

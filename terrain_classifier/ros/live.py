@@ -31,8 +31,8 @@ def local_dds_env(domain_id: int | None = None) -> dict[str, str]:
 class NodeProcess:
     """classifier_node in its own process, stopped with SIGINT (as Ctrl-C would)."""
 
-    def __init__(self, env: dict[str, str], params: dict[str, Any]) -> None:
-        cmd = [sys.executable, "-m", "terrain_classifier.ros.node", "--ros-args"]
+    def __init__(self, env: dict[str, str], params: dict[str, Any], args: tuple[str, ...] = ()) -> None:
+        cmd = [sys.executable, "-m", "terrain_classifier.ros.node", *args, "--ros-args"]
         for k, v in params.items():
             value = str(v).lower() if isinstance(v, bool) else str(v)
             cmd += ["-p", f"{k}:={value}"]

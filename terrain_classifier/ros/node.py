@@ -28,14 +28,14 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import Float32, String
 
 from ..core.cdr import rclpy_layout
 from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
 from ..core.inputs import InputSpec
-from ..core.modelfile import PRIMARY, load_model_file
+from ..core.modelfile import PRIMARY, ModelFile, load_model_file
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
 
@@ -110,20 +110,65 @@ def parse_step_status(status: DiagnosticStatus) -> dict[str, Any]:
     }
 
 
-class ClassifierNode(Node):
-    """Subscribes the foot and IMU topics, publishes a terrain result per gait step."""
+class ClassifierNode(LifecycleNode):
+    """A managed node (rclpy LifecycleNode): configure loads and checks the model and builds the
+    pipeline and the (lifecycle) publishers; activate subscribes the model's topics and publishes a
+    result per step; deactivate unsubscribes and closes the open step (counted as skipped
+    ``reset``), so a later activate starts from a clean step; cleanup releases the model. With
+    autostart (main's default) it configures and activates itself: ``ros2 run`` stays one command.
+    /diagnostics reports in every state, and says which."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self._declare_parameters()
+        self.model: ModelFile | None = None
+        self.pipeline: StepClassifier | None = None
+        self.model_path = ""
+        self.error = ""  # why the last configure failed
+        self._subs: list[Any] = []
+        self._pubs: list[Any] = []
+        self.received: Counter[str] = Counter()
+        self._last_received: Counter[str] = Counter()
+        self._latency_max = 0.0
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag_t = time.monotonic()
+        self.create_timer(
+            float(self.get_parameter("diagnostics_period").value),
+            self._diagnostics,
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
+        )
+        self.add_on_set_parameters_callback(self._on_parameters)
+
+    # --- lifecycle transitions -------------------------------------------------------------
+
+    def on_configure(self, state: State) -> TransitionCallbackReturn:
+        try:
+            self.pipeline = self._pipeline()
+        except Exception as e:  # a refused model, a type not installed: the reason, in one line
+            self.error = str(e)
+            self.get_logger().error(f"configure failed: {e}")
+            self.model = self.pipeline = None
+            return TransitionCallbackReturn.FAILURE
+        self.error = ""
+        pub = self.create_lifecycle_publisher
+        self.pub_class = pub(String, "terrain/class", 10)
+        self.pub_prob = pub(Float32, "terrain/probability", 10)
+        self.pub_step = pub(DiagnosticStatus, "terrain/step", 10)
+        self.pub_estimate = pub(DiagnosticStatus, "terrain/estimate", 10)
+        self.pub_change = pub(DiagnosticStatus, "terrain/change", 10)
+        self._pubs = [self.pub_class, self.pub_prob, self.pub_step, self.pub_estimate, self.pub_change]
+        return TransitionCallbackReturn.SUCCESS
+
+    def _pipeline(self) -> StepClassifier:
         path = self.get_parameter("model_path").value or default_model_path()
         if not path:
             raise RuntimeError("no model_path given and no shipped model found")
         self.model = load_model_file(path)  # ModelFileError says why a file is refused
+        self.model_path = str(path)
         overrides = dict(item.split("=", 1) for item in self.get_parameter("topics").value if item and "=" in item)
         spec = self.model.spec.with_topics(overrides)
         self._classes = {s.msg_type: message_class(s.msg_type) for s in spec.sources}
-        self.pipeline = StepClassifier(
+        return StepClassifier(
             self.model,
             spec,
             self.get_parameter("min_confidence").value,
@@ -132,28 +177,41 @@ class ClassifierNode(Node):
             degraded=self.get_parameter("degraded").value,
             silent_after_s=self.get_parameter("silent_after_s").value,
         )
-        self.add_on_set_parameters_callback(self._on_parameters)
 
-        self.received: Counter[str] = Counter()
-        self._last_received: Counter[str] = Counter()
-        self._latency_max = 0.0
-        self._subs = self._subscribe(spec)
-        self.pub_class = self.create_publisher(String, "terrain/class", 10)
-        self.pub_prob = self.create_publisher(Float32, "terrain/probability", 10)
-        self.pub_step = self.create_publisher(DiagnosticStatus, "terrain/step", 10)
-        self.pub_estimate = self.create_publisher(DiagnosticStatus, "terrain/estimate", 10)
-        self.pub_change = self.create_publisher(DiagnosticStatus, "terrain/change", 10)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._diag_t = time.monotonic()
-        self.create_timer(
-            float(self.get_parameter("diagnostics_period").value),
-            self._diagnostics,
-            clock=Clock(clock_type=ClockType.STEADY_TIME),
-        )
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        assert self.pipeline is not None and self.model is not None
+        result = super().on_activate(state)  # the lifecycle publishers publish from now on
+        self._subs = self._subscribe(self.pipeline.spec)
         self.get_logger().info(
-            f"model {path}: classes {self.model.classes}, inputs {list(self.model.channels)}, "
-            f"topics {list(spec.topics)}"
+            f"model {self.model_path}: classes {self.model.classes}, inputs {list(self.model.channels)}, "
+            f"topics {list(self.pipeline.spec.topics)}"
         )
+        return result
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        for sub in self._subs:
+            self.destroy_subscription(sub)
+        self._subs = []
+        if self.pipeline is not None:
+            self.pipeline.reset()  # the open step ends here (skipped: reset): none spans the pause
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        for pub in self._pubs:
+            self.destroy_publisher(pub)
+        self._pubs = []
+        self.model = self.pipeline = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
+        for sub in self._subs:
+            self.destroy_subscription(sub)
+        self._subs = []
+        return self.on_cleanup(state)
+
+    def state_label(self) -> str:
+        """unconfigured, inactive, active, finalized (the lifecycle state's label)."""
+        return self._state_machine.current_state[1]
 
     def _declare_parameters(self) -> None:
         """Every parameter, with its descriptor (ranges where they apply; read-only unless it can change live)."""
@@ -237,7 +295,7 @@ class ClassifierNode(Node):
         from rcl_interfaces.msg import SetParametersResult
 
         for p in params:
-            if p.name == "min_confidence":
+            if p.name == "min_confidence" and self.pipeline is not None:
                 self.pipeline.min_confidence = float(p.value)
         return SetParametersResult(successful=True)
 
@@ -267,8 +325,14 @@ class ClassifierNode(Node):
         now = time.monotonic()
         dt = max(now - self._diag_t, 1e-9)
         self._diag_t = now
+        state = self.state_label()
         p = self.pipeline
-        kv = []
+        if p is None or state != "active":
+            why = f": {self.error}" if self.error and p is None else ""
+            level = DiagnosticStatus.OK if not why else DiagnosticStatus.ERROR
+            self._send_status(level, f"{state}{why}", [KeyValue(key="state", value=state)])
+            return
+        kv = [KeyValue(key="state", value=state)]
         silent = []
         for topic in p.topics:
             rate = (self.received[topic] - self._last_received[topic]) / dt
@@ -300,13 +364,12 @@ class ClassifierNode(Node):
             level, message = DiagnosticStatus.WARN, f"silent: {', '.join(silent)}"
         else:
             level, message = DiagnosticStatus.OK, "ok" if not stale else f"ok (stale seen: {', '.join(stale)})"
-        status = DiagnosticStatus(
-            level=level,
-            name=f"{self.get_name()}: inputs and steps",
-            message=message,
-            hardware_id=self.model.spec.robot,
-            values=kv,
-        )
+        self._send_status(level, message, kv)
+
+    def _send_status(self, level: bytes, message: str, kv: list[KeyValue]) -> None:
+        robot = self.model.spec.robot if self.model is not None else ""
+        name = f"{self.get_name()}: inputs and steps"
+        status = DiagnosticStatus(level=level, name=name, message=message, hardware_id=robot, values=kv)
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(arr)
@@ -329,8 +392,13 @@ def make_executor(kind: str | None = None) -> Any:
 
 
 def main(args: list[str] | None = None) -> int:
+    """``classifier_node [--no-autostart] [--ros-args ...]``: with autostart (the default) the node
+    configures and activates itself; without, a lifecycle manager (``ros2 lifecycle set``) does."""
     from threadpoolctl import threadpool_limits
 
+    args = list(sys.argv if args is None else args)
+    autostart = "--no-autostart" not in args
+    args = [a for a in args if a not in ("--autostart", "--no-autostart")]
     # one BLAS thread: the node's products are small (the novelty score at a step's end is one
     # 6 x 422 by 422 x 422 product, 0.2 ms), and waking OpenBLAS's worker threads for it cost the
     # step-end latency milliseconds (median 5.4 ms, p99 25 ms against 1.8 / 2.8 ms measured)
@@ -339,6 +407,10 @@ def main(args: list[str] | None = None) -> int:
     node = None
     try:
         node = ClassifierNode()
+        if autostart:
+            if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise RuntimeError(node.error or "configure failed")
+            node.trigger_activate()
         executor = make_executor()
         executor.add_node(node)
         executor.spin()

@@ -33,6 +33,7 @@ def play(
     depth: int = 1000,
     wait_for: list[str] | None = None,
     clock_hz: float = 100.0,
+    settle_s: float = 0.5,
 ) -> int:
     """Publish the bag from ``node``; returns the number of messages sent. ``rate`` <= 0: no waiting.
 
@@ -57,6 +58,10 @@ def play(
         clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
         awaited = [pubs[c.id] for c in conns if wait_for is None or c.topic in wait_for]
         _wait_for_subscribers(awaited)
+        if awaited:
+            # the counts above say that the player's writers know the readers; a reader can lag in
+            # knowing the writer, and a volatile reader drops what arrives before: give it a moment
+            time.sleep(settle_s)
         start_wall = time.monotonic()
         start_log: int | None = None
         next_clock = 0

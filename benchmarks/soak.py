@@ -1,0 +1,320 @@
+"""Soak: classifier_node over DDS for a long run of simulated walking, with feet dying and coming
+back and the node killed (-9) and restarted once; prints the figures and writes JSON.
+
+    python benchmarks/soak.py [--minutes 30] [--rate 10] [--json FILE]
+
+The walk is a cycle of distinct simulated segments (each a few minutes of robot time over random
+terrains), played back to back with their stamps shifted so that time runs on (the CDR header
+stamps are patched in place). Every ``--outage-every`` minutes of wall time one segment is played
+with a foot (in turn fl, fr, br, bl) silent for its middle half. What the node should publish is
+known exactly: the offline replay of each segment as played (same pipeline, degraded mode). At
+``--kill-at`` of the run the node is killed with SIGKILL and started again at once.
+
+Figures: steps published against steps expected, steps lost while the node was up and while it
+was down (from the kill to the first step published after the restart: the new process's start-up
+and its discovery by DDS), time from the restart to the first published step, accuracy of the
+steps classified by the primary model and by fallbacks, resident memory (VmRSS) of each node
+process at its start and end, step latency (the message that ends a step published -> its result
+received) p50/p99 in the first and last 5 minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import struct
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from terrain_classifier.core.modelfile import load_model_file
+from terrain_classifier.data.bags import open_bag
+from terrain_classifier.data.simulate import TERRAINS, simulate, write_bag
+from terrain_classifier.files import write_json
+from terrain_classifier.resources import default_model_path
+from terrain_classifier.ros.live import QUEUE_DEPTH, NodeProcess, local_dds_env
+
+FEET = ("fl", "fr", "br", "bl")
+_STAMP = struct.Struct("<iI")  # sec, nanosec after the 4-byte CDR encapsulation header
+
+
+class Segment:
+    """One simulated walk as (log time, topic, CDR bytes), and what replay publishes on it with
+    each foot silent for the middle half (``expected[foot]``; ``expected[None]``: all there)."""
+
+    def __init__(self, path: Path, model: Any) -> None:
+        self.messages: list[tuple[float, str, bytes]] = []
+        with open_bag(path) as reader:
+            for conn, ts, raw in reader.messages():
+                self.messages.append((ts * 1e-9, conn.topic, bytes(raw)))
+        self.start, self.end = self.messages[0][0], self.messages[-1][0]
+        span = self.end - self.start
+        self.outage = (self.start + span / 4, self.start + 3 * span / 4)
+        self.expected = {dead: _replay_messages(model, list(self.played(dead))) for dead in (None, *FEET)}
+
+    def played(self, dead: str | None):
+        """The messages as played with ``dead`` silent during the outage."""
+        topic = f"/dyret/sensor/contact/{dead}" if dead else None
+        lo, hi = self.outage
+        return (m for m in self.messages if not (m[1] == topic and lo <= m[0] < hi))
+
+
+def _replay_messages(model: Any, messages: list[tuple[float, str, bytes]]) -> list[dict[str, Any]]:
+    """The node's pipeline over these messages offline: the steps it publishes (with the truth)."""
+    from terrain_classifier.core.streaming import StepClassifier
+    from terrain_classifier.data.bags import GROUND_TRUTH_TOPIC, LabelTrack
+
+    pipeline = StepClassifier(model)
+    times, labels = [], []
+    out = []
+    for _, topic, raw in messages:
+        if topic == GROUND_TRUTH_TOPIC:
+            sec, nsec = _STAMP.unpack_from(raw, 4)
+            times.append(sec + nsec * 1e-9)
+            labels.append(raw[16 : 16 + struct.unpack_from("<I", raw, 12)[0] - 1].decode())
+            continue
+        out += [r.to_dict() for r in pipeline.push_raw(topic, raw) if r.ok]
+    track = LabelTrack(times, labels)
+    for r in out:
+        r["truth"] = track.for_step(r["start"], r["end"])
+    return out
+
+
+def shifted(raw: bytes, offset_s: int) -> bytes:
+    """The message with its header stamp moved by a whole number of seconds."""
+    b = bytearray(raw)
+    sec, nsec = _STAMP.unpack_from(b, 4)
+    _STAMP.pack_into(b, 4, sec + offset_s, nsec)
+    return bytes(b)
+
+
+def make_segments(folder: Path, model: Any, count: int, steps: int, seed: int) -> list[Segment]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(count):
+        terrains = [TERRAINS[i] for i in rng.permutation(len(TERRAINS))]
+        path = folder / f"segment{k}"
+        write_bag(simulate([t for t in terrains for _ in range(steps)], 5, seed + k), path, seed=seed + k)
+        out.append(Segment(path, model))
+    return out
+
+
+class Listener:
+    """Publishers for the node's inputs and the result subscriber, in this process."""
+
+    def __init__(self, topics: list[str]) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from terrain_classifier.ros.node import message_class, parse_step_status
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("terrain_soak", context=self.context)
+        qos = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+        spec = load_model_file(default_model_path()).spec
+        types = {s.topic: s.msg_type for s in spec.sources}
+        self.pubs = {t: self.node.create_publisher(message_class(types[t]), t, qos) for t in topics}
+        self.results: list[dict[str, Any]] = []
+
+        def on_step(msg: DiagnosticStatus) -> None:
+            r = parse_step_status(msg)
+            r["received"] = time.monotonic()
+            self.results.append(r)
+
+        self.node.create_subscription(DiagnosticStatus, "terrain/step", on_step, QUEUE_DEPTH)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        threading.Thread(target=self.executor.spin, daemon=True).start()
+
+    def wait_subscribed(self, timeout: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not all(p.get_subscription_count() > 0 for p in self.pubs.values()):
+            if time.monotonic() > deadline:
+                raise RuntimeError("no subscriber appeared on the input topics")
+            time.sleep(0.05)
+        time.sleep(0.5)  # the readers' side of the match
+
+
+def rss_mb(pid: int) -> float:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return float("nan")
+    return next(int(x.split()[1]) for x in status.splitlines() if x.startswith("VmRSS:")) / 1024
+
+
+def start_node(env: dict[str, str]) -> NodeProcess:
+    params = {"model_path": str(default_model_path()), "reliable": True, "qos_depth": QUEUE_DEPTH}
+    node = NodeProcess(env, params)
+    deadline = time.monotonic() + 60
+    while not any("] [terrain_classifier]: model " in line for line in node.output):
+        if node.proc.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError("classifier_node did not come up:\n" + "\n".join(node.output))
+        time.sleep(0.02)
+    return node
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--minutes", type=float, default=30.0, help="wall time of the run")
+    p.add_argument("--rate", type=float, default=10.0, help="playback speed (10: 5 hours of robot time in 30 min)")
+    p.add_argument("--segments", type=int, default=6, help="distinct simulated segments, cycled")
+    p.add_argument("--steps", type=int, default=8, help="steps per terrain in a segment (6 terrains)")
+    p.add_argument("--outage-every", type=float, default=3.0, help="minutes of wall time between foot outages")
+    p.add_argument("--kill-at", type=float, default=0.5, help="fraction of the run at which the node is killed")
+    p.add_argument("--seed", type=int, default=500)
+    p.add_argument("--json")
+    a = p.parse_args()
+    model = load_model_file(default_model_path())
+    env = local_dds_env()
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.monotonic()
+        segments = make_segments(Path(d), model, a.segments, a.steps, a.seed)
+        prepare_s = time.monotonic() - t0
+    topics = list(model.spec.topics)
+    listener = Listener(topics)
+    nodes = [start_node(env)]
+    listener.wait_subscribed()
+    rss = [{"pid": nodes[0].proc.pid, "start_mb": rss_mb(nodes[0].proc.pid)}]
+    played: list[dict[str, Any]] = []  # per segment: offset, dead foot, wall span, the IMU stamps' publish times
+    run_s, kill_wall, restart = 60.0 * a.minutes, None, {}
+    start = time.monotonic()
+    offset, k = 0, 0
+    next_outage = 60.0 * a.outage_every
+    outages = 0
+    while time.monotonic() - start < run_s:
+        elapsed = time.monotonic() - start
+        dead = None
+        if elapsed >= next_outage:
+            dead, next_outage, outages = FEET[outages % 4], next_outage + 60.0 * a.outage_every, outages + 1
+        seg = segments[k % a.segments]
+        messages = list(seg.played(dead))
+        clock_stamps, clock_walls = [], []
+        wall0, log0 = time.monotonic(), messages[0][0]
+        i, n = 0, len(messages)
+        while i < n:
+            now = time.monotonic()
+            due_log = log0 + (now - wall0) * a.rate
+            while i < n and messages[i][0] <= due_log:
+                _, topic, raw = messages[i]
+                if topic in listener.pubs:
+                    listener.pubs[topic].publish(shifted(raw, offset))
+                    if topic.endswith("imu"):
+                        sec, nsec = _STAMP.unpack_from(raw, 4)
+                        clock_stamps.append(sec + offset + nsec * 1e-9)
+                        clock_walls.append(time.monotonic())
+                i += 1
+            if kill_wall is None and time.monotonic() - start > a.kill_at * run_s:
+                kill_wall = time.monotonic()
+                rss[0]["end_mb"] = rss_mb(nodes[0].proc.pid)
+                nodes[0].proc.send_signal(signal.SIGKILL)
+                nodes[0].proc.wait()
+                nodes.append(start_node(env))
+                restart = {"killed": kill_wall, "up": time.monotonic()}
+                rss.append({"pid": nodes[1].proc.pid, "start_mb": rss_mb(nodes[1].proc.pid)})
+            time.sleep(0.002)
+        played.append(
+            {
+                "segment": k % a.segments,
+                "dead": dead,
+                "offset": offset,
+                "wall": (wall0, time.monotonic()),
+                "clock": (np.array(clock_stamps), np.array(clock_walls)),
+            }
+        )
+        offset += int(np.ceil(seg.end - seg.start)) + 10  # stamps run on, with a pause between segments
+        k += 1
+    time.sleep(5.0)
+    rss[-1]["end_mb"] = rss_mb(nodes[-1].proc.pid)
+    for node in nodes[1:]:
+        node.stop()
+    listener.executor.shutdown()
+    out = figures(a, segments, played, listener.results, restart, rss, time.monotonic() - start)
+    out["prepare_s"] = prepare_s
+    for key, value in out.items():
+        print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
+    if a.json:
+        write_json(a.json, out)
+
+
+def figures(
+    a: argparse.Namespace,
+    segments: list[Segment],
+    played: list[dict[str, Any]],
+    results: list[dict[str, Any]],
+    restart: dict[str, float],
+    rss: list[dict[str, Any]],
+    wall_s: float,
+) -> dict[str, Any]:
+    got = {(round(r["start"], 3), round(r["end"], 3)): r for r in results}
+    expected = lost_up = lost_down = 0
+    lost_at: list[dict[str, Any]] = []  # where each step lost while the node was up was
+    by_model: dict[str, list[bool]] = {}
+    latencies: list[tuple[float, float]] = []  # (wall time since start, ms)
+    down = (restart.get("killed", np.inf), restart.get("up", np.inf))
+    first_after = min((r["received"] for r in results if r["received"] > down[1]), default=np.nan)
+    t_start = played[0]["wall"][0]
+    for seg_run in played:
+        seg = segments[seg_run["segment"]]
+        stamps, walls = seg_run["clock"]
+        for e in seg.expected[seg_run["dead"]]:
+            end = e["end"] + seg_run["offset"]
+            key = (round(e["start"] + seg_run["offset"], 3), round(end, 3))
+            j = int(np.searchsorted(stamps, end - 1e-5))
+            published = walls[j] if j < len(walls) and abs(stamps[j] - end) < 1e-5 else np.nan
+            if np.isnan(published):  # the segment was cut short at the end of the run
+                continue
+            expected += 1
+            live = got.get(key)
+            if live is None:
+                if down[0] - 1.0 <= published <= first_after:  # killed, restarting, rediscovered by DDS
+                    lost_down += 1
+                else:
+                    lost_up += 1
+                    lost_at.append({"wall_s": published - t_start, "start": key[0], "dead": seg_run["dead"]})
+                continue
+            by_model.setdefault("primary" if live["model"] == "primary" else "fallback", []).append(
+                live["label"] == e["truth"]
+            )
+            latencies.append((published - t_start, 1e3 * (live["received"] - published)))
+    lat = np.array(latencies)
+    first, last = lat[lat[:, 0] < 300, 1], lat[lat[:, 0] > lat[:, 0].max() - 300, 1]
+    return {
+        "wall_s": wall_s,
+        "robot_hours": sum(segments[s["segment"]].end - segments[s["segment"]].start for s in played) / 3600,
+        "segments_played": len(played),
+        "foot_outages": sum(s["dead"] is not None for s in played),
+        "steps_expected": expected,
+        "steps_published_matched": expected - lost_up - lost_down,
+        "steps_published_total": len(results),
+        "steps_lost_while_up": lost_up,
+        "steps_lost_while_down": lost_down,
+        "lost_while_up": lost_at,
+        "restart_s": down[1] - down[0],
+        "first_step_after_restart_s": first_after - down[1],
+        "accuracy_primary": float(np.mean(by_model.get("primary", [np.nan]))),
+        "steps_primary": len(by_model.get("primary", [])),
+        "accuracy_fallback": float(np.mean(by_model.get("fallback", [np.nan]))),
+        "steps_fallback": len(by_model.get("fallback", [])),
+        "rss_mb": rss,
+        "rss_growth_mb_max": max(r["end_mb"] - r["start_mb"] for r in rss),
+        "latency_ms_first5min_p50": float(np.percentile(first, 50)),
+        "latency_ms_first5min_p99": float(np.percentile(first, 99)),
+        "latency_ms_last5min_p50": float(np.percentile(last, 50)),
+        "latency_ms_last5min_p99": float(np.percentile(last, 99)),
+        "latency_p99_last_over_first": float(np.percentile(last, 99) / np.percentile(first, 99)),
+    }
+
+
+if __name__ == "__main__":
+    sys.exit(main())
