@@ -1,4 +1,5 @@
-# Parameters of classifier_node (ros2 run terrain_classifier classifier_node --ros-args --params-file ...)
+# Parameters of classifier_node (ros2 run terrain_classifier classifier_node --ros-args --params-file ...);
+# a managed (lifecycle) node that configures and activates itself unless started with --no-autostart
 terrain_classifier:
   ros__parameters:
     model_path: ""              # empty: the model shipped in models/
@@ -7,5 +8,7 @@ terrain_classifier:
     topics: [""]                # source=topic overrides, e.g. ["imu=/xsens/imu"]; empty: DyRET's topics
     qos_depth: 100              # sensor-data QoS (best effort) with this queue depth
     reliable: false             # true: reliable subscriptions (lossless replay tests)
+    degraded: true              # a silent source: the model file's fallbacks classify, else "unknown" steps
+    silent_after_s: 0.1         # a source missing this long in a step takes the models that need it out
     diagnostics_period: 1.0     # seconds between /diagnostics messages
     use_sim_time: false         # true when a bag is played with /clock

@@ -109,3 +109,17 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
     finally:
         rclpy.try_shutdown(context=context)
         proc.stop()
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+def test_the_first_step_is_not_lost(tmp_path: Path) -> None:
+    """The node and a player started together: the first step of a bag whose first touchdown comes
+    0.12 s after its first message (15 ms of wall time at 8x) is published, as replay gives it."""
+    from terrain_classifier.data.simulate import simulate, write_bag
+
+    bag = tmp_path / "early"
+    write_bag(simulate(["grass"] * 3 + ["sand"] * 3, 5, seed=31, warmup_s=0.12), bag, seed=31)
+    offline = replay_bag(load_model_file(MODEL), bag).steps
+    assert offline[0]["start"] < 1000.2  # the first step opens 0.12 s into the bag
+    live, log = run_live(bag, MODEL, rate=8.0, settle_s=2.0)
+    assert [(r["start"], r["end"]) for r in live] == [(s["start"], s["end"]) for s in offline], log

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 QUEUE_DEPTH = 10000  # per topic, on both sides of a live run
+NODE_NAME = "terrain_classifier"
 
 
 def local_dds_env(domain_id: int | None = None) -> dict[str, str]:
@@ -56,6 +57,23 @@ class NodeProcess:
                 self.proc.wait()
         self._reader.join(2.0)
         return int(self.proc.returncode)
+
+
+def wait_active(node: Any, node_proc: NodeProcess, timeout_s: float = 60.0) -> None:
+    """Until the managed node says (its get_state service) that it is active: subscribed, publishing."""
+    from lifecycle_msgs.srv import GetState
+
+    client = node.create_client(GetState, f"/{NODE_NAME}/get_state")
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if node_proc.proc.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError("classifier_node did not become active:\n" + "\n".join(node_proc.output))
+        if client.wait_for_service(timeout_sec=0.2):
+            reply = client.call(GetState.Request(), timeout_sec=5.0)
+            if reply is not None and reply.current_state.label == "active":
+                break
+        time.sleep(0.05)
+    node.destroy_client(client)
 
 
 def run_live(
@@ -116,11 +134,7 @@ def run_live(
         executor.add_node(node)
         spinner = threading.Thread(target=executor.spin, daemon=True)
         spinner.start()
-        deadline = time.monotonic() + 60
-        while node.count_publishers("terrain/step") == 0:
-            if node_proc.proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("classifier_node did not start:\n" + "\n".join(node_proc.output))
-            time.sleep(0.1)
+        wait_active(node, node_proc)
         # wait for the node's inputs only: nobody subscribes the bag's ground-truth topic
         play(
             node, bag, rate=rate, clock=clock, depth=QUEUE_DEPTH, wait_for=list(load_model_file(model_path).spec.topics)

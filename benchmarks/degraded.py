@@ -1,0 +1,87 @@
+"""Degraded mode on simulated walks the model never saw: each foot, and the IMU, silent from 10 s
+into the walk to its end; prints the figures and writes JSON.
+
+    python benchmarks/degraded.py [--model MODEL] [--seeds 11,12,13,14,15,16] [--json FILE]
+
+Each walk (``terrain simulate --walk --steps 4 --speeds 5 --seed S``: six terrains, 24 steps) is
+replayed through the node's pipeline (``terrain replay``'s code) as recorded and with one source's
+messages removed. Figures per silent source: steps walked (the walk's ground-truth steps), steps
+published, accuracy, and steps and accuracy per model that classified them (primary, a fallback
+of the model file, or none).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from terrain_classifier.core.modelfile import load_model_file
+from terrain_classifier.data.bags import copy_bag, read_label_track
+from terrain_classifier.data.simulate import TERRAINS, simulate_walk
+from terrain_classifier.files import write_json
+from terrain_classifier.replay import replay
+from terrain_classifier.resources import default_model_path
+
+SOURCES = {
+    "none": None,
+    "fl": "/dyret/sensor/contact/fl",
+    "fr": "/dyret/sensor/contact/fr",
+    "br": "/dyret/sensor/contact/br",
+    "bl": "/dyret/sensor/contact/bl",
+    "imu": "/dyret/sensor/imu",
+}
+SILENT_FROM_S = 10.0  # of the walk's log time
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--model", default=None)
+    p.add_argument("--seeds", default="11,12,13,14,15,16")
+    p.add_argument("--json")
+    a = p.parse_args()
+    path = a.model or default_model_path()
+    model = load_model_file(path)
+    started = time.monotonic()
+    out: dict[str, Any] = {"model": str(path), "fallbacks": [f.name for f in model.fallbacks]}
+    with tempfile.TemporaryDirectory() as d:
+        walks = [simulate_walk(Path(d) / f"w{s}", list(TERRAINS), 4, speed=5, seed=int(s)) for s in a.seeds.split(",")]
+        walked = 0
+        for w in walks:
+            track = read_label_track(w)
+            assert track is not None
+            walked += len(track)
+        for name, topic in SOURCES.items():
+            bags = []
+            for w in walks:
+                if topic is None:
+                    bags.append(w)
+                    continue
+                cut = Path(d) / f"{w.name}_{name}"
+                first = [0.0]
+
+                def keep(t: str, ts: float, topic: str = topic, first: list[float] = first) -> bool:
+                    first[0] = first[0] or ts
+                    return not (t == topic and ts - first[0] >= SILENT_FROM_S)
+
+                copy_bag(w, cut, keep)
+                bags.append(cut)
+            report = replay(model, bags)
+            out[f"silent_{name}"] = {
+                "steps_walked": walked,
+                "steps_published": len(report.steps),
+                "accuracy": report.accuracy,
+                "by_model": report.by_model(),
+                "skipped": report.skipped,
+            }
+    out["seconds"] = time.monotonic() - started
+    for key, value in out.items():
+        print(f"{key}: {value}")
+    if a.json:
+        write_json(a.json, out)
+
+
+if __name__ == "__main__":
+    main()
