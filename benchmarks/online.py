@@ -33,6 +33,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -111,7 +112,7 @@ def replay_speed(model: ModelFile, bag: Path, repeats: int = 3) -> float:
 
 def write_format1(model_path: Path, out: Path) -> Path:
     """The same model as a format-1 file (a torch.save archive of plain data, as before 0.2)."""
-    model = load_model_file(model_path)
+    model = replace(load_model_file(model_path), fallbacks=[])  # format 1 had no fallback models
     meta = {**model.metadata(), "format_version": 1}
     payload = {
         "format": meta["format"],

@@ -297,11 +297,12 @@ class StepClassifier:
         if not self.degraded:
             self.rnn.update(sample[self.columns])
             return
+        healthy = math.isfinite(sample.sum())  # the usual case: every source there, no check per model
         for run in self.runs:
             if run.broken:
                 continue
             x = sample[run.columns]
-            if np.isfinite(x).all():
+            if healthy or np.isfinite(x).all():
                 run.rnn.update(x)
                 run.missing_since = None
             elif run.missing_since is None:
