@@ -76,6 +76,13 @@ def wait_active(node: Any, node_proc: NodeProcess, timeout_s: float = 60.0) -> N
     node.destroy_client(client)
 
 
+def _until_quiet(last: list[float], quiet_s: float, timeout_s: float) -> None:
+    """Until nothing has arrived for ``quiet_s`` (``last[0]``: when something last did), at most ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() - last[0] < quiet_s and time.monotonic() < end:
+        time.sleep(0.1)
+
+
 def run_live(
     bag: str | Path,
     model_path: str | Path,
@@ -96,7 +103,7 @@ def run_live(
     from rclpy.executors import SingleThreadedExecutor
 
     from ..core.modelfile import load_model_file
-    from .node import parse_step_status
+    from .node import parse_estimate_status, parse_step_status
     from .player import play
 
     # reliable, with queues deep enough (about 12 s of the bag at 8x) that a busy machine cannot
@@ -119,17 +126,10 @@ def run_live(
                 on_result(r)
 
         estimates: dict[tuple[float, float], dict[str, Any]] = {}
-
-        def on_estimate(msg: DiagnosticStatus) -> None:
-            kv = {v.key: v.value for v in msg.values}
-            estimates[(float(kv["start"]), float(kv["end"]))] = {
-                "estimate": kv["class"],
-                "estimate_probability": float(kv["probability"]),
-                "steps_since_change": int(kv["steps_since_change"]),
-            }
-
         node.create_subscription(DiagnosticStatus, "terrain/step", on_step, 1000)
-        node.create_subscription(DiagnosticStatus, "terrain/estimate", on_estimate, 1000)
+        node.create_subscription(
+            DiagnosticStatus, "terrain/estimate", lambda m: estimates.update([parse_estimate_status(m)]), 1000
+        )
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -140,9 +140,7 @@ def run_live(
             node, bag, rate=rate, clock=clock, depth=QUEUE_DEPTH, wait_for=list(load_model_file(model_path).spec.topics)
         )
         last[0] = time.monotonic()
-        end = time.monotonic() + timeout_s
-        while time.monotonic() - last[0] < settle_s and time.monotonic() < end:
-            time.sleep(0.1)
+        _until_quiet(last, settle_s, timeout_s)
         executor.shutdown()
         node.destroy_node()
         for res in results:  # each step's filtered estimate, published beside it

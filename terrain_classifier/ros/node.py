@@ -110,6 +110,17 @@ def parse_step_status(status: DiagnosticStatus) -> dict[str, Any]:
     }
 
 
+def parse_estimate_status(status: DiagnosticStatus) -> tuple[tuple[float, float], dict[str, Any]]:
+    """A ``terrain/estimate`` message: (start, end) of the step it follows, and the estimate."""
+    kv = {v.key: v.value for v in status.values}
+    estimate = {
+        "estimate": kv["class"],
+        "estimate_probability": float(kv["probability"]),
+        "steps_since_change": int(kv["steps_since_change"]),
+    }
+    return (float(kv["start"]), float(kv["end"])), estimate
+
+
 class ClassifierNode(LifecycleNode):
     """A managed node (rclpy LifecycleNode): configure loads and checks the model and builds the
     pipeline and the (lifecycle) publishers; activate subscribes the model's topics and publishes a
