@@ -73,14 +73,20 @@ def layout(typestore: Any, msgtype: str) -> dict[str, int] | None:
 _FIXED_DOUBLES = re.compile(r"double\[(\d+)\]")
 
 
-def _rclpy_fields(type_name: str) -> list[tuple[str, str]] | None:
-    """``pkg/Name`` or ``pkg/msg/Name`` -> the rclpy class's (field, type) pairs, None if not installed."""
+def message_class(type_name: str) -> Any | None:
+    """``pkg/msg/Name`` (or ``pkg/Name``, as rclpy's field types name them) -> the installed rclpy
+    message class, None when it is not installed (the node and the player use this one lookup)."""
     package, _, name = type_name.replace("/msg/", "/").partition("/")
     try:
-        cls = getattr(importlib.import_module(f"{package}.msg"), name)
+        return getattr(importlib.import_module(f"{package}.msg"), name)
     except (ImportError, AttributeError, ValueError):
         return None
-    return list(cls.get_fields_and_field_types().items())
+
+
+def _rclpy_fields(type_name: str) -> list[tuple[str, str]] | None:
+    """The rclpy class's (field, type) pairs, None if it is not installed."""
+    cls = message_class(type_name)
+    return None if cls is None else list(cls.get_fields_and_field_types().items())
 
 
 def rclpy_layout(msgtype: str) -> dict[str, int] | None:

@@ -16,7 +16,7 @@ fast the source or long the wait; only a source that floods while the clock is s
 sample that would have needed a reading dropped that way is counted as ``evicted_<source>``.
 
 Degraded mode (``fill_missing``, the node and replay): a source that is stale or silent does not
-drop the sample; its channels are NaN (counted as ``missing_<source>``) and the models that need
+drop the sample; its channels are NaN (counted per source in ``missing``) and the models that need
 it skip the sample (core/streaming.py). A source silent for ``silent_after_s`` of clock time is
 no longer waited for. While the clock source itself is silent (five sample periods), the first
 of the spec's ``clock_fallbacks`` that is still publishing becomes the clock, until the clock
@@ -91,19 +91,21 @@ class Fuser:
         last = self._latest[i] if self._latest[i] > -math.inf else self._first_clock
         return t - last > self.silent_after_s
 
-    def _switch_clock(self, source: int, stamp: float) -> None:
+    def _switch_clock(self, source: int, stamp: float) -> list[tuple[float, np.ndarray]]:
         """Degraded mode: ``source`` becomes the clock (a fallback while the clock is silent, or the
-        clock source back); what waits is released first, and the old clock is an ordinary source."""
+        clock source back); what waits is released first (returned), and the old clock is an
+        ordinary source."""
         if source not in self._clocks or source == self._clock:
-            return
+            return []
         better = self._clocks.index(source) < self._clocks.index(self._clock)
         if not (better or (stamp - self._newest_clock > self.clock_after_s and self._newest_clock > -math.inf)):
-            return
-        self._released = self._drain(force=True)
+            return []
+        released = self._drain(force=True)
         self._times[source].clear()
         self._values[source].clear()
         self._clock = source
         self.events[f"clock_{self._names[source]}"] += 1
+        return released
 
     def push(self, source: int, stamp: float, values: Sequence[float]) -> list[tuple[float, np.ndarray]]:
         """Take one message's values; return the (stamp, sample) pairs that became complete."""
@@ -115,9 +117,7 @@ class Fuser:
         if len(values) != self._sizes[source]:
             self.dropped[f"malformed_{self._names[source]}"] += 1
             return []
-        self._released: list[tuple[float, np.ndarray]] = []
-        if len(self._clocks) > 1:
-            self._switch_clock(source, stamp)
+        released = self._switch_clock(source, stamp) if len(self._clocks) > 1 else []
         self._latest[source] = max(self._latest[source], stamp)
         if source == self._clock:
             self._pending.append((stamp, values))
@@ -132,11 +132,11 @@ class Fuser:
                 self._values[source].clear()
             elif times and stamp <= times[-1]:
                 self.dropped[f"out_of_order_{self._names[source]}"] += 1
-                return []
+                return released
             times.append(stamp)
             self._values[source].append(values)
             self._prune(source)
-        return self._released + self._drain()
+        return released + self._drain()
 
     def _prune(self, source: int) -> None:
         """Forget the readings no clock message can use: all but the newest one at or before the oldest

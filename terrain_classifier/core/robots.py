@@ -120,6 +120,21 @@ def robot_spec(name_or_file: str | Path) -> InputSpec:
     return load_robot(name_or_file).spec
 
 
+def validation_line(e: Any, prefix: str = "") -> str:
+    """A pydantic ValidationError of a YAML file (robot file, CSV columns file) as one line: the key
+    (``sources[2].topic``, under ``prefix``), and what is wrong with it."""
+    err = e.errors(include_url=False)[0]
+    key = prefix + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err["loc"])
+    key = key.lstrip(".")
+    if err["type"] == "missing":
+        return f"{key} is missing"
+    if err["type"] in ("unexpected_keyword_argument", "extra_forbidden"):
+        return f"unknown key {key}"
+    if err["type"] == "value_error":  # a relation between keys (SegmentationConfig.__post_init__)
+        return f"{key}: {err['msg'].removeprefix('Value error, ')}"
+    return f"{key} = {err['input']!r} is not allowed: {err['msg'].lower()}"
+
+
 def _typed(raw: Any, where: str) -> RobotEntry:
     from pydantic import TypeAdapter, ValidationError
 
@@ -128,13 +143,7 @@ def _typed(raw: Any, where: str) -> RobotEntry:
     try:
         return TypeAdapter(RobotEntry).validate_python(raw)
     except ValidationError as e:
-        err = e.errors(include_url=False)[0]
-        key = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err["loc"]).lstrip(".")
-        if err["type"] == "missing":
-            raise RobotFileError(f"{where}: {key} is missing") from None
-        if err["type"] in ("unexpected_keyword_argument", "extra_forbidden"):
-            raise RobotFileError(f"{where}: unknown key {key}") from None
-        raise RobotFileError(f"{where}: {key} = {err['input']!r} is not allowed: {err['msg'].lower()}") from None
+        raise RobotFileError(f"{where}: {validation_line(e)}") from None
 
 
 def _spec(entry: RobotEntry, where: str) -> InputSpec:
@@ -232,9 +241,7 @@ def _check_segmentation(seg: dict[str, Any], spec: InputSpec, where: str) -> Non
     try:
         cfg = TypeAdapter(SegmentationConfig).validate_python(seg)
     except ValidationError as e:
-        err = e.errors(include_url=False)[0]
-        key = "".join(f".{p}" for p in err["loc"])
-        raise RobotFileError(f"{where}: segmentation{key}: {err['msg'].removeprefix('Value error, ')}") from None
+        raise RobotFileError(f"{where}: {validation_line(e, 'segmentation')}") from None
     if cfg.mode == "contact" and cfg.channel not in spec.channels:
         raise RobotFileError(
             f"{where}: segmentation.channel {cfg.channel!r} is not a channel of this robot (contact mode needs one)"

@@ -173,10 +173,7 @@ class StepCutter:
         self.fuser = Fuser(spec, jump_back_s, fill_missing=fill_missing, silent_after_s=silent_after_s)
         self._silent_after_s = silent_after_s
         self.segmenter = make_segmenter(seg)
-        self._refs = (
-            [spec.channels.index(c) for c in refs] if fill_missing else [spec.channels.index(c) for c in refs[:1]]
-        )
-        self._refs = self._refs or [0]
+        self._refs = [spec.channels.index(c) for c in (refs if fill_missing else refs[:1])] or [0]
         self._jump_back = jump_back_s
         self.events = self.fuser.events  # time jumps, the fuser's per source and the clock's
         self.skipped: Counter[str] = Counter()
@@ -187,7 +184,6 @@ class StepCutter:
         self.segmenter.reset()
         self._last_clock: float | None = None
         self._last_sample_t: float | None = None
-        self.last_t = math.nan  # stamp of the last fused sample
         self._ref_missing_since: float | None = None
         self._open_start: float | None = None
         self._gap = False
@@ -200,6 +196,11 @@ class StepCutter:
             self.skipped["reset"] += 1
         self._reset_state()
         return closed
+
+    @property
+    def last_t(self) -> float:
+        """Stamp of the last fused sample (NaN before the first)."""
+        return math.nan if self._last_sample_t is None else self._last_sample_t
 
     @property
     def dropped(self) -> Counter[str]:
@@ -236,7 +237,7 @@ class StepCutter:
     def _segment(self, t: float, sample: np.ndarray) -> tuple[StepEnd | None, np.ndarray | None]:
         if self._last_sample_t is not None and t - self._last_sample_t > self.seg_cfg.max_gap_s:
             self._gap = True
-        self._last_sample_t = self.last_t = t
+        self._last_sample_t = t
         force = float(sample[self._refs[0]])
         if math.isnan(force):  # degraded mode: the reference's source is missing
             if self._ref_missing_since is None:

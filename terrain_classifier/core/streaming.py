@@ -28,6 +28,7 @@ from .netconfig import STEP_EPS
 from .segmentation import StepCutter, StepEnd
 
 UNKNOWN = "unknown"
+NO_MODEL = "none"  # the model of a step no model could classify (published UNKNOWN)
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
@@ -168,7 +169,7 @@ class StepResult:
     skipped: str = ""
     estimate: Estimate | None = None  # the filtered terrain after this step (core/estimate.py)
     novelty: float = float("nan")  # how unlike the training terrains the step is (core/novelty.py)
-    model: str = ""  # which model classified it: primary, a fallback's subset, or none (unknown)
+    model: str = ""  # which model classified it: primary, a fallback's subset, or NO_MODEL (unknown)
     missing: tuple[str, ...] = ()  # sources silent during the step (degraded mode)
 
     @property
@@ -336,9 +337,8 @@ class StepClassifier:
             return StepResult(closed.start, closed.end, n, skipped=closed.skipped, missing=missing)
         if run is None:  # no model has its inputs: unknown, so that consumers see the step
             self._reset_runs()
-            return self._publish(
-                closed, n, np.full(len(self.model.classes), 1.0 / len(self.model.classes)), "none", missing
-            )
+            uniform = np.full(len(self.model.classes), 1.0 / len(self.model.classes))
+            return self._publish(closed, n, uniform, NO_MODEL, missing)
         p = run.rnn.probabilities()
         novelty = self.novelty if run.model is self.model else None
         score = novelty.score(run.rnn.novelty_input(novelty.inputs)) if novelty is not None else float("nan")
@@ -358,7 +358,7 @@ class StepClassifier:
         self, closed: StepEnd, n: int, p: np.ndarray, model: str, missing: tuple[str, ...], score: float = math.nan
     ) -> StepResult:
         best = int(np.argmax(p))
-        label = self.model.classes[best] if p[best] >= self.min_confidence and model != "none" else UNKNOWN
+        label = self.model.classes[best] if p[best] >= self.min_confidence and model != NO_MODEL else UNKNOWN
         if score > (self.novelty.threshold if self.novelty is not None else np.inf):
             label = UNKNOWN  # unlike every training terrain
             self.results["novel"] += 1

@@ -16,7 +16,6 @@ Health goes to ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) about once a s
 
 from __future__ import annotations
 
-import importlib
 import os
 import sys
 import time
@@ -32,6 +31,7 @@ from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_msgs.msg import Float32, String
 
+from ..core import cdr
 from ..core.cdr import rclpy_layout
 from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
 from ..core.inputs import InputSpec
@@ -44,13 +44,12 @@ NODE_NAME = "terrain_classifier"
 
 def message_class(msg_type: str) -> Any:
     """The rclpy class of a ROS type name (``geometry_msgs/msg/WrenchStamped``), or RuntimeError naming it."""
-    package, _, name = msg_type.partition("/msg/")
-    try:
-        return getattr(importlib.import_module(f"{package}.msg"), name)
-    except (ImportError, AttributeError, ValueError):
+    cls = cdr.message_class(msg_type)
+    if cls is None:
         raise RuntimeError(
             f"message type {msg_type} is not installed (ros-jazzy-common-interfaces has the common ones)"
-        ) from None
+        )
+    return cls
 
 
 def step_status(result: StepResult, classes: list[str]) -> DiagnosticStatus:

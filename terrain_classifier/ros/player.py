@@ -6,7 +6,6 @@ the raw CDR bytes stored in the bag (rclpy publishes serialized messages as they
 
 from __future__ import annotations
 
-import importlib
 import time
 from pathlib import Path
 from typing import Any
@@ -15,12 +14,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from ..data.bags import BagError, open_bag
-
-
-def message_class(msgtype: str) -> Any:
-    """``sensor_msgs/msg/Imu`` -> the rclpy message class."""
-    pkg, kind, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+from .node import message_class
 
 
 def play(
@@ -53,8 +47,8 @@ def play(
         for c in conns:
             try:
                 pubs[c.id] = node.create_publisher(message_class(c.msgtype), c.topic, qos)
-            except (ImportError, AttributeError) as e:
-                raise BagError(f"{bag}: cannot publish {c.msgtype} on {c.topic}: no such message type ({e})") from e
+            except RuntimeError as e:
+                raise BagError(f"{bag}: cannot publish {c.msgtype} on {c.topic}: {e}") from e
         clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
         awaited = [pubs[c.id] for c in conns if wait_for is None or c.topic in wait_for]
         _wait_for_subscribers(awaited)

@@ -29,7 +29,7 @@ import numpy as np
 import yaml
 from annotated_types import MinLen
 
-from ...core.robots import Robot, load_robot
+from ...core.robots import Robot, load_robot, validation_line
 from ..bags import GROUND_TRUTH_TOPIC, BagWriter, build_message, header, write_labels_file
 from . import ImportFormatError
 
@@ -79,9 +79,7 @@ def read_columns_map(path: str | Path, robot: Robot) -> ColumnsMap:
     except yaml.YAMLError as e:
         raise ImportFormatError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
     except ValidationError as e:
-        err = e.errors(include_url=False)[0]
-        key = ".".join(str(x) for x in err["loc"])
-        raise ImportFormatError(f"{p}: {key}: {err['msg'].lower()} (keys: time, time_unit, channels, label)") from None
+        raise ImportFormatError(f"{p}: {validation_line(e)} (keys: time, time_unit, channels, label)") from None
     given = [cmap.label.column is not None, cmap.label.folder, cmap.label.file is not None]
     if sum(given) != 1:
         raise ImportFormatError(f"{p}: label: give exactly one of column: NAME, folder: true, file: FILE")
