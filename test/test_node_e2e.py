@@ -56,10 +56,12 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
     from rclpy.executors import SingleThreadedExecutor
 
     from terrain_classifier.ros.live import NodeProcess, local_dds_env
+    from terrain_classifier.ros.node import parse_step_status
     from terrain_classifier.ros.player import play
 
     bag = simulate_walk(tmp_path / "walk", ["grass", "sand"], 3, speed=5, seed=77)
-    expected = len(replay_bag(load_model_file(MODEL), bag).steps)
+    offline = replay_bag(load_model_file(MODEL), bag).steps
+    expected = len(offline)
     env = local_dds_env()
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     proc = NodeProcess(env, {"model_path": str(MODEL), "reliable": True, "qos_depth": 10000}, ("--no-autostart",))
@@ -100,7 +102,8 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
         while len(steps) < expected and time.monotonic() < deadline:
             time.sleep(0.1)
         time.sleep(1.0)
-        assert len(steps) == expected >= 4, proc.output
+        got = [parse_step_status(s)["start"] for s in steps]
+        assert len(steps) == expected >= 4, (got, [s["start"] for s in offline], proc.output[-5:])
         assert transition(Transition.TRANSITION_DEACTIVATE) and state() == "inactive"
         assert transition(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
         time.sleep(1.5)  # one more /diagnostics

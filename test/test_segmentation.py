@@ -108,6 +108,64 @@ def test_fusion_does_not_depend_on_arrival_order(scale: float) -> None:
         np.testing.assert_array_equal(sa, sb)
 
 
+def _messages(rec, dead: int | None = None, span: tuple[float, float] = (2.0, 5.0)) -> list:
+    """(stamp, source, values) of a recording in stamp order; source ``dead`` silent over ``span``
+    seconds after the first message."""
+    msgs = [(t, 4, list(v)) for t, v in zip(rec.imu_t, rec.imu)]
+    for i, foot in enumerate(("fl", "fr", "br", "bl")):
+        msgs += [(t, i, list(v)) for t, v in zip(rec.foot_t[foot], rec.foot[foot])]
+    msgs.sort(key=lambda m: m[0])
+    t0 = msgs[0][0]
+    return [m for m in msgs if m[1] != dead or not (t0 + span[0] < m[0] < t0 + span[1])]
+
+
+def _cut(msgs: list) -> tuple[list, list]:
+    """Degraded-mode cutting, as the node runs it: the steps closed and every fused sample."""
+    cutter = StepCutter(robot_spec("dyret"), SegmentationConfig(), fill_missing=True, silent_after_s=0.1)
+    steps, samples = [], []
+    for t, i, v in msgs:
+        for closed, sample in cutter.push(i, t, v):
+            steps += [closed] if closed is not None else []
+            samples += [sample] if sample is not None else []
+    return steps, samples
+
+
+DELAYS = {"imu-late-60ms": [0, 0, 0, 0, 0.06], "imu-late-300ms": [0, 0, 0, 0, 0.3], "feet-late": [0.2, 0, 0.1, 0.03, 0]}
+
+
+@pytest.mark.parametrize("delay", list(DELAYS.values()), ids=list(DELAYS))
+@pytest.mark.parametrize("dead", [None, 4, 1], ids=["healthy", "imu-dead", "fr-dead"])
+def test_degraded_fusion_does_not_depend_on_arrival_order(delay: list[float], dead: int | None) -> None:
+    """In degraded mode (the node's default) a topic arriving up to wait_s (0.5 s of stamps) behind the
+    others gives the samples and steps of in-order delivery: no clock switch and no source taken as
+    silent for a lag (an IMU 60 ms late made the clock hop between feet and IMU, 1,299 samples from
+    1,044); a dead source, the clock included, switches the same way in both orders."""
+    rec = simulate(["grass"] * 4, speed=5, seed=8)
+    msgs = _messages(rec, dead)
+    shuffled = sorted(msgs, key=lambda m: m[0] + delay[m[1]])
+    spec = robot_spec("dyret")
+    a, b = Fuser(spec, fill_missing=True), Fuser(spec, fill_missing=True)
+    out_a = [s for t, i, v in msgs for s in a.push(i, t, v)]
+    out_b = [s for t, i, v in shuffled for s in b.push(i, t, v)]
+    ticks_a, ticks_b = [t for t, _ in out_a], [t for t, _ in out_b]
+    steps_a, steps_b = _cut(msgs)[0], _cut(shuffled)[0]
+    assert len(steps_a) >= 3 and a.events == b.events  # steps; the same clock switches
+    if dead == 4:
+        assert a.events["clock_fl"] == 1 and a.events["clock_imu"] == 1
+    assert max(np.diff(ticks_b)) < 0.015  # no gap in the samples (100 Hz), whatever the order
+    if dead is None or delay[dead] == 0:
+        assert ticks_a == ticks_b  # the same samples, to the bit
+        for (_, sa), (_, sb) in zip(out_a, out_b):
+            np.testing.assert_array_equal(sa, sb)
+        assert [(s.start, s.end, s.skipped) for s in steps_a] == [(s.start, s.end, s.skipped) for s in steps_b]
+    else:  # a source coming back late is the one case a lag shows in: for as long as the lag
+        assert abs(len(ticks_a) - len(ticks_b)) <= 1
+        assert sum(b.missing.values()) - sum(a.missing.values()) <= 100 * delay[dead] + 1
+        assert len(steps_a) == len(steps_b)
+        for x, y in zip(steps_a, steps_b):
+            assert abs(x.start - y.start) <= delay[dead] and abs(x.end - y.end) <= delay[dead]
+
+
 def test_time_jump_back_resets() -> None:
     spec = robot_spec("dyret")
     cutter = StepCutter(spec, SegmentationConfig())

@@ -17,10 +17,14 @@ sample that would have needed a reading dropped that way is counted as ``evicted
 
 Degraded mode (``fill_missing``, the node and replay): a source that is stale or silent does not
 drop the sample; its channels are NaN (counted per source in ``missing``) and the models that need
-it skip the sample (core/streaming.py). A source silent for ``silent_after_s`` of clock time is
-no longer waited for. While the clock source itself is silent (five sample periods), the first
-of the spec's ``clock_fallbacks`` that is still publishing becomes the clock, until the clock
-source publishes again (counted as events ``clock_<source>``).
+it skip the sample (core/streaming.py). A source whose newest reading is more than ``wait_s``
+older than a clock stamp is no longer waited for. When the clock source has been silent for
+``wait_s`` of a fallback's stamps, the first of the spec's ``clock_fallbacks`` that is still
+publishing becomes the clock, from the old clock's last stamp on (its readings since then become
+clock ticks, so the step has no gap), until the clock source publishes again (counted as events
+``clock_<source>``). Every one of these decisions takes ``wait_s`` of stamps, never less, so a
+topic that arrives up to ``wait_s`` behind the others (DDS under load, a bag played fast) gives
+the same samples as in-order delivery: online equals replay in degraded mode too.
 """
 
 from __future__ import annotations
@@ -47,15 +51,11 @@ class Fuser:
         jump_back_s: float = 0.5,
         wait_s: float = 0.5,
         fill_missing: bool = False,
-        silent_after_s: float = math.inf,
     ) -> None:
         self.spec = spec
         self.jump_back_s = jump_back_s
         self.wait_s = max(wait_s, spec.staleness_s)
         self.fill_missing = fill_missing
-        self.silent_after_s = silent_after_s
-        # a silent clock is replaced sooner: five sample periods, so the switch leaves no gap in a step
-        self.clock_after_s = min(silent_after_s, 5.0 / spec.sample_rate_hz)
         self._names = [s.name for s in spec.sources]
         self._primary = self._names.index(spec.clock)
         # the clock and, in degraded mode, the sources that stand in for it, in order of preference
@@ -72,14 +72,20 @@ class Fuser:
         self._times: list[deque[float]] = [deque() for _ in self._names]
         self._values: list[deque[Sequence[float]]] = [deque() for _ in self._names]
         self._evicted = [False] * len(self._names)  # readings a waiting sample may need were dropped
-        self._pending: deque[tuple[float, Sequence[float]]] = deque()
+        self._pending: deque[tuple[float, Sequence[float], int]] = deque()  # stamp, values, clock source
         self._newest_clock = -math.inf
         self._first_clock = math.inf
         self._latest = [-math.inf] * len(self._names)  # newest stamp of each source
+        self._last_tick: tuple[float, Sequence[float]] | None = None
 
     @property
     def pending(self) -> int:
         return len(self._pending)
+
+    @property
+    def newest_clock(self) -> float:
+        """The newest clock tick's stamp, whichever source gave it (-inf before the first)."""
+        return self._newest_clock
 
     @property
     def clock(self) -> int:
@@ -87,25 +93,59 @@ class Fuser:
         return self._clock
 
     def _silent(self, i: int, t: float) -> bool:
-        """Whether source ``i`` has been silent for silent_after_s of clock time at ``t``."""
+        """Whether source ``i`` lags clock stamp ``t`` by more than wait_s (or is the clock source
+        while a fallback stands in for it)."""
+        if i == self._primary and self._clock != self._primary:
+            return True
         last = self._latest[i] if self._latest[i] > -math.inf else self._first_clock
-        return t - last > self.silent_after_s
+        return t - last > self.wait_s
 
     def _switch_clock(self, source: int, stamp: float) -> list[tuple[float, np.ndarray]]:
-        """Degraded mode: ``source`` becomes the clock (a fallback while the clock is silent, or the
-        clock source back); what waits is released first (returned), and the old clock is an
-        ordinary source."""
-        if source not in self._clocks or source == self._clock:
+        """Degraded mode: whether a message of ``source`` at ``stamp`` moves the clock, judged on
+        stamps alone. A source preferred to the clock takes over from the first of its readings the
+        clock has not passed; a fallback takes over from a clock silent for wait_s when no source
+        preferred to it is publishing. Returns the samples the switch completed."""
+        newest = self._newest_clock
+        if newest == -math.inf:
             return []
-        better = self._clocks.index(source) < self._clocks.index(self._clock)
-        if not (better or (stamp - self._newest_clock > self.clock_after_s and self._newest_clock > -math.inf)):
+        ranks, current = self._clocks, self._clocks.index(self._clock)
+        if source == self._clock:  # the clock's next tick: has a preferred source readings before it?
+            for c in ranks[:current]:
+                times = self._times[c]
+                if times and times[-1] > newest and times[bisect.bisect_right(times, newest)] <= stamp:
+                    return self._switch_to(c)
             return []
-        released = self._drain(force=True)
-        self._times[source].clear()
-        self._values[source].clear()
+        if source not in ranks:
+            return []
+        rank = ranks.index(source)
+        if rank < current and stamp <= newest:  # a preferred source back behind the clock: from the next tick on
+            return self._switch_to(source)
+        silent = stamp - newest > self.wait_s  # the clock, on this source's stamps
+        times = self._times[source]  # and this source publishing on, not one wild stamp
+        steady = bool(times) and stamp - times[-1] <= self.wait_s
+        if silent and steady and all(self._silent(c, stamp) for c in ranks[:rank] if c != self._clock):
+            return self._switch_to(source)
+        return []
+
+    def _switch_to(self, source: int) -> list[tuple[float, np.ndarray]]:
+        """``source`` becomes the clock from the last tick on: its readings since then become ticks (no
+        gap); the old clock is an ordinary source again; the ticks waiting wait on as before."""
+        since = self._newest_clock
+        if self._last_tick is not None:  # the old clock's newest reading serves the samples after the switch
+            self._times[self._clock].append(self._last_tick[0])
+            self._values[self._clock].append(self._last_tick[1])
+        times, values = self._times[source], self._values[source]
+        backlog = []  # its readings after the last tick, which the ticks waiting may still need too
+        while times and times[-1] > since:
+            backlog.append((times.pop(), values.pop(), source))
+        backlog.reverse()
         self._clock = source
         self.events[f"clock_{self._names[source]}"] += 1
-        return released
+        self._pending.extend(backlog)
+        self._last_tick = backlog[-1][:2] if backlog else None
+        if backlog:
+            self._newest_clock = backlog[-1][0]
+        return self._drain()
 
     def push(self, source: int, stamp: float, values: Sequence[float]) -> list[tuple[float, np.ndarray]]:
         """Take one message's values; return the (stamp, sample) pairs that became complete."""
@@ -118,9 +158,13 @@ class Fuser:
             self.dropped[f"malformed_{self._names[source]}"] += 1
             return []
         released = self._switch_clock(source, stamp) if len(self._clocks) > 1 else []
-        self._latest[source] = max(self._latest[source], stamp)
         if source == self._clock:
-            self._pending.append((stamp, values))
+            if self.fill_missing and stamp <= self._newest_clock:  # a clock back behind the ticks a fallback gave
+                self.dropped[f"behind_clock_{self._names[source]}"] += 1
+                return released
+            self._pending.append((stamp, values, source))
+            self._latest[source] = max(self._latest[source], stamp)
+            self._last_tick = (stamp, values)
             self._newest_clock = max(self._newest_clock, stamp)
             self._first_clock = min(self._first_clock, stamp)
         else:
@@ -130,11 +174,13 @@ class Fuser:
                 times.clear()
                 self._evicted[source] = False
                 self._values[source].clear()
+                self._latest[source] = -math.inf  # its wild stamp says nothing of what it has sent
             elif times and stamp <= times[-1]:
                 self.dropped[f"out_of_order_{self._names[source]}"] += 1
                 return released
             times.append(stamp)
             self._values[source].append(values)
+            self._latest[source] = max(self._latest[source], stamp)
             self._prune(source)
         return released + self._drain()
 
@@ -152,21 +198,23 @@ class Fuser:
             values.popleft()
             self._evicted[source] = True
 
-    def _ready(self, t: float) -> bool:
-        """Every other source has reported at or after t (or, in degraded mode, is silent), or the
-        clock is wait_s past t."""
+    def _ready(self, t: float, clock: int) -> bool:
+        """Every source but the tick's has reported at or after t (or, in degraded mode, is silent),
+        or the clock is wait_s past t."""
         if self._newest_clock - t > self.wait_s:
             return True
-        return all(latest >= t or i == self._clock or self._silent(i, t) for i, latest in enumerate(self._latest))
+        if not self.fill_missing:
+            return all(latest >= t or i == clock for i, latest in enumerate(self._latest))
+        return all(latest >= t or i == clock or self._silent(i, t) for i, latest in enumerate(self._latest))
 
-    def _drain(self, force: bool = False) -> list[tuple[float, np.ndarray]]:
+    def _drain(self) -> list[tuple[float, np.ndarray]]:
         out = []
         pending, staleness = self._pending, self.spec.staleness_s
-        while pending and (force or self._ready(pending[0][0])):
-            t, clock_values = pending.popleft()
+        while pending and self._ready(pending[0][0], pending[0][2]):
+            t, clock_values, clock = pending.popleft()
             parts: list[float] = []
             for i, times in enumerate(self._times):
-                if i == self._clock:
+                if i == clock:
                     parts += clock_values
                     continue
                 k = bisect.bisect_right(times, t) - 1

@@ -170,7 +170,7 @@ class StepCutter:
             raise ValueError(f"segmentation channels {missing} are not in the input spec")
         self.spec = spec
         self.seg_cfg = seg
-        self.fuser = Fuser(spec, jump_back_s, fill_missing=fill_missing, silent_after_s=silent_after_s)
+        self.fuser = Fuser(spec, jump_back_s, fill_missing=fill_missing)
         self._silent_after_s = silent_after_s
         self.segmenter = make_segmenter(seg)
         self._refs = [spec.channels.index(c) for c in (refs if fill_missing else refs[:1])] or [0]
@@ -182,7 +182,6 @@ class StepCutter:
     def _reset_state(self) -> None:
         self.fuser.reset()
         self.segmenter.reset()
-        self._last_clock: float | None = None
         self._last_sample_t: float | None = None
         self._ref_missing_since: float | None = None
         self._open_start: float | None = None
@@ -216,20 +215,20 @@ class StepCutter:
         """
         out: list[tuple[StepEnd | None, np.ndarray | None]] = []
         if source == self.fuser.clock and math.isfinite(stamp):  # the fuser drops and counts the others
-            if self._last_clock is not None and stamp < self._last_clock - self._jump_back:
+            last = self.fuser.newest_clock  # the newest tick, whichever source gave it (degraded mode)
+            if stamp < last - self._jump_back:
                 self.events["time_jump_back"] += 1
                 jumped = self.reset()
                 if jumped is not None:
                     out.append((jumped, None))
-            elif self._last_clock is not None and stamp <= self._last_clock:
+            elif stamp <= last:
                 self.fuser.dropped["out_of_order"] += 1
                 return out
-            elif self._last_clock is not None:
+            elif last > -math.inf:
                 # clock messages that never arrived (lost in transport, a full queue, a sensor hiccup)
-                missed = round((stamp - self._last_clock) * self.spec.sample_rate_hz) - 1
+                missed = round((stamp - last) * self.spec.sample_rate_hz) - 1
                 if 0 < missed < 10 * self.spec.sample_rate_hz:  # longer: a pause, not lost messages
                     self.fuser.dropped[f"missed_{self.spec.clock}"] += missed
-            self._last_clock = stamp
         for t, sample in self.fuser.push(source, stamp, values):
             out.append(self._segment(t, sample))
         return out
