@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from terrain_classifier.core.netconfig import NetConfig
 from terrain_classifier.core.robots import robot_spec
 from terrain_classifier.core.segmentation import SegmentationConfig
-from terrain_classifier.core.streaming import StepClassifier
+from terrain_classifier.core.streaming import NO_MODEL, StepClassifier
 from terrain_classifier.learning.network import TerrainModel, TerrainRNN
 
 SPEC = robot_spec("dyret")
@@ -75,7 +75,9 @@ def _check(results: list, pipeline: StepClassifier) -> None:
             p = np.array(list(r.probabilities.values()))
             assert np.isfinite(p).all() and math.isfinite(r.probability)
             assert abs(p.sum() - 1.0) < 1e-4 and 0.0 <= r.probability <= 1.0
-            assert r.label in MODEL.classes and r.samples > 0
+            # a class, or (degraded mode, a source missing and no fallback in the file) 'unknown'
+            assert r.label in MODEL.classes or (r.label == "unknown" and r.model == NO_MODEL)
+            assert r.samples > 0
             assert math.isfinite(r.start) and math.isfinite(r.end) and r.end >= r.start
 
 

@@ -76,6 +76,22 @@ def wait_active(node: Any, node_proc: NodeProcess, timeout_s: float = 60.0) -> N
     node.destroy_client(client)
 
 
+def node_sees_publishers(node: Any, topics: list[str]) -> Callable[[], bool]:
+    """A ``ready`` for :func:`play`: true once classifier_node says on /diagnostics that each of
+    ``topics`` has a publisher matched on its side (its ``publishers <topic>``, sent at each match)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    seen: dict[str, int] = {}
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.startswith(f"{NODE_NAME}:"):
+                seen.update((v.key[11:], int(v.value)) for v in status.values if v.key.startswith("publishers "))
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
+    return lambda: all(seen.get(t, 0) > 0 for t in topics)
+
+
 def _until_quiet(last: list[float], quiet_s: float, timeout_s: float) -> None:
     """Until nothing has arrived for ``quiet_s`` (``last[0]``: when something last did), at most ``timeout_s``."""
     end = time.monotonic() + timeout_s
@@ -130,15 +146,15 @@ def run_live(
         node.create_subscription(
             DiagnosticStatus, "terrain/estimate", lambda m: estimates.update([parse_estimate_status(m)]), 1000
         )
+        topics = list(load_model_file(model_path).spec.topics)
+        ready = node_sees_publishers(node, topics)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         spinner = threading.Thread(target=executor.spin, daemon=True)
         spinner.start()
         wait_active(node, node_proc)
-        # wait for the node's inputs only: nobody subscribes the bag's ground-truth topic
-        play(
-            node, bag, rate=rate, clock=clock, depth=QUEUE_DEPTH, wait_for=list(load_model_file(model_path).spec.topics)
-        )
+        # wait for the node's inputs only (nobody subscribes the bag's ground-truth topic), on both sides
+        play(node, bag, rate=rate, clock=clock, depth=QUEUE_DEPTH, wait_for=topics, ready=ready)
         last[0] = time.monotonic()
         _until_quiet(last, settle_s, timeout_s)
         executor.shutdown()

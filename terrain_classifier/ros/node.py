@@ -26,6 +26,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -138,6 +139,7 @@ class ClassifierNode(LifecycleNode):
         self._subs: list[Any] = []
         self._pubs: list[Any] = []
         self.received: Counter[str] = Counter()
+        self.matched: Counter[str] = Counter()  # publishers matched per input topic (reader side)
         self._last_received: Counter[str] = Counter()
         self._latency_max = 0.0
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -202,6 +204,7 @@ class ClassifierNode(LifecycleNode):
         for sub in self._subs:
             self.destroy_subscription(sub)
         self._subs = []
+        self.matched.clear()
         if self.pipeline is not None:
             self.pipeline.reset()  # the open step ends here (skipped: reset): none spans the pause
         return super().on_deactivate(state)
@@ -297,9 +300,21 @@ class ClassifierNode(LifecycleNode):
                 self._callback(s.topic),
                 qos,
                 raw=self.pipeline.reads_raw(s.topic),
+                event_callbacks=SubscriptionEventCallbacks(matched=self._on_matched(s.topic)),
             )
             for s in spec.sources
         ]
+
+    def _on_matched(self, topic: str) -> Any:
+        """Publishers this subscription has matched, reported on /diagnostics at once: what a player
+        (or a driver) waits for before its first message, since the publisher side can see this node
+        seconds before this node sees it, and a message sent in between is lost."""
+
+        def on_matched(info: Any) -> None:
+            self.matched[topic] = int(info.current_count)
+            self._diagnostics()
+
+        return on_matched
 
     def _on_parameters(self, params: list[Any]) -> Any:
         from rcl_interfaces.msg import SetParametersResult
@@ -348,6 +363,7 @@ class ClassifierNode(LifecycleNode):
             rate = (self.received[topic] - self._last_received[topic]) / dt
             kv.append(KeyValue(key=f"rate {topic}", value=f"{rate:.1f}"))
             kv.append(KeyValue(key=f"received {topic}", value=str(self.received[topic])))
+            kv.append(KeyValue(key=f"publishers {topic}", value=str(self.matched[topic])))
             if rate == 0:
                 silent.append(topic)
         self._last_received = Counter(self.received)

@@ -7,6 +7,7 @@ the raw CDR bytes stored in the bag (rclpy publishes serialized messages as they
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ def play(
     wait_for: list[str] | None = None,
     clock_hz: float = 100.0,
     settle_s: float = 0.5,
+    ready: Callable[[], bool] | None = None,
 ) -> int:
     """Publish the bag from ``node``; returns the number of messages sent. ``rate`` <= 0: no waiting.
 
@@ -35,7 +37,12 @@ def play(
     (per second of log time when ``rate`` <= 0).
 
     Before the first message it waits (5 s at most) for a subscriber on each ``wait_for`` topic
-    (default: every topic played), so discovery does not swallow the start of the bag.
+    (default: every topic played), so discovery does not swallow the start of the bag. That is
+    the publishers' side of discovery; the subscriber can learn of the publishers seconds later (seen
+    on a loaded machine: the node lost the first 9 s of a bag played at 8x), and a volatile
+    subscriber drops what arrives before. So with ``ready`` (the subscriber's own word, e.g. the
+    node's ``publishers <topic>`` on /diagnostics) it waits for that too (10 s at most); without it
+    it waits ``settle_s``. The publishers are destroyed at the end.
     """
     from rosgraph_msgs.msg import Clock
 
@@ -52,10 +59,10 @@ def play(
         clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
         awaited = [pubs[c.id] for c in conns if wait_for is None or c.topic in wait_for]
         _wait_for_subscribers(awaited)
-        if awaited:
-            # the counts above say that the player's writers know the readers; a reader can lag in
-            # knowing the writer, and a volatile reader drops what arrives before: give it a moment
-            time.sleep(settle_s)
+        if ready is not None:
+            _wait_until(ready, 10.0)
+        elif awaited:
+            time.sleep(settle_s)  # a reader can lag in knowing the writer: give it a moment
         start_wall = time.monotonic()
         start_log: int | None = None
         next_clock = 0
@@ -75,11 +82,18 @@ def play(
                 next_clock = ts + clock_step_ns
             pubs[conn.id].publish(bytes(raw))
             sent += 1
+        for pub in [*pubs.values(), clock_pub]:
+            if pub is not None:
+                node.destroy_publisher(pub)
     return sent
 
 
 def _wait_for_subscribers(pubs: list[Any], timeout: float = 5.0) -> None:
     """Give discovery a moment so the first messages are not lost."""
+    _wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), timeout)
+
+
+def _wait_until(condition: Callable[[], bool], timeout: float) -> None:
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and not all(p.get_subscription_count() > 0 for p in pubs):
-        time.sleep(0.05)
+    while time.monotonic() < deadline and not condition():
+        time.sleep(0.02)
