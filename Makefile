@@ -8,7 +8,7 @@ OUT ?= out
 
 .PHONY: demo test lint format venv clean
 
-$(STAMP): requirements.txt requirements-runtime.txt setup.py
+$(STAMP): requirements.txt requirements-runtime.txt requirements-ray.txt setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt

@@ -6,6 +6,13 @@ from setuptools import find_packages, setup
 
 PACKAGE = "terrain_classifier"
 
+
+def pinned(path: str) -> list[str]:
+    """The requirements of one file (versions are pinned there, once)."""
+    with open(path) as f:
+        return [line.split("#")[0].strip() for line in f if line.split("#")[0].strip()]
+
+
 setup(
     name=PACKAGE,
     version="0.1.0",
@@ -18,7 +25,7 @@ setup(
         (f"share/{PACKAGE}/models", glob("models/*.safetensors") + glob("models/*.md")),
     ],
     install_requires=["setuptools"],
-    extras_require={"test": ["pytest", "hypothesis"]},
+    extras_require={"test": ["pytest", "hypothesis"], "ray": pinned("requirements-ray.txt")},
     zip_safe=True,
     maintainer="terrain_classifier developers",
     maintainer_email="terrain-classifier@example.com",

@@ -29,7 +29,7 @@ def run(name: str, data: Path, protocol: str, folds: int, overrides: list[str]) 
     seed = fold_seed(protocol, None, exp)
     splits = make_folds(examples, folds, seed)
     choices = [rnn_choice(exp, "rnn"), *BASELINES.values()]
-    figures, _ = cross_validate(choices, examples, splits, exp.channels, exp.fit.seed, progress=False)
+    figures, _, _ = cross_validate(choices, examples, splits, exp.channels, exp.fit.seed, progress=False)
     print(f"\n{name}: {protocol}, {folds} folds, {len(examples)} examples")
     print(format_table(figures))
     print("seconds: " + ", ".join(f"{m} {f['seconds']:.0f}" for m, f in figures.items()), flush=True)

@@ -45,6 +45,36 @@ def _unit(text: str) -> float:
     return value
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{value} is not > 0")
+    return value
+
+
+def _scale_out(args: argparse.Namespace, exp) -> tuple[Any, Any]:
+    """The Ray settings (or None: serial) and the task cache (or None) of an evaluate run."""
+    from .learning.tasks import RaySettings, TaskCache
+
+    ray = None
+    if args.ray:
+        gpus = args.ray_gpus if args.ray_gpus is not None else (0.25 if exp.fit.device == "cuda" else 0.0)
+        ray = RaySettings(None if args.ray == "local" else args.ray, args.ray_cpus, gpus)
+    elif args.ray_gpus is not None or args.ray_cpus != 1.0:
+        raise ValueError("--ray-cpus and --ray-gpus go with --ray")
+    return ray, (TaskCache(args.cache) if args.cache else None)
+
+
+def _print_run(run) -> None:
+    if run.reused:
+        print(f"reused {run.reused} of {len(run.outcomes)} tasks from the cache")
+    for name in run.failed:
+        print(f"failed: {name}: {run.outcomes[name].error}", file=sys.stderr)
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .data.simulate import TERRAINS, simulate_dataset, simulate_walk
 
@@ -193,12 +223,20 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     def show(name: str, f: dict) -> None:
         a = f["accuracy"]
-        print(f"{name}: {100 * a['mean']:.2f} +/- {100 * a['sd']:.2f} % ({f['seconds']:.0f} s)", flush=True)
+        if a is None:
+            print(f"{name}: every fold failed", flush=True)
+        else:
+            print(f"{name}: {100 * a['mean']:.2f} +/- {100 * a['sd']:.2f} % ({f['seconds']:.0f} s)", flush=True)
 
-    figures, outcomes = cross_validate(choices, examples, folds, exp.channels, seed, not args.quiet, show)
+    ray, cache = _scale_out(args, exp)
+    figures, outcomes, run = cross_validate(
+        choices, examples, folds, exp.channels, seed, not args.quiet, show, ray=ray, cache=cache
+    )
+    _print_run(run)
     print(format_table(figures))
     out = {"protocol": protocol_summary(examples, args.folds, folds_seed, exp.channels), "models": figures}
     out["experiment"] = exp.to_dict()
+    out["run"] = run.to_dict()
     if len(figures) == 1:
         out.update(next(iter(figures.values())))
     if args.json:  # before the figures: a failing plot must not cost the figures of a long run
@@ -262,10 +300,12 @@ def _label_fractions(args: argparse.Namespace, exp) -> int:
     data = load_steps(args.data, exp.spec, exp.segmentation, exp.data.label_topic)
     _report_load(data)
     print(f"label fractions {args.label_fractions}, {args.repeats} random splits each; {data.summary()}")
-    rows = label_fraction_experiment(
+    ray, cache = _scale_out(args, exp)
+    rows, run = label_fraction_experiment(
         data, args.label_fractions, args.repeats, exp, exp.fit.seed, not args.quiet,
-        lambda row: print(format_fraction_row(row), flush=True),
+        lambda row: print(format_fraction_row(row), flush=True), ray=ray, cache=cache,
     )  # fmt: skip
+    _print_run(run)
     print(format_fraction_table(rows))
     if args.json:
         protocol = {
@@ -274,7 +314,8 @@ def _label_fractions(args: argparse.Namespace, exp) -> int:
             "description": "per class ~2p of the recordings (time blocks for a class with fewer than 5) "
             "labelled, half train, half validation; the rest unlabelled for pretraining, and the test set",
         }
-        write_json(args.json, {"protocol": protocol, "label_fractions": rows, "experiment": exp.to_dict()})
+        out = {"protocol": protocol, "label_fractions": rows, "experiment": exp.to_dict(), "run": run.to_dict()}
+        write_json(args.json, out)
     if args.report:
         from .learning.figures import label_fraction_png
 
@@ -523,7 +564,32 @@ def _add_evaluate(sub: Any) -> None:
     )
     e.add_argument("--json", help="write every figure to this JSON file")
     e.add_argument("--report", help="folder for PNG figures (confusion matrices, PCA of the GRU state)")
+    _add_scale_out(e)
     _runs(e, cmd_evaluate, quiet=True)
+
+
+def _add_scale_out(e: argparse.ArgumentParser) -> None:
+    g = e.add_argument_group("scale-out and resume (k-fold and --label-fractions)")
+    g.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        metavar="ADDRESS",
+        help="run every (model, fold) and (fraction, repeat, arm) as a Ray task: on a Ray started here "
+        "(no ADDRESS), or on a running cluster (ADDRESS: host:port of `ray start --head`, or auto)",
+    )
+    g.add_argument("--ray-cpus", type=_positive_float, default=1.0, help="CPUs per task (default 1; torch threads too)")
+    g.add_argument(
+        "--ray-gpus",
+        type=_positive_float,
+        help="GPU fraction per task (default 0.25 with --device cuda, else 0)",
+    )
+    g.add_argument(
+        "--cache",
+        metavar="DIR",
+        help="keep each finished task's result here; a rerun runs only what is missing (keyed on the data, "
+        "config, fold and seed, not the code: clear it after an upgrade)",
+    )
 
 
 def _add_import_replay_play_info(sub: Any) -> None:

@@ -18,6 +18,7 @@ from ..data.datasets import Examples, load_steps
 from .config import ExperimentConfig
 from .network import TerrainModel
 from .protocols import PARTITION_FOLD_SEED, label_fraction_split, partition_examples, time_blocks
+from .tasks import RaySettings, RunReport, Shared, Task, TaskCache, TaskOutcome, fingerprint, run_tasks
 from .zoo import ModelChoice, fit_predict
 
 
@@ -80,6 +81,46 @@ def mean_sd(values: list[float]) -> dict[str, float]:
     return {"mean": float(np.mean(values)), "sd": float(np.std(values, ddof=1)) if len(values) > 1 else 0.0}
 
 
+def _fold_json(o: FoldOutcome) -> dict[str, Any]:
+    return {"accuracy": o.accuracy, "y_true": o.y_true, "y_pred": o.y_pred, "seconds": o.seconds}
+
+
+def _fold_from_json(d: dict[str, Any]) -> FoldOutcome:
+    return FoldOutcome(d["accuracy"], d["y_true"], d["y_pred"], d["seconds"])
+
+
+def choice_key(choice: ModelChoice) -> dict[str, Any]:
+    """What makes a model of a run what it is, for the cache."""
+    return {
+        "name": choice.name,
+        "kind": choice.kind,
+        "features": choice.features,
+        "exp": choice.exp.to_dict() if choice.exp else None,
+    }
+
+
+def fold_tasks(
+    choices: list[ModelChoice],
+    examples: Examples,
+    folds: list[tuple[np.ndarray, np.ndarray]],
+    channels: tuple[str, ...],
+    seed: int,
+) -> list[Task]:
+    """One task per (model, fold); fold k trains with seed + k."""
+    data = Shared(examples)
+    digest = fingerprint(examples.x, examples.labels, examples.groups, list(channels))
+    tasks = []
+    for choice in choices:
+        for k, (tr, te) in enumerate(folds):
+            key = {"task": "fold", "data": digest, "model": choice_key(choice), "fold": k,
+                   "split": fingerprint(tr, te), "seed": seed + k}  # fmt: skip
+            args = (choice, data, tr, te, channels, seed + k)
+            tasks.append(
+                Task(f"{choice.name} fold {k + 1}", run_fold, args, key, encode=_fold_json, decode=_fold_from_json)
+            )
+    return tasks
+
+
 def cross_validate(
     choices: list[ModelChoice],
     examples: Examples,
@@ -88,24 +129,36 @@ def cross_validate(
     seed: int,
     progress: bool = True,
     on_model: Callable[[str, dict[str, Any]], None] | None = None,
-) -> tuple[dict[str, dict[str, Any]], dict[str, list[FoldOutcome]]]:
-    """Every model on the same folds (fold k trains with seed + k); figures per model and the outcomes."""
-    from tqdm import tqdm
-
+    ray: RaySettings | None = None,
+    cache: TaskCache | None = None,
+) -> tuple[dict[str, dict[str, Any]], dict[str, list[FoldOutcome]], RunReport]:
+    """Every model on the same folds (fold k trains with seed + k), serially or on Ray; figures per
+    model (over the folds that did not fail; ``failed_folds`` names those), the outcomes, the run."""
+    tasks = fold_tasks(choices, examples, folds, channels, seed)
+    left = {c.name: len(folds) for c in choices}
     figures: dict[str, dict[str, Any]] = {}
     outcomes: dict[str, list[FoldOutcome]] = {}
-    jobs = [(c, k) for c in choices for k in range(len(folds))]
-    bar = tqdm(jobs, desc="evaluate", unit="fold", disable=not progress, leave=False)
-    for choice, k in bar:
-        bar.set_postfix(model=choice.name, fold=k + 1)
-        tr, te = folds[k]
-        outcomes.setdefault(choice.name, []).append(run_fold(choice, examples, tr, te, channels, seed + k))
-        if k == len(folds) - 1:
-            figures[choice.name] = summarize(outcomes[choice.name], examples.classes)
-            if on_model is not None:
-                on_model(choice.name, figures[choice.name])
-    bar.close()
-    return figures, outcomes
+    report = RunReport()
+
+    def summarise(name: str) -> None:
+        mine = [report.outcomes[t.name] for t in tasks if t.name.rsplit(" fold ", 1)[0] == name]
+        done = [o.value for o in mine if o.ok]
+        outcomes[name] = done
+        figures[name] = summarize(done, examples.classes) if done else {"accuracy": None}
+        figures[name]["failed_folds"] = [o.name for o in mine if not o.ok]
+        figures[name]["fold_seconds"] = [o.seconds for o in mine if o.ok]
+        if on_model is not None:
+            on_model(name, figures[name])
+
+    def on_done(o: TaskOutcome) -> None:
+        report.outcomes[o.name] = o
+        name = o.name.rsplit(" fold ", 1)[0]
+        left[name] -= 1
+        if left[name] == 0:
+            summarise(name)
+
+    run = run_tasks(tasks, ray, cache, progress, on_done)
+    return {c.name: figures[c.name] for c in choices}, {c.name: outcomes[c.name] for c in choices}, run
 
 
 def protocol_summary(examples: Examples, folds: int, seed: int, channels: tuple[str, ...]) -> dict[str, Any]:
@@ -128,26 +181,33 @@ def protocol_summary(examples: Examples, folds: int, seed: int, channels: tuple[
 ARMS = ("supervised", "fe", "fe_ft")
 
 
-def fraction_split(
-    examples: Examples, fraction: float, seed: int, exp: ExperimentConfig, progress: bool = False
-) -> tuple[dict[str, float], tuple[int, int, int]]:
-    """One random split at one labelled fraction: each arm's accuracy on the predicting data."""
+def _fraction_data(examples: Examples, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return label_fraction_split(examples.groups, [str(lab) for lab in examples.labels], fraction, seed)
+
+
+def pretrain_task(examples: Examples, fraction: float, seed: int, exp: ExperimentConfig) -> Any:
+    """The predictor of one split, pretrained on its predicting data (unlabelled)."""
     from .semi import PredictorConfig, pretrain
+
+    _, _, pred = _fraction_data(examples, fraction, seed)
+    exp = replace(exp, fit=replace(exp.fit, seed=seed))
+    return pretrain(examples.subset(pred).unlabelled(), exp, PredictorConfig.for_experiment(exp), False).predictor
+
+
+def arm_task(
+    examples: Examples, fraction: float, seed: int, exp: ExperimentConfig, arm: str, predictor: Any = None
+) -> float:
+    """One arm of one split: its accuracy on the predicting data."""
     from .training import fit
 
-    tr, va, pred = label_fraction_split(examples.groups, [str(lab) for lab in examples.labels], fraction, seed)
+    tr, va, pred = _fraction_data(examples, fraction, seed)
     exp = replace(exp, fit=replace(exp.fit, seed=seed))
-    predictor = pretrain(examples.subset(pred).unlabelled(), exp, PredictorConfig.for_experiment(exp), False).predictor
     test = examples.subset(pred)
-    truth = np.asarray(test.labels)
-    train, val = examples.subset(tr), examples.subset(va)
-    acc = {}
-    for arm, mode in zip(ARMS, ("supervised", "fe", "fe-ft")):
-        pre = None if mode == "supervised" else predictor
-        model = fit(train, exp, val=val, classes=examples.classes, predictor=pre, mode=mode, progress=False).model
-        guess = np.asarray(model.classes)[model.predict_proba(test.columns(model.channels)).argmax(1)]
-        acc[arm] = float(np.mean(guess == truth))
-    return acc, (len(tr), len(va), len(pred))
+    mode = {"supervised": "supervised", "fe": "fe", "fe_ft": "fe-ft"}[arm]
+    model = fit(examples.subset(tr), exp, val=examples.subset(va), classes=examples.classes, predictor=predictor,
+                mode=mode, progress=False).model  # fmt: skip
+    guess = np.asarray(model.classes)[model.predict_proba(test.columns(model.channels)).argmax(1)]
+    return float(np.mean(guess == np.asarray(test.labels)))
 
 
 def label_fraction_experiment(
@@ -158,26 +218,45 @@ def label_fraction_experiment(
     seed: int = 0,
     progress: bool = True,
     on_row: Callable[[dict[str, Any]], None] | None = None,
-) -> list[dict[str, Any]]:
-    """Supervised-only, FE and FE+FT at each labelled fraction, ``repeats`` random splits each.
+    ray: RaySettings | None = None,
+    cache: TaskCache | None = None,
+) -> tuple[list[dict[str, Any]], RunReport]:
+    """Supervised-only, FE and FE+FT at each labelled fraction, ``repeats`` random splits each; each
+    (fraction, repeat, arm) a task, FE and FE+FT after the split's pretraining (its own task).
 
     The groups are the recordings; a class with fewer than 5 recordings has them cut into 5 time blocks."""
-    from tqdm import tqdm
-
     grouped = time_blocks(examples, 5)
-    rows = []
-    bar = tqdm(total=len(fractions) * repeats, desc="label fractions", unit="split", disable=not progress, leave=False)
+    data = Shared(grouped)
+    digest = fingerprint(grouped.x, grouped.labels, grouped.groups)
+    tasks = []
     for fraction in fractions:
-        runs = [fraction_split(grouped, fraction, seed + 1000 * r, exp) for r in range(repeats)]
-        bar.update(repeats)
+        for r in range(repeats):
+            s = seed + 1000 * r
+            pre = f"pretrain {fraction:g} #{r + 1}"
+            tasks.append(Task(pre, pretrain_task, (data, fraction, s, exp)))
+            for arm in ARMS:
+                key = {
+                    "task": "label_fraction",
+                    "data": digest,
+                    "exp": exp.to_dict(),
+                    "fraction": fraction,
+                    "seed": s,
+                    "arm": arm,
+                }
+                deps = () if arm == "supervised" else (pre,)
+                tasks.append(Task(f"{arm} {fraction:g} #{r + 1}", arm_task, (data, fraction, s, exp, arm), key, deps))
+    run = run_tasks(tasks, ray, cache, progress)
+    rows = []
+    for fraction in fractions:
         row: dict[str, Any] = {"fraction": fraction}
         for arm in ARMS:
-            values = [acc[arm] for acc, _ in runs]
-            row[arm] = mean_sd(values) | {"runs": values}
-        n_train, n_val, n_test = runs[0][1]
+            mine = [run.outcomes[f"{arm} {fraction:g} #{r + 1}"] for r in range(repeats)]
+            values = [o.value for o in mine if o.ok]
+            row[arm] = (mean_sd(values) if values else {"mean": float("nan"), "sd": float("nan")}) | {"runs": values}
+            row[arm]["failed"] = [o.name for o in mine if not o.ok]
+        n_train, n_val, n_test = (len(i) for i in _fraction_data(grouped, fraction, seed))
         row["steps"] = {"train": n_train, "val": n_val, "test": n_test}
         rows.append(row)
         if on_row is not None:
             on_row(row)
-    bar.close()
-    return rows
+    return rows, run

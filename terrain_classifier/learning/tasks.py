@@ -1,0 +1,265 @@
+"""The tasks of an evaluation run, run one after another here or as Ray tasks (this machine or a
+cluster), each result cached under a key of what determines it, so an interrupted run resumes.
+
+A task is one model on one fold, or one arm of one label-fraction split. It seeds itself from
+its arguments (the run seed, the model, the fold), never from the order tasks run in, so serial and
+Ray runs give the same figures. A task that raises, or whose worker dies, is run once more; if it
+fails again it is reported by name (``TaskOutcome.error``), never dropped. Ray is imported only for
+``--ray`` (an install extra: requirements-ray.txt).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..files import write_json
+
+ATTEMPTS = 2  # a failing task is retried once
+
+
+@dataclass(frozen=True)
+class Shared:
+    """A large argument many tasks read (the examples): put in Ray's object store once."""
+
+    value: Any
+
+
+@dataclass(frozen=True)
+class Task:
+    """One unit of work: ``fn(*args, *results of deps)``. ``key`` (JSON) says what determines the
+    result: a cached task is not run again; ``None``: never cached (a pretrained predictor that
+    only feeds other tasks). ``encode``/``decode`` turn the result into JSON and back."""
+
+    name: str
+    fn: Callable[..., Any]
+    args: tuple[Any, ...]
+    key: dict[str, Any] | None = None
+    deps: tuple[str, ...] = ()
+    cpus: float = 1.0
+    encode: Callable[[Any], Any] = lambda v: v
+    decode: Callable[[Any], Any] = lambda v: v
+
+
+@dataclass
+class TaskOutcome:
+    name: str
+    value: Any = None
+    seconds: float = 0.0  # the task's own wall time (a reused one: as first measured)
+    attempts: int = 0  # 0: reused from the cache
+    error: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return not self.error
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "seconds": self.seconds, "attempts": self.attempts, "reused": self.attempts == 0}
+
+
+@dataclass
+class RaySettings:
+    """Where tasks run: a local Ray started for the run (``address`` None) or a running cluster."""
+
+    address: str | None = None
+    cpus_per_task: float = 1.0
+    gpus_per_task: float = 0.0  # a fraction of a GPU for a task that trains on CUDA
+
+
+@dataclass
+class RunReport:
+    outcomes: dict[str, TaskOutcome] = field(default_factory=dict)
+    reused: int = 0
+    wall_seconds: float = 0.0
+
+    @property
+    def failed(self) -> list[str]:
+        return [n for n, o in self.outcomes.items() if not o.ok]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "tasks": [o.to_dict() for o in self.outcomes.values() if o.ok],
+            "failed": {n: self.outcomes[n].error for n in self.failed},
+            "reused": self.reused,
+            "wall_seconds": self.wall_seconds,
+        }
+
+
+def fingerprint(*parts: Any) -> str:
+    """A hex digest of arrays, strings and JSON-able values (the data a run reads, a config)."""
+    import numpy as np
+
+    h = hashlib.sha256()
+
+    def feed(p: Any) -> None:
+        if isinstance(p, np.ndarray):
+            h.update(str((p.dtype.str, p.shape)).encode())
+            h.update(np.ascontiguousarray(p).tobytes())
+        elif isinstance(p, (list, tuple)):
+            h.update(b"[")
+            for q in p:
+                feed(q)
+            h.update(b"]")
+        else:
+            h.update(json.dumps(p, sort_keys=True, default=str).encode())
+
+    feed(list(parts))
+    return h.hexdigest()
+
+
+class TaskCache:
+    """One JSON file per finished task under a folder, named by the digest of its key, written
+    atomically: a run killed at any moment leaves whole results or none."""
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.unreadable = 0
+
+    def _path(self, key: dict[str, Any]) -> Path:
+        return self.folder / f"{fingerprint(key)[:40]}.json"
+
+    def get(self, key: dict[str, Any]) -> dict[str, Any] | None:
+        path = self._path(key)
+        if not path.exists():
+            return None
+        try:
+            entry = json.loads(path.read_text())
+        except (OSError, ValueError):
+            self.unreadable += 1  # run again, and overwritten then
+            return None
+        return entry if isinstance(entry, dict) and entry.get("key") == json.loads(json.dumps(key)) else None
+
+    def put(self, key: dict[str, Any], name: str, value: Any, seconds: float) -> None:
+        write_json(self._path(key), {"key": key, "name": name, "seconds": seconds, "value": value})
+
+
+def run_tasks(
+    tasks: list[Task],
+    ray: RaySettings | None = None,
+    cache: TaskCache | None = None,
+    progress: bool = True,
+    on_done: Callable[[TaskOutcome], None] | None = None,
+) -> RunReport:
+    """Every task (a task's deps come before it in the list), serially or on Ray; results cached."""
+    from tqdm import tqdm
+
+    started = time.perf_counter()
+    report = RunReport()
+    todo: list[Task] = []
+    for task in tasks:
+        entry = cache.get(task.key) if cache is not None and task.key is not None else None
+        if entry is not None:
+            report.outcomes[task.name] = TaskOutcome(task.name, task.decode(entry["value"]), entry["seconds"], 0)
+            report.reused += 1
+        else:
+            todo.append(task)
+    if on_done is not None:
+        for outcome in list(report.outcomes.values()):
+            on_done(outcome)
+    needed = {d for t in todo for d in t.deps}
+    todo = [t for t in tasks if t in todo or t.name in needed]  # a reused task's deps need not run
+    bar = tqdm(total=len(tasks), desc="tasks", unit="task", disable=not progress, leave=False)
+    bar.update(report.reused)
+    runner = _ray_outcomes(todo, ray, report) if ray is not None else _serial_outcomes(todo, report)
+    for task, outcome, running in runner:
+        report.outcomes[task.name] = outcome
+        if outcome.ok and cache is not None and task.key is not None:
+            cache.put(task.key, task.name, task.encode(outcome.value), outcome.seconds)
+        bar.update(1)
+        bar.set_postfix(done=sum(o.ok for o in report.outcomes.values()), running=running, failed=len(report.failed))
+        if on_done is not None:
+            on_done(outcome)
+    bar.close()
+    report.outcomes = {t.name: report.outcomes[t.name] for t in tasks}  # in the order given
+    report.wall_seconds = time.perf_counter() - started
+    return report
+
+
+def _timed(fn: Callable[..., Any], threads: int, *args: Any) -> tuple[Any, float]:
+    """Run one task in a worker: torch on ``threads`` threads (0: as it is), and its wall time."""
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
+    t0 = time.perf_counter()
+    value = fn(*args)
+    return value, time.perf_counter() - t0
+
+
+def _dep_error(task: Task, report: RunReport) -> str:
+    bad = [d for d in task.deps if d in report.outcomes and not report.outcomes[d].ok]
+    return f"its input {bad[0]} failed" if bad else ""
+
+
+def _serial_outcomes(todo: list[Task], report: RunReport) -> Iterator[tuple[Task, TaskOutcome, int]]:
+    for task in todo:
+        outcome = TaskOutcome(task.name, error=_dep_error(task, report))
+        args = tuple(a.value if isinstance(a, Shared) else a for a in task.args)
+        deps = tuple(report.outcomes[d].value for d in task.deps)
+        while not _dep_error(task, report) and outcome.attempts < ATTEMPTS:
+            outcome.attempts += 1
+            try:
+                outcome.value, outcome.seconds = _timed(task.fn, 0, *args, *deps)
+                outcome.error = ""
+                break
+            except Exception as e:  # noqa: BLE001 - a task's failure is reported by name, the run goes on
+                outcome.error = f"{type(e).__name__}: {e}"
+        yield task, outcome, 0
+
+
+def _ray_outcomes(
+    todo: list[Task], settings: RaySettings, report: RunReport
+) -> Iterator[tuple[Task, TaskOutcome, int]]:
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("--ray needs Ray: pip install -r requirements-ray.txt") from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=settings.address, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    try:
+        remote = ray.remote(_timed)
+        shared: dict[int, Any] = {}
+        refs: dict[str, Any] = {}
+        pending: dict[Any, tuple[Task, Any]] = {}
+        for task in todo:
+            args = []
+            for a in task.args:
+                if isinstance(a, Shared):
+                    if id(a) not in shared:
+                        shared[id(a)] = ray.put(a.value)
+                    a = shared[id(a)]
+                args.append(a)
+            threads = max(1, int(settings.cpus_per_task))
+            ref, seconds = remote.options(
+                num_returns=2,  # the value (what dependent tasks read) and the wall time
+                num_cpus=settings.cpus_per_task,
+                num_gpus=settings.gpus_per_task,
+                max_retries=ATTEMPTS - 1,  # a worker that dies
+                retry_exceptions=True,  # a task that raises
+                name=task.name,
+            ).remote(task.fn, threads, *args, *[refs[d] for d in task.deps])
+            refs[task.name] = ref
+            pending[ref] = (task, seconds)
+        slots = max(1, int(ray.cluster_resources().get("CPU", 1) // max(settings.cpus_per_task, 1e-9)))
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            task, seconds = pending.pop(done[0])
+            outcome = TaskOutcome(task.name, attempts=1)
+            try:
+                outcome.value, outcome.seconds = ray.get([done[0], seconds])
+            except Exception as e:  # noqa: BLE001 - RayTaskError, WorkerCrashedError: by name in the report
+                cause = getattr(e, "cause", None) or e  # RayTaskError wraps what the task raised
+                lines = [line for line in str(cause).splitlines() if line.strip()] or [""]
+                outcome.error = _dep_error(task, report) or f"{type(cause).__name__}: {lines[0]}"
+                outcome.attempts = ATTEMPTS
+            yield task, outcome, min(len(pending), slots)
+    finally:
+        if started_here:
+            ray.shutdown()
