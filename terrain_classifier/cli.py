@@ -197,18 +197,28 @@ def _experiment(args: argparse.Namespace):
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .learning.crossval import cross_validate, fold_seed, load_protocol, protocol_summary
-    from .learning.protocols import make_folds
-    from .learning.tables import format_table
+    from .learning.tasks import ray_session
     from .learning.zoo import choose
 
     exp = _experiment(args)
     if args.label_fractions:
         return _label_fractions(args, exp)
     if args.walks or args.novelty:
+        if args.ray or args.cache:
+            raise ValueError("--ray and --cache go with k-fold and --label-fractions, not --walks or --novelty")
         return _estimate_and_novelty(args, exp)
     choices = choose(exp, args.models, args.baselines, args.grid)
-    examples = load_protocol(args.data, exp, args.protocol, args.folds)
+    ray, cache = _scale_out(args, exp)
+    with ray_session(ray):
+        return _kfold(args, exp, choices, ray, cache)
+
+
+def _kfold(args: argparse.Namespace, exp, choices, ray, cache) -> int:
+    from .learning.crossval import cross_validate, fold_seed, load_protocol, protocol_summary
+    from .learning.protocols import make_folds
+    from .learning.tables import format_table
+
+    examples = load_protocol(args.data, exp, args.protocol, args.folds, ray, cache)
     for why in examples.report.skipped_bags.values():
         print(f"skipped bag: {why}", file=sys.stderr)
     if len(examples.classes) < 2:
@@ -228,7 +238,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         else:
             print(f"{name}: {100 * a['mean']:.2f} +/- {100 * a['sd']:.2f} % ({f['seconds']:.0f} s)", flush=True)
 
-    ray, cache = _scale_out(args, exp)
     figures, outcomes, run = cross_validate(
         choices, examples, folds, exp.channels, seed, not args.quiet, show, ray=ray, cache=cache
     )
@@ -246,6 +255,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
         written = write_report(args.report, figures, outcomes, examples)
         print(f"figures: {', '.join(str(p) for p in written)}")
+        for c in choices:
+            if c.kind == "rnn" and outcomes[c.name] and outcomes[c.name][-1].model is None:
+                print(f"no PCA figure for {c.name}: its last fold came from the cache, which keeps no model")
     return 0
 
 
@@ -294,6 +306,7 @@ def _label_fractions(args: argparse.Namespace, exp) -> int:
     from .data.datasets import load_steps
     from .learning.crossval import label_fraction_experiment
     from .learning.tables import format_fraction_row, format_fraction_table
+    from .learning.tasks import ray_session
 
     if args.protocol != "grouped":
         raise ValueError("--label-fractions uses its own split, grouped by recording (no --protocol partition)")
@@ -301,10 +314,11 @@ def _label_fractions(args: argparse.Namespace, exp) -> int:
     _report_load(data)
     print(f"label fractions {args.label_fractions}, {args.repeats} random splits each; {data.summary()}")
     ray, cache = _scale_out(args, exp)
-    rows, run = label_fraction_experiment(
-        data, args.label_fractions, args.repeats, exp, exp.fit.seed, not args.quiet,
-        lambda row: print(format_fraction_row(row), flush=True), ray=ray, cache=cache,
-    )  # fmt: skip
+    with ray_session(ray):
+        rows, run = label_fraction_experiment(
+            data, args.label_fractions, args.repeats, exp, exp.fit.seed, not args.quiet,
+            lambda row: print(format_fraction_row(row), flush=True), ray=ray, cache=cache,
+        )  # fmt: skip
     _print_run(run)
     print(format_fraction_table(rows))
     if args.json:

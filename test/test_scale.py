@@ -46,7 +46,8 @@ def test_ray_equals_serial_and_the_cache_resumes(small_dataset: Path, tmp_path: 
         assert r["confusion"] == m["confusion"] and r["failed_folds"] == []
     assert len(on_ray["run"]["tasks"]) == 4 and on_ray["run"]["reused"] == 0 and on_ray["run"]["failed"] == {}
     assert all(t["seconds"] > 0 for t in on_ray["run"]["tasks"])
-    assert len(list((tmp_path / "cache").glob("*.json"))) == 4
+    assert len(list((tmp_path / "cache").glob("*.json"))) == 4 + 24  # the folds, and each bag's steps
+    assert len(list((tmp_path / "cache").glob("*.npz"))) == 24
     # a rerun (serial this time) finds every task in the cache and gives the same figures
     capsys.readouterr()
     again = _evaluate(small_dataset, tmp_path / "again.json", "--cache", str(tmp_path / "cache"))

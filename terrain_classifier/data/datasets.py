@@ -134,26 +134,64 @@ def load_steps(
     require_labels: bool = True,
 ) -> Examples:
     """Steps of every bag under ``paths``; labels from labels.yaml, else from the label topic."""
+    bags = find_bags(list(paths))
+    return merge_examples(spec.channels, [bag_steps(b, lab, spec, seg, label_topic, require_labels) for b, lab in bags])
+
+
+def bag_steps(
+    bag: str | Path,
+    file_label: str | None,
+    spec: InputSpec,
+    seg: SegmentationConfig,
+    label_topic: str = GROUND_TRUTH_TOPIC,
+    require_labels: bool = True,
+) -> Examples:
+    """The steps of one bag (a bag that cannot be used: none, and the reason in the report)."""
     out = Examples.empty(spec.channels)
-    for bag, file_label in find_bags(list(paths)):
-        name = str(bag)
-        try:
-            track = None if file_label is not None else read_label_track(bag, label_topic)
-            if require_labels and file_label is None and track is None:
-                raise BagError(f"{bag}: no label (not in labels.yaml, no {label_topic} topic)")
-            steps, cutter = cut_steps(bag, spec, seg)
-        except BagError as e:
-            out.report.skipped_bags[name] = str(e)
+    name = str(bag)
+    try:
+        track = None if file_label is not None else read_label_track(bag, label_topic)
+        if require_labels and file_label is None and track is None:
+            raise BagError(f"{bag}: no label (not in labels.yaml, no {label_topic} topic)")
+        steps, cutter = cut_steps(bag, spec, seg)
+    except BagError as e:
+        out.report.skipped_bags[name] = str(e)
+        return out
+    out.report.skipped_steps.update(cutter.skipped)
+    out.report.dropped_samples.update(cutter.dropped)
+    for end, data in steps:
+        label = file_label if file_label is not None else (track.for_step(end.start, end.end) if track else None)
+        if require_labels and label is None:
+            out.report.skipped_steps["unlabelled"] += 1
             continue
-        out.report.skipped_steps.update(cutter.skipped)
-        out.report.dropped_samples.update(cutter.dropped)
-        for end, data in steps:
-            label = file_label if file_label is not None else (track.for_step(end.start, end.end) if track else None)
-            if require_labels and label is None:
-                out.report.skipped_steps["unlabelled"] += 1
-                continue
-            out.append(data, label, name, (end.start, end.end))
+        out.append(data, label, name, (end.start, end.end))
     return out
+
+
+def merge_examples(channels: tuple[str, ...], parts: list[Examples]) -> Examples:
+    """Examples of several bags, in order, one report."""
+    out = Examples.empty(channels)
+    for part in parts:
+        for x, lab, group, rec, span in zip(part.x, part.labels, part.groups, part.recordings, part.spans):
+            out.append(x, lab, rec, span, group)
+        out.report.skipped_steps.update(part.report.skipped_steps)
+        out.report.dropped_samples.update(part.report.dropped_samples)
+        out.report.skipped_bags.update(part.report.skipped_bags)
+    return out
+
+
+def examples_to_json(e: Examples) -> dict:
+    """A bag's examples for the task cache (the arrays stay arrays: the cache stores them as .npz)."""
+    r = e.report
+    return {"x": list(e.x), "labels": e.labels, "groups": e.groups, "recordings": e.recordings,
+            "spans": [list(s) for s in e.spans], "channels": list(e.channels), "skipped_steps": dict(r.skipped_steps),
+            "dropped_samples": dict(r.dropped_samples), "skipped_bags": r.skipped_bags}  # fmt: skip
+
+
+def examples_from_json(d: dict) -> Examples:
+    report = LoadReport(Counter(d["skipped_steps"]), Counter(d["dropped_samples"]), dict(d["skipped_bags"]))
+    spans = [(float(a), float(b)) for a, b in d["spans"]]
+    return Examples(list(d["x"]), d["labels"], d["groups"], d["recordings"], spans, tuple(d["channels"]), report)
 
 
 def fuse_bag(path: str | Path, spec: InputSpec) -> tuple[np.ndarray, np.ndarray, Counter[str]]:

@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from ..data.datasets import Examples, load_steps
+from ..data.bags import find_bags
+from ..data.datasets import Examples, bag_steps, examples_from_json, examples_to_json, load_steps, merge_examples
 from .config import ExperimentConfig
 from .network import TerrainModel
 from .protocols import PARTITION_FOLD_SEED, label_fraction_split, partition_examples, time_blocks
@@ -32,13 +33,49 @@ class FoldOutcome:
     test_index: np.ndarray | None = None
 
 
-def load_protocol(paths: list[str | Path], exp: ExperimentConfig, protocol: str, folds: int) -> Examples:
-    """The examples of a protocol: the node's steps (grouped by recording or time block), or partitions."""
+def load_protocol(
+    paths: list[str | Path],
+    exp: ExperimentConfig,
+    protocol: str,
+    folds: int,
+    ray: RaySettings | None = None,
+    cache: TaskCache | None = None,
+) -> Examples:
+    """The examples of a protocol: the node's steps (grouped by recording or time block), or
+    partitions. With ``ray`` or ``cache`` each bag of the grouped protocol is a task of its own."""
     if protocol == "partition":
         return partition_examples(paths, exp.spec, label_topic=exp.data.label_topic)
     if protocol != "grouped":
         raise ValueError(f"unknown protocol {protocol!r}; known: grouped, partition")
-    return time_blocks(load_steps(paths, exp.spec, exp.segmentation, exp.data.label_topic), folds)
+    if ray is None and cache is None:
+        steps = load_steps(paths, exp.spec, exp.segmentation, exp.data.label_topic)
+    else:
+        steps = _load_steps_as_tasks(paths, exp, ray, cache)
+    return time_blocks(steps, folds)
+
+
+def _file_stamp(path: Path) -> list[Any]:
+    """Name, size and modification time of a bag's files: a changed bag is loaded again."""
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    return [[str(f), f.stat().st_size, f.stat().st_mtime_ns] for f in files]
+
+
+def _load_steps_as_tasks(
+    paths: list[str | Path], exp: ExperimentConfig, ray: RaySettings | None, cache: TaskCache | None
+) -> Examples:
+    from dataclasses import asdict
+
+    tasks = []
+    for bag, label in find_bags(list(paths)):
+        key = {"task": "bag", "files": _file_stamp(Path(bag).resolve()), "label": label, "spec": exp.spec.to_dict(),
+               "segmentation": asdict(exp.segmentation), "label_topic": exp.data.label_topic}  # fmt: skip
+        args = (bag, label, exp.spec, exp.segmentation, exp.data.label_topic)
+        tasks.append(Task(f"load {bag}", bag_steps, args, key, encode=examples_to_json, decode=examples_from_json))
+    run = run_tasks(tasks, ray, cache, progress=False)
+    steps = merge_examples(exp.spec.channels, [o.value for o in run.outcomes.values() if o.ok])
+    for name in run.failed:  # a bug, not a bad bag (those are skipped inside): reported as a skipped bag
+        steps.report.skipped_bags[name[5:]] = run.outcomes[name].error
+    return steps
 
 
 def fold_seed(protocol: str, seed: int | None, exp: ExperimentConfig) -> int:

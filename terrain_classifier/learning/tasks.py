@@ -14,6 +14,7 @@ import hashlib
 import json
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -114,7 +115,8 @@ def fingerprint(*parts: Any) -> str:
 
 class TaskCache:
     """One JSON file per finished task under a folder, named by the digest of its key, written
-    atomically: a run killed at any moment leaves whole results or none."""
+    atomically (arrays in the result go to a .npz beside it, written first, read without pickle):
+    a run killed at any moment leaves whole results or none."""
 
     def __init__(self, folder: str | Path) -> None:
         self.folder = Path(folder)
@@ -125,18 +127,60 @@ class TaskCache:
         return self.folder / f"{fingerprint(key)[:40]}.json"
 
     def get(self, key: dict[str, Any]) -> dict[str, Any] | None:
+        import numpy as np
+
         path = self._path(key)
         if not path.exists():
             return None
         try:
             entry = json.loads(path.read_text())
-        except (OSError, ValueError):
+            if not isinstance(entry, dict) or entry.get("key") != json.loads(json.dumps(key)):
+                return None
+            if entry.get("arrays"):
+                with np.load(path.with_suffix(".npz"), allow_pickle=False) as z:
+                    arrays = {k: z[k] for k in z.files}
+                entry["value"] = _restore(entry["value"], arrays)
+        except (OSError, ValueError, KeyError):
             self.unreadable += 1  # run again, and overwritten then
             return None
-        return entry if isinstance(entry, dict) and entry.get("key") == json.loads(json.dumps(key)) else None
+        return entry
 
     def put(self, key: dict[str, Any], name: str, value: Any, seconds: float) -> None:
-        write_json(self._path(key), {"key": key, "name": name, "seconds": seconds, "value": value})
+        import numpy as np
+
+        from ..files import write_atomic
+
+        arrays: dict[str, Any] = {}
+        value = _extract(value, arrays)
+        if arrays:
+            write_atomic(self._path(key).with_suffix(".npz"), lambda f: np.savez(f, **arrays))
+        entry = {"key": key, "name": name, "seconds": seconds, "arrays": bool(arrays), "value": value}
+        write_json(self._path(key), entry)
+
+
+def _extract(value: Any, arrays: dict[str, Any]) -> Any:
+    """``value`` with each numpy array replaced by a reference into ``arrays``."""
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        ref = f"a{len(arrays)}"
+        arrays[ref] = value
+        return {"__array__": ref}
+    if isinstance(value, dict):
+        return {k: _extract(v, arrays) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_extract(v, arrays) for v in value]
+    return value
+
+
+def _restore(value: Any, arrays: dict[str, Any]) -> Any:
+    if isinstance(value, dict):
+        if set(value) == {"__array__"}:
+            return arrays[value["__array__"]]
+        return {k: _restore(v, arrays) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_restore(v, arrays) for v in value]
+    return value
 
 
 def run_tasks(
@@ -213,17 +257,37 @@ def _serial_outcomes(todo: list[Task], report: RunReport) -> Iterator[tuple[Task
         yield task, outcome, 0
 
 
-def _ray_outcomes(
-    todo: list[Task], settings: RaySettings, report: RunReport
-) -> Iterator[tuple[Task, TaskOutcome, int]]:
+def _ray_module() -> Any:
     try:
         import ray
     except ImportError:
-        raise RuntimeError("--ray needs Ray: pip install -r requirements-ray.txt") from None
+        raise RuntimeError("--ray needs Ray: pip install -r requirements-ray.txt (or pip install -e .[ray])") from None
+    return ray
+
+
+@contextmanager
+def ray_session(settings: RaySettings | None) -> Iterator[None]:
+    """One Ray for a whole run (loading the bags and training): started here, unless one is
+    running already, and shut down at the end; nothing without settings."""
+    if settings is None:
+        yield
+        return
+    ray = _ray_module()
     started_here = not ray.is_initialized()
     if started_here:
         ray.init(address=settings.address, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
     try:
+        yield
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def _ray_outcomes(
+    todo: list[Task], settings: RaySettings, report: RunReport
+) -> Iterator[tuple[Task, TaskOutcome, int]]:
+    ray = _ray_module()
+    with ray_session(settings):
         remote = ray.remote(_timed)
         shared: dict[int, Any] = {}
         refs: dict[str, Any] = {}
@@ -260,6 +324,3 @@ def _ray_outcomes(
                 outcome.error = _dep_error(task, report) or f"{type(cause).__name__}: {lines[0]}"
                 outcome.attempts = ATTEMPTS
             yield task, outcome, min(len(pending), slots)
-    finally:
-        if started_here:
-            ray.shutdown()
