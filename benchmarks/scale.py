@@ -1,7 +1,7 @@
 """Scale-out: a 2-model x 4-fold grid serially and through a local Ray, a Ray run killed half way
 and resumed from its cache, and the paper's grid projected onto N workers; prints and writes JSON.
 
-    python benchmarks/scale.py [--data DIR] [--epochs 30] [--grid-steps 24] --json FILE
+    python benchmarks/scale.py [--data DIR] [--epochs 40] [--grid-steps 24] --json FILE
 
 Each measured run is `terrain evaluate`'s code (learning/crossval.cross_validate) in a fresh
 process, so Ray's start-up counts: the serial run as a user runs it (torch's default threads), the
@@ -18,6 +18,7 @@ workers is the longest-first schedule of those tasks.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -72,6 +73,15 @@ def child(mode: str, data: Path, epochs: int, cache: str, out: str) -> None:
     write_json(out, {"wall_seconds": wall, "load_seconds": loaded, "folds": accs, "run": run.to_dict()})
 
 
+def _folds_cached(cache: str) -> int:
+    """Fold results in the cache (the bags' steps are cached there too)."""
+    n = 0
+    for path in Path(cache).glob("*.json"):
+        with contextlib.suppress(OSError, ValueError, KeyError):  # one being written
+            n += json.loads(path.read_text())["key"]["task"] == "fold"
+    return n
+
+
 def measured(mode: str, data: Path, epochs: int, cache: str = "", kill_at: int = 0) -> dict:
     """Run ``child`` in a new process (group); with ``kill_at``, SIGKILL it once that many results are cached."""
     out = tempfile.mktemp(suffix=".json")
@@ -80,13 +90,10 @@ def measured(mode: str, data: Path, epochs: int, cache: str = "", kill_at: int =
     started = time.perf_counter()
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     while proc.poll() is None:
-        if kill_at and len(list(Path(cache).glob("*.json"))) >= kill_at:
+        if kill_at and _folds_cached(cache) >= kill_at:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-            return {
-                "killed_after_seconds": time.perf_counter() - started,
-                "cached": len(list(Path(cache).glob("*.json"))),
-            }
+            return {"killed_after_seconds": time.perf_counter() - started, "folds_cached": _folds_cached(cache)}
         time.sleep(0.2)
     if proc.returncode != 0:
         raise RuntimeError(f"{mode} run failed ({proc.returncode}): {' '.join(cmd)}")
@@ -149,7 +156,9 @@ FOLDS_PAPER, SUBSETS = 10, 4
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", type=Path, help="DyRET bags (default: simulated here, seed 0)")
-    p.add_argument("--epochs", type=int, default=30, help="max_epochs of the measured grid (default 30)")
+    p.add_argument(
+        "--epochs", type=int, default=40, help="max_epochs of the measured grid (default 40: config/train.yaml's)"
+    )
     p.add_argument("--grid-steps", type=int, default=24, help="steps the paper-grid rows are timed on (0: skip)")
     p.add_argument(
         "--paper-steps", type=int, default=1728, help="steps of the data the grid is projected to (the shipped model's)"
@@ -180,7 +189,8 @@ def main() -> None:
         n_tasks = len(on_ray["run"]["tasks"])
         killed = measured("ray", data, a.epochs, cache, kill_at=n_tasks // 2)
         resumed = measured("ray", data, a.epochs, cache)
-        print(f"resume: killed after {killed['killed_after_seconds']:.1f} s with {killed['cached']} cached; rerun "
+        done = killed["folds_cached"]
+        print(f"resume: killed after {killed['killed_after_seconds']:.1f} s, {done} folds cached; rerun "
               f"{resumed['wall_seconds']:.1f} s, reused {resumed['run']['reused']}", flush=True)  # fmt: skip
         out = {
             "grid": {"models": list(serial["folds"]), "folds": FOLDS, "epochs": a.epochs, "tasks": n_tasks},
