@@ -42,7 +42,6 @@ class Task:
     args: tuple[Any, ...]
     key: dict[str, Any] | None = None
     deps: tuple[str, ...] = ()
-    cpus: float = 1.0
     encode: Callable[[Any], Any] = lambda v: v
     decode: Callable[[Any], Any] = lambda v: v
 
@@ -193,6 +192,8 @@ def run_tasks(
     """Every task (a task's deps come before it in the list), serially or on Ray; results cached."""
     from tqdm import tqdm
 
+    if len({t.name for t in tasks}) != len(tasks):
+        raise ValueError("the tasks of a run need names of their own")
     started = time.perf_counter()
     report = RunReport()
     todo: list[Task] = []
@@ -206,8 +207,8 @@ def run_tasks(
     if on_done is not None:
         for outcome in list(report.outcomes.values()):
             on_done(outcome)
-    needed = {d for t in todo for d in t.deps}
-    todo = [t for t in tasks if t in todo or t.name in needed]  # a reused task's deps need not run
+    needed = {t.name for t in todo} | {d for t in todo for d in t.deps}
+    todo = [t for t in tasks if t.name in needed]  # a reused task's deps need not run
     bar = tqdm(total=len(tasks), desc="tasks", unit="task", disable=not progress, leave=False)
     bar.update(report.reused)
     runner = _ray_outcomes(todo, ray, report) if ray is not None else _serial_outcomes(todo, report)

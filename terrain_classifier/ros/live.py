@@ -76,9 +76,10 @@ def wait_active(node: Any, node_proc: NodeProcess, timeout_s: float = 60.0) -> N
     node.destroy_client(client)
 
 
-def node_sees_publishers(node: Any, topics: list[str]) -> Callable[[], bool]:
+def node_sees_publishers(node: Any, topics: list[str], last: dict[str, str] | None = None) -> Callable[[], bool]:
     """A ``ready`` for :func:`play`: true once classifier_node says on /diagnostics that each of
-    ``topics`` has a publisher matched on its side (its ``publishers <topic>``, sent at each match)."""
+    ``topics`` has a publisher matched on its side (its ``publishers <topic>``, sent at each match).
+    ``last`` (if given) keeps the node's latest /diagnostics values."""
     from diagnostic_msgs.msg import DiagnosticArray
 
     seen: dict[str, int] = {}
@@ -86,7 +87,10 @@ def node_sees_publishers(node: Any, topics: list[str]) -> Callable[[], bool]:
     def on_diagnostics(msg: DiagnosticArray) -> None:
         for status in msg.status:
             if status.name.startswith(f"{NODE_NAME}:"):
-                seen.update((v.key[11:], int(v.value)) for v in status.values if v.key.startswith("publishers "))
+                values = {v.key: v.value for v in status.values}
+                seen.update((k[11:], int(v)) for k, v in values.items() if k.startswith("publishers "))
+                if last is not None:
+                    last.update(values)
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
     return lambda: all(seen.get(t, 0) > 0 for t in topics)
@@ -129,6 +133,7 @@ def run_live(
     context = rclpy.Context()
     rclpy.init(context=context)
     results: list[dict[str, Any]] = []
+    diagnostics: dict[str, str] = {}  # the node's last word, in the log: what it received and dropped
     last = [time.monotonic()]
     try:
         node = rclpy.create_node("terrain_live_driver", context=context)
@@ -147,7 +152,7 @@ def run_live(
             DiagnosticStatus, "terrain/estimate", lambda m: estimates.update([parse_estimate_status(m)]), 1000
         )
         topics = list(load_model_file(model_path).spec.topics)
-        ready = node_sees_publishers(node, topics)
+        ready = node_sees_publishers(node, topics, diagnostics)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -164,4 +169,4 @@ def run_live(
     finally:
         rclpy.try_shutdown(context=context)
         node_proc.stop()
-    return results, node_proc.output
+    return results, [*node_proc.output, f"last /diagnostics: {diagnostics}"]
