@@ -5,8 +5,9 @@ SIGKILL and started again, ``--trials`` times; prints and writes JSON.
     python benchmarks/restart.py [--trials 5] [--reliable] --json FILE
 
 Per trial: seconds from process start to the node reporting every input's publisher matched on its
-side (its ``publishers <topic>`` on /diagnostics), and which step it published first: the first
-touchdown after it was up (the step in progress when it came up cannot be whole), or a later one.
+side (its ``publishers <topic>`` on /diagnostics) and to every publisher matching it (publisher
+matched events), and which step it published first: the first touchdown after both (the step in
+progress when it came up cannot be whole), or a later one.
 ``--reliable``: reliable QoS on both sides, 10,000 deep (as benchmarks/soak.py and the DDS tests);
 default: the node's sensor-data QoS (best effort), as on a robot.
 """
@@ -37,6 +38,7 @@ def main() -> None:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import WrenchStamped
+    from rclpy.event_handler import PublisherEventCallbacks
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu
@@ -49,8 +51,17 @@ def main() -> None:
     reliability = ReliabilityPolicy.RELIABLE if a.reliable else ReliabilityPolicy.BEST_EFFORT
     qos = QoSProfile(depth=depth, reliability=reliability)
     topics = [f"/dyret/sensor/contact/{f}" for f in FEET]
-    feet = [node.create_publisher(WrenchStamped, t, qos) for t in topics]
-    imu = node.create_publisher(Imu, "/dyret/sensor/imu", qos)
+    gained: dict[str, float] = {}  # topic -> when its publisher last matched a new subscription
+
+    def on_match(topic: str):
+        def cb(info) -> None:
+            if info.current_count_change > 0:
+                gained[topic] = time.monotonic()
+
+        return PublisherEventCallbacks(matched=cb)
+
+    feet = [node.create_publisher(WrenchStamped, t, qos, event_callbacks=on_match(t)) for t in topics]
+    imu = node.create_publisher(Imu, "/dyret/sensor/imu", qos, event_callbacks=on_match("/dyret/sensor/imu"))
     starts: list[float] = []
     node.create_subscription(
         DiagnosticStatus, "terrain/step", lambda m: starts.append(parse_step_status(m)["start"]), 100
@@ -85,6 +96,7 @@ def main() -> None:
     for trial in range(a.trials):
         ready = node_sees_publishers(node, [*topics, "/dyret/sensor/imu"])
         n0, stamp0, t0 = len(starts), now[0], time.monotonic()
+        gained.clear()
         proc = NodeProcess(env, params)
         matched = first = None
         while time.monotonic() - t0 < 20 and first is None:
@@ -93,12 +105,17 @@ def main() -> None:
             if len(starts) > n0:
                 first = starts[n0]
             time.sleep(0.01)
-        up = stamp0 + (matched if matched is not None else 20.0)
+        # up: both sides matched (the node knows the publishers, the publishers know the node)
+        writers = max(gained.values()) - t0 if len(gained) == 5 else None
+        both = max(matched, writers) if matched is not None and writers is not None else None
+        up = stamp0 + (both if both is not None else 20.0)
         touchdown = 2.0 * (int(up) // 2 + 1)  # the first touchdown after the node was up
         late = None if first is None else round((first - touchdown) / 2.0)  # whole steps lost after it was up
-        trials.append({"matched_s": matched, "up_stamp": up, "first_touchdown_after_up": touchdown,
-                       "first_step_start": first, "steps_lost_after_up": late})  # fmt: skip
-        print(f"trial {trial}: publishers matched {matched} s after start; steps lost after up: {late}", flush=True)
+        trials.append({"matched_s": matched, "writers_matched_s": writers, "up_stamp": up,
+                       "first_touchdown_after_up": touchdown, "first_step_start": first,
+                       "steps_lost_after_up": late})  # fmt: skip
+        print(f"trial {trial}: node side matched {matched} s, publishers' side {writers} s after start; "
+              f"steps lost after both: {late}", flush=True)  # fmt: skip
         proc.proc.send_signal(signal.SIGKILL)
         proc.proc.wait()
         time.sleep(1.0)
