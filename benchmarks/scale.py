@@ -1,18 +1,19 @@
 """Scale-out: a 2-model x 4-fold grid serially and through a local Ray, a Ray run killed half way
 and resumed from its cache, and the paper's grid projected onto N workers; prints and writes JSON.
 
-    python benchmarks/scale.py [--data DIR] [--epochs 40] [--grid-steps 24] --json FILE
+    python benchmarks/scale.py [--data DIR] [--epochs 40] [--repeats 3] [--grid-steps 24] --json FILE
 
-Each measured run is `terrain evaluate`'s code (learning/crossval.cross_validate) in a fresh
-process, so Ray's start-up counts: the serial run as a user runs it (torch's default threads), the
-Ray run with one CPU (one torch thread) per task. The models: the configured RNN (config/train.yaml,
-the shipped front-end GRU) and the same at twice the units. The resume: a Ray run with --cache is
-killed (SIGKILL, its whole process group: driver and local Ray) once half the tasks are in the
-cache, then run again. The projection: one training epoch of every row of the paper's grid
-(per-sample GRU/LSTM 50/100/350, L2, FC), timed on --grid-steps steps, scaled by samples to the
-data's size, times max_epochs (an upper bound: early stopping ends sooner), x 4 sensor subsets x 10
-folds, on a data set of --paper-steps steps (default 1728, the shipped model's); the wall time on N
-workers is the longest-first schedule of those tasks.
+Serial and Ray runs alternate ``--repeats`` times; the figure is the median of their ratios, and
+the resume is against the median Ray run. Each measured run is `terrain evaluate`'s code
+(learning/crossval.cross_validate) in a fresh process, so Ray's start-up counts: the serial run as
+a user runs it (torch's default threads), the Ray run with one CPU (one torch thread) per task.
+The models: the configured RNN (config/train.yaml, the shipped front-end GRU) and the same at
+twice the units. The resume: a Ray run with --cache is killed (SIGKILL, its whole process group:
+driver and local Ray) once half the folds are in the cache, then run again. The projection: one
+training epoch of every row of the paper's grid (per-sample GRU/LSTM 50/100/350, L2, FC), timed on
+--grid-steps steps, scaled by samples, times max_epochs (an upper bound: early stopping ends
+sooner), x 4 sensor subsets x 10 folds, on a data set of --paper-steps steps (default 1728, the
+shipped model's); the wall time on N workers is the longest-first schedule of those tasks.
 """
 
 from __future__ import annotations
@@ -163,6 +164,7 @@ def main() -> None:
     p.add_argument(
         "--paper-steps", type=int, default=1728, help="steps of the data the grid is projected to (the shipped model's)"
     )
+    p.add_argument("--repeats", type=int, default=3, help="serial/Ray pairs, alternating (default 3; the median ratio)")
     p.add_argument("--json", required=False)
     p.add_argument("--child", choices=["serial", "ray"], help=argparse.SUPPRESS)
     p.add_argument("--cache", default="", help=argparse.SUPPRESS)
@@ -180,11 +182,16 @@ def main() -> None:
 
             data = Path(tmp) / "data"
             simulate_dataset(data, list(TERRAINS), [5], trials=16, steps=4, seed=0, progress=False)
-        serial = measured("serial", data, a.epochs)
-        print(f"serial: {serial['wall_seconds']:.1f} s", flush=True)
-        on_ray = measured("ray", data, a.epochs)
-        print(f"ray:    {on_ray['wall_seconds']:.1f} s", flush=True)
-        diff = max(abs(x - y) for m in serial["folds"] for x, y in zip(serial["folds"][m], on_ray["folds"][m]))
+        pairs = []
+        for r in range(a.repeats):  # serial and Ray alternate: the machine's load shifts under both alike
+            serial = measured("serial", data, a.epochs)
+            on_ray = measured("ray", data, a.epochs)
+            pairs.append((serial, on_ray))
+            print(f"repeat {r + 1}: serial {serial['wall_seconds']:.1f} s, ray {on_ray['wall_seconds']:.1f} s "
+                  f"({on_ray['wall_seconds'] / serial['wall_seconds']:.2f})", flush=True)  # fmt: skip
+        ratios = [r["wall_seconds"] / s["wall_seconds"] for s, r in pairs]
+        serial, on_ray = pairs[int(np.argsort(ratios)[len(ratios) // 2])]  # the median pair
+        diff = max(abs(x - y) for s, r in pairs for m in s["folds"] for x, y in zip(s["folds"][m], r["folds"][m]))
         cache = str(Path(tmp) / "cache")
         n_tasks = len(on_ray["run"]["tasks"])
         killed = measured("ray", data, a.epochs, cache, kill_at=n_tasks // 2)
@@ -194,13 +201,13 @@ def main() -> None:
               f"{resumed['wall_seconds']:.1f} s, reused {resumed['run']['reused']}", flush=True)  # fmt: skip
         out = {
             "grid": {"models": list(serial["folds"]), "folds": FOLDS, "epochs": a.epochs, "tasks": n_tasks},
-            "serial": serial,
-            "ray": on_ray,
-            "ray_over_serial": on_ray["wall_seconds"] / serial["wall_seconds"],
+            "repeats": [{"serial": s, "ray": r} for s, r in pairs],
+            "ray_over_serial_each": ratios,
+            "ray_over_serial": float(np.median(ratios)),
             "max_fold_accuracy_difference": diff,
             "killed": killed,
             "resumed": resumed,
-            "resumed_over_full_ray": resumed["wall_seconds"] / on_ray["wall_seconds"],
+            "resumed_over_full_ray": resumed["wall_seconds"] / float(np.median([r["wall_seconds"] for _, r in pairs])),
             "cpus": os.cpu_count(),
         }
         ratio, resume = out["ray_over_serial"], out["resumed_over_full_ray"]

@@ -10,5 +10,6 @@ terrain_classifier:
     reliable: false             # true: reliable subscriptions (lossless replay tests)
     degraded: true              # a silent source: the model file's fallbacks classify, else "unknown" steps
     silent_after_s: 0.1         # a source missing this long in a step takes the models that need it out
+    fusion_wait_s: 0.5          # s of stamps a sample waits for a late topic (and a silent one takes to be seen)
     diagnostics_period: 1.0     # seconds between /diagnostics messages
     use_sim_time: false         # true when a bag is played with /clock

@@ -67,3 +67,23 @@ def test_offline_tools_are_not_runtime_requirements() -> None:
     assert not names & {"torch", "scipy", "scikit-learn", "matplotlib", "tqdm", "hypothesis", "pytest"}
     assert {"numpy", "safetensors", "ros-jazzy-rclpy", "rosbags"} <= names
     assert "-r requirements-runtime.txt" in (ROOT / "requirements.txt").read_text()
+
+
+def test_classifier_yaml_sets_the_node_parameters() -> None:
+    """config/classifier.yaml names every parameter the node declares (and no other)."""
+    import rclpy
+    import yaml
+
+    from terrain_classifier.ros.node import ClassifierNode
+
+    params = yaml.safe_load((Path(__file__).resolve().parents[1] / "config" / "classifier.yaml").read_text())
+    keys = set(params["terrain_classifier"]["ros__parameters"])
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = ClassifierNode(context=context)
+        declared = set(node._parameters) - {"start_type_description_service"}  # rclpy's own
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    assert keys == declared, (sorted(keys - declared), sorted(declared - keys))

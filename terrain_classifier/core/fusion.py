@@ -38,6 +38,7 @@ import numpy as np
 
 from .inputs import InputSpec
 
+DEFAULT_WAIT_S = 0.5  # s of stamps a sample waits for a late topic (and a silent one takes to be seen)
 MAX_HISTORY = 20000  # readings per source at most (20 s at 1 kHz), for a clock that has gone silent
 _F32_MAX = float(np.finfo(np.float32).max)  # the RNN runs in float32: larger values would be inf
 
@@ -49,7 +50,7 @@ class Fuser:
         self,
         spec: InputSpec,
         jump_back_s: float = 0.5,
-        wait_s: float = 0.5,
+        wait_s: float = DEFAULT_WAIT_S,
         fill_missing: bool = False,
     ) -> None:
         self.spec = spec

@@ -21,7 +21,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from annotated_types import Ge, Gt
 
-from .fusion import Fuser
+from .fusion import DEFAULT_WAIT_S, Fuser
 from .inputs import InputSpec
 
 
@@ -161,6 +161,7 @@ class StepCutter:
         jump_back_s: float = 0.5,
         fill_missing: bool = False,
         silent_after_s: float = math.inf,
+        wait_s: float = DEFAULT_WAIT_S,
     ) -> None:
         """``fill_missing``, ``silent_after_s``: degraded mode (core/fusion.py); the contact reference
         then falls back to ``seg.fallback_channels`` in order while its own source is missing."""
@@ -170,7 +171,7 @@ class StepCutter:
             raise ValueError(f"segmentation channels {missing} are not in the input spec")
         self.spec = spec
         self.seg_cfg = seg
-        self.fuser = Fuser(spec, jump_back_s, fill_missing=fill_missing)
+        self.fuser = Fuser(spec, jump_back_s, wait_s, fill_missing=fill_missing)
         self._silent_after_s = silent_after_s
         self.segmenter = make_segmenter(seg)
         self._refs = [spec.channels.index(c) for c in (refs if fill_missing else refs[:1])] or [0]

@@ -22,6 +22,7 @@ import numpy as np
 
 from . import frontend
 from .estimate import DEFAULT_SWITCH_PROBABILITY, Estimate, TerrainFilter
+from .fusion import DEFAULT_WAIT_S
 from .inputs import InputSpec, MessageDecoder
 from .modelfile import PRIMARY, ModelFile
 from .netconfig import STEP_EPS
@@ -238,8 +239,11 @@ class StepClassifier:
         layouts: Callable[[str], dict[str, int] | None] | None = None,
         degraded: bool = True,
         silent_after_s: float = DEFAULT_SILENT_AFTER_S,
+        wait_s: float = DEFAULT_WAIT_S,
     ) -> None:
-        """``layouts``: where the CDR fast path finds message layouts (MessageDecoder; the node: rclpy's)."""
+        """``layouts``: where the CDR fast path finds message layouts (MessageDecoder; the node: rclpy's).
+        ``wait_s``: how far (stamps) a topic may lag the others and still give the samples in-order
+        delivery gives (core/fusion.py)."""
         spec = spec or model.spec
         model.check_compatible(spec)
         self.model = model
@@ -247,7 +251,7 @@ class StepClassifier:
         self.degraded = degraded
         self.silent_after_s = float(silent_after_s)
         limit = self.silent_after_s if degraded else math.inf
-        self.cutter = StepCutter(spec, model.segmentation, fill_missing=degraded, silent_after_s=limit)
+        self.cutter = StepCutter(spec, model.segmentation, fill_missing=degraded, silent_after_s=limit, wait_s=wait_s)
         models = [model, *model.fallbacks] if degraded else [model]
         self.runs = [_Run(m, StreamingRNN(m), np.array([spec.channels.index(c) for c in m.channels])) for m in models]
         self.rnn = self.runs[0].rnn  # the primary's

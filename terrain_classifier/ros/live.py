@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 QUEUE_DEPTH = 10000  # per topic, on both sides of a live run
+LIVE_WAIT_S = 2.0  # the node's fusion_wait_s in a live run (bags played at 4-8x)
 NODE_NAME = "terrain_classifier"
 
 
@@ -128,7 +129,10 @@ def run_live(
 
     # reliable, with queues deep enough (about 12 s of the bag at 8x) that a busy machine cannot
     # overwrite messages the node has not taken yet; the player keeps as many for resending
-    params = {"model_path": str(model_path), "reliable": True, "qos_depth": QUEUE_DEPTH, **(node_params or {})}
+    # and a fusion wait of 2 s of stamps (0.25-0.5 s of wall at 4-8x): a starved process can deliver a
+    # topic that late (a fresh-clone run saw two feet 3.8 s of samples 'missing' at 0.5 s)
+    params = {"model_path": str(model_path), "reliable": True, "qos_depth": QUEUE_DEPTH, "fusion_wait_s": LIVE_WAIT_S}
+    params.update(node_params or {})
     node_proc = NodeProcess(env, params)
     context = rclpy.Context()
     rclpy.init(context=context)

@@ -35,6 +35,7 @@ from std_msgs.msg import Float32, String
 from ..core import cdr
 from ..core.cdr import rclpy_layout
 from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
+from ..core.fusion import DEFAULT_WAIT_S
 from ..core.inputs import InputSpec
 from ..core.modelfile import PRIMARY, ModelFile, load_model_file
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
@@ -188,6 +189,7 @@ class ClassifierNode(LifecycleNode):
             layouts=rclpy_layout,  # from the rclpy classes: rosbags' typestore is not built in the node
             degraded=self.get_parameter("degraded").value,
             silent_after_s=self.get_parameter("silent_after_s").value,
+            wait_s=self.get_parameter("fusion_wait_s").value,
         )
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
@@ -267,6 +269,16 @@ class ClassifierNode(LifecycleNode):
             ParameterDescriptor(
                 description="a source missing this long in a step takes the models that need it out (degraded mode)",
                 floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)],
+                read_only=True,
+            ),
+        )
+        d(
+            "fusion_wait_s",
+            DEFAULT_WAIT_S,
+            ParameterDescriptor(
+                description="s of stamps a sample waits for a topic that arrives late (a silent one is seen after "
+                "this long); raise it where topics lag more (a loaded machine, a bag played fast)",
+                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=30.0)],
                 read_only=True,
             ),
         )
