@@ -262,7 +262,7 @@ def _ray_module() -> Any:
     try:
         import ray
     except ImportError:
-        raise RuntimeError("--ray needs Ray: pip install -r requirements-ray.txt (or pip install -e .[ray])") from None
+        raise ValueError("--ray needs Ray: pip install -r requirements-ray.txt (or pip install -e .[ray])") from None
     return ray
 
 
@@ -276,7 +276,11 @@ def ray_session(settings: RaySettings | None) -> Iterator[None]:
     ray = _ray_module()
     started_here = not ray.is_initialized()
     if started_here:
-        ray.init(address=settings.address, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+        try:
+            ray.init(address=settings.address, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+        except (ConnectionError, RuntimeError) as e:  # no cluster there: say so in one line
+            where = settings.address or "this machine"
+            raise ValueError(f"--ray: cannot start or reach Ray at {where}: {str(e).splitlines()[0]}") from None
     try:
         yield
     finally:
