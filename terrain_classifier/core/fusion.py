@@ -204,9 +204,8 @@ class Fuser:
         or the clock is wait_s past t."""
         if self._newest_clock - t > self.wait_s:
             return True
-        if not self.fill_missing:
-            return all(latest >= t or i == clock for i, latest in enumerate(self._latest))
-        return all(latest >= t or i == clock or self._silent(i, t) for i, latest in enumerate(self._latest))
+        fill = self.fill_missing  # only degraded mode stops waiting for a silent source
+        return all(latest >= t or i == clock or (fill and self._silent(i, t)) for i, latest in enumerate(self._latest))
 
     def _drain(self) -> list[tuple[float, np.ndarray]]:
         out = []

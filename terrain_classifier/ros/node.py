@@ -231,15 +231,17 @@ class ClassifierNode(LifecycleNode):
     def _declare_parameters(self) -> None:
         """Every parameter, with its descriptor (ranges where they apply; read-only unless it can change live)."""
         d = self.declare_parameter
+
+        def ranged(name: str, default: float, lo: float, hi: float, description: str, read_only: bool = True) -> None:
+            span = [FloatingPointRange(from_value=lo, to_value=hi)]
+            d(
+                name,
+                default,
+                ParameterDescriptor(description=description, floating_point_range=span, read_only=read_only),
+            )
+
         d("model_path", "", ParameterDescriptor(description="model file; empty: the shipped model", read_only=True))
-        d(
-            "min_confidence",
-            0.0,
-            ParameterDescriptor(
-                description="publish 'unknown' when the best probability is below this",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)],
-            ),
-        )
+        ranged("min_confidence", 0.0, 0.0, 1.0, "publish 'unknown' when the best probability is below this", False)
         d(
             "topics",
             [""],
@@ -263,35 +265,20 @@ class ClassifierNode(LifecycleNode):
                 read_only=True,
             ),
         )
-        d(
-            "silent_after_s",
-            DEFAULT_SILENT_AFTER_S,
-            ParameterDescriptor(
-                description="a source missing this long in a step takes the models that need it out (degraded mode)",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)],
-                read_only=True,
-            ),
-        )
-        d(
-            "fusion_wait_s",
-            DEFAULT_WAIT_S,
-            ParameterDescriptor(
-                description="s of stamps a sample waits for a topic that arrives late (a silent one is seen after "
-                "this long); raise it where topics lag more (a loaded machine, a bag played fast)",
-                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=30.0)],
-                read_only=True,
-            ),
-        )
+        ranged(
+            "silent_after_s", DEFAULT_SILENT_AFTER_S, 0.0, 10.0,
+            "a source missing this long in a step takes the models that need it out (degraded mode)",
+        )  # fmt: skip
+        ranged(
+            "fusion_wait_s", DEFAULT_WAIT_S, 0.01, 30.0,
+            "s of stamps a sample waits for a topic that arrives late (a silent one is seen after this long); "
+            "raise it where topics lag more (a loaded machine, a bag played fast)",
+        )  # fmt: skip
         d("diagnostics_period", 1.0, ParameterDescriptor(description="seconds between /diagnostics", read_only=True))
-        d(
-            "switch_probability",
-            DEFAULT_SWITCH_PROBABILITY,
-            ParameterDescriptor(
-                description="the terrain filter's prior that the terrain changes from one step to the next",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=0.99)],
-                read_only=True,
-            ),
-        )
+        ranged(
+            "switch_probability", DEFAULT_SWITCH_PROBABILITY, 0.0, 0.99,
+            "the terrain filter's prior that the terrain changes from one step to the next",
+        )  # fmt: skip
 
     def _subscribe(self, spec: InputSpec) -> list[Any]:
         """One sensor-data subscription per input source (best effort unless ``reliable``)."""
