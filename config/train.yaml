@@ -17,6 +17,7 @@ net:
   window: 64                # stft: samples per frame (0.64 s; chosen on validation splits of training folds, README)
   hop: 32                   # stft: samples between frames: the GRU advances once per hop
   bands: 16                 # stft: frequency bands per channel (equal width above DC), plus the frame's mean
+  pool: none                # none | mean: the head also reads the step's mean frame features (lost on validation, README)
 fit:
   lr: 0.005
   batch_size: 64

@@ -19,6 +19,7 @@ net:
   window: 16                # 0.32 s at 50 Hz
   hop: 8
   bands: 4
+  pool: none                # mean lost on validation splits (README)
 fit:
   lr: 0.005
   batch_size: 32

@@ -66,21 +66,33 @@ def test_whole_step_normalisation_is_refused_online() -> None:
         StreamingRNN(_model("gru", 1, True, 8, "step").runtime())
 
 
-def _frontend_model(cell: str, layers: int, window: int, hop: int, bands: int, fc: int) -> TerrainModel:
+def _frontend_model(
+    cell: str, layers: int, window: int, hop: int, bands: int, fc: int, pool: str = "none"
+) -> TerrainModel:
     net_cfg = NetConfig(
-        cell=cell, hidden=16, layers=layers, fc=fc, frontend="stft", window=window, hop=hop, bands=bands
+        cell=cell, hidden=16, layers=layers, fc=fc, frontend="stft", window=window, hop=hop, bands=bands, pool=pool
     )
     return _lively(net_cfg, ["a", "b", "c"], seed=2)
 
 
 @pytest.mark.parametrize(
-    "cell,layers,window,hop,bands,fc",
-    [("gru", 1, 32, 16, 8, 8), ("gru", 2, 16, 5, 3, 0), ("lstm", 1, 20, 20, 10, 8), ("lstm", 2, 8, 1, 4, 0)],
+    "cell,layers,window,hop,bands,fc,pool",
+    [
+        ("gru", 1, 32, 16, 8, 8, "none"),
+        ("gru", 2, 16, 5, 3, 0, "none"),
+        ("lstm", 1, 20, 20, 10, 8, "none"),
+        ("lstm", 2, 8, 1, 4, 0, "none"),
+        ("gru", 1, 16, 8, 4, 8, "mean"),
+        ("lstm", 2, 20, 7, 5, 0, "mean"),
+    ],
 )
-def test_frontend_streaming_equals_batch(cell: str, layers: int, window: int, hop: int, bands: int, fc: int) -> None:
+def test_frontend_streaming_equals_batch(
+    cell: str, layers: int, window: int, hop: int, bands: int, fc: int, pool: str
+) -> None:
     """The node's ring buffer and per-frame update give what the batch forward gives, for every
-    step length from one window up, including lengths that end between two frames."""
-    model = _frontend_model(cell, layers, window, hop, bands, fc)
+    step length from one window up, including lengths that end between two frames (with ``pool:
+    mean`` the head's mean frame features too)."""
+    model = _frontend_model(cell, layers, window, hop, bands, fc, pool)
     rng = np.random.default_rng(1)
     lengths = [window, window + 1, window + hop - 1, window + hop, *rng.integers(window, 600, 20)]
     steps = [(rng.normal(size=(n, 10)) * 2 + np.sin(np.arange(n) / 3)[:, None]).astype(np.float32) for n in lengths]

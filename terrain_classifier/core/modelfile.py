@@ -57,9 +57,10 @@ def expected_weights(config: NetConfig, n_inputs: int, n_classes: int) -> dict[s
     if config.predictor_hidden:
         rnn("pre", 3, n_features, config.predictor_hidden, config.predictor_layers)
     rnn("rnn", 3 if config.cell == "gru" else 4, config.predictor_hidden or n_features, config.hidden, config.layers)
+    head = config.head_inputs(n_features)
     if config.fc:
-        shapes |= {"fc.weight": (config.fc, config.hidden), "fc.bias": (config.fc,)}
-    shapes |= {"out.weight": (n_classes, config.fc or config.hidden), "out.bias": (n_classes,)}
+        shapes |= {"fc.weight": (config.fc, head), "fc.bias": (config.fc,)}
+    shapes |= {"out.weight": (n_classes, config.fc or head), "out.bias": (n_classes,)}
     return shapes
 
 

@@ -31,6 +31,9 @@ class NetConfig:
     window: Annotated[int, Ge(4)] = 32  # stft: samples per frame
     hop: Annotated[int, Ge(1)] = 16  # stft: samples between frames (the GRU advances once per hop)
     bands: Annotated[int, Ge(1)] = 8  # stft: frequency bands per channel
+    # mean: the head also reads the step's running mean of the (normalised) frame features, a
+    # linear recurrence kept beside the GRU's state (what a Welch spectrum is to a periodogram)
+    pool: Literal["none", "mean"] = "none"
 
     def __post_init__(self) -> None:
         if self.cell not in ("gru", "lstm"):
@@ -41,6 +44,10 @@ class NetConfig:
             raise ValueError(f"norm must be one of {NORMS}, not {self.norm!r}")
         if self.predictor_hidden < 0 or self.predictor_layers < 1:
             raise ValueError(f"bad predictor size: {self}")
+        if self.pool not in ("none", "mean"):
+            raise ValueError(f"net.pool must be 'none' or 'mean', not {self.pool!r}")
+        if self.pool == "mean" and self.frontend == "none":
+            raise ValueError("net.pool mean averages the front-end's frames: it needs net.frontend stft")
         if self.frontend == "stft":
             if self.hop > self.window:
                 raise ValueError(
@@ -60,6 +67,10 @@ class NetConfig:
     def frames(self) -> bool:
         """Whether the RNN reads frames of the spectral front-end rather than samples."""
         return self.frontend != "none"
+
+    def head_inputs(self, n_features: int) -> int:
+        """What the head reads: the last layer's state, and with ``pool: mean`` the mean frame features."""
+        return self.hidden + (n_features if self.pool == "mean" else 0)
 
 
 NORMS = ("train", "causal_step", "step")

@@ -72,6 +72,7 @@ class StreamingRNN:
             # the last window of normalised samples; a step's first frame is read only once the step has
             # filled every slot, so nothing is cleared between steps
             self.ring = np.zeros((self.window, len(self.mean)), dtype=np.float32)
+        self.pool = cfg.pool == "mean"  # the head also reads the step's mean frame features
         self.fc = (f32("fc.weight"), f32("fc.bias")) if cfg.fc else None
         self.out = (f32("out.weight"), f32("out.bias"))
         self._zeros = np.zeros_like(self.mean)  # the delta at a step's first sample
@@ -85,7 +86,7 @@ class StreamingRNN:
         n = len(self.mean)
         self.s1, self.s2, self.sd = np.zeros(n), np.zeros(n), np.zeros(n)
         self.steps = 0  # RNN updates: one per sample, or one per front-end frame
-        self.frame_sum = np.zeros(len(self.feat_mean)) if self.frames else None  # for the novelty score
+        self.frame_sum = np.zeros(len(self.feat_mean)) if self.frames else None  # novelty score, pool: mean
 
     def update(self, x: np.ndarray) -> None:
         """Advance by one sample (the model's channels, raw units)."""
@@ -150,6 +151,8 @@ class StreamingRNN:
     def probabilities(self) -> np.ndarray:
         """Class probabilities from the current state (float64, sums to 1)."""
         h = self.h[-1].astype(np.float64)
+        if self.pool:
+            h = np.concatenate([h, self.frame_sum / max(self.steps, 1)])
         if self.fc is not None:
             h = np.tanh(self.fc[0] @ h + self.fc[1])
         logits = self.out[0] @ h + self.out[1]

@@ -123,21 +123,37 @@ class TerrainRNN(StepInputs):
         )
         rnn_inputs = net.predictor_hidden or n_features
         self.rnn = rnn_cls(rnn_inputs, net.hidden, num_layers=net.layers, batch_first=True)
-        self.fc = nn.Linear(net.hidden, net.fc) if net.fc else None
+        head = net.head_inputs(n_features)
+        self.fc = nn.Linear(head, net.fc) if net.fc else None
         self.dropout = nn.Dropout(net.dropout)
-        self.out = nn.Linear(net.fc or net.hidden, n_classes)
+        self.out = nn.Linear(net.fc or head, n_classes)
 
     def head(self, h: torch.Tensor) -> torch.Tensor:
-        """Logits from the RNN's last output (batch, hidden); shared with streaming inference."""
+        """Logits from what the head reads (batch, head inputs: :meth:`head_input`)."""
         if self.fc is not None:
             h = torch.tanh(self.fc(h))
         return self.out(self.dropout(h))
 
     def encode(self, steps: list[torch.Tensor]) -> torch.Tensor:
         """The last valid RNN output of each step (batch, hidden), padding never entering."""
+        return self._encode([self.features(s) for s in self._checked(steps)])
+
+    def head_input(self, steps: list[torch.Tensor]) -> torch.Tensor:
+        """What the head reads for each step: the RNN's last output, and with ``pool: mean`` the step's
+        mean (normalised) frame features beside it (the streaming RNN keeps their running sum)."""
+        feats = [self.features(s) for s in self._checked(steps)]
+        h = self._encode(feats)
+        if self.net.pool == "mean":
+            h = torch.cat([h, torch.stack([f.mean(0) for f in feats])], dim=1)
+        return h
+
+    @staticmethod
+    def _checked(steps: list[torch.Tensor]) -> list[torch.Tensor]:
         if any(len(s) < 1 for s in steps):
             raise ValueError("a step with no samples cannot be classified")
-        feats = [self.features(s) for s in steps]
+        return steps
+
+    def _encode(self, feats: list[torch.Tensor]) -> torch.Tensor:
         lengths = torch.tensor([len(f) for f in feats])
         x = pad_sequence(feats, batch_first=True)
         packed = pack_padded_sequence(x, lengths, batch_first=True, enforce_sorted=False)
@@ -148,7 +164,7 @@ class TerrainRNN(StepInputs):
         return h[-1]
 
     def forward(self, steps: list[torch.Tensor]) -> torch.Tensor:
-        return self.head(self.encode(steps))
+        return self.head(self.head_input(steps))
 
 
 @dataclass
