@@ -168,6 +168,13 @@ def bag_steps(
     return out
 
 
+def bags_steps(
+    bags: list[tuple[Path, str | None]], spec: InputSpec, seg: SegmentationConfig, label_topic: str
+) -> list[Examples]:
+    """:func:`bag_steps` of several bags (a loading task; this module does not import torch)."""
+    return [bag_steps(bag, label, spec, seg, label_topic) for bag, label in bags]
+
+
 def merge_examples(channels: tuple[str, ...], parts: list[Examples]) -> Examples:
     """Examples of several bags, in order, one report."""
     out = Examples.empty(channels)

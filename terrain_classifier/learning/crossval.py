@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..data.bags import find_bags
-from ..data.datasets import Examples, bag_steps, examples_from_json, examples_to_json, load_steps, merge_examples
+from ..data.datasets import Examples, bags_steps, examples_from_json, examples_to_json, load_steps, merge_examples
 from .config import ExperimentConfig
 from .network import TerrainModel
 from .protocols import PARTITION_FOLD_SEED, label_fraction_split, partition_examples, time_blocks
@@ -63,19 +63,53 @@ def _file_stamp(path: Path) -> list[Any]:
 def _load_steps_as_tasks(
     paths: list[str | Path], exp: ExperimentConfig, ray: RaySettings | None, cache: TaskCache | None
 ) -> Examples:
+    """Every bag's steps, each bag cached under its own key; on Ray the bags not in the cache load in
+    chunks, about four per worker (288 bags of 6 steps: 19.3 s as one task each, 17.3 s in 24 chunks)."""
     from dataclasses import asdict
 
-    tasks = []
-    for bag, label in find_bags(list(paths)):
-        key = {"task": "bag", "files": _file_stamp(Path(bag).resolve()), "label": label, "spec": exp.spec.to_dict(),
-               "segmentation": asdict(exp.segmentation), "label_topic": exp.data.label_topic}  # fmt: skip
-        args = (bag, label, exp.spec, exp.segmentation, exp.data.label_topic)
-        tasks.append(Task(f"load {bag}", bag_steps, args, key, encode=examples_to_json, decode=examples_from_json))
-    run = run_tasks(tasks, ray, cache, progress=False)
-    steps = merge_examples(exp.spec.channels, [o.value for o in run.outcomes.values() if o.ok])
-    for name in run.failed:  # a bug, not a bad bag (those are skipped inside): reported as a skipped bag
-        steps.report.skipped_bags[name[5:]] = run.outcomes[name].error
+    bags = find_bags(list(paths))
+    keys = [{"task": "bag", "files": _file_stamp(Path(bag).resolve()), "label": label, "spec": exp.spec.to_dict(),
+             "segmentation": asdict(exp.segmentation), "label_topic": exp.data.label_topic}
+            for bag, label in bags]  # fmt: skip
+    parts: dict[int, Examples] = {}
+    for i, key in enumerate(keys):
+        entry = cache.get(key) if cache is not None else None
+        if entry is not None:
+            parts[i] = examples_from_json(entry["value"])
+    todo = [i for i in range(len(bags)) if i not in parts]
+    chunks = [list(c) for c in np.array_split(todo, _load_chunks(len(todo), ray)) if len(c)]
+    spec, seg, topic = exp.spec, exp.segmentation, exp.data.label_topic
+    tasks = {f"load {bags[c[0]][0]}" + (f" (+{len(c) - 1} bags)" if len(c) > 1 else ""): c for c in chunks}
+
+    def done(o: TaskOutcome) -> None:
+        for i, part in zip(tasks[o.name], o.value if o.ok else []):
+            parts[i] = part
+            if cache is not None:
+                cache.put(keys[i], f"load {bags[i][0]}", examples_to_json(part), o.seconds / len(tasks[o.name]))
+
+    run = run_tasks(
+        [Task(name, bags_steps, ([bags[i] for i in c], spec, seg, topic), torch=False) for name, c in tasks.items()],
+        ray,
+        None,
+        progress=False,
+        on_done=done,
+    )
+    steps = merge_examples(exp.spec.channels, [parts[i] for i in sorted(parts)])
+    for name in run.failed:  # a bug, not a bad bag (those are skipped inside): its bags reported as skipped
+        for i in tasks[name]:
+            steps.report.skipped_bags[str(bags[i][0])] = run.outcomes[name].error
     return steps
+
+
+def _load_chunks(n: int, ray: RaySettings | None) -> int:
+    """How many tasks load ``n`` bags: one each serially (the finest resume), else about four per
+    worker of the Ray cluster."""
+    if ray is None or n == 0:
+        return max(n, 1)
+    import ray as ray_module
+
+    cpus = ray_module.cluster_resources().get("CPU", 1) if ray_module.is_initialized() else 1
+    return min(n, max(1, 4 * int(cpus // max(ray.cpus_per_task, 1e-9))))
 
 
 def fold_seed(protocol: str, seed: int | None, exp: ExperimentConfig) -> int:

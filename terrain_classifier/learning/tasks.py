@@ -44,6 +44,7 @@ class Task:
     deps: tuple[str, ...] = ()
     encode: Callable[[Any], Any] = lambda v: v
     decode: Callable[[Any], Any] = lambda v: v
+    torch: bool = True  # it trains: a worker sets torch's threads (False: torch is not even imported)
 
 
 @dataclass
@@ -305,7 +306,7 @@ def _ray_outcomes(
                         shared[id(a)] = ray.put(a.value)
                     a = shared[id(a)]
                 args.append(a)
-            threads = max(1, int(settings.cpus_per_task))
+            threads = max(1, int(settings.cpus_per_task)) if task.torch else 0
             ref, seconds = remote.options(
                 num_returns=2,  # the value (what dependent tasks read) and the wall time
                 num_cpus=settings.cpus_per_task,
