@@ -126,3 +126,17 @@ def test_the_first_step_is_not_lost(tmp_path: Path) -> None:
     assert offline[0]["start"] < 1000.2  # the first step opens 0.12 s into the bag
     live, log = run_live(bag, MODEL, rate=8.0, settle_s=2.0)
     assert [(r["start"], r["end"]) for r in live] == [(s["start"], s["end"]) for s in offline], log
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+def test_a_restarted_node_loses_no_step_once_up() -> None:
+    """classifier_node killed (SIGKILL) and started again at once, three times, while a publisher
+    streams in real time: each time the first step it publishes is the first whose touchdown came
+    after it and the publishers had matched. Before ros/participant.py the new node took the killed
+    one's DDS ports, and received nothing for 1.3-2.4 s after matching in 4 of 5 restarts: a step lost
+    in about half of them."""
+    from terrain_classifier.ros.live import restart_trials
+
+    trials = restart_trials(4)  # a start, then three restarts
+    lost = [t["steps_lost_after_up"] for t in trials]
+    assert all(n is not None and n <= 0 for n in lost), trials

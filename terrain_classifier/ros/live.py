@@ -174,3 +174,132 @@ def run_live(
         rclpy.try_shutdown(context=context)
         node_proc.stop()
     return results, [*node_proc.output, f"last /diagnostics: {diagnostics}"]
+
+
+def restart_trials(trials: int, reliable: bool = False, latched: bool = False) -> list[dict[str, Any]]:
+    """How soon a restarted classifier_node is back (benchmarks/restart.py, test_node_e2e): a
+    publisher streams synthetic DyRET messages in real time (all four feet down on even seconds of
+    stamp, up on odd ones: a touchdown and a step every 2 s); the node is started, killed with
+    SIGKILL and started again at once, ``trials`` times. Per trial: seconds from process start to
+    the node reporting every input's publisher matched on its side, to every publisher matching it,
+    to this probe's terrain/step reader matching the node; the first step it published against the
+    first touchdown after all that (``steps_lost_after_up``: 0 when none was lost); its
+    /diagnostics. ``reliable``: reliable QoS, 10,000 deep, on both sides (else best effort, as on a
+    robot); ``latched``: this probe reads terrain/step transient-local."""
+    from ..resources import default_model_path
+    from .node import parse_step_status
+
+    min_swing_s = 0.1  # the segmenter's default: the foot must be seen up this long before a touchdown
+    env = local_dds_env()
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("restart_probe", context=context)
+    depth = 10000 if reliable else 100
+    reliability = ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT
+    qos = QoSProfile(depth=depth, reliability=reliability)
+    topics = [f"/dyret/sensor/contact/{f}" for f in ("fl", "fr", "br", "bl")]
+    gained: dict[str, float] = {}  # topic -> when its publisher last matched a new subscription
+
+    def on_match(topic: str):
+        def cb(info) -> None:
+            if info.current_count_change > 0:
+                gained[topic] = time.monotonic()
+
+        return PublisherEventCallbacks(matched=cb)
+
+    feet = [node.create_publisher(WrenchStamped, t, qos, event_callbacks=on_match(t)) for t in topics]
+    imu = node.create_publisher(Imu, "/dyret/sensor/imu", qos, event_callbacks=on_match("/dyret/sensor/imu"))
+    starts: list[float] = []
+    result_matched: list[float] = []  # when this probe's terrain/step reader matched the node's writer
+
+    def on_result_match(info) -> None:
+        if info.current_count_change > 0:
+            result_matched.append(time.monotonic())
+
+    node.create_subscription(
+        DiagnosticStatus,
+        "terrain/step",
+        lambda m: starts.append(parse_step_status(m)["start"]),
+        QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE),
+        event_callbacks=SubscriptionEventCallbacks(matched=on_result_match),
+    )
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    now = [1000.0]
+    running = [True]
+
+    def stream() -> None:  # 100 Hz of stamps in real time; stance on even seconds
+        t0, k = time.monotonic(), 0
+        while running[0]:
+            k += 1
+            t = 1000.0 + 0.01 * k
+            now[0] = t
+            sec, nsec = int(t), int(round((t % 1) * 1e9)) % 1_000_000_000
+            for pub in feet:
+                m = WrenchStamped()
+                m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+                m.wrench.force.z = 40.0 if int(t) % 2 == 0 else 0.0
+                pub.publish(m)
+            m = Imu()
+            m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+            m.orientation.w = 1.0
+            imu.publish(m)
+            time.sleep(max(0.0, t0 + 0.01 * k - time.monotonic()))
+
+    threading.Thread(target=stream, daemon=True).start()
+    params = {"model_path": str(default_model_path())} | ({"reliable": True, "qos_depth": 10000} if reliable else {})
+    out: list[dict[str, Any]] = []
+    proc: NodeProcess | None = None
+    try:
+        for trial in range(trials):
+            last: dict[str, str] = {}
+            ready = node_sees_publishers(node, [*topics, "/dyret/sensor/imu"], last)
+            result_matched.clear()
+            n0, stamp0, t0 = len(starts), now[0], time.monotonic()
+            gained.clear()
+            proc = NodeProcess(env, params)
+            matched = first = None
+            while time.monotonic() - t0 < 20 and first is None:
+                if matched is None and ready():
+                    matched = time.monotonic() - t0
+                if len(starts) > n0:
+                    first = starts[n0]
+                time.sleep(0.01)
+            time.sleep(1.2)  # a fresh /diagnostics (about 1 Hz): the steps the node itself published by now
+            node_published, received = int(last.get("steps published", 0)), len(starts) - n0
+            # up: both sides matched (the node knows the publishers, the publishers know the node)
+            writers = max(gained.values()) - t0 if len(gained) == 5 else None
+            both = max(matched, writers) if matched is not None and writers is not None else None
+            up = stamp0 + (both if both is not None else 20.0)
+            # the first touchdown after the node was up, with the swing before it long enough to re-arm
+            touchdown = 2.0 * (int(up + min_swing_s) // 2 + 1)
+            late = None if first is None else round((first - touchdown) / 2.0)  # whole steps lost after it was up
+            results_s = result_matched[0] - t0 if result_matched else None
+            out.append({"matched_s": matched, "writers_matched_s": writers, "results_matched_s": results_s,
+                           "node_published": node_published, "probe_received": received, "up_stamp": up,
+                           "first_touchdown_after_up": touchdown, "first_step_start": first,
+                           "steps_lost_after_up": late, "node_diagnostics": dict(last)})  # fmt: skip
+            print(f"trial {trial}: node side matched {matched} s, publishers' side {writers} s, this probe's "
+                  f"terrain/step reader {results_s} s after start; steps lost after both: {late}; "
+                  f"the node published {node_published}, the probe received {received}", flush=True)  # fmt: skip
+            proc.proc.send_signal(signal.SIGKILL)
+            proc.proc.wait()
+            time.sleep(1.0)
+    finally:
+        if proc is not None and proc.proc.poll() is None:
+            proc.proc.kill()
+            proc.proc.wait()
+        running[0] = False
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+    return out

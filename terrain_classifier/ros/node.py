@@ -40,6 +40,7 @@ from ..core.inputs import InputSpec
 from ..core.modelfile import PRIMARY, ModelFile, load_model_file
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
+from .participant import use_own_participant_id
 
 NODE_NAME = "terrain_classifier"
 
@@ -428,6 +429,7 @@ def main(args: list[str] | None = None) -> int:
     # 6 x 422 by 422 x 422 product, 0.2 ms), and waking OpenBLAS's worker threads for it cost the
     # step-end latency milliseconds (median 5.4 ms, p99 25 ms against 1.8 / 2.8 ms measured)
     threadpool_limits(limits=1, user_api="blas")
+    profile = use_own_participant_id()  # a restarted node must not take the killed one's DDS ports
     rclpy.init(args=args)
     node = None
     try:
@@ -449,6 +451,8 @@ def main(args: list[str] | None = None) -> int:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        if profile is not None:
+            profile.unlink(missing_ok=True)
     return 0
 
 
