@@ -108,7 +108,7 @@ def make_segments(folder: Path, model: Any, count: int, steps: int, seed: int) -
 class Listener:
     """Publishers for the node's inputs and the result subscriber, in this process."""
 
-    def __init__(self, topics: list[str]) -> None:
+    def __init__(self, topics: list[str], reliable: bool = True) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticStatus
         from rclpy.executors import SingleThreadedExecutor
@@ -119,7 +119,8 @@ class Listener:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node("terrain_soak", context=self.context)
-        qos = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+        reliability = ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT
+        qos = QoSProfile(depth=QUEUE_DEPTH, reliability=reliability)
         spec = load_model_file(default_model_path()).spec
         types = {s.topic: s.msg_type for s in spec.sources}
         self.pubs = {t: self.node.create_publisher(message_class(types[t]), t, qos) for t in topics}
@@ -152,8 +153,8 @@ def rss_mb(pid: int) -> float:
     return next(int(x.split()[1]) for x in status.splitlines() if x.startswith("VmRSS:")) / 1024
 
 
-def start_node(env: dict[str, str]) -> NodeProcess:
-    params = {"model_path": str(default_model_path()), "reliable": True, "qos_depth": QUEUE_DEPTH}
+def start_node(env: dict[str, str], reliable: bool = True) -> NodeProcess:
+    params = {"model_path": str(default_model_path()), "reliable": reliable, "qos_depth": QUEUE_DEPTH}
     node = NodeProcess(env, params)
     deadline = time.monotonic() + 60
     while not any("] [terrain_classifier]: model " in line for line in node.output):
@@ -172,6 +173,7 @@ def main() -> None:
     p.add_argument("--outage-every", type=float, default=3.0, help="minutes of wall time between foot outages")
     p.add_argument("--kill-at", type=float, default=0.5, help="fraction of the run at which the node is killed")
     p.add_argument("--seed", type=int, default=500)
+    p.add_argument("--best-effort", action="store_true", help="best-effort inputs (the node's default on a robot)")
     p.add_argument("--json")
     a = p.parse_args()
     model = load_model_file(default_model_path())
@@ -182,8 +184,8 @@ def main() -> None:
         segments = make_segments(Path(d), model, a.segments, a.steps, a.seed)
         prepare_s = time.monotonic() - t0
     topics = list(model.spec.topics)
-    listener = Listener(topics)
-    nodes = [start_node(env)]
+    listener = Listener(topics, not a.best_effort)
+    nodes = [start_node(env, not a.best_effort)]
     listener.wait_subscribed()
     rss = [{"pid": nodes[0].proc.pid, "start_mb": rss_mb(nodes[0].proc.pid)}]
     played: list[dict[str, Any]] = []  # per segment: offset, dead foot, wall span, the IMU stamps' publish times
@@ -219,7 +221,7 @@ def main() -> None:
                 rss[0]["end_mb"] = rss_mb(nodes[0].proc.pid)
                 nodes[0].proc.send_signal(signal.SIGKILL)
                 nodes[0].proc.wait()
-                nodes.append(start_node(env))
+                nodes.append(start_node(env, not a.best_effort))
                 restart = {"killed": kill_wall, "up": time.monotonic()}
                 rss.append({"pid": nodes[1].proc.pid, "start_mb": rss_mb(nodes[1].proc.pid)})
             time.sleep(0.002)
@@ -240,6 +242,7 @@ def main() -> None:
         node.stop()
     listener.executor.shutdown()
     out = figures(a, segments, played, listener.results, restart, rss, time.monotonic() - start)
+    out["reliable"] = not a.best_effort
     out["prepare_s"] = prepare_s
     for key, value in out.items():
         print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
