@@ -155,7 +155,7 @@ def rss_mb(pid: int) -> float:
 
 def start_node(env: dict[str, str], reliable: bool = True) -> NodeProcess:
     params = {"model_path": str(default_model_path()), "reliable": reliable, "qos_depth": QUEUE_DEPTH}
-    node = NodeProcess(env, params)
+    node = NodeProcess(env | {"TERRAIN_OWN_PARTICIPANT_ID": "1"}, params)  # ros/participant.py
     deadline = time.monotonic() + 60
     while not any("] [terrain_classifier]: model " in line for line in node.output):
         if node.proc.poll() is not None or time.monotonic() > deadline:
