@@ -19,7 +19,7 @@ from ..data.datasets import Examples, bags_steps, examples_from_json, examples_t
 from .config import ExperimentConfig
 from .network import TerrainModel
 from .protocols import PARTITION_FOLD_SEED, label_fraction_split, partition_examples, time_blocks
-from .tasks import RaySettings, RunReport, Shared, Task, TaskCache, TaskOutcome, fingerprint, run_tasks
+from .tasks import RaySettings, RunReport, Shared, Task, TaskCache, TaskOutcome, fingerprint, ray_slots, run_tasks
 from .zoo import ModelChoice, fit_predict
 
 
@@ -106,10 +106,7 @@ def _load_chunks(n: int, ray: RaySettings | None) -> int:
     worker of the Ray cluster."""
     if ray is None or n == 0:
         return max(n, 1)
-    import ray as ray_module
-
-    cpus = ray_module.cluster_resources().get("CPU", 1) if ray_module.is_initialized() else 1
-    return min(n, max(1, 4 * int(cpus // max(ray.cpus_per_task, 1e-9))))
+    return min(n, 4 * ray_slots(ray))
 
 
 def fold_seed(protocol: str, seed: int | None, exp: ExperimentConfig) -> int:

@@ -289,6 +289,14 @@ def ray_session(settings: RaySettings | None) -> Iterator[None]:
             ray.shutdown()
 
 
+def ray_slots(settings: RaySettings) -> int:
+    """How many tasks of ``settings.cpus_per_task`` CPUs the running Ray holds at once (1 before
+    Ray is started)."""
+    ray = _ray_module()
+    cpus = ray.cluster_resources().get("CPU", 1) if ray.is_initialized() else 1
+    return max(1, int(cpus // max(settings.cpus_per_task, 1e-9)))
+
+
 def _ray_outcomes(
     todo: list[Task], settings: RaySettings, report: RunReport
 ) -> Iterator[tuple[Task, TaskOutcome, int]]:
@@ -317,7 +325,7 @@ def _ray_outcomes(
             ).remote(task.fn, threads, *args, *[refs[d] for d in task.deps])
             refs[task.name] = ref
             pending[ref] = (task, seconds)
-        slots = max(1, int(ray.cluster_resources().get("CPU", 1) // max(settings.cpus_per_task, 1e-9)))
+        slots = ray_slots(settings)
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             task, seconds = pending.pop(done[0])
