@@ -145,14 +145,19 @@ class StreamingRNN:
         """What the novelty score reads at a step's end: the last layer's state, and for
         ``state+frames`` the step's mean (normalised) frame features beside it."""
         if inputs == "state+frames" and self.frame_sum is not None and self.steps:
-            return np.concatenate([self.h[-1], self.frame_sum / self.steps])
+            return np.concatenate([self.h[-1], self._frame_mean()])
         return self.h[-1]
+
+    def _frame_mean(self) -> np.ndarray:
+        """The step's mean normalised frame features so far (zeros before its first frame)."""
+        assert self.frame_sum is not None
+        return self.frame_sum / max(self.steps, 1)
 
     def probabilities(self) -> np.ndarray:
         """Class probabilities from the current state (float64, sums to 1)."""
         h = self.h[-1].astype(np.float64)
         if self.pool:
-            h = np.concatenate([h, self.frame_sum / max(self.steps, 1)])
+            h = np.concatenate([h, self._frame_mean()])
         if self.fc is not None:
             h = np.tanh(self.fc[0] @ h + self.fc[1])
         logits = self.out[0] @ h + self.out[1]

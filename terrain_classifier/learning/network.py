@@ -136,24 +136,21 @@ class TerrainRNN(StepInputs):
 
     def encode(self, steps: list[torch.Tensor]) -> torch.Tensor:
         """The last valid RNN output of each step (batch, hidden), padding never entering."""
-        return self._encode([self.features(s) for s in self._checked(steps)])
+        return self.encode_with_features(steps)[0]
 
     def head_input(self, steps: list[torch.Tensor]) -> torch.Tensor:
         """What the head reads for each step: the RNN's last output, and with ``pool: mean`` the step's
         mean (normalised) frame features beside it (the streaming RNN keeps their running sum)."""
-        feats = [self.features(s) for s in self._checked(steps)]
-        h = self._encode(feats)
+        h, feats = self.encode_with_features(steps)
         if self.net.pool == "mean":
             h = torch.cat([h, torch.stack([f.mean(0) for f in feats])], dim=1)
         return h
 
-    @staticmethod
-    def _checked(steps: list[torch.Tensor]) -> list[torch.Tensor]:
+    def encode_with_features(self, steps: list[torch.Tensor]) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """:meth:`encode`, and what the RNN read of each step (:meth:`features`), computed once."""
         if any(len(s) < 1 for s in steps):
             raise ValueError("a step with no samples cannot be classified")
-        return steps
-
-    def _encode(self, feats: list[torch.Tensor]) -> torch.Tensor:
+        feats = [self.features(s) for s in steps]
         lengths = torch.tensor([len(f) for f in feats])
         x = pad_sequence(feats, batch_first=True)
         packed = pack_padded_sequence(x, lengths, batch_first=True, enforce_sorted=False)
@@ -161,7 +158,7 @@ class TerrainRNN(StepInputs):
             packed, _ = self.pre(packed)
         _, state = self.rnn(packed)
         h = state[0] if isinstance(state, tuple) else state
-        return h[-1]
+        return h[-1], feats
 
     def forward(self, steps: list[torch.Tensor]) -> torch.Tensor:
         return self.head(self.head_input(steps))

@@ -140,13 +140,14 @@ def fit_novelty(
     examples, the threshold a quantile of the validation examples' scores."""
 
     def states(xs: list[np.ndarray]) -> np.ndarray:
+        hs, frames = [], []
         with torch.no_grad():
-            tensors = [torch.from_numpy(x) for x in xs]
-            h = np.concatenate([net.encode(b).numpy() for b in batches(tensors)])
-            if not net.net.frames:
-                return h
-            frames = np.stack([net.features(torch.from_numpy(x)).double().mean(0).numpy() for x in xs])
-            return np.concatenate([h, frames], axis=1)
+            for batch in batches([torch.from_numpy(x) for x in xs]):
+                h, feats = net.encode_with_features(batch)
+                hs.append(h.numpy())
+                frames += [f.double().mean(0).numpy() for f in feats]
+        h = np.concatenate(hs)
+        return np.concatenate([h, np.stack(frames)], axis=1) if net.net.frames else h
 
     inputs = "state+frames" if net.net.frames else "state"
     return Novelty.fit(states(train), train_labels, states(val), quantile, inputs)
