@@ -104,6 +104,12 @@ def _until_quiet(last: list[float], quiet_s: float, timeout_s: float) -> None:
         time.sleep(0.1)
 
 
+# seconds the driver waits after the node reports every input matched: fresh-clone test runs lost the
+# first 12 s of two feet of a bag played at 8x (8.6 s of samples without fl and fr) although both
+# sides had matched, as a restarted node got no data for up to 2.4 s after matching
+LIVE_AFTER_READY_S = 3.0
+
+
 def run_live(
     bag: str | Path,
     model_path: str | Path,
@@ -163,7 +169,16 @@ def run_live(
         spinner.start()
         wait_active(node, node_proc)
         # wait for the node's inputs only (nobody subscribes the bag's ground-truth topic), on both sides
-        play(node, bag, rate=rate, clock=clock, depth=QUEUE_DEPTH, wait_for=topics, ready=ready)
+        play(
+            node,
+            bag,
+            rate=rate,
+            clock=clock,
+            depth=QUEUE_DEPTH,
+            wait_for=topics,
+            ready=ready,
+            after_ready_s=LIVE_AFTER_READY_S,
+        )
         last[0] = time.monotonic()
         _until_quiet(last, settle_s, timeout_s)
         executor.shutdown()

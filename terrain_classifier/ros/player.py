@@ -30,6 +30,7 @@ def play(
     clock_hz: float = 100.0,
     settle_s: float = 0.5,
     ready: Callable[[], bool] | None = None,
+    after_ready_s: float = 0.0,
 ) -> int:
     """Publish the bag from ``node``; returns the number of messages sent. ``rate`` <= 0: no waiting.
 
@@ -41,8 +42,10 @@ def play(
     the publishers' side of discovery; the subscriber can learn of the publishers seconds later (seen
     on a loaded machine: the node lost the first 9 s of a bag played at 8x), and a volatile
     subscriber drops what arrives before. So with ``ready`` (the subscriber's own word, e.g. the
-    node's ``publishers <topic>`` on /diagnostics) it waits for that too (10 s at most); without it
-    it waits ``settle_s``. The publishers are destroyed at the end.
+    node's ``publishers <topic>`` on /diagnostics) it waits for that too (10 s at most), then
+    ``after_ready_s``: a match on both sides is not yet data flowing (a restarted node got nothing
+    for up to 2.4 s after it, benchmarks/restart.py); without ``ready`` it waits ``settle_s``. The
+    publishers are destroyed at the end.
     """
     from rosgraph_msgs.msg import Clock
 
@@ -61,6 +64,7 @@ def play(
         _wait_for_subscribers(awaited)
         if ready is not None:
             _wait_until(ready, 10.0)
+            time.sleep(after_ready_s)
         elif awaited:
             time.sleep(settle_s)  # a reader can lag in knowing the writer: give it a moment
         start_wall = time.monotonic()
