@@ -9,9 +9,10 @@ first step it should have published in about half of them; with a participant ID
 first message came 1-8 ms after the match in 5 of 5, and no step was lost. So, with
 ``TERRAIN_OWN_PARTICIPANT_ID=1`` in its environment, the node starts from an ID picked by its
 process ID among the free ones. Opt-in: one fresh-clone run of the test suite with it always on
-lost the first 12 s of two feet in test_the_first_step_is_not_lost (cause not found; it passed
-alone 4 of 4). A user's own Fast DDS profile (the environment's profile file, or
-DEFAULT_FASTRTPS_PROFILES.xml in the working directory) and other RMWs are left alone.
+lost the first 12 s of two feet in test_the_first_step_is_not_lost, and a later run with it off
+failed the same way (so likely not its doing; left opt-in until that is understood). A user's
+own Fast DDS profile (the environment's profile file, or DEFAULT_FASTRTPS_PROFILES.xml in the
+working directory) and other RMWs are left alone.
 """
 
 from __future__ import annotations
