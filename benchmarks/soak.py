@@ -39,7 +39,6 @@ from terrain_classifier.data.simulate import TERRAINS, simulate, write_bag
 from terrain_classifier.files import write_json
 from terrain_classifier.resources import default_model_path
 from terrain_classifier.ros.live import QUEUE_DEPTH, NodeProcess, local_dds_env
-from terrain_classifier.ros.participant import OPT_IN
 
 FEET = ("fl", "fr", "br", "bl")
 _STAMP = struct.Struct("<iI")  # sec, nanosec after the 4-byte CDR encapsulation header
@@ -156,7 +155,7 @@ def rss_mb(pid: int) -> float:
 
 def start_node(env: dict[str, str], reliable: bool = True) -> NodeProcess:
     params = {"model_path": str(default_model_path()), "reliable": reliable, "qos_depth": QUEUE_DEPTH}
-    node = NodeProcess(env | {OPT_IN: "1"}, params)  # a participant ID of its own at each start
+    node = NodeProcess(env, params)
     deadline = time.monotonic() + 60
     while not any("] [terrain_classifier]: model " in line for line in node.output):
         if node.proc.poll() is not None or time.monotonic() > deadline:

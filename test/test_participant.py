@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from terrain_classifier.ros.participant import (
-    OPT_IN,
     PROFILE_VARS,
+    SWITCH,
     free_participant_id,
     participant_ports,
     use_own_participant_id,
@@ -35,8 +35,8 @@ def test_an_id_whose_port_is_taken_is_skipped() -> None:
 
 def test_profile_written_for_fast_dds_only_and_never_over_the_users(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
-    assert use_own_participant_id({"ROS_DOMAIN_ID": "3"}) is None  # opt-in
-    env = {"ROS_DOMAIN_ID": str(40 + os.getpid() % 50), OPT_IN: "1"}
+    assert use_own_participant_id({"ROS_DOMAIN_ID": "3", SWITCH: "0"}) is None  # switched off
+    env = {"ROS_DOMAIN_ID": str(40 + os.getpid() % 50)}  # on by default
     profile = use_own_participant_id(env)
     assert profile is not None
     try:
@@ -44,17 +44,16 @@ def test_profile_written_for_fast_dds_only_and_never_over_the_users(tmp_path: Pa
         assert "<participantID>" in profile.read_text()
     finally:
         profile.unlink()
-    on = {OPT_IN: "1"}
-    assert use_own_participant_id({**on, "RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) is None
-    assert use_own_participant_id({**on, "FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}) is None
+    assert use_own_participant_id({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) is None
+    assert use_own_participant_id({"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}) is None
     (tmp_path / "DEFAULT_FASTRTPS_PROFILES.xml").write_text("<profiles/>")
-    mine: dict[str, str] = dict(on)
-    assert use_own_participant_id(mine) is None and mine == on
+    mine: dict[str, str] = {}
+    assert use_own_participant_id(mine) is None and mine == {}
 
 
 @pytest.mark.parametrize("domain", ["x", ""])
 def test_a_bad_domain_is_left_to_rclpy(domain: str) -> None:
-    env = {"ROS_DOMAIN_ID": domain, OPT_IN: "1"}
+    env = {"ROS_DOMAIN_ID": domain}
     profile = use_own_participant_id(env)
     if profile is not None:  # "" is domain 0
         profile.unlink()

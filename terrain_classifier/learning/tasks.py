@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -267,6 +268,11 @@ def _ray_module() -> Any:
     return ray
 
 
+def _import_driver_modules() -> None:
+    import sklearn.metrics  # noqa: F401
+    import sklearn.model_selection  # noqa: F401
+
+
 @contextmanager
 def ray_session(settings: RaySettings | None) -> Iterator[None]:
     """One Ray for a whole run (loading the bags and training): started here, unless one is
@@ -277,6 +283,9 @@ def ray_session(settings: RaySettings | None) -> Iterator[None]:
     ray = _ray_module()
     started_here = not ray.is_initialized()
     if started_here:
+        # the driver's own imports (scikit-learn for the folds and the scores, 1.4 s here) while it
+        # waits for Ray's processes to start, not after the bags are loaded
+        threading.Thread(target=_import_driver_modules, daemon=True).start()
         try:
             ray.init(address=settings.address, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
         except (ConnectionError, RuntimeError) as e:  # no cluster there: say so in one line

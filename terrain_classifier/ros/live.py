@@ -205,9 +205,7 @@ def restart_trials(trials: int, reliable: bool = False, latched: bool = False) -
     from .node import parse_step_status
 
     min_swing_s = 0.1  # the segmenter's default: the foot must be seen up this long before a touchdown
-    from .participant import OPT_IN
-
-    env = local_dds_env() | {OPT_IN: "1"}  # a participant ID of its own at each start
+    env = local_dds_env()
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus

@@ -6,13 +6,10 @@ participant's ports, while every publisher still holds the killed participant un
 runs out (20 s by default). Measured (benchmarks/restart.py, best effort, 2026-12-14): the new node
 then received nothing for 1.3-2.4 s after both sides had matched in 4 of 5 restarts, and lost the
 first step it should have published in about half of them; with a participant ID of its own, its
-first message came 1-8 ms after the match in 5 of 5, and no step was lost. So, with
-``TERRAIN_OWN_PARTICIPANT_ID=1`` in its environment, the node starts from an ID picked by its
-process ID among the free ones. Opt-in: one fresh-clone run of the test suite with it always on
-lost the first 12 s of two feet in test_the_first_step_is_not_lost, and a later run with it off
-failed the same way (so likely not its doing; left opt-in until that is understood). A user's
-own Fast DDS profile (the environment's profile file, or DEFAULT_FASTRTPS_PROFILES.xml in the
-working directory) and other RMWs are left alone.
+first message came 1-8 ms after the match in 5 of 5, and no step was lost. So the node starts from
+a free participant ID picked by its process ID (``TERRAIN_OWN_PARTICIPANT_ID=0`` in its environment
+turns that off). A user's own Fast DDS profile (the environment's profile file, or
+DEFAULT_FASTRTPS_PROFILES.xml in the working directory) and other RMWs are left alone.
 """
 
 from __future__ import annotations
@@ -27,7 +24,7 @@ from pathlib import Path
 # in domain d are PORT_BASE + DOMAIN_GAIN * d + 10 (or 11) + PARTICIPANT_GAIN * p
 PORT_BASE, DOMAIN_GAIN, PARTICIPANT_GAIN, UNICAST_OFFSETS = 7400, 250, 2, (10, 11)
 MAX_PARTICIPANT_ID = 119  # the highest whose ports stay inside the domain's block of 250
-OPT_IN = "TERRAIN_OWN_PARTICIPANT_ID"  # "1": take a participant ID of its own
+SWITCH = "TERRAIN_OWN_PARTICIPANT_ID"  # "0": leave the participant ID to Fast DDS
 PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com">
@@ -64,8 +61,8 @@ def free_participant_id(domain: int, start: int) -> int | None:
 def use_own_participant_id(environ: MutableMapping[str, str] = os.environ) -> Path | None:
     """Point Fast DDS at a profile with a free participant ID picked by this process's ID (call it
     before rclpy.init). Returns the profile written (the caller deletes it at exit), or None when
-    the option is off, the RMW is not Fast DDS, the user has a profile, or no ID is free."""
-    if environ.get(OPT_IN) != "1":
+    it is switched off, the RMW is not Fast DDS, the user has a profile, or no ID is free."""
+    if environ.get(SWITCH, "1") == "0":
         return None
     if environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
         return None
