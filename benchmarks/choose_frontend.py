@@ -2,11 +2,14 @@
 
 For each candidate network and each outer fold of the protocol, the model is trained on the fold's
 training part only; its figure is the accuracy on the validation split that ``fit`` carves from
-those training groups (what early stopping already uses). The test folds are not read. Prints a
-table (mean and SD over the folds of the validation accuracy, training seconds) and writes JSON.
+those training groups (what early stopping already uses). With ``--inner K`` the figure is an
+inner K-fold of the protocol over each outer fold's training part instead (trained on K-1 inner
+folds, scored on the one left out; pooled over every inner and outer fold): on Vulpi grouped, the
+validation split is about 40 windows, too few to tell candidates apart. The test folds are not
+read. Prints a table (mean and SD over the outer folds, training seconds) and writes JSON.
 
     python benchmarks/choose_frontend.py DATA [--config config/vulpi.yaml] [--protocol grouped|partition]
-        [--folds 5] [--candidates none,stft:32:16:8,...] --json FILE
+        [--folds 5] [--inner 0] [--candidates none,stft:32:16:8,...] --json FILE
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from terrain_classifier.learning.config import ExperimentConfig, apply_overrides
 from terrain_classifier.learning.crossval import fold_seed, load_protocol
 from terrain_classifier.learning.protocols import make_folds
 from terrain_classifier.learning.training import fit
+from terrain_classifier.learning.zoo import fit_predict, rnn_choice
 
 
 def candidate(exp: ExperimentConfig, text: str) -> ExperimentConfig:
@@ -43,6 +47,9 @@ def main() -> None:
     p.add_argument("--protocol", default="grouped", choices=["grouped", "partition"])
     p.add_argument("--folds", type=int, default=5)
     p.add_argument(
+        "--inner", type=int, default=0, help="inner folds over each training part (0: fit's validation split)"
+    )
+    p.add_argument(
         "--candidates", default="none,stft:16:8:4,stft:32:8:8,stft:32:16:8,stft:64:16:16", help="comma-separated"
     )
     p.add_argument("--set", action="append", default=[], help="config overrides for every candidate")
@@ -57,10 +64,20 @@ def main() -> None:
         val, secs = [], []
         for k, (train, _test) in enumerate(folds):  # the test part of each fold is never read
             started = time.perf_counter()
-            res = fit(
-                examples.subset(train), replace(cand, fit=replace(cand.fit, seed=exp.fit.seed + k)), progress=False
-            )
-            val.append(res.val_accuracy)
+            seeded = replace(cand, fit=replace(cand.fit, seed=exp.fit.seed + k))
+            part = examples.subset(train)
+            if a.inner:
+                right = total = 0
+                for itrain, ival in make_folds(part, a.inner, exp.fit.seed + 100 + k):
+                    held = part.subset(ival)
+                    guess, _ = fit_predict(
+                        rnn_choice(seeded), part.subset(itrain), held, cand.channels, examples.classes, seeded.fit.seed
+                    )
+                    right += sum(g == t for g, t in zip(guess, held.labels))
+                    total += len(held)
+                val.append(right / total)
+            else:
+                val.append(fit(part, seeded, progress=False).val_accuracy)
             secs.append(time.perf_counter() - started)
         rows[text] = {"val_accuracy": val, "mean": float(np.mean(val)), "sd": float(np.std(val, ddof=1)),
                       "seconds_per_fold": float(np.median(secs))}  # fmt: skip
@@ -68,7 +85,10 @@ def main() -> None:
               f"({np.median(secs):.0f} s a fold)", flush=True)  # fmt: skip
     best = max(rows, key=lambda t: rows[t]["mean"])
     print(f"best on validation: {best}")
-    write_json(a.json, {"protocol": a.protocol, "folds": a.folds, "data": a.data, "candidates": rows, "best": best})
+    write_json(
+        a.json,
+        {"protocol": a.protocol, "folds": a.folds, "inner": a.inner, "data": a.data, "candidates": rows, "best": best},
+    )
 
 
 if __name__ == "__main__":

@@ -135,3 +135,26 @@ def test_a_killed_worker_is_replaced_and_its_task_rerun(tmp_path: Path, local_ra
     assert int(pid_file.read_text()) != killed[0]  # its second attempt ran in another worker
     assert time.monotonic() - started < 30  # and did not sit out the first attempt's work
     assert [run.outcomes[f"quick {i}"].value for i in range(3)] == ["quick 0", "quick 1", "quick 2"]
+
+
+def test_a_cluster_address_nothing_answers_at_is_refused_at_once() -> None:
+    """`--ray HOST:PORT` with no head there: a one-line error naming the address, not ray.init's
+    minutes of retries; a malformed address is refused naming what is allowed."""
+    import socket
+
+    from terrain_classifier.learning.tasks import check_reachable
+
+    with socket.socket() as listening:  # a head's port: answers
+        listening.bind(("127.0.0.1", 0))
+        listening.listen()
+        check_reachable(f"127.0.0.1:{listening.getsockname()[1]}")
+    with socket.socket() as s:  # a port nobody listens on any more
+        s.bind(("127.0.0.1", 0))
+        closed = s.getsockname()[1]
+    with pytest.raises(ValueError, match=rf"--ray 127.0.0.1:{closed}: nothing answers there"):
+        check_reachable(f"127.0.0.1:{closed}")
+    for bad in ("head", "head:", ":6379", "head:port", "head:70000"):
+        with pytest.raises(ValueError, match="expected HOST:PORT"):
+            check_reachable(bad)
+    check_reachable("auto")  # Ray's own lookup
+    check_reachable("ray://head:10001")  # Ray Client: Ray's own error

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -268,6 +269,23 @@ def _ray_module() -> Any:
     return ray
 
 
+def check_reachable(address: str, timeout_s: float = 3.0) -> None:
+    """A cluster address (host:port of ``ray start --head``) that nothing answers at is refused at
+    once: ray.init would otherwise keep retrying for minutes. ``auto`` and ``ray://`` are Ray's own."""
+    if address == "auto" or "://" in address:
+        return
+    host, sep, port = address.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"--ray {address!r}: expected HOST:PORT (of `ray start --head`), auto, or nothing")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        raise ValueError(
+            f"--ray {address}: nothing answers there ({e.strerror or e}); start the head with "
+            "`ray start --head`, or give no ADDRESS for a Ray on this machine"
+        ) from None
+
+
 def _import_driver_modules() -> None:
     import sklearn.metrics  # noqa: F401
     import sklearn.model_selection  # noqa: F401
@@ -282,6 +300,8 @@ def ray_session(settings: RaySettings | None) -> Iterator[None]:
         return
     ray = _ray_module()
     started_here = not ray.is_initialized()
+    if started_here and settings.address is not None:
+        check_reachable(settings.address)
     if started_here:
         # the driver's own imports (scikit-learn for the folds and the scores, 1.4 s here) while it
         # waits for Ray's processes to start, not after the bags are loaded
