@@ -25,12 +25,15 @@ from terrain_classifier.learning.config import ExperimentConfig, apply_overrides
 from terrain_classifier.learning.crossval import fold_seed, load_protocol
 from terrain_classifier.learning.protocols import make_folds
 from terrain_classifier.learning.training import fit
-from terrain_classifier.learning.zoo import fit_predict, rnn_choice
+from terrain_classifier.learning.zoo import BASELINES, fit_predict, rnn_choice
 
 
 def candidate(exp: ExperimentConfig, text: str) -> ExperimentConfig:
     """``none`` (the per-sample GRU) or ``stft:WINDOW:HOP:BANDS``, then optional ``;section.key=value``
-    overrides (``stft:16:8:4;fit.augment_gain=0.15``)."""
+    overrides (``stft:16:8:4;fit.augment_gain=0.15``). A baseline's name (``psd_svm``, with
+    ``--inner``) scores it on the same inner folds, for reference."""
+    if text in BASELINES:
+        return exp
     front, *overrides = text.split(";")
     if front == "none":
         settings = ["net.frontend=none"]
@@ -70,12 +73,15 @@ def main() -> None:
                 right = total = 0
                 for itrain, ival in make_folds(part, a.inner, exp.fit.seed + 100 + k):
                     held = part.subset(ival)
+                    model = BASELINES[text] if text in BASELINES else rnn_choice(seeded)
                     guess, _ = fit_predict(
-                        rnn_choice(seeded), part.subset(itrain), held, cand.channels, examples.classes, seeded.fit.seed
+                        model, part.subset(itrain), held, cand.channels, examples.classes, seeded.fit.seed
                     )
                     right += sum(g == t for g, t in zip(guess, held.labels))
                     total += len(held)
                 val.append(right / total)
+            elif text in BASELINES:
+                raise SystemExit(f"{text}: a baseline is scored with --inner only")
             else:
                 val.append(fit(part, seeded, progress=False).val_accuracy)
             secs.append(time.perf_counter() - started)
@@ -83,8 +89,8 @@ def main() -> None:
                       "seconds_per_fold": float(np.median(secs))}  # fmt: skip
         print(f"{text:<16} validation {100 * np.mean(val):6.2f} +/- {100 * np.std(val, ddof=1):5.2f} %  "
               f"({np.median(secs):.0f} s a fold)", flush=True)  # fmt: skip
-    best = max(rows, key=lambda t: rows[t]["mean"])
-    print(f"best on validation: {best}")
+    best = max((t for t in rows if t not in BASELINES), key=lambda t: rows[t]["mean"], default=None)
+    print(f"best front-end on validation: {best}")
     write_json(
         a.json,
         {"protocol": a.protocol, "folds": a.folds, "inner": a.inner, "data": a.data, "candidates": rows, "best": best},

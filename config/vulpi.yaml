@@ -8,7 +8,7 @@ data:
   label_topic: /terrain/label
 # segmentation: the robot file's (config/robots/husky.yaml: fixed 1.7 s windows, the published protocol)
 net:
-  cell: gru
+  cell: lstm                # chosen on inner 3-fold validation of the training folds (README)
   hidden: 64
   layers: 1
   fc: 32
