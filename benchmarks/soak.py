@@ -15,7 +15,9 @@ was down (from the kill to the first step published after the restart: the new p
 and its discovery by DDS), time from the restart to the first published step, accuracy of the
 steps classified by the primary model and by fallbacks, resident memory (VmRSS) of each node
 process at its start and end, step latency (the message that ends a step published -> its result
-received) p50/p99 in the first and last 5 minutes.
+received) p50/p99 in the first and last 5 minutes; and for each step lost while the node was up,
+the node's counts on /diagnostics (dropped samples, steps, events, samples without a source) that
+changed in the 5 s either side of it.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from terrain_classifier.data.bags import open_bag
 from terrain_classifier.data.simulate import TERRAINS, simulate, write_bag
 from terrain_classifier.files import write_json
 from terrain_classifier.resources import default_model_path
-from terrain_classifier.ros.live import QUEUE_DEPTH, NodeProcess, local_dds_env
+from terrain_classifier.ros.live import NODE_NAME, QUEUE_DEPTH, NodeProcess, local_dds_env
 
 FEET = ("fl", "fr", "br", "bl")
 _STAMP = struct.Struct("<iI")  # sec, nanosec after the 4-byte CDR encapsulation header
@@ -110,7 +112,7 @@ class Listener:
 
     def __init__(self, topics: list[str], reliable: bool = True) -> None:
         import rclpy
-        from diagnostic_msgs.msg import DiagnosticStatus
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -132,6 +134,14 @@ class Listener:
             self.results.append(r)
 
         self.node.create_subscription(DiagnosticStatus, "terrain/step", on_step, QUEUE_DEPTH)
+        self.diagnostics: list[tuple[float, dict[str, str]]] = []  # (when, the node's /diagnostics values)
+
+        def on_diagnostics(msg: DiagnosticArray) -> None:
+            for status in msg.status:
+                if status.name.startswith(f"{NODE_NAME}:"):
+                    self.diagnostics.append((time.monotonic(), {v.key: v.value for v in status.values}))
+
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         threading.Thread(target=self.executor.spin, daemon=True).start()
@@ -241,13 +251,34 @@ def main() -> None:
     for node in nodes[1:]:
         node.stop()
     listener.executor.shutdown()
-    out = figures(a, segments, played, listener.results, restart, rss, time.monotonic() - start)
+    out = figures(a, segments, played, listener.results, restart, rss, time.monotonic() - start, listener.diagnostics)
     out["reliable"] = not a.best_effort
     out["prepare_s"] = prepare_s
     for key, value in out.items():
         print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
     if a.json:
         write_json(a.json, out)
+
+
+COUNTED = ("dropped samples: ", "steps ", "event ", "samples without ")  # the node's counts, not rates
+
+
+def counters_changed(diagnostics: list[tuple[float, dict[str, str]]], t0: float, t1: float) -> dict[str, float]:
+    """How the node's numeric /diagnostics values (its drop counts) changed from just before ``t0``
+    to just after ``t1``: why a step was lost, where the node counted it."""
+    before = [v for t, v in diagnostics if t <= t0][-1:]
+    after = [v for t, v in diagnostics if t >= t1][:1]
+    if not before or not after:
+        return {}
+    out = {}
+    for key, value in after[0].items():
+        try:
+            change = float(value) - float(before[0].get(key, 0))
+        except ValueError:
+            continue
+        if change and key.startswith(COUNTED):
+            out[key] = change
+    return out
 
 
 def figures(
@@ -258,6 +289,7 @@ def figures(
     restart: dict[str, float],
     rss: list[dict[str, Any]],
     wall_s: float,
+    diagnostics: list[tuple[float, dict[str, str]]],
 ) -> dict[str, Any]:
     got = {(round(r["start"], 3), round(r["end"], 3)): r for r in results}
     expected = lost_up = lost_down = 0
@@ -284,7 +316,14 @@ def figures(
                     lost_down += 1
                 else:
                     lost_up += 1
-                    lost_at.append({"wall_s": published - t_start, "start": key[0], "dead": seg_run["dead"]})
+                    lost_at.append(
+                        {
+                            "wall_s": published - t_start,
+                            "start": key[0],
+                            "dead": seg_run["dead"],
+                            "counters_changed": counters_changed(diagnostics, published - 5.0, published + 5.0),
+                        }
+                    )
                 continue
             by_model.setdefault("primary" if live["model"] == "primary" else "fallback", []).append(
                 live["label"] == e["truth"]
@@ -297,6 +336,7 @@ def figures(
         "robot_hours": sum(segments[s["segment"]].end - segments[s["segment"]].start for s in played) / 3600,
         "segments_played": len(played),
         "foot_outages": sum(s["dead"] is not None for s in played),
+        "diagnostics_received": len(diagnostics),
         "steps_expected": expected,
         "steps_published_matched": expected - lost_up - lost_down,
         "steps_published_total": len(results),
