@@ -271,7 +271,8 @@ def _ray_module() -> Any:
 
 def check_reachable(address: str, timeout_s: float = 3.0) -> None:
     """A cluster address (host:port of ``ray start --head``) that nothing answers at is refused at
-    once: ray.init would otherwise keep retrying for minutes. ``auto`` and ``ray://`` are Ray's own."""
+    once: ray.init would otherwise keep retrying (still at it after 75 s here). ``auto`` and ``ray://``
+    are Ray's own."""
     if address == "auto" or "://" in address:
         return
     host, sep, port = address.rpartition(":")
@@ -303,7 +304,7 @@ def ray_session(settings: RaySettings | None) -> Iterator[None]:
     if started_here and settings.address is not None:
         check_reachable(settings.address)
     if started_here:
-        # the driver's own imports (scikit-learn for the folds and the scores, 1.4 s here) while it
+        # the driver's own imports (scikit-learn for the folds and the scores, 0.7-1.4 s here) while it
         # waits for Ray's processes to start, not after the bags are loaded
         threading.Thread(target=_import_driver_modules, daemon=True).start()
         try:
