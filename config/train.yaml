@@ -33,3 +33,4 @@ fit:
   threads: 0
   device: auto              # auto (CUDA when present) | cpu | cuda
   augment_gain: 0.15        # sigma of a random log-normal gain per channel and example (0: off)
+  augment_shift: 0.0        # probability of reading a step shifted into the next (for fixed windows; 0: off)

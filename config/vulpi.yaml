@@ -35,3 +35,4 @@ fit:
   threads: 0
   device: auto
   augment_gain: 0.0
+  augment_shift: 0.0        # probability of reading a window shifted into the next one of its run

@@ -89,3 +89,43 @@ def test_grouped_split_keeps_each_recording_on_one_side(seed: int) -> None:
     assert not {one[i] for i in a} & {one[i] for i in b}
     with pytest.raises(ValueError, match="at least two recordings"):
         grouped_split(["x", "x"], 0.2, seed)
+
+
+def test_shift_augmentation_reads_into_the_next_window_of_the_recording() -> None:
+    """fit.augment_shift: an example's successor is the back-to-back window of its recording and
+    class in the training set (none across recordings, classes, gaps or overlaps); a shifted example
+    keeps its length and is the two windows' samples from the offset on."""
+    from terrain_classifier.data.datasets import Examples
+    from terrain_classifier.learning.trainer import _shifted
+    from terrain_classifier.learning.training import successors
+
+    ex = Examples.empty(("a",))
+    for rec, label, span in [
+        ("r1", "grass", (0.0, 1.68)),
+        ("r1", "grass", (1.7, 3.38)),  # after 0 (one sample later)
+        ("r1", "sand", (3.4, 5.08)),  # another class: 1 has no successor
+        ("r2", "grass", (5.1, 6.78)),  # another recording: 2 has none
+        ("r2", "grass", (6.0, 7.68)),  # overlaps 3: none
+        ("r2", "grass", (9.0, 10.68)),  # a gap: 4 has none
+    ]:
+        ex.append(np.zeros((85, 1), np.float32), label, rec, span)
+    assert successors(ex, np.arange(6)).tolist() == [1, -1, -1, -1, -1, -1]
+    assert successors(ex, np.array([0, 2, 3])).tolist() == [-1] * 6  # 1 is not in the training set
+    xs = [torch.arange(5.0).reshape(5, 1), torch.arange(10.0, 17.0).reshape(7, 1)]
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(20):
+        (x,) = _shifted([xs[0]], [1], xs, 1.0, gen)
+        o = int(x[0, 0])  # the offset: the first sample kept
+        assert len(x) == 5 and 1 <= o <= 4
+        assert x[:, 0].tolist() == [*range(o, 5), *[10.0 + k for k in range(o)]]
+    assert _shifted([xs[0]], [-1], xs, 1.0, gen)[0] is xs[0]  # no successor: as it was
+    assert _shifted([xs[0]], [1], xs, 0.0, gen)[0] is xs[0]  # p 0: as it was
+
+
+def test_fit_with_shift_augmentation_is_reproducible(small_dataset: Path) -> None:
+    exp = ExperimentConfig(net=NetConfig(hidden=6, fc=4), fit=FitConfig(max_epochs=2, batch_size=16, augment_shift=0.5))
+    data = load_steps([small_dataset], exp.spec, exp.segmentation)
+    a, b = (fit(data, exp, progress=False).model.net.state_dict() for _ in range(2))
+    assert all(torch.allclose(a[k], b[k], atol=1e-6, rtol=0) for k in a)
+    plain = fit(data, replace(exp, fit=replace(exp.fit, augment_shift=0.0)), progress=False).model.net.state_dict()
+    assert not all(torch.allclose(a[k], plain[k], atol=1e-6, rtol=0) for k in a)  # it changed what was read

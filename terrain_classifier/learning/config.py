@@ -61,6 +61,9 @@ class FitConfig:
     threads: Annotated[int, Ge(0)] = 0  # torch threads; 0 keeps torch's default
     device: Literal["auto", "cpu", "cuda"] = "auto"  # auto: CUDA when present
     augment_gain: Annotated[float, Ge(0), Le(1)] = 0.0  # sigma of a log-normal gain per channel and example
+    # probability that a training example is read shifted by a random offset into the next example of
+    # its recording (back-to-back windows of one class: a wheeled robot's fixed windows); 0: off
+    augment_shift: Annotated[float, Ge(0), Le(1)] = 0.0
     ft_lr_factor: Annotated[float, Gt(0), Le(1)] = 0.1  # FE+FT: fine-tuning learning rate / lr
     novelty_quantile: Annotated[float, Gt(0), Lt(1)] = 0.99  # of validation novelty scores: the unknown threshold
 

@@ -80,6 +80,7 @@ def _epoch(
     cfg: FitConfig,
     opt: torch.optim.Optimizer,
     gen: torch.Generator,
+    successors: np.ndarray | None = None,
 ) -> float:
     """One pass over the training examples in ``order``; the mean training loss."""
     params = [p for p in net.parameters() if p.requires_grad]
@@ -87,6 +88,8 @@ def _epoch(
     for b in range(0, len(order), cfg.batch_size):
         idx = order[b : b + cfg.batch_size]
         batch = [xs[i] for i in idx]
+        if cfg.augment_shift and successors is not None:  # where a fixed window happens to start
+            batch = _shifted(batch, [successors[i] for i in idx], xs, cfg.augment_shift, gen)
         if cfg.augment_gain:  # trial-to-trial sensor and terrain amplitude variation
             gains = torch.exp(cfg.augment_gain * torch.randn(len(idx), batch[0].shape[1], generator=gen))
             batch = [x * g for x, g in zip(batch, gains.to(batch[0].device))]
@@ -100,6 +103,23 @@ def _epoch(
     return total / max(len(order), 1)
 
 
+def _shifted(
+    batch: list[torch.Tensor], nexts: list[int], xs: list[torch.Tensor], p: float, gen: torch.Generator
+) -> list[torch.Tensor]:
+    """Each example, with probability ``p`` and where it has a successor (the next window of its
+    recording, same class, in the training set), read from a random offset into that successor:
+    the same length, samples the windows cut apart."""
+    draws, offsets = torch.rand(len(batch), generator=gen), torch.rand(len(batch), generator=gen)
+    out = []
+    for x, nxt, d, u in zip(batch, nexts, draws.tolist(), offsets.tolist()):
+        room = min(len(x) - 1, len(xs[nxt])) if nxt >= 0 else 0
+        if d < p and room >= 1:
+            o = 1 + int(u * room)  # 1 .. room
+            x = torch.cat([x[o:], xs[nxt][:o]])
+        out.append(x)
+    return out
+
+
 def train(
     net: nn.Module,
     objective: Objective,
@@ -110,11 +130,13 @@ def train(
     lr: float | None = None,
     desc: str = "train",
     progress: bool = True,
+    successors: np.ndarray | None = None,
 ) -> Outcome:
     """Train ``net``'s trainable parameters on ``xs[split[0]]``, select on ``xs[split[1]]``.
 
     ``y`` holds one target per example (class indices), or None for a self-supervised objective. The
-    net is left in its last state; the best state is in the returned :class:`Outcome`."""
+    net is left in its last state; the best state is in the returned :class:`Outcome`. ``successors``
+    (per example, the index of the next window of its recording, or -1) feeds ``cfg.augment_shift``."""
     lr = cfg.lr if lr is None else lr
     train_idx, val_idx = split
     opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=lr)
@@ -129,7 +151,7 @@ def train(
     bar = tqdm(range(1, cfg.max_epochs + 1), desc=desc, unit="epoch", disable=not progress, leave=False)
     for epoch in bar:
         _train_mode(net)
-        train_loss = _epoch(net, objective, xs, y, rng.permutation(train_idx), cfg, opt, gen)
+        train_loss = _epoch(net, objective, xs, y, rng.permutation(train_idx), cfg, opt, gen, successors)
         with torch.no_grad():
             net.eval()
             figures = objective.validate(net, xva, yva)

@@ -114,10 +114,27 @@ def long_enough(examples: Examples, exp: ExperimentConfig) -> Examples:
     return out
 
 
+def successors(examples: Examples, among: np.ndarray, gap_s: float = 0.1) -> np.ndarray:
+    """Per example, the index of the window that follows it back to back (same recording and class,
+    starting at most ``gap_s`` after it ends, no overlap), both in ``among``; else -1."""
+    out = np.full(len(examples), -1)
+    by_recording: dict[str, list[int]] = {}
+    for i in among:
+        by_recording.setdefault(examples.recordings[i], []).append(int(i))
+    for idx in by_recording.values():
+        idx.sort(key=lambda i: examples.spans[i][0])
+        for a, b in zip(idx, idx[1:]):
+            gap = examples.spans[b][0] - examples.spans[a][1]
+            if 0 <= gap <= gap_s and examples.labels[a] == examples.labels[b]:
+                out[a] = b
+    return out
+
+
 def _examples(
     examples: Examples, val: Examples | None, exp: ExperimentConfig
-) -> tuple[list[np.ndarray], list[str], tuple[np.ndarray, np.ndarray]]:
-    """Arrays and labels of the training (then validation) examples, and the (train, val) indices."""
+) -> tuple[list[np.ndarray], list[str], tuple[np.ndarray, np.ndarray], np.ndarray | None]:
+    """Arrays and labels of the training (then validation) examples, the (train, val) indices, and
+    with ``fit.augment_shift`` each training example's successor (:func:`successors`)."""
     if len(examples) < 2:
         raise ValueError(f"too few usable examples to train on ({examples.summary()})")
     if any(lab is None for lab in examples.labels):
@@ -125,11 +142,16 @@ def _examples(
     examples, val = long_enough(examples, exp), None if val is None else long_enough(val, exp)
     xs, labels = examples.columns(exp.channels), [str(lab) for lab in examples.labels]
     if val is None:
-        return xs, labels, grouped_split(examples.groups, exp.fit.val_fraction, exp.fit.seed, labels)
+        split = grouped_split(examples.groups, exp.fit.val_fraction, exp.fit.seed, labels)
+        nexts = successors(examples, split[0]) if exp.fit.augment_shift else None
+        return xs, labels, split, nexts
     if not len(val):
         raise ValueError("the validation set is empty")
     split = (np.arange(len(xs)), np.arange(len(xs), len(xs) + len(val)))
-    return xs + val.columns(exp.channels), labels + [str(lab) for lab in val.labels], split
+    nexts = None
+    if exp.fit.augment_shift:  # the validation examples come after, and are nobody's successor
+        nexts = np.concatenate([successors(examples, split[0]), np.full(len(val), -1)])
+    return xs + val.columns(exp.channels), labels + [str(lab) for lab in val.labels], split, nexts
 
 
 def fit_novelty(
@@ -196,7 +218,7 @@ def fit(
     torch.manual_seed(cfg.seed)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    xs_np, labels, split = _examples(examples, val, exp)
+    xs_np, labels, split, nexts = _examples(examples, val, exp)
     classes = sorted(set(labels)) if classes is None else list(classes)
     if set(labels) - set(classes):
         raise ValueError(f"labels {sorted(set(labels) - set(classes))} are not among the classes {classes}")
@@ -209,7 +231,7 @@ def fit(
     y = torch.tensor([classes.index(lab) for lab in labels]).to(device)
 
     def run(lr: float, desc: str) -> Outcome:
-        return train(net, Classify(cfg.l2), xs, y, split, cfg, lr=lr, desc=desc, progress=progress)
+        return train(net, Classify(cfg.l2), xs, y, split, cfg, lr=lr, desc=desc, progress=progress, successors=nexts)
 
     best = first = run(cfg.lr, "train")
     stages = {"first": {"best_epoch": first.epoch, "val_accuracy": first.monitor, "epochs": len(first.history)}}
