@@ -15,9 +15,9 @@ was down (from the kill to the first step published after the restart: the new p
 and its discovery by DDS), time from the restart to the first published step, accuracy of the
 steps classified by the primary model and by fallbacks, resident memory (VmRSS) of each node
 process at its start and end, step latency (the message that ends a step published -> its result
-received) p50/p99 in the first and last 5 minutes; and for each step lost while the node was up,
-the node's counts on /diagnostics (dropped samples, steps, events, samples without a source) that
-changed in the 5 s either side of it.
+received) p50/p99 in the first and last 5 minutes, per minute (JSON), and the ten slowest; and for
+each step lost while the node was up, the node's counts on /diagnostics (dropped samples, steps,
+events, samples without a source) that changed in the 5 s either side of it.
 """
 
 from __future__ import annotations
@@ -255,7 +255,8 @@ def main() -> None:
     out["reliable"] = not a.best_effort
     out["prepare_s"] = prepare_s
     for key, value in out.items():
-        print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
+        if key != "latency_by_minute":  # in the JSON
+            print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
     if a.json:
         write_json(a.json, out)
 
@@ -278,6 +279,17 @@ def counters_changed(diagnostics: list[tuple[float, dict[str, str]]], t0: float,
             continue
         if change and key.startswith(COUNTED):
             out[key] = change
+    return out
+
+
+def latency_by_minute(lat: np.ndarray) -> list[dict[str, float]]:
+    """Step latency per minute of wall time (p50, p99, max, steps): where a tail came from."""
+    out = []
+    for m in range(int(lat[:, 0].max() // 60) + 1):
+        ms = lat[(lat[:, 0] >= 60 * m) & (lat[:, 0] < 60 * (m + 1)), 1]
+        if len(ms):
+            p50, p99 = np.percentile(ms, [50, 99])
+            out.append({"minute": m, "p50": float(p50), "p99": float(p99), "max": float(ms.max()), "steps": len(ms)})
     return out
 
 
@@ -356,6 +368,8 @@ def figures(
         "latency_ms_last5min_p50": float(np.percentile(last, 50)),
         "latency_ms_last5min_p99": float(np.percentile(last, 99)),
         "latency_p99_last_over_first": float(np.percentile(last, 99) / np.percentile(first, 99)),
+        "latency_by_minute": latency_by_minute(lat),
+        "slowest_steps": [{"wall_s": float(t), "ms": float(ms)} for t, ms in lat[np.argsort(lat[:, 1])[-10:][::-1]]],
     }
 
 
