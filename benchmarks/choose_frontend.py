@@ -58,6 +58,8 @@ def main() -> None:
     p.add_argument("--set", action="append", default=[], help="config overrides for every candidate")
     p.add_argument("--json", required=True)
     a = p.parse_args()
+    if not a.inner and set(a.candidates.split(",")) & set(BASELINES):
+        p.error("a baseline among --candidates is scored with --inner only")
     exp = experiment_for(a.data, a.config, a.set)
     examples = load_protocol(a.data, exp, a.protocol, a.folds)
     folds = make_folds(examples, a.folds, fold_seed(a.protocol, None, exp))
@@ -71,17 +73,15 @@ def main() -> None:
             part = examples.subset(train)
             if a.inner:
                 right = total = 0
+                model = BASELINES[text] if text in BASELINES else rnn_choice(seeded)
                 for itrain, ival in make_folds(part, a.inner, exp.fit.seed + 100 + k):
                     held = part.subset(ival)
-                    model = BASELINES[text] if text in BASELINES else rnn_choice(seeded)
                     guess, _ = fit_predict(
                         model, part.subset(itrain), held, cand.channels, examples.classes, seeded.fit.seed
                     )
                     right += sum(g == t for g, t in zip(guess, held.labels))
                     total += len(held)
                 val.append(right / total)
-            elif text in BASELINES:
-                raise SystemExit(f"{text}: a baseline is scored with --inner only")
             else:
                 val.append(fit(part, seeded, progress=False).val_accuracy)
             secs.append(time.perf_counter() - started)

@@ -61,13 +61,19 @@ def test_lower_is_better_for_min_objectives() -> None:
     assert torch.equal(out.state["weight"], objective.seen[3])
 
 
-def test_same_seed_same_data_same_model(small_dataset: Path) -> None:
-    exp = ExperimentConfig(net=NetConfig(hidden=6, fc=4), fit=FitConfig(max_epochs=2, batch_size=16, augment_gain=0.1))
+@pytest.mark.parametrize("augment", [{"augment_gain": 0.1}, {"augment_shift": 0.5}], ids=["gain", "shift"])
+def test_same_seed_same_data_same_model(small_dataset: Path, augment: dict) -> None:
+    """Each augmentation draws from the run's seed: the same seed gives the same model, another seed
+    another, and the augmentation changes what was learnt."""
+    exp = ExperimentConfig(net=NetConfig(hidden=6, fc=4), fit=FitConfig(max_epochs=2, batch_size=16, **augment))
     data = load_steps([small_dataset], exp.spec, exp.segmentation)
     a, b = (fit(data, exp, progress=False).model.net.state_dict() for _ in range(2))
     assert all(torch.allclose(a[k], b[k], atol=1e-6, rtol=0) for k in a)
     c = fit(data, replace(exp, fit=replace(exp.fit, seed=1)), progress=False).model.net.state_dict()
     assert not all(torch.allclose(a[k], c[k], atol=1e-6, rtol=0) for k in a)
+    off = replace(exp, fit=replace(exp.fit, **{k: 0.0 for k in augment}))
+    plain = fit(data, off, progress=False).model.net.state_dict()
+    assert not all(torch.allclose(a[k], plain[k], atol=1e-6, rtol=0) for k in a)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -120,12 +126,3 @@ def test_shift_augmentation_reads_into_the_next_window_of_the_recording() -> Non
         assert x[:, 0].tolist() == [*range(o, 5), *[10.0 + k for k in range(o)]]
     assert _shifted([xs[0]], [-1], xs, 1.0, gen)[0] is xs[0]  # no successor: as it was
     assert _shifted([xs[0]], [1], xs, 0.0, gen)[0] is xs[0]  # p 0: as it was
-
-
-def test_fit_with_shift_augmentation_is_reproducible(small_dataset: Path) -> None:
-    exp = ExperimentConfig(net=NetConfig(hidden=6, fc=4), fit=FitConfig(max_epochs=2, batch_size=16, augment_shift=0.5))
-    data = load_steps([small_dataset], exp.spec, exp.segmentation)
-    a, b = (fit(data, exp, progress=False).model.net.state_dict() for _ in range(2))
-    assert all(torch.allclose(a[k], b[k], atol=1e-6, rtol=0) for k in a)
-    plain = fit(data, replace(exp, fit=replace(exp.fit, augment_shift=0.0)), progress=False).model.net.state_dict()
-    assert not all(torch.allclose(a[k], plain[k], atol=1e-6, rtol=0) for k in a)  # it changed what was read
