@@ -40,7 +40,7 @@ from terrain_classifier.data.bags import open_bag
 from terrain_classifier.data.simulate import TERRAINS, simulate, write_bag
 from terrain_classifier.files import write_json
 from terrain_classifier.resources import default_model_path
-from terrain_classifier.ros.live import NODE_NAME, QUEUE_DEPTH, NodeProcess, local_dds_env
+from terrain_classifier.ros.live import QUEUE_DEPTH, NodeProcess, local_dds_env, node_values
 
 FEET = ("fl", "fr", "br", "bl")
 _STAMP = struct.Struct("<iI")  # sec, nanosec after the 4-byte CDR encapsulation header
@@ -137,9 +137,7 @@ class Listener:
         self.diagnostics: list[tuple[float, dict[str, str]]] = []  # (when, the node's /diagnostics values)
 
         def on_diagnostics(msg: DiagnosticArray) -> None:
-            for status in msg.status:
-                if status.name.startswith(f"{NODE_NAME}:"):
-                    self.diagnostics.append((time.monotonic(), {v.key: v.value for v in status.values}))
+            self.diagnostics += [(time.monotonic(), values) for values in node_values(msg)]
 
         self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
         self.executor = SingleThreadedExecutor(context=self.context)

@@ -77,6 +77,11 @@ def wait_active(node: Any, node_proc: NodeProcess, timeout_s: float = 60.0) -> N
     node.destroy_client(client)
 
 
+def node_values(msg: Any) -> list[dict[str, str]]:
+    """The key-value pairs of each classifier_node status in a /diagnostics message."""
+    return [{v.key: v.value for v in s.values} for s in msg.status if s.name.startswith(f"{NODE_NAME}:")]
+
+
 def node_sees_publishers(node: Any, topics: list[str], last: dict[str, str] | None = None) -> Callable[[], bool]:
     """A ``ready`` for :func:`play`: true once classifier_node says on /diagnostics that each of
     ``topics`` has a publisher matched on its side (its ``publishers <topic>``, sent at each match).
@@ -86,12 +91,10 @@ def node_sees_publishers(node: Any, topics: list[str], last: dict[str, str] | No
     seen: dict[str, int] = {}
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            if status.name.startswith(f"{NODE_NAME}:"):
-                values = {v.key: v.value for v in status.values}
-                seen.update((k[11:], int(v)) for k, v in values.items() if k.startswith("publishers "))
-                if last is not None:
-                    last.update(values)
+        for values in node_values(msg):
+            seen.update((k[11:], int(v)) for k, v in values.items() if k.startswith("publishers "))
+            if last is not None:
+                last.update(values)
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
     return lambda: all(seen.get(t, 0) > 0 for t in topics)
