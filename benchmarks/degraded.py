@@ -1,5 +1,6 @@
 """Degraded mode on simulated walks the model never saw: each foot, and the IMU, silent from 10 s
-into the walk to its end; prints the figures and writes JSON.
+into the walk to its end; then messages lost in short bursts (best-effort transport on a loaded
+machine); prints the figures and writes JSON.
 
     python benchmarks/degraded.py [--model MODEL] [--seeds 11,12,13,14,15,16] [--json FILE]
 
@@ -7,12 +8,15 @@ Each walk (``terrain simulate --walk --steps 4 --speeds 5 --seed S``: six terrai
 replayed through the node's pipeline (``terrain replay``'s code) as recorded and with one source's
 messages removed. Figures per silent source: steps walked (the walk's ground-truth steps), steps
 published, accuracy, and steps and accuracy per model that classified them (primary, a fallback
-of the model file, or none).
+of the model file, or none). ``bursts_imu`` loses bursts of 5-45 consecutive IMU messages (0.05-0.45 s,
+under the fusion's 0.5 s wait, so no fallback clock stands in), about one burst per 4 s (one DyRET
+step); ``bursts_all`` does the same to every source independently. Seeded: the same bursts each run.
 """
 
 from __future__ import annotations
 
 import argparse
+import random
 import tempfile
 import time
 from pathlib import Path
@@ -34,6 +38,41 @@ SOURCES = {
     "imu": "/dyret/sensor/imu",
 }
 SILENT_FROM_S = 10.0  # of the walk's log time
+BURSTS = {"bursts_imu": ("/dyret/sensor/imu",), "bursts_all": tuple(t for t in SOURCES.values() if t)}
+BURST_START_P = 1 / 400  # per message: about one burst per 4 s at 100 Hz
+BURST_LEN = (5, 45)  # messages
+
+
+def burst_filter(topics: tuple[str, ...], seed: int):
+    """A ``copy_bag`` filter that loses bursts of consecutive messages on ``topics``, each topic on
+    its own seeded stream."""
+    rngs = {t: random.Random(f"{seed}:{t}") for t in topics}
+    left = dict.fromkeys(topics, 0)
+
+    def keep(topic: str, _ts: float) -> bool:
+        if topic not in rngs:
+            return True
+        if left[topic] == 0 and rngs[topic].random() < BURST_START_P:
+            left[topic] = rngs[topic].randint(*BURST_LEN)
+        if left[topic]:
+            left[topic] -= 1
+            return False
+        return True
+
+    return keep
+
+
+def figures(model: Any, bags: list[Path], walked: int) -> dict[str, Any]:
+    report = replay(model, bags)
+    return {
+        "steps_walked": walked,
+        "steps_published": len(report.steps),
+        "accuracy": report.accuracy,
+        "by_model": report.by_model(),
+        "skipped": report.skipped,
+        "dropped": report.dropped,
+        "held": report.held,
+    }
 
 
 def main() -> None:
@@ -68,14 +107,14 @@ def main() -> None:
 
                 copy_bag(w, cut, keep)
                 bags.append(cut)
-            report = replay(model, bags)
-            out[f"silent_{name}"] = {
-                "steps_walked": walked,
-                "steps_published": len(report.steps),
-                "accuracy": report.accuracy,
-                "by_model": report.by_model(),
-                "skipped": report.skipped,
-            }
+            out[f"silent_{name}"] = figures(model, bags, walked)
+        for name, topics in BURSTS.items():
+            bags = []
+            for w in walks:
+                cut = Path(d) / f"{w.name}_{name}"
+                copy_bag(w, cut, burst_filter(topics, int(w.name[1:])))
+                bags.append(cut)
+            out[name] = figures(model, bags, walked)
     out["seconds"] = time.monotonic() - started
     for key, value in out.items():
         print(f"{key}: {value}")

@@ -18,6 +18,7 @@ class ReplayReport:
     steps: list[dict[str, Any]] = field(default_factory=list)  # StepResult.to_dict() + bag, truth
     skipped: dict[str, int] = field(default_factory=dict)
     dropped: dict[str, int] = field(default_factory=dict)
+    held: dict[str, int] = field(default_factory=dict)  # clock ticks filled in with held values (core/fusion.py)
 
     @property
     def scored(self) -> list[dict[str, Any]]:
@@ -56,6 +57,7 @@ class ReplayReport:
             "estimate": self.estimate_figures(),
             "skipped": self.skipped,
             "dropped": self.dropped,
+            "held": self.held,
         }
 
 
@@ -87,6 +89,8 @@ def replay_bag(
             report.skipped[k[8:]] = report.skipped.get(k[8:], 0) + v
     for k, v in pipeline.cutter.dropped.items():
         report.dropped[k] = report.dropped.get(k, 0) + v
+    for k, v in pipeline.cutter.fuser.held.items():
+        report.held[k] = report.held.get(k, 0) + v
     return report
 
 

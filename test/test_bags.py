@@ -100,12 +100,13 @@ def test_nan_and_inf_messages_are_counted_not_learned(tmp_path: Path) -> None:
     rec = simulate(["mulch"] * 3, speed=5, seed=5)
     rec.imu[300:305, 7] = math.nan  # a short hole: the step survives
     rec.foot["br"][500:503, 2] = math.inf
-    rec.imu[1100:1120, 8] = math.nan  # 0.2 s without IMU: the third step is skipped as a gap
+    rec.imu[700:720, 8] = math.nan  # 0.2 s without IMU: held (staleness_s 0.5), the step survives
+    rec.imu[1100:1170, 8] = math.nan  # 0.7 s: the third step is skipped as a gap
     path = tmp_path / "nan"
     write_bag(rec, path)
     steps, cutter = cut_steps(path, robot_spec("dyret"), SegmentationConfig())
-    assert cutter.dropped["nonfinite_imu"] == 25 and cutter.dropped["nonfinite_br"] == 3
-    assert len(steps) == 2 and cutter.skipped["gap"] == 1
+    assert cutter.dropped["nonfinite_imu"] == 95 and cutter.dropped["nonfinite_br"] == 3
+    assert len(steps) == 2 and cutter.skipped["gap"] == 1 and cutter.fuser.held["imu"] == 25
     assert all(np.isfinite(d).all() for _, d in steps)
 
 

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -68,7 +70,7 @@ def test_fixed_segmenter_windows() -> None:
 
 
 def test_fusion_channel_order_and_staleness() -> None:
-    spec = robot_spec("dyret")
+    spec = dataclasses.replace(robot_spec("dyret"), staleness_s=0.05)  # dyret's own holds 0.5 s
     assert len(spec.channels) == 22 and spec.channels[:3] == ("fl_force_x", "fl_force_y", "fl_force_z")
     assert spec.channels[12:] == spec.subsets["imu"]
     f = Fuser(spec)
@@ -87,6 +89,44 @@ def test_fusion_channel_order_and_staleness() -> None:
     assert f.push(4, 1.5, list(np.arange(10.0))) == [] and f.pending == 2 and not f.dropped
     assert f.push(4, 1.61, list(np.arange(10.0))) == [] and f.dropped["stale_fl"] == 1 and f.pending == 2
     assert f.push(0, 1.21, [float("nan")] * 3) == [] and f.dropped["nonfinite_fl"] == 1
+
+
+@pytest.mark.parametrize("degraded", [False, True], ids=["training", "degraded"])
+def test_messages_lost_for_less_than_the_staleness_are_held_not_a_gap(degraded: bool) -> None:
+    """Best-effort transport loses messages in bursts. A burst of the clock's (the IMU's) messages
+    up to staleness_s is filled in at its rate with its last values, so the feet's readings of that
+    time still make samples and the step is not skipped for a gap; a foot's burst is held the same
+    way. A longer loss is a gap (or, in degraded mode, a fallback clock) as before."""
+    spec = robot_spec("dyret")
+    assert spec.staleness_s == 0.5
+    msgs = _messages(simulate(["grass"] * 3, speed=5, seed=8))
+    t0 = msgs[0][0]
+    whole = Fuser(spec, fill_missing=degraded)
+    n_whole = len([s for m in msgs for s in whole.push(m[1], m[0], m[2])])
+
+    def lose(source: int, start: float, length: float) -> int:
+        kept = [m for m in msgs if not (m[1] == source and t0 + start <= m[0] < t0 + start + length)]
+        lost, msgs[:] = len(msgs) - len(kept), kept
+        return lost
+
+    lost = lose(4, 3.0, 0.3) + lose(4, 7.0, 0.45)  # IMU messages, inside steps
+    lose(1, 5.0, 0.4)  # fr's
+    fuser = Fuser(spec, fill_missing=degraded)
+    ticks = [t for m in msgs for t, _ in fuser.push(m[1], m[0], m[2])]
+    assert fuser.held["imu"] == lost > 60 and max(np.diff(ticks)) < 0.015  # every tick there: no gap
+    assert len(ticks) == n_whole and fuser.missing == whole.missing and fuser.dropped == whole.dropped  # fr held
+    cutter = StepCutter(spec, SegmentationConfig(), fill_missing=degraded, silent_after_s=0.1)
+    closed = [c for t, i, v in msgs for c, _ in cutter.push(i, t, v) if c is not None]
+    assert len(closed) == 3 and all(c.ok for c in closed) and "missed_imu" not in cutter.dropped
+    # a burst longer than the hold: a gap that skips its step (training) or the feet stand in as
+    # the clock (degraded mode)
+    lost = lose(4, 11.0, 0.8)
+    cutter = StepCutter(spec, SegmentationConfig(), fill_missing=degraded, silent_after_s=0.1)
+    closed = [c for t, i, v in msgs for c, _ in cutter.push(i, t, v) if c is not None]
+    if degraded:
+        assert all(c.ok for c in closed) and cutter.events["clock_fl"] == 1
+    else:
+        assert [c.skipped for c in closed].count("gap") == 1 and cutter.dropped["missed_imu"] == lost
 
 
 @pytest.mark.parametrize("scale", [1.0, 10.0], ids=["late-by-30ms", "late-by-300ms"])

@@ -4,7 +4,7 @@
 robot: dyret                # the name recorded in labels.yaml and in model files
 sample_rate_hz: 100.0       # the fused sample rate: one sample per message of the clock source
 clock: imu                  # the source whose messages set the sample times
-staleness_s: 0.05           # a reading older than this (s) at a clock tick is stale: the sample is dropped (counted; the node's degraded mode gives NaN for that source instead)
+staleness_s: 0.5            # a source's last reading is held this long (s; the clock's missed ticks too, with its last values); older is stale: the sample is dropped (counted; the node's degraded mode gives NaN for that source instead)
 clock_fallbacks: [fl, fr, br, bl]   # the clock while the IMU is silent (the node's degraded mode; same 100 Hz)
 sources:                    # in channel order; fields are message paths (a.b, name[i]), one channel each
   - name: fl

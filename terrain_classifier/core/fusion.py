@@ -6,8 +6,12 @@ clock is ``wait_s`` past t: a source that is late by more is taken as silent), s
 depends on the stamps alone, not on the order in which DDS or a bag delivers the topics: the node
 online and replay offline fuse the same samples, even when one topic's messages arrive in a burst
 well behind the others' (a busy executor, a bag played fast).
-A reading older than ``staleness_s`` or a value that is not finite in float32 never enters a
-sample: the sample is dropped and the reason counted. A source whose stamps jump back by more than
+A source's latest reading is held for ``staleness_s`` (a message or a burst lost in transport):
+a reading older than that, or a value that is not finite in float32, never enters a sample: the
+sample is dropped and the reason counted. The clock is held the same way: when its messages are
+lost for at most ``staleness_s``, the ticks it missed are filled in at its rate with its last
+values (counted per source in ``held``), so the other sources' readings of that time still make
+samples and the step has no gap. A source whose stamps jump back by more than
 ``jump_back_s`` (a bag looping, a driver restart, one wild stamp before) starts its history afresh,
 so one bad stamp cannot block a sensor for good.
 A source's history keeps every reading a waiting or future clock message may still need (those
@@ -65,6 +69,8 @@ class Fuser:
         self._nan = [[math.nan] * n for n in self._sizes]
         self.dropped: Counter[str] = Counter()
         self.missing: Counter[str] = Counter()  # samples given with a source's channels NaN (degraded mode)
+        self.held: Counter[str] = Counter()  # ticks filled in with the clock's last values (lost clock messages)
+        self._period = 1.0 / spec.sample_rate_hz
         self.events: Counter[str] = Counter()
         self.reset()
 
@@ -163,6 +169,7 @@ class Fuser:
             if self.fill_missing and stamp <= self._newest_clock:  # a clock back behind the ticks a fallback gave
                 self.dropped[f"behind_clock_{self._names[source]}"] += 1
                 return released
+            self._hold_clock(source, stamp)
             self._pending.append((stamp, values, source))
             self._latest[source] = max(self._latest[source], stamp)
             self._last_tick = (stamp, values)
@@ -184,6 +191,20 @@ class Fuser:
             self._latest[source] = max(self._latest[source], stamp)
             self._prune(source)
         return released + self._drain()
+
+    def _hold_clock(self, source: int, stamp: float) -> None:
+        """Fill the ticks the clock missed since its last one, if they span at most staleness_s, with
+        its last values, evenly spaced at about its rate."""
+        if self._last_tick is None:
+            return
+        last, values = self._last_tick
+        gap = stamp - last
+        if not 1.5 * self._period < gap <= self.spec.staleness_s + 0.5 * self._period:
+            return
+        n = round(gap / self._period) - 1
+        for k in range(1, n + 1):
+            self._pending.append((last + k * gap / (n + 1), values, source))
+        self.held[self._names[source]] += n
 
     def _prune(self, source: int) -> None:
         """Forget the readings no clock message can use: all but the newest one at or before the oldest

@@ -379,6 +379,8 @@ class ClassifierNode(LifecycleNode):
         self._latency_max = 0.0
         for source, n in sorted(p.cutter.fuser.missing.items()):
             kv.append(KeyValue(key=f"samples without {source}", value=str(n)))
+        for source, n in sorted(p.cutter.fuser.held.items()):
+            kv.append(KeyValue(key=f"samples held: {source}", value=str(n)))
         kv.append(KeyValue(key="model (last step)", value=p.last_model))
         stale = [k for k in p.cutter.dropped if k.startswith("stale_")]
         if silent and len(silent) == len(p.topics):
