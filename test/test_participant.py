@@ -36,6 +36,8 @@ def test_an_id_whose_port_is_taken_is_skipped() -> None:
 def test_profile_written_for_fast_dds_only_and_never_over_the_users(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     assert use_own_participant_id({"ROS_DOMAIN_ID": "3", SWITCH: "0"}) is None  # switched off
+    with pytest.raises(ValueError, match="allowed are 1 .* and 0"):
+        use_own_participant_id({SWITCH: "off"})  # not a silent "on"
     env = {"ROS_DOMAIN_ID": str(40 + os.getpid() % 50)}  # on by default
     profile = use_own_participant_id(env)
     assert profile is not None

@@ -14,7 +14,8 @@ from torch import nn
 from terrain_classifier.core.netconfig import NetConfig
 from terrain_classifier.data.datasets import grouped_split, load_steps
 from terrain_classifier.learning.config import ExperimentConfig, FitConfig
-from terrain_classifier.learning.trainer import train
+from terrain_classifier.learning.network import TerrainRNN
+from terrain_classifier.learning.trainer import frame_loss, train
 from terrain_classifier.learning.training import fit
 
 
@@ -61,10 +62,14 @@ def test_lower_is_better_for_min_objectives() -> None:
     assert torch.equal(out.state["weight"], objective.seen[3])
 
 
-@pytest.mark.parametrize("augment", [{"augment_gain": 0.1}, {"augment_shift": 0.5}], ids=["gain", "shift"])
+@pytest.mark.parametrize(
+    "augment",
+    [{"augment_gain": 0.1}, {"augment_shift": 0.5}, {"frame_loss": 0.5}],
+    ids=["gain", "shift", "frame-loss"],
+)
 def test_same_seed_same_data_same_model(small_dataset: Path, augment: dict) -> None:
     """Each augmentation draws from the run's seed: the same seed gives the same model, another seed
-    another, and the augmentation changes what was learnt."""
+    another, and the augmentation (or the per-frame loss) changes what was learnt."""
     exp = ExperimentConfig(net=NetConfig(hidden=6, fc=4), fit=FitConfig(max_epochs=2, batch_size=16, **augment))
     data = load_steps([small_dataset], exp.spec, exp.segmentation)
     a, b = (fit(data, exp, progress=False).model.net.state_dict() for _ in range(2))
@@ -74,6 +79,28 @@ def test_same_seed_same_data_same_model(small_dataset: Path, augment: dict) -> N
     off = replace(exp, fit=replace(exp.fit, **{k: 0.0 for k in augment}))
     plain = fit(data, off, progress=False).model.net.state_dict()
     assert not all(torch.allclose(a[k], plain[k], atol=1e-6, rtol=0) for k in a)
+
+
+@pytest.mark.parametrize("pool", ["none", "mean"])
+@pytest.mark.parametrize("cell", ["gru", "lstm"])
+def test_frame_logits_are_the_results_of_the_step_cut_after_each_update(cell: str, pool: str) -> None:
+    """fit.frame_loss trains on the result after every RNN update of a step: each valid entry is what
+    the step cut there would give (its last: the step's own result), padding is masked, and at
+    weight 0 the loss is the plain cross-entropy of the step's result."""
+    torch.manual_seed(0)
+    cfg = NetConfig(frontend="stft", window=16, hop=8, bands=4, pool=pool, cell=cell, hidden=6, fc=4)
+    net = TerrainRNN(5, 3, cfg).eval()
+    steps = [torch.randn(n, 5) for n in (40, 90, 16)]
+    with torch.no_grad():
+        logits, mask = net.frame_logits(steps)
+        assert mask.sum(1).tolist() == [4, 10, 1]
+        torch.testing.assert_close(logits[torch.arange(3), mask.sum(1) - 1], net(steps), atol=1e-6, rtol=0)
+        for k in (1, 5):  # the step cut after its k-th frame
+            torch.testing.assert_close(logits[1, k - 1], net([steps[1][: 16 + (k - 1) * 8]])[0], atol=1e-6, rtol=0)
+        y = torch.tensor([0, 2, 1])
+        plain = nn.functional.cross_entropy(net(steps), y)
+        torch.testing.assert_close(frame_loss(net, steps, y, 0.0), plain, atol=1e-6, rtol=0)
+        assert not torch.isclose(frame_loss(net, steps, y, 1.0), plain)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

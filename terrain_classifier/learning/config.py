@@ -64,6 +64,9 @@ class FitConfig:
     # probability that a training example is read shifted by a random offset into the next example of
     # its recording (back-to-back windows of one class: a wheeled robot's fixed windows); 0: off
     augment_shift: Annotated[float, Ge(0), Le(1)] = 0.0
+    # weight of the loss of the result after every RNN update of a step (each frame told the step's
+    # class) against the loss of the step's end result alone; 0: the end only
+    frame_loss: Annotated[float, Ge(0), Le(1)] = 0.0
     ft_lr_factor: Annotated[float, Gt(0), Le(1)] = 0.1  # FE+FT: fine-tuning learning rate / lr
     novelty_quantile: Annotated[float, Gt(0), Lt(1)] = 0.99  # of validation novelty scores: the unknown threshold
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
-from torch.nn.utils.rnn import pack_padded_sequence, pad_sequence
+from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence, pad_sequence
 
 from ..core import frontend
 from ..core.inputs import InputSpec
@@ -162,6 +162,25 @@ class TerrainRNN(StepInputs):
 
     def forward(self, steps: list[torch.Tensor]) -> torch.Tensor:
         return self.head(self.head_input(steps))
+
+    def frame_logits(self, steps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits from the state after every RNN update of each step (batch, updates, classes), and
+        the mask of the valid ones (batch, updates): what the result would be had the step ended
+        there. With ``pool: mean`` the head reads the running mean of the features so far, as the
+        streaming RNN does. Training only (``fit.frame_loss``); the last valid entry is :meth:`forward`."""
+        feats = [self.features(s) for s in steps]
+        lengths = torch.tensor([len(f) for f in feats])
+        x = pad_sequence(feats, batch_first=True)
+        packed = pack_padded_sequence(x, lengths, batch_first=True, enforce_sorted=False)
+        if self.pre is not None:
+            packed, _ = self.pre(packed)
+        out, _ = self.rnn(packed)
+        h, _ = pad_packed_sequence(out, batch_first=True, total_length=x.shape[1])  # (B, T, hidden)
+        mask = torch.arange(x.shape[1])[None, :] < lengths[:, None]
+        if self.net.pool == "mean":
+            counts = torch.arange(1, x.shape[1] + 1, dtype=x.dtype, device=x.device)[None, :, None]
+            h = torch.cat([h, torch.cumsum(x, dim=1) / counts], dim=2)
+        return self.head(h), mask.to(h.device)
 
 
 @dataclass

@@ -177,16 +177,31 @@ def l2_penalty(net: nn.Module) -> torch.Tensor:
     return sum((p**2).sum() for n, p in net.named_parameters() if "weight" in n and p.requires_grad)  # type: ignore[return-value]
 
 
+def frame_loss(net: nn.Module, xs: list[torch.Tensor], y: torch.Tensor, weight: float) -> torch.Tensor:
+    """(1 - weight) x the cross-entropy of each step's result + weight x the mean cross-entropy of the
+    results after every RNN update of it (each step's updates averaged, then the steps): every frame
+    of a step is told the step's class, many more signals per example than one at its end."""
+    logits, mask = net.frame_logits(xs)
+    per = nn.functional.cross_entropy(logits.transpose(1, 2), y[:, None].expand(mask.shape), reduction="none")
+    m = mask.to(per.dtype)
+    mean_frames = ((per * m).sum(1) / m.sum(1)).mean()
+    last = mask.sum(1) - 1
+    final = per[torch.arange(len(xs)), last].mean()
+    return (1.0 - weight) * final + weight * mean_frames
+
+
 @dataclass
 class Classify:
     """Cross-entropy (+ L2) on class indices; selection by validation accuracy, then loss."""
 
     l2: float = 0.0
     mode: Literal["max", "min"] = "max"
+    frame_loss: float = 0.0  # weight of the mean loss over every RNN update of a step (fit.frame_loss)
 
     def loss(self, net: nn.Module, xs: list[torch.Tensor], y: torch.Tensor | None) -> torch.Tensor:
         assert y is not None
-        loss = nn.functional.cross_entropy(net(xs), y)
+        plain = not self.frame_loss
+        loss = nn.functional.cross_entropy(net(xs), y) if plain else frame_loss(net, xs, y, self.frame_loss)
         return loss + self.l2 * l2_penalty(net) if self.l2 else loss
 
     def validate(self, net: nn.Module, xs: list[torch.Tensor], y: torch.Tensor | None) -> dict[str, float]:

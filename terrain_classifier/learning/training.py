@@ -231,7 +231,8 @@ def fit(
     y = torch.tensor([classes.index(lab) for lab in labels]).to(device)
 
     def run(lr: float, desc: str) -> Outcome:
-        return train(net, Classify(cfg.l2), xs, y, split, cfg, lr=lr, desc=desc, progress=progress, successors=nexts)
+        objective = Classify(cfg.l2, frame_loss=cfg.frame_loss)
+        return train(net, objective, xs, y, split, cfg, lr=lr, desc=desc, progress=progress, successors=nexts)
 
     best = first = run(cfg.lr, "train")
     stages = {"first": {"best_epoch": first.epoch, "val_accuracy": first.monitor, "epochs": len(first.history)}}

@@ -431,7 +431,11 @@ def main(args: list[str] | None = None) -> int:
     # 6 x 422 by 422 x 422 product, 0.2 ms), and waking OpenBLAS's worker threads for it cost the
     # step-end latency milliseconds (median 5.4 ms, p99 25 ms against 1.8 / 2.8 ms measured)
     threadpool_limits(limits=1, user_api="blas")
-    profile = use_own_participant_id()  # a restarted node must not take the killed one's DDS ports
+    try:
+        profile = use_own_participant_id()  # a restarted node must not take the killed one's DDS ports
+    except ValueError as e:
+        print(f"{NODE_NAME}: {e}", file=sys.stderr)
+        return 2
     rclpy.init(args=args)
     node = None
     try:

@@ -62,7 +62,12 @@ def use_own_participant_id(environ: MutableMapping[str, str] = os.environ) -> Pa
     """Point Fast DDS at a profile with a free participant ID picked by this process's ID (call it
     before rclpy.init). Returns the profile written (the caller deletes it at exit), or None when
     it is switched off, the RMW is not Fast DDS, the user has a profile, or no ID is free."""
-    if environ.get(SWITCH, "1") == "0":
+    switch = environ.get(SWITCH, "1")
+    if switch not in ("0", "1"):
+        raise ValueError(
+            f"{SWITCH}={switch!r}: allowed are 1 (the default: a free participant ID) and 0 (Fast DDS picks)"
+        )
+    if switch == "0":
         return None
     if environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
         return None
