@@ -17,7 +17,8 @@ steps classified by the primary model and by fallbacks, resident memory (VmRSS) 
 process at its start and end, step latency (the message that ends a step published -> its result
 received) p50/p99 in the first and last 5 minutes, per minute (JSON), and the ten slowest; and for
 each step lost while the node was up, the node's counts on /diagnostics (dropped samples, steps,
-events, samples without a source) that changed in the 5 s either side of it.
+events, samples without a source, samples held) that changed in the 5 s either side of it; and each
+node process's counts in its last /diagnostics (``final_counts``).
 """
 
 from __future__ import annotations
@@ -259,7 +260,26 @@ def main() -> None:
         write_json(a.json, out)
 
 
-COUNTED = ("dropped samples: ", "steps ", "event ", "samples without ")  # the node's counts, not rates
+COUNTED = ("dropped samples: ", "steps ", "event ", "samples without ", "samples held: ")  # counts, not rates
+
+
+def final_counts(diagnostics: list[tuple[float, dict[str, str]]], killed: float) -> dict[str, dict[str, float]]:
+    """Each node process's counts in its last /diagnostics (before the kill, and at the end): every
+    reason it counted a sample or a step dropped, held or skipped, and how often."""
+    out = {}
+    for name, values in (
+        ("first_process", [v for t, v in diagnostics if t < killed][-1:]),
+        ("second_process", [v for t, v in diagnostics if t >= killed][-1:]),
+    ):
+        counts = {}
+        for key, value in (values[0] if values else {}).items():
+            if key.startswith(COUNTED):
+                try:
+                    counts[key] = float(value)
+                except ValueError:
+                    continue
+        out[name] = counts
+    return out
 
 
 def counters_changed(diagnostics: list[tuple[float, dict[str, str]]], t0: float, t1: float) -> dict[str, float]:
@@ -347,6 +367,7 @@ def figures(
         "segments_played": len(played),
         "foot_outages": sum(s["dead"] is not None for s in played),
         "diagnostics_received": len(diagnostics),
+        "final_counts": final_counts(diagnostics, down[0]),
         "steps_expected": expected,
         "steps_published_matched": expected - lost_up - lost_down,
         "steps_published_total": len(results),
