@@ -11,7 +11,7 @@ net:
   cell: lstm                # chosen on inner 3-fold validation of the training folds (README)
   hidden: 64
   layers: 1
-  fc: 32
+  fc: 0                     # no FC layer: the head is linear on the state and the mean frame features (README)
   dropout: 0.1
   deltas: true
   norm: train
@@ -19,11 +19,11 @@ net:
   window: 16                # 0.32 s at 50 Hz
   hop: 8
   bands: 4
-  pool: none                # mean lost on validation splits (README)
+  pool: mean                # the head also reads the window's mean frame features; with fc 0 and l2 0.01, chosen on inner validation folds (README)
 fit:
   lr: 0.005
   batch_size: 32
-  l2: 0.0001
+  l2: 0.01
   max_epochs: 40
   patience: 15
   lr_drop_patience: 5
