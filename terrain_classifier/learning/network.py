@@ -151,14 +151,18 @@ class TerrainRNN(StepInputs):
         if any(len(s) < 1 for s in steps):
             raise ValueError("a step with no samples cannot be classified")
         feats = [self.features(s) for s in steps]
-        lengths = torch.tensor([len(f) for f in feats])
-        x = pad_sequence(feats, batch_first=True)
-        packed = pack_padded_sequence(x, lengths, batch_first=True, enforce_sorted=False)
-        if self.pre is not None:
-            packed, _ = self.pre(packed)
-        _, state = self.rnn(packed)
+        _, state = self.rnn(self._packed(feats))
         h = state[0] if isinstance(state, tuple) else state
         return h[-1], feats
+
+    def _packed(self, feats: list[torch.Tensor]) -> Any:
+        """What the RNN reads of a batch of steps, packed (padding never enters), through the
+        predictor first when there is one."""
+        lengths = torch.tensor([len(f) for f in feats])
+        packed = pack_padded_sequence(
+            pad_sequence(feats, batch_first=True), lengths, batch_first=True, enforce_sorted=False
+        )
+        return self.pre(packed)[0] if self.pre is not None else packed
 
     def forward(self, steps: list[torch.Tensor]) -> torch.Tensor:
         return self.head(self.head_input(steps))
@@ -171,10 +175,7 @@ class TerrainRNN(StepInputs):
         feats = [self.features(s) for s in steps]
         lengths = torch.tensor([len(f) for f in feats])
         x = pad_sequence(feats, batch_first=True)
-        packed = pack_padded_sequence(x, lengths, batch_first=True, enforce_sorted=False)
-        if self.pre is not None:
-            packed, _ = self.pre(packed)
-        out, _ = self.rnn(packed)
+        out, _ = self.rnn(self._packed(feats))
         h, _ = pad_packed_sequence(out, batch_first=True, total_length=x.shape[1])  # (B, T, hidden)
         mask = torch.arange(x.shape[1])[None, :] < lengths[:, None]
         if self.net.pool == "mean":
