@@ -263,41 +263,35 @@ def main() -> None:
 COUNTED = ("dropped samples: ", "steps ", "event ", "samples without ", "samples held: ")  # counts, not rates
 
 
-def final_counts(diagnostics: list[tuple[float, dict[str, str]]], killed: float) -> dict[str, dict[str, float]]:
-    """Each node process's counts in its last /diagnostics (before the kill, and at the end): every
-    reason it counted a sample or a step dropped, held or skipped, and how often."""
+def counts(values: dict[str, str]) -> dict[str, float]:
+    """The node's numeric counts (COUNTED keys) in one /diagnostics message."""
     out = {}
-    for name, values in (
-        ("first_process", [v for t, v in diagnostics if t < killed][-1:]),
-        ("second_process", [v for t, v in diagnostics if t >= killed][-1:]),
-    ):
-        counts = {}
-        for key, value in (values[0] if values else {}).items():
-            if key.startswith(COUNTED):
-                try:
-                    counts[key] = float(value)
-                except ValueError:
-                    continue
-        out[name] = counts
+    for key, value in values.items():
+        if key.startswith(COUNTED):
+            try:
+                out[key] = float(value)
+            except ValueError:
+                continue
     return out
 
 
+def final_counts(diagnostics: list[tuple[float, dict[str, str]]], killed: float) -> dict[str, dict[str, float]]:
+    """Each node process's counts in its last /diagnostics (before the kill, and at the end): every
+    reason it counted a sample or a step dropped, held or skipped, and how often."""
+    first = [v for t, v in diagnostics if t < killed][-1:]
+    second = [v for t, v in diagnostics if t >= killed][-1:]
+    return {"first_process": counts(first[0]) if first else {}, "second_process": counts(second[0]) if second else {}}
+
+
 def counters_changed(diagnostics: list[tuple[float, dict[str, str]]], t0: float, t1: float) -> dict[str, float]:
-    """How the node's numeric /diagnostics values (its drop counts) changed from just before ``t0``
-    to just after ``t1``: why a step was lost, where the node counted it."""
+    """How the node's counts changed from just before ``t0`` to just after ``t1``: why a step was
+    lost, where the node counted it."""
     before = [v for t, v in diagnostics if t <= t0][-1:]
     after = [v for t, v in diagnostics if t >= t1][:1]
     if not before or not after:
         return {}
-    out = {}
-    for key, value in after[0].items():
-        try:
-            change = float(value) - float(before[0].get(key, 0))
-        except ValueError:
-            continue
-        if change and key.startswith(COUNTED):
-            out[key] = change
-    return out
+    was = counts(before[0])
+    return {key: n - was.get(key, 0.0) for key, n in counts(after[0]).items() if n != was.get(key, 0.0)}
 
 
 def latency_by_minute(lat: np.ndarray) -> list[dict[str, float]]:

@@ -192,6 +192,11 @@ class Fuser:
             self._prune(source)
         return released + self._drain()
 
+    def holds(self, gap: float) -> bool:
+        """Whether the clock's ticks missed over ``gap`` seconds between two of its messages are
+        filled in (at most staleness_s of them, give or take half a tick)."""
+        return gap <= self.spec.staleness_s + 0.5 * self._period
+
     def _hold_clock(self, source: int, stamp: float) -> None:
         """Fill the ticks the clock missed since its last one, if they span at most staleness_s, with
         its last values, evenly spaced at about its rate."""
@@ -199,7 +204,7 @@ class Fuser:
             return
         last, values = self._last_tick
         gap = stamp - last
-        if not 1.5 * self._period < gap <= self.spec.staleness_s + 0.5 * self._period:
+        if not 1.5 * self._period < gap or not self.holds(gap):
             return
         n = round(gap / self._period) - 1
         for k in range(1, n + 1):

@@ -228,7 +228,7 @@ class StepCutter:
             elif last > -math.inf:
                 # clock messages that never arrived (lost in transport, a full queue, a sensor hiccup)
                 missed = round((stamp - last) * self.spec.sample_rate_hz) - 1
-                held = stamp - last <= self.spec.staleness_s + 0.5 / self.spec.sample_rate_hz  # the fuser fills them in
+                held = self.fuser.holds(stamp - last)  # the fuser fills them in
                 if 0 < missed < 10 * self.spec.sample_rate_hz and not held:  # longer: a pause, not lost messages
                     self.fuser.dropped[f"missed_{self.spec.clock}"] += missed
         for t, sample in self.fuser.push(source, stamp, values):

@@ -151,17 +151,19 @@ class TerrainRNN(StepInputs):
         if any(len(s) < 1 for s in steps):
             raise ValueError("a step with no samples cannot be classified")
         feats = [self.features(s) for s in steps]
-        _, state = self.rnn(self._packed(feats))
+        _, state = self.rnn(self._packed(*self._padded(feats)))
         h = state[0] if isinstance(state, tuple) else state
         return h[-1], feats
 
-    def _packed(self, feats: list[torch.Tensor]) -> Any:
-        """What the RNN reads of a batch of steps, packed (padding never enters), through the
+    @staticmethod
+    def _padded(feats: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """A batch of steps' features padded to the longest (batch, updates, features), and their lengths."""
+        return pad_sequence(feats, batch_first=True), torch.tensor([len(f) for f in feats])
+
+    def _packed(self, x: torch.Tensor, lengths: torch.Tensor) -> Any:
+        """What the RNN reads of a padded batch, packed (padding never enters), through the
         predictor first when there is one."""
-        lengths = torch.tensor([len(f) for f in feats])
-        packed = pack_padded_sequence(
-            pad_sequence(feats, batch_first=True), lengths, batch_first=True, enforce_sorted=False
-        )
+        packed = pack_padded_sequence(x, lengths, batch_first=True, enforce_sorted=False)
         return self.pre(packed)[0] if self.pre is not None else packed
 
     def forward(self, steps: list[torch.Tensor]) -> torch.Tensor:
@@ -172,10 +174,8 @@ class TerrainRNN(StepInputs):
         the mask of the valid ones (batch, updates): what the result would be had the step ended
         there. With ``pool: mean`` the head reads the running mean of the features so far, as the
         streaming RNN does. Training only (``fit.frame_loss``); the last valid entry is :meth:`forward`."""
-        feats = [self.features(s) for s in steps]
-        lengths = torch.tensor([len(f) for f in feats])
-        x = pad_sequence(feats, batch_first=True)
-        out, _ = self.rnn(self._packed(feats))
+        x, lengths = self._padded([self.features(s) for s in steps])
+        out, _ = self.rnn(self._packed(x, lengths))
         h, _ = pad_packed_sequence(out, batch_first=True, total_length=x.shape[1])  # (B, T, hidden)
         mask = torch.arange(x.shape[1])[None, :] < lengths[:, None]
         if self.net.pool == "mean":
