@@ -10,7 +10,9 @@ messages removed. Figures per silent source: steps walked (the walk's ground-tru
 published, accuracy, and steps and accuracy per model that classified them (primary, a fallback
 of the model file, or none). ``bursts_imu`` loses bursts of 5-45 consecutive IMU messages (0.05-0.45 s,
 under the fusion's 0.5 s wait, so no fallback clock stands in), about one burst per 4 s (one DyRET
-step); ``bursts_all`` does the same to every source independently. Seeded: the same bursts each run.
+step); ``bursts_all`` does the same to every source independently; ``stall_all`` loses every source at
+once for 0.5-1.0 s (beyond the hold), about once per 8 s: a reader stalled past its queue.
+Seeded: the same bursts each run.
 """
 
 from __future__ import annotations
@@ -41,6 +43,25 @@ SILENT_FROM_S = 10.0  # of the walk's log time
 BURSTS = {"bursts_imu": ("/dyret/sensor/imu",), "bursts_all": tuple(t for t in SOURCES.values() if t)}
 BURST_START_P = 1 / 400  # per message: about one burst per 4 s at 100 Hz
 BURST_LEN = (5, 45)  # messages
+STALL_EVERY_S, STALL_S = 8.0, (0.5, 1.0)  # stall_all: every source at once, beyond the 0.5 s hold
+
+
+def stall_filter(seed: int):
+    """A ``copy_bag`` filter that loses every source's messages at once for 0.5-1.0 s, about once per
+    8 s (a reader stalled past its queue: what the soak saw on a loaded machine), seeded."""
+    rng = random.Random(f"stall:{seed}")
+    until = [-1.0]
+    next_at = [None]
+
+    def keep(_topic: str, ts: float) -> bool:
+        if next_at[0] is None:
+            next_at[0] = ts + rng.expovariate(1 / STALL_EVERY_S)
+        if ts >= next_at[0]:
+            until[0] = ts + rng.uniform(*STALL_S)
+            next_at[0] = until[0] + rng.expovariate(1 / STALL_EVERY_S)
+        return ts >= until[0]
+
+    return keep
 
 
 def burst_filter(topics: tuple[str, ...], seed: int):
@@ -115,6 +136,12 @@ def main() -> None:
                 copy_bag(w, cut, burst_filter(topics, int(w.name[1:])))
                 bags.append(cut)
             out[name] = figures(model, bags, walked)
+        bags = []
+        for w in walks:
+            cut = Path(d) / f"{w.name}_stall"
+            copy_bag(w, cut, stall_filter(int(w.name[1:])))
+            bags.append(cut)
+        out["stall_all"] = figures(model, bags, walked)
     out["seconds"] = time.monotonic() - started
     for key, value in out.items():
         print(f"{key}: {value}")

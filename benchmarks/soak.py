@@ -12,7 +12,10 @@ known exactly: the offline replay of each segment as played (same pipeline, degr
 
 Figures: steps published against steps expected, steps lost while the node was up and while it
 was down (from the kill to the first step published after the restart: the new process's start-up
-and its discovery by DDS), time from the restart to the first published step, accuracy of the
+and its discovery by DDS), time from the restart to the first published step (which includes the
+rest of the step under way when the node came up: that one cannot be whole), the steps lost that
+began after the restarted node was up (subscribed: "resumes within one step" means none), and the
+first of those steps (when it began and ended after the node was up, published or not), accuracy of the
 steps classified by the primary model and by fallbacks, resident memory (VmRSS) of each node
 process at its start and end, step latency (the message that ends a step published -> its result
 received) p50/p99 in the first and last 5 minutes, per minute (JSON), and the ten slowest; and for
@@ -316,7 +319,8 @@ def figures(
     diagnostics: list[tuple[float, dict[str, str]]],
 ) -> dict[str, Any]:
     got = {(round(r["start"], 3), round(r["end"], 3)): r for r in results}
-    expected = lost_up = lost_down = 0
+    expected = lost_up = lost_down = lost_after_up = 0
+    first_whole: tuple[float, float, dict[str, Any] | None] | None = None  # the first step begun after the restart
     lost_at: list[dict[str, Any]] = []  # where each step lost while the node was up was
     by_model: dict[str, list[bool]] = {}
     latencies: list[tuple[float, float]] = []  # (wall time since start, ms)
@@ -335,9 +339,14 @@ def figures(
                 continue
             expected += 1
             live = got.get(key)
+            i0 = int(np.searchsorted(stamps, e["start"] + seg_run["offset"] - 1e-5))
+            began = walls[min(i0, len(walls) - 1)]  # when the step's first clock message was published
+            if began >= down[1] and (first_whole is None or began < first_whole[0]):
+                first_whole = (began, published, live)
             if live is None:
                 if down[0] - 1.0 <= published <= first_after:  # killed, restarting, rediscovered by DDS
                     lost_down += 1
+                    lost_after_up += began >= down[1]  # though the restarted node was up when it began
                 else:
                     lost_up += 1
                     lost_at.append(
@@ -370,6 +379,15 @@ def figures(
         "lost_while_up": lost_at,
         "restart_s": down[1] - down[0],
         "first_step_after_restart_s": first_after - down[1],
+        "steps_lost_begun_after_restart": lost_after_up,
+        "first_step_begun_after_restart": None
+        if first_whole is None
+        else {
+            "began_s_after_up": first_whole[0] - down[1],
+            "ended_s_after_up": first_whole[1] - down[1],
+            "published": first_whole[2] is not None,
+            "received_s_after_end": None if first_whole[2] is None else first_whole[2]["received"] - first_whole[1],
+        },
         "accuracy_primary": float(np.mean(by_model.get("primary", [np.nan]))),
         "steps_primary": len(by_model.get("primary", [])),
         "accuracy_fallback": float(np.mean(by_model.get("fallback", [np.nan]))),

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from terrain_classifier.core.fusion import Fuser
-from terrain_classifier.core.robots import robot_spec
+from terrain_classifier.core.robots import load_robot, robot_spec
 from terrain_classifier.core.segmentation import ContactSegmenter, FixedSegmenter, SegmentationConfig, StepCutter
 from terrain_classifier.data.simulate import SPEEDS, TERRAINS, simulate
 
@@ -127,6 +127,30 @@ def test_messages_lost_for_less_than_the_staleness_are_held_not_a_gap(degraded: 
         assert all(c.ok for c in closed) and cutter.events["clock_fl"] == 1
     else:
         assert [c.skipped for c in closed].count("gap") == 1 and cutter.dropped["missed_imu"] == lost
+
+
+def test_a_step_with_every_source_lost_beyond_the_hold_is_cut_up_to_the_robots_max_gap() -> None:
+    """A stalled reader loses every source at once. DyRET's robot file lets a step keep a hole of up
+    to max_gap_s (1 s) of no samples at all (beyond the 0.5 s hold), so it is still classified; a
+    longer one skips the step as a gap, counted."""
+    robot = load_robot("dyret")
+    seg = SegmentationConfig(**robot.segmentation)
+    assert seg.max_gap_s == 1.0 and robot.spec.staleness_s == 0.5
+    msgs = _messages(simulate(["grass"] * 4, speed=5, seed=8))
+    t0 = msgs[0][0]
+
+    def steps(hole: float) -> tuple[list, StepCutter]:
+        kept = [m for m in msgs if not (t0 + 5.0 <= m[0] < t0 + 5.0 + hole)]
+        cutter = StepCutter(robot.spec, seg)
+        return [c for t, i, v in kept for c, _ in cutter.push(i, t, v) if c is not None], cutter
+
+    whole, _ = steps(0.0)
+    held, cutter = steps(0.8)
+    assert [(c.start, c.end, c.ok) for c in held] == [(c.start, c.end, c.ok) for c in whole]
+    assert cutter.dropped["missed_imu"] == 80 and not cutter.fuser.held
+    longer, cutter = steps(1.2)
+    assert [c.skipped for c in longer].count("gap") == 1 and cutter.skipped["gap"] == 1
+    assert len([c for c in longer if c.ok]) == len([c for c in whole if c.ok]) - 1
 
 
 @pytest.mark.parametrize("scale", [1.0, 10.0], ids=["late-by-30ms", "late-by-300ms"])
