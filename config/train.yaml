@@ -9,19 +9,19 @@ net:
   cell: gru                 # gru | lstm
   hidden: 48
   layers: 1
-  fc: 32                    # units of the fully connected tanh layer; 0 for none
-  dropout: 0.1
+  fc: 0                     # units of a fully connected tanh layer; 0: none, the head is linear (chosen on inner validation folds, README)
+  dropout: 0.3
   deltas: true              # also feed per-sample changes (helps the RNN see vibration frequency)
   norm: train               # train (training-set statistics) | causal_step (+ the step's running stats) | step (offline only)
   frontend: stft            # stft: the GRU reads log band powers of a frame every hop samples | none: every sample (the paper's)
   window: 64                # stft: samples per frame (0.64 s; chosen on validation splits of training folds, README)
   hop: 32                   # stft: samples between frames: the GRU advances once per hop
   bands: 16                 # stft: frequency bands per channel (equal width above DC), plus the frame's mean
-  pool: none                # none | mean: the head also reads the step's mean frame features (lost on validation, README)
+  pool: logmean             # none | mean | logmean: the head also reads the log of the step's mean band powers (Welch's estimate; chosen on inner validation folds, README)
 fit:
   lr: 0.005
   batch_size: 64
-  l2: 0.0001
+  l2: 0.003
   max_epochs: 40
   patience: 15
   lr_drop_patience: 5

@@ -12,18 +12,18 @@ net:
   hidden: 64
   layers: 1
   fc: 0                     # no FC layer: the head is linear on the state and the mean frame features (README)
-  dropout: 0.1
+  dropout: 0.3
   deltas: true
   norm: train
   frontend: stft            # chosen on validation splits of the training folds (README)
-  window: 16                # 0.32 s at 50 Hz
-  hop: 8
-  bands: 4
-  pool: mean                # the head also reads the window's mean frame features; with fc 0 and l2 0.01, chosen on inner validation folds (README)
+  window: 32                # 0.64 s at 50 Hz
+  hop: 16
+  bands: 16
+  pool: logmean             # the head also reads the log of the window's mean band powers (Welch's estimate); with fc 0, l2 0.003 and dropout 0.3, chosen on inner validation folds (README)
 fit:
   lr: 0.005
   batch_size: 32
-  l2: 0.01
+  l2: 0.003
   max_epochs: 40
   patience: 15
   lr_drop_patience: 5

@@ -147,7 +147,10 @@ def test_frontend_window_and_hop_are_checked_against_rate_and_step_length() -> N
         load_experiment(None, [*stft, "net.norm=causal_step"])
     with pytest.raises(ConfigError, match="net.pool mean averages the front-end's frames: it needs net.frontend stft"):
         load_experiment(None, ["net.frontend=none", "net.pool=mean"])
-    with pytest.raises(ConfigError, match="net.pool = 'max' is not allowed: input should be 'none' or 'mean'"):
+    with pytest.raises(ConfigError, match="net.pool logmean averages the front-end's frames: it needs net.frontend"):
+        load_experiment(None, ["net.frontend=none", "net.pool=logmean"])
+    allowed = "input should be 'none', 'mean' or 'logmean'"
+    with pytest.raises(ConfigError, match=f"net.pool = 'max' is not allowed: {allowed}"):
         load_experiment(None, [*stft, "net.pool=max"])
     assert load_experiment(None, [*stft, "net.window=150"]).net.window == 150  # 1.5 s: exactly the shortest step
 

@@ -83,6 +83,7 @@ def test_format_1_files_still_load_and_convert(tmp_path: Path) -> None:
         NetConfig(frontend="stft", window=32, hop=16, bands=8, predictor_hidden=6, predictor_layers=2),
         NetConfig(frontend="stft", window=16, hop=8, bands=4, pool="mean"),
         NetConfig(frontend="stft", window=16, hop=8, bands=4, pool="mean", fc=0),
+        NetConfig(frontend="stft", window=16, hop=8, bands=4, pool="logmean", fc=0),
     ],
 )
 def test_expected_weights_are_the_torch_networks(cfg: NetConfig) -> None:

@@ -84,6 +84,8 @@ def _frontend_model(
         ("lstm", 2, 8, 1, 4, 0, "none"),
         ("gru", 1, 16, 8, 4, 8, "mean"),
         ("lstm", 2, 20, 7, 5, 0, "mean"),
+        ("lstm", 1, 16, 8, 4, 0, "logmean"),
+        ("gru", 2, 20, 7, 5, 8, "logmean"),
     ],
 )
 def test_frontend_streaming_equals_batch(

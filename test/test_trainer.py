@@ -81,7 +81,7 @@ def test_same_seed_same_data_same_model(small_dataset: Path, augment: dict) -> N
     assert not all(torch.allclose(a[k], plain[k], atol=1e-6, rtol=0) for k in a)
 
 
-@pytest.mark.parametrize("pool", ["none", "mean"])
+@pytest.mark.parametrize("pool", ["none", "mean", "logmean"])
 @pytest.mark.parametrize("cell", ["gru", "lstm"])
 def test_frame_logits_are_the_results_of_the_step_cut_after_each_update(cell: str, pool: str) -> None:
     """fit.frame_loss trains on the result after every RNN update of a step: each valid entry is what

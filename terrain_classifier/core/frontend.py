@@ -34,14 +34,25 @@ def n_features(n_channels: int, bands: int) -> int:
     return n_channels * (bands + 1)
 
 
-def frame_features(frame: np.ndarray, hann: np.ndarray, band: np.ndarray) -> np.ndarray:
-    """One frame (window, channels) of normalised samples -> (channels * (bands + 1)) features:
-    per channel its log band powers, then its mean."""
+def frame_power(frame: np.ndarray, hann: np.ndarray, band: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One frame (window, channels) of normalised samples -> its band powers (channels, bands) and
+    each channel's mean (channels, 1)."""
     f = frame.T.astype(np.float64)
     m = f.mean(axis=1, keepdims=True)
     spec = np.fft.rfft((f - m) * hann, axis=1)
-    power = (spec.real**2 + spec.imag**2) @ band
-    return np.concatenate([np.log(power + POWER_EPS), m], axis=1).reshape(-1)
+    return (spec.real**2 + spec.imag**2) @ band, m
+
+
+def features_of(power: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """Band powers (channels, bands) and means (channels, 1) -> (channels * (bands + 1)) features:
+    per channel its log band powers, then its mean. For one frame, or (``pool: logmean``) for a step's
+    frames averaged so far, Welch's estimate: log of the mean power, steadier than the mean log."""
+    return np.concatenate([np.log(power + POWER_EPS), mean], axis=1).reshape(-1)
+
+
+def frame_features(frame: np.ndarray, hann: np.ndarray, band: np.ndarray) -> np.ndarray:
+    """One frame (window, channels) of normalised samples -> (channels * (bands + 1)) features."""
+    return features_of(*frame_power(frame, hann, band))
 
 
 def frame_count(samples: int, window: int, hop: int) -> int:

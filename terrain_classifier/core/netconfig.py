@@ -32,8 +32,9 @@ class NetConfig:
     hop: Annotated[int, Ge(1)] = 16  # stft: samples between frames (the GRU advances once per hop)
     bands: Annotated[int, Ge(1)] = 8  # stft: frequency bands per channel
     # mean: the head also reads the step's running mean of the (normalised) frame features, a
-    # linear recurrence kept beside the GRU's state (what a Welch spectrum is to a periodogram)
-    pool: Literal["none", "mean"] = "none"
+    # linear recurrence kept beside the GRU's state; logmean: the log of the step's running mean band
+    # powers instead of the mean of their logs (Welch's estimate; normalised as the frame features)
+    pool: Literal["none", "mean", "logmean"] = "none"
 
     def __post_init__(self) -> None:
         if self.cell not in ("gru", "lstm"):
@@ -44,10 +45,10 @@ class NetConfig:
             raise ValueError(f"norm must be one of {NORMS}, not {self.norm!r}")
         if self.predictor_hidden < 0 or self.predictor_layers < 1:
             raise ValueError(f"bad predictor size: {self}")
-        if self.pool not in ("none", "mean"):
-            raise ValueError(f"net.pool must be 'none' or 'mean', not {self.pool!r}")
-        if self.pool == "mean" and self.frontend == "none":
-            raise ValueError("net.pool mean averages the front-end's frames: it needs net.frontend stft")
+        if self.pool not in ("none", "mean", "logmean"):
+            raise ValueError(f"net.pool must be 'none', 'mean' or 'logmean', not {self.pool!r}")
+        if self.pool != "none" and self.frontend == "none":
+            raise ValueError(f"net.pool {self.pool} averages the front-end's frames: it needs net.frontend stft")
         if self.frontend == "stft":
             if self.hop > self.window:
                 raise ValueError(
@@ -69,8 +70,8 @@ class NetConfig:
         return self.frontend != "none"
 
     def head_inputs(self, n_features: int) -> int:
-        """What the head reads: the last layer's state, and with ``pool: mean`` the mean frame features."""
-        return self.hidden + (n_features if self.pool == "mean" else 0)
+        """What the head reads: the last layer's state, and with a ``pool`` the step's pooled frame features."""
+        return self.hidden + (n_features if self.pool != "none" else 0)
 
 
 NORMS = ("train", "causal_step", "step")

@@ -72,7 +72,7 @@ class StreamingRNN:
             # the last window of normalised samples; a step's first frame is read only once the step has
             # filled every slot, so nothing is cleared between steps
             self.ring = np.zeros((self.window, len(self.mean)), dtype=np.float32)
-        self.pool = cfg.pool == "mean"  # the head also reads the step's mean frame features
+        self.pool = cfg.pool  # what else the head reads: the step's mean frame features (mean, logmean)
         self.fc = (f32("fc.weight"), f32("fc.bias")) if cfg.fc else None
         self.out = (f32("out.weight"), f32("out.bias"))
         self._zeros = np.zeros_like(self.mean)  # the delta at a step's first sample
@@ -87,6 +87,9 @@ class StreamingRNN:
         self.s1, self.s2, self.sd = np.zeros(n), np.zeros(n), np.zeros(n)
         self.steps = 0  # RNN updates: one per sample, or one per front-end frame
         self.frame_sum = np.zeros(len(self.feat_mean)) if self.frames else None  # novelty score, pool: mean
+        if self.pool == "logmean":  # the step's sums of band powers and channel means
+            self.power_sum = np.zeros((len(self.mean), self.band.shape[1]))
+            self.mean_sum = np.zeros((len(self.mean), 1))
 
     def update(self, x: np.ndarray) -> None:
         """Advance by one sample (the model's channels, raw units)."""
@@ -118,9 +121,11 @@ class StreamingRNN:
         self.count += 1
         if self.count >= self.window and (self.count - self.window) % self.hop == 0:
             frame = self.ring[(self._order + self.count) % self.window]  # oldest first
-            f = (
-                frontend.frame_features(frame, self.hann, self.band).astype(np.float32) - self.feat_mean
-            ) / self.feat_std
+            power, mean = frontend.frame_power(frame, self.hann, self.band)
+            if self.pool == "logmean":
+                self.power_sum += power
+                self.mean_sum += mean
+            f = (frontend.features_of(power, mean).astype(np.float32) - self.feat_mean) / self.feat_std
             self.frame_sum += f
             self._advance(f)
 
@@ -156,8 +161,12 @@ class StreamingRNN:
     def probabilities(self) -> np.ndarray:
         """Class probabilities from the current state (float64, sums to 1)."""
         h = self.h[-1].astype(np.float64)
-        if self.pool:
+        if self.pool == "mean":
             h = np.concatenate([h, self._frame_mean()])
+        elif self.pool == "logmean":
+            n = max(self.steps, 1)
+            pooled = frontend.features_of(self.power_sum / n, self.mean_sum / n).astype(np.float32)
+            h = np.concatenate([h, (pooled - self.feat_mean) / self.feat_std])
         if self.fc is not None:
             h = np.tanh(self.fc[0] @ h + self.fc[1])
         logits = self.out[0] @ h + self.out[1]

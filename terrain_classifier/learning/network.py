@@ -68,14 +68,24 @@ class SpectralFrontend(nn.Module):
         self.register_buffer("band", torch.from_numpy(frontend.band_matrix(window, bands)).float())
         self.register_buffer("hann", torch.from_numpy(frontend.taper(window)).float())
 
-    def forward(self, z: torch.Tensor) -> torch.Tensor:
+    def parts(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each complete frame's band powers (frames, C, bands) and channel means (frames, C, 1)."""
         if len(z) < self.window:
             raise ValueError(f"a step of {len(z)} samples is shorter than one {self.window}-sample window")
         frames = z.unfold(0, self.window, self.hop)  # (K, C, window)
         m = frames.mean(dim=-1, keepdim=True)
         spec = torch.fft.rfft((frames - m) * self.hann, dim=-1)
-        power = (spec.real**2 + spec.imag**2) @ self.band
-        return torch.cat([torch.log(power + frontend.POWER_EPS), m], dim=-1).reshape(len(frames), -1)
+        return (spec.real**2 + spec.imag**2) @ self.band, m
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return features_of(*self.parts(z))
+
+
+def features_of(power: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
+    """frontend.features_of in torch, over leading dimensions: (..., C, bands) and (..., C, 1) ->
+    (..., C * (bands + 1))."""
+    x = torch.cat([torch.log(power + frontend.POWER_EPS), mean], dim=-1)
+    return x.reshape(*x.shape[:-2], -1)
 
 
 class StepInputs(nn.Module):
@@ -139,12 +149,28 @@ class TerrainRNN(StepInputs):
         return self.encode_with_features(steps)[0]
 
     def head_input(self, steps: list[torch.Tensor]) -> torch.Tensor:
-        """What the head reads for each step: the RNN's last output, and with ``pool: mean`` the step's
-        mean (normalised) frame features beside it (the streaming RNN keeps their running sum)."""
+        """What the head reads for each step: the RNN's last output, and with a ``pool`` the step's
+        pooled frame features beside it (the streaming RNN keeps their running sums): ``mean`` the
+        mean of the (normalised) frame features, ``logmean`` the normalised features of the mean band
+        powers and channel means."""
         h, feats = self.encode_with_features(steps)
         if self.net.pool == "mean":
             h = torch.cat([h, torch.stack([f.mean(0) for f in feats])], dim=1)
+        elif self.net.pool == "logmean":
+            h = torch.cat([h, torch.stack([p[-1] for p in self._running_logmean(steps)])], dim=1)
         return h
+
+    def _running_logmean(self, steps: list[torch.Tensor]) -> list[torch.Tensor]:
+        """``pool: logmean``'s features of each step after each of its frames (frames, features),
+        normalised by the frame features' training statistics."""
+        assert self.spectral is not None
+        out = []
+        for s in steps:
+            power, m = self.spectral.parts((s - self.mean) / self.std)
+            n = torch.arange(1, len(power) + 1, dtype=power.dtype, device=power.device)[:, None, None]
+            pooled = features_of(torch.cumsum(power, 0) / n, torch.cumsum(m, 0) / n)
+            out.append((pooled - self.feat_mean) / self.feat_std)
+        return out
 
     def encode_with_features(self, steps: list[torch.Tensor]) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """:meth:`encode`, and what the RNN read of each step (:meth:`features`), computed once."""
@@ -172,7 +198,7 @@ class TerrainRNN(StepInputs):
     def frame_logits(self, steps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Logits from the state after every RNN update of each step (batch, updates, classes), and
         the mask of the valid ones (batch, updates): what the result would be had the step ended
-        there. With ``pool: mean`` the head reads the running mean of the features so far, as the
+        there. With a ``pool`` the head reads the pooled features of the frames so far, as the
         streaming RNN does. Training only (``fit.frame_loss``); the last valid entry is :meth:`forward`."""
         x, lengths = self._padded([self.features(s) for s in steps])
         out, _ = self.rnn(self._packed(x, lengths))
@@ -181,6 +207,8 @@ class TerrainRNN(StepInputs):
         if self.net.pool == "mean":
             counts = torch.arange(1, x.shape[1] + 1, dtype=x.dtype, device=x.device)[None, :, None]
             h = torch.cat([h, torch.cumsum(x, dim=1) / counts], dim=2)
+        elif self.net.pool == "logmean":
+            h = torch.cat([h, pad_sequence(self._running_logmean(steps), batch_first=True)], dim=2)
         return self.head(h), mask.to(h.device)
 
 
