@@ -8,7 +8,9 @@ terrains), played back to back with their stamps shifted so that time runs on (t
 stamps are patched in place). Every ``--outage-every`` minutes of wall time one segment is played
 with a foot (in turn fl, fr, br, bl) silent for its middle half. What the node should publish is
 known exactly: the offline replay of each segment as played (same pipeline, degraded mode). At
-``--kill-at`` of the run the node is killed with SIGKILL and started again at once.
+``--kill-at`` of the run the node is killed with SIGKILL and started again at once, beside the
+publishing, which goes on at the rate (before session 9 the publishing waited for the new process
+to be up, then sent what had come due meanwhile in one burst).
 
 Figures: steps published against steps expected, steps lost while the node was up and while it
 was down (from the kill to the first step published after the restart: the new process's start-up
@@ -176,6 +178,15 @@ def start_node(env: dict[str, str], reliable: bool = True) -> NodeProcess:
     return node
 
 
+def restart_node(
+    env: dict[str, str], reliable: bool, nodes: list[NodeProcess], restart: dict[str, float], rss: list[dict[str, Any]]
+) -> None:
+    """Start the node again; note when it was up (subscribed) and its resident memory then."""
+    nodes.append(start_node(env, reliable))
+    restart["up"] = time.monotonic()
+    rss.append({"pid": nodes[-1].proc.pid, "start_mb": rss_mb(nodes[-1].proc.pid)})
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--minutes", type=float, default=30.0, help="wall time of the run")
@@ -202,6 +213,7 @@ def main() -> None:
     rss = [{"pid": nodes[0].proc.pid, "start_mb": rss_mb(nodes[0].proc.pid)}]
     played: list[dict[str, Any]] = []  # per segment: offset, dead foot, wall span, the IMU stamps' publish times
     run_s, kill_wall, restart = 60.0 * a.minutes, None, {}
+    restarter: threading.Thread | None = None  # the restart, once the node is killed
     start = time.monotonic()
     offset, k = 0, 0
     next_outage = 60.0 * a.outage_every
@@ -233,9 +245,11 @@ def main() -> None:
                 rss[0]["end_mb"] = rss_mb(nodes[0].proc.pid)
                 nodes[0].proc.send_signal(signal.SIGKILL)
                 nodes[0].proc.wait()
-                nodes.append(start_node(env, not a.best_effort))
-                restart = {"killed": kill_wall, "up": time.monotonic()}
-                rss.append({"pid": nodes[1].proc.pid, "start_mb": rss_mb(nodes[1].proc.pid)})
+                # started beside this loop, which goes on publishing at the rate, as a robot's
+                # sensors do while a node restarts
+                restarter = threading.Thread(target=restart_node, args=(env, not a.best_effort, nodes, restart, rss))
+                restart["killed"] = kill_wall
+                restarter.start()
             time.sleep(0.002)
         played.append(
             {
@@ -248,6 +262,8 @@ def main() -> None:
         )
         offset += int(np.ceil(seg.end - seg.start)) + 10  # stamps run on, with a pause between segments
         k += 1
+    if restarter is not None:
+        restarter.join()
     time.sleep(5.0)
     rss[-1]["end_mb"] = rss_mb(nodes[-1].proc.pid)
     for node in nodes[1:]:
@@ -295,6 +311,11 @@ def counters_changed(diagnostics: list[tuple[float, dict[str, str]]], t0: float,
         return {}
     was = counts(before[0])
     return {key: n - was.get(key, 0.0) for key, n in counts(after[0]).items() if n != was.get(key, 0.0)}
+
+
+def received_after(step: tuple[float, float, dict[str, Any] | None]) -> float | None:
+    """Seconds from a step's end (its last clock message published) to its result's arrival."""
+    return None if step[2] is None else float(step[2]["received"] - step[1])
 
 
 def latency_by_minute(lat: np.ndarray) -> list[dict[str, float]]:
@@ -346,7 +367,7 @@ def figures(
             if live is None:
                 if down[0] - 1.0 <= published <= first_after:  # killed, restarting, rediscovered by DDS
                     lost_down += 1
-                    lost_after_up += began >= down[1]  # though the restarted node was up when it began
+                    lost_after_up += int(began >= down[1])  # though the restarted node was up when it began
                 else:
                     lost_up += 1
                     lost_at.append(
@@ -383,10 +404,10 @@ def figures(
         "first_step_begun_after_restart": None
         if first_whole is None
         else {
-            "began_s_after_up": first_whole[0] - down[1],
-            "ended_s_after_up": first_whole[1] - down[1],
+            "began_s_after_up": float(first_whole[0] - down[1]),
+            "ended_s_after_up": float(first_whole[1] - down[1]),
             "published": first_whole[2] is not None,
-            "received_s_after_end": None if first_whole[2] is None else first_whole[2]["received"] - first_whole[1],
+            "received_s_after_end": received_after(first_whole),
         },
         "accuracy_primary": float(np.mean(by_model.get("primary", [np.nan]))),
         "steps_primary": len(by_model.get("primary", [])),
