@@ -23,7 +23,8 @@ process at its start and end, step latency (the message that ends a step publish
 received) p50/p99 in the first and last 5 minutes, per minute (JSON), and the ten slowest; and for
 each step lost while the node was up, the node's counts on /diagnostics (dropped samples, steps,
 events, samples without a source, samples held) that changed in the 5 s either side of it; and each
-node process's counts in its last /diagnostics (``final_counts``).
+node process's counts in its last /diagnostics (``final_counts``), and its slowest message
+callback per minute (``node_callback_by_minute``, JSON).
 """
 
 from __future__ import annotations
@@ -273,7 +274,7 @@ def main() -> None:
     out["reliable"] = not a.best_effort
     out["prepare_s"] = prepare_s
     for key, value in out.items():
-        if key != "latency_by_minute":  # in the JSON
+        if key not in ("latency_by_minute", "node_callback_by_minute"):  # in the JSON
             print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
     if a.json:
         write_json(a.json, out)
@@ -316,6 +317,24 @@ def counters_changed(diagnostics: list[tuple[float, dict[str, str]]], t0: float,
 def received_after(step: tuple[float, float, dict[str, Any] | None]) -> float | None:
     """Seconds from a step's end (its last clock message published) to its result's arrival."""
     return None if step[2] is None else float(step[2]["received"] - step[1])
+
+
+CALLBACK = "callback ms (max since last)"  # the node's slowest message callback between two /diagnostics
+
+
+def node_callback_by_minute(diagnostics: list[tuple[float, dict[str, str]]], t_start: float) -> list[dict[str, float]]:
+    """The node's slowest message callback per minute of wall time, from its /diagnostics: whether
+    a slow step was the node's own time or came from outside it (transport, this process, the
+    machine)."""
+    worst: dict[int, float] = {}
+    for t, values in diagnostics:
+        try:
+            ms = float(values[CALLBACK])
+        except (KeyError, ValueError):
+            continue
+        m = int((t - t_start) // 60)
+        worst[m] = max(worst.get(m, 0.0), ms)
+    return [{"minute": m, "callback_ms_max": ms} for m, ms in sorted(worst.items())]
 
 
 def latency_by_minute(lat: np.ndarray) -> list[dict[str, float]]:
@@ -421,6 +440,7 @@ def figures(
         "latency_ms_last5min_p99": float(np.percentile(last, 99)),
         "latency_p99_last_over_first": float(np.percentile(last, 99) / np.percentile(first, 99)),
         "latency_by_minute": latency_by_minute(lat),
+        "node_callback_by_minute": node_callback_by_minute(diagnostics, t_start),
         "slowest_steps": [{"wall_s": float(t), "ms": float(ms)} for t, ms in lat[np.argsort(lat[:, 1])[-10:][::-1]]],
     }
 

@@ -148,6 +148,7 @@ def run_live(
     results: list[dict[str, Any]] = []
     diagnostics: dict[str, str] = {}  # the node's last word, in the log: what it received and dropped
     last = [time.monotonic()]
+    executor: SingleThreadedExecutor | None = None
     try:
         node = rclpy.create_node("terrain_live_driver", context=context)
 
@@ -189,6 +190,8 @@ def run_live(
         for res in results:  # each step's filtered estimate, published beside it
             res.update(estimates.get((res["start"], res["end"]), {}))
     finally:
+        if executor is not None:  # before the context: spinning on a shut-down context takes the GIL for good
+            executor.shutdown()
         rclpy.try_shutdown(context=context)
         node_proc.stop()
     return results, [*node_proc.output, f"last /diagnostics: {diagnostics}"]
