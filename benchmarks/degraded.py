@@ -83,6 +83,16 @@ def burst_filter(topics: tuple[str, ...], seed: int):
     return keep
 
 
+def lossy(walks: list[Path], folder: Path, name: str, make_filter: Any) -> list[Path]:
+    """Copies of the walks with the messages ``make_filter(walk seed)`` loses left out."""
+    bags = []
+    for w in walks:
+        cut = folder / f"{w.name}_{name}"
+        copy_bag(w, cut, make_filter(int(w.name[1:])))
+        bags.append(cut)
+    return bags
+
+
 def figures(model: Any, bags: list[Path], walked: int) -> dict[str, Any]:
     report = replay(model, bags)
     return {
@@ -130,18 +140,9 @@ def main() -> None:
                 bags.append(cut)
             out[f"silent_{name}"] = figures(model, bags, walked)
         for name, topics in BURSTS.items():
-            bags = []
-            for w in walks:
-                cut = Path(d) / f"{w.name}_{name}"
-                copy_bag(w, cut, burst_filter(topics, int(w.name[1:])))
-                bags.append(cut)
+            bags = lossy(walks, Path(d), name, lambda seed, t=topics: burst_filter(t, seed))
             out[name] = figures(model, bags, walked)
-        bags = []
-        for w in walks:
-            cut = Path(d) / f"{w.name}_stall"
-            copy_bag(w, cut, stall_filter(int(w.name[1:])))
-            bags.append(cut)
-        out["stall_all"] = figures(model, bags, walked)
+        out["stall_all"] = figures(model, lossy(walks, Path(d), "stall", stall_filter), walked)
     out["seconds"] = time.monotonic() - started
     for key, value in out.items():
         print(f"{key}: {value}")

@@ -67,6 +67,7 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
     proc = NodeProcess(env, {"model_path": str(MODEL), "reliable": True, "qos_depth": 10000}, ("--no-autostart",))
     context = rclpy.Context()
     rclpy.init(context=context)
+    executor: SingleThreadedExecutor | None = None
     try:
         node = rclpy.create_node("lifecycle_test", context=context)
         steps: list[DiagnosticStatus] = []
@@ -108,8 +109,9 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
         assert transition(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
         time.sleep(1.5)  # one more /diagnostics
         assert {"inactive", "active", "unconfigured"} <= set(states), states
-        executor.shutdown()
     finally:
+        if executor is not None:  # before the context, as run_live: a failed assert reports, not hangs
+            executor.shutdown()
         rclpy.try_shutdown(context=context)
         proc.stop()
 

@@ -125,9 +125,13 @@ class StreamingRNN:
             if self.pool == "logmean":
                 self.power_sum += power
                 self.mean_sum += mean
-            f = (frontend.features_of(power, mean).astype(np.float32) - self.feat_mean) / self.feat_std
+            f = self._normalised(frontend.features_of(power, mean))
             self.frame_sum += f
             self._advance(f)
+
+    def _normalised(self, features: np.ndarray) -> np.ndarray:
+        """Front-end features in the training statistics' units (float32, as the network computes them)."""
+        return (features.astype(np.float32) - self.feat_mean) / self.feat_std
 
     def _advance(self, f: np.ndarray) -> None:
         """One step of every recurrent layer on input ``f``."""
@@ -165,8 +169,7 @@ class StreamingRNN:
             h = np.concatenate([h, self._frame_mean()])
         elif self.pool == "logmean":
             n = max(self.steps, 1)
-            pooled = frontend.features_of(self.power_sum / n, self.mean_sum / n).astype(np.float32)
-            h = np.concatenate([h, (pooled - self.feat_mean) / self.feat_std])
+            h = np.concatenate([h, self._normalised(frontend.features_of(self.power_sum / n, self.mean_sum / n))])
         if self.fc is not None:
             h = np.tanh(self.fc[0] @ h + self.fc[1])
         logits = self.out[0] @ h + self.out[1]

@@ -59,8 +59,9 @@ def normalise(
 
 
 class SpectralFrontend(nn.Module):
-    """The causal spectral front-end in torch (core/frontend.py): normalised samples (T, C) ->
-    raw features of each complete frame (frames, C * (bands + 1))."""
+    """The causal spectral front-end in torch (core/frontend.py): normalised samples (T, C) -> each
+    complete frame's band powers and channel means (:meth:`parts`; ``features_of`` makes them the
+    frame features)."""
 
     def __init__(self, window: int, hop: int, bands: int) -> None:
         super().__init__()
@@ -76,9 +77,6 @@ class SpectralFrontend(nn.Module):
         m = frames.mean(dim=-1, keepdim=True)
         spec = torch.fft.rfft((frames - m) * self.hann, dim=-1)
         return (spec.real**2 + spec.imag**2) @ self.band, m
-
-    def forward(self, z: torch.Tensor) -> torch.Tensor:
-        return features_of(*self.parts(z))
 
 
 def features_of(power: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
@@ -105,15 +103,23 @@ class StepInputs(nn.Module):
         self.register_buffer("std", torch.ones(n_inputs))
         self.register_buffer("delta_std", torch.ones(n_inputs))
 
+    def frame_parts(self, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each frame's band powers and channel means (SpectralFrontend.parts) of a step's samples."""
+        assert self.spectral is not None
+        return self.spectral.parts((step - self.mean) / self.std)
+
     def frame_features(self, step: torch.Tensor) -> torch.Tensor:
         """The front-end's features of a step's frames (frames, features), before their normalisation."""
-        assert self.spectral is not None
-        return self.spectral((step - self.mean) / self.std)
+        return features_of(*self.frame_parts(step))
+
+    def normalised_frames(self, x: torch.Tensor) -> torch.Tensor:
+        """Front-end features (..., features) in the training statistics' units: what the RNN reads."""
+        return (x - self.feat_mean) / self.feat_std
 
     def features(self, step: torch.Tensor) -> torch.Tensor:
         """What the RNN reads: normalised samples (and deltas), or normalised front-end frames."""
         if self.spectral is not None:
-            return (self.frame_features(step) - self.feat_mean) / self.feat_std
+            return self.normalised_frames(self.frame_features(step))
         return normalise(step, self.mean, self.std, self.delta_std, self.deltas, self.norm)
 
 
@@ -153,23 +159,28 @@ class TerrainRNN(StepInputs):
         pooled frame features beside it (the streaming RNN keeps their running sums): ``mean`` the
         mean of the (normalised) frame features, ``logmean`` the normalised features of the mean band
         powers and channel means."""
+        if self.net.pool == "logmean":  # the frames' spectra once, for the RNN and the pool
+            parts = [self.frame_parts(s) for s in steps]
+            h = self._last_output([self.normalised_frames(features_of(p, m)) for p, m in parts])
+            # the last row of _running_logmean's running means, computed the same way (same rounding)
+            pooled = [
+                self.normalised_frames(features_of(p.cumsum(0)[-1] / len(p), m.cumsum(0)[-1] / len(m)))
+                for p, m in parts
+            ]
+            return torch.cat([h, torch.stack(pooled)], dim=1)
         h, feats = self.encode_with_features(steps)
         if self.net.pool == "mean":
             h = torch.cat([h, torch.stack([f.mean(0) for f in feats])], dim=1)
-        elif self.net.pool == "logmean":
-            h = torch.cat([h, torch.stack([p[-1] for p in self._running_logmean(steps)])], dim=1)
         return h
 
     def _running_logmean(self, steps: list[torch.Tensor]) -> list[torch.Tensor]:
         """``pool: logmean``'s features of each step after each of its frames (frames, features),
         normalised by the frame features' training statistics."""
-        assert self.spectral is not None
         out = []
         for s in steps:
-            power, m = self.spectral.parts((s - self.mean) / self.std)
+            power, m = self.frame_parts(s)
             n = torch.arange(1, len(power) + 1, dtype=power.dtype, device=power.device)[:, None, None]
-            pooled = features_of(torch.cumsum(power, 0) / n, torch.cumsum(m, 0) / n)
-            out.append((pooled - self.feat_mean) / self.feat_std)
+            out.append(self.normalised_frames(features_of(torch.cumsum(power, 0) / n, torch.cumsum(m, 0) / n)))
         return out
 
     def encode_with_features(self, steps: list[torch.Tensor]) -> tuple[torch.Tensor, list[torch.Tensor]]:
@@ -177,9 +188,13 @@ class TerrainRNN(StepInputs):
         if any(len(s) < 1 for s in steps):
             raise ValueError("a step with no samples cannot be classified")
         feats = [self.features(s) for s in steps]
+        return self._last_output(feats), feats
+
+    def _last_output(self, feats: list[torch.Tensor]) -> torch.Tensor:
+        """The RNN's last valid output (batch, hidden) over each step's features, padding never entering."""
         _, state = self.rnn(self._packed(*self._padded(feats)))
         h = state[0] if isinstance(state, tuple) else state
-        return h[-1], feats
+        return h[-1]
 
     @staticmethod
     def _padded(feats: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
