@@ -1,14 +1,18 @@
 """Online figures measured on this machine; prints them and writes JSON.
 
-    python benchmarks/online.py [--json FILE] [--model MODEL] [--rates 2500,5000,...]
+    python benchmarks/online.py [--json FILE] [--model MODEL] [--rates 2500,5000,...] [--latency-steps 16]
 
 - streaming_update_us_median / _p99: one per-sample update of a GRU-350 with 22 inputs (numpy
   StreamingRNN), beside a plain torch GRUCell call in the same run;
-- step_latency_ms_median / _p99: over Fast DDS, from the publication of the message that ends a
-  step (found by running the same messages through the same pipeline offline) to the moment the
-  node's ``terrain/step`` result arrives at a listener process; classifier_node runs in its own
-  process, the walk is played at 4x DyRET's rate. Publication time is taken just before
-  ``publish()``, so the figure includes transport both ways;
+- step_latency_ms_median / _p99 / _steps: over Fast DDS, from the publication of the message that
+  ends a step (found by running the same messages through the same pipeline offline) to the moment
+  the node's ``terrain/step`` result arrives at a listener process (the results' only reader);
+  classifier_node runs in its own process, a walk of ``--latency-steps`` steps per terrain is played
+  at ``--latency-rate`` (default 2,000 messages/s, 4x DyRET's rate). Publication time is taken just
+  before ``publish()``, so the figure includes transport both ways;
+- echo_step_latency_ms_median / _p99: the same measurement with the node replaced by an rclpy echo
+  process that does no work (takes the messages raw, publishes a ready-made result of the node's
+  size on each step-ending message): the floor that rclpy and DDS set on this machine;
 - max_rate_msgs_per_s, max_rate_ratio_to_bare: the highest rate (of those tried) at which the node
   receives every message and publishes every step exactly as offline replay does, and the same
   for a bare rclpy subscriber (counting only) in its own process, both reliable with deep queues;
@@ -187,31 +191,23 @@ def offline_run(model: ModelFile, bag: Path) -> tuple[list[tuple[str, bytes]], l
 
 
 class Driver:
-    """This process's side of the DDS runs: publishers for the node's inputs, result subscriber."""
+    """This process's side of the DDS runs: publishers for the node's inputs and a /diagnostics
+    subscriber (the node's receive counts). Step results are read by a :class:`Listener` process."""
 
     def __init__(self, topics: list[str]) -> None:
         import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+        from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import WrenchStamped
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import Imu
-
-        from terrain_classifier.ros.node import parse_step_status
 
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node("terrain_bench_driver", context=self.context)
         qos = QoSProfile(depth=DEPTH, reliability=ReliabilityPolicy.RELIABLE)
         self.pubs = {t: self.node.create_publisher(Imu if t.endswith("imu") else WrenchStamped, t, qos) for t in topics}
-        self.results: list[dict[str, Any]] = []
         self.received: dict[str, int] = {}
-        self._parse = parse_step_status
-
-        def on_step(msg: DiagnosticStatus) -> None:
-            r = self._parse(msg)
-            r["received"] = time.perf_counter()
-            self.results.append(r)
 
         def on_diag(msg: DiagnosticArray) -> None:
             for status in msg.status:
@@ -219,7 +215,6 @@ class Driver:
                     if kv.key.startswith("received "):
                         self.received[kv.key[9:]] = int(kv.value)
 
-        self.node.create_subscription(DiagnosticStatus, "terrain/step", on_step, 1000)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -265,42 +260,16 @@ def _wait_quiet(get_count: Any, settle_s: float, timeout: float = 60.0) -> None:
             last, since = now, time.monotonic()
 
 
-def node_run(
-    driver: Driver, env: dict[str, str], model_path: Path, msgs: list[tuple[str, bytes]], rate: float
-) -> dict[str, Any]:
-    node = NodeProcess(env, {"model_path": str(model_path), "reliable": True, "qos_depth": DEPTH})
-    try:
-        driver.results.clear()
-        driver.received.clear()
-        driver.wait_subscribed()
-        stamps, achieved = driver.publish(msgs, rate)
-        _wait_quiet(lambda: (len(driver.results), sum(driver.received.values())), settle_s=2.5)
-    finally:
-        node.stop()
-    return {"stamps": stamps, "achieved": achieved, "results": list(driver.results), "received": dict(driver.received)}
-
-
-def same_as_offline(online: list[dict[str, Any]], offline: list[tuple[int, dict[str, Any]]]) -> bool:
-    if len(online) != len(offline):
-        return False
-    for a, (_, b) in zip(online, offline):
-        if abs(a["start"] - b["start"]) > 1e-6 or a["samples"] != b["samples"] or a["label"] != b["label"]:
-            return False
-        if any(abs(a["probabilities"][c] - p) > 1e-5 for c, p in b["probabilities"].items()):
-            return False
-    return True
-
-
 LISTENER = """
 import json, sys, time, rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from terrain_classifier.ros.node import parse_step_status
 rclpy.init()
 node = rclpy.create_node("terrain_bench_listener")
 def cb(msg):
     t = time.monotonic()
-    kv = {v.key: v.value for v in msg.values}
-    print(json.dumps({"t": t, "start": float(kv["start"]), "end": float(kv["end"])}), flush=True)
+    print(json.dumps({"t": t, **parse_step_status(msg)}), flush=True)
 node.create_subscription(DiagnosticStatus, "terrain/step", cb, 1000)
 print("ready", flush=True)
 ex = SingleThreadedExecutor(); ex.add_node(node)
@@ -312,12 +281,13 @@ except (KeyboardInterrupt, ExternalShutdownException):
 
 
 class Listener:
-    """A process of its own that notes when each ``terrain/step`` result arrives (CLOCK_MONOTONIC,
-    the same clock as this process's), so this process's publishing loop cannot delay the reading."""
+    """A process of its own that reads each ``terrain/step`` result and notes when it arrived
+    (CLOCK_MONOTONIC, the same clock as this process's), so this process's publishing loop cannot
+    delay the reading; it is the results' only reader, as a consumer on the robot would be."""
 
-    def __init__(self, env: dict[str, str]) -> None:
-        self.proc = subprocess.Popen([sys.executable, "-c", LISTENER], env=env, stdout=subprocess.PIPE, text=True)
-        self.arrivals: list[dict[str, float]] = []
+    def __init__(self, env: dict[str, str], script: str = LISTENER) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, text=True)
+        self.arrivals: list[dict[str, Any]] = []
         assert self.proc.stdout is not None
         self.proc.stdout.readline()  # "ready"
         self._reader = threading.Thread(target=self._read, daemon=True)
@@ -332,6 +302,113 @@ class Listener:
         self.proc.send_signal(signal.SIGINT)
         self.proc.wait(20)
         self._reader.join(5)
+
+
+def node_run(
+    driver: Driver, env: dict[str, str], model_path: Path, msgs: list[tuple[str, bytes]], rate: float
+) -> dict[str, Any]:
+    listener = Listener(env)
+    node = NodeProcess(env, {"model_path": str(model_path), "reliable": True, "qos_depth": DEPTH})
+    try:
+        driver.received.clear()
+        driver.wait_subscribed()
+        stamps, achieved = driver.publish(msgs, rate)
+        _wait_quiet(lambda: (len(listener.arrivals), sum(driver.received.values())), settle_s=2.5)
+    finally:
+        node.stop()
+        listener.stop()
+    return {
+        "stamps": stamps,
+        "achieved": achieved,
+        "results": list(listener.arrivals),
+        "received": dict(driver.received),
+    }
+
+
+def same_as_offline(online: list[dict[str, Any]], offline: list[tuple[int, dict[str, Any]]]) -> bool:
+    if len(online) != len(offline):
+        return False
+    for a, (_, b) in zip(online, offline):
+        if abs(a["start"] - b["start"]) > 1e-6 or a["samples"] != b["samples"] or a["label"] != b["label"]:
+            return False
+        if any(abs(a["probabilities"][c] - p) > 1e-5 for c, p in b["probabilities"].items()):
+            return False
+    return True
+
+
+def latencies_ms(
+    arrivals: list[dict[str, Any]], offline: list[tuple[int, dict[str, Any]]], stamps: np.ndarray
+) -> list[float]:
+    """For each result that arrived: from the publication of the message that ended its step (the
+    offline run says which) to its arrival at the listener."""
+    ends = {(round(o["start"], 6), round(o["end"], 6)): i for i, o in offline}
+    keys = ((round(r["start"], 6), round(r["end"], 6)) for r in arrivals)
+    return [1e3 * (r["t"] - stamps[ends[k]]) for r, k in zip(arrivals, keys) if k in ends]
+
+
+ECHO = """
+import sys, rclpy
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from geometry_msgs.msg import WrenchStamped
+from sensor_msgs.msg import Imu
+rclpy.init()
+node = rclpy.create_node("terrain_bench_echo")
+depth, n_values, ends = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+steps = {int(i): (s, e) for i, s, e in (x.split(":") for x in ends.split(","))}
+pub = node.create_publisher(DiagnosticStatus, "terrain/step", 10)
+count = [0]
+def cb(_raw):
+    i = count[0]
+    count[0] += 1
+    if i in steps:
+        start, end = steps[i]
+        values = [KeyValue(key="start", value=start), KeyValue(key="end", value=end)]
+        values += [KeyValue(key=f"v{k}", value="0.0") for k in range(n_values - 2)]
+        pub.publish(DiagnosticStatus(name="terrain_classifier/step", message="echo", values=values))
+qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+subs = [node.create_subscription(Imu if t.endswith("imu") else WrenchStamped, t, cb, qos, raw=True)
+        for t in sys.argv[4:]]
+ex = SingleThreadedExecutor(); ex.add_node(node)
+try:
+    ex.spin()
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+print("received", count[0], flush=True)
+"""
+
+LISTENER_BARE = LISTENER.replace("**parse_step_status(msg)", "**{v.key: v.value for v in msg.values}")
+
+
+def echo_latency_run(
+    driver: Driver,
+    env: dict[str, str],
+    msgs: list[tuple[str, bytes]],
+    offline: list[tuple[int, dict[str, Any]]],
+    rate: float,
+) -> tuple[list[float], int]:
+    """The floor of the step latency on this machine: an rclpy process that takes the same
+    messages (raw, no work) and, on each message that ends a step, publishes a ready-made result of
+    the node's size to the same listener; returns its latencies and the messages it received."""
+    ends = ",".join(f"{i}:{o['start']!r}:{o['end']!r}" for i, o in offline)
+    n_values = 9 + len(offline[0][1]["probabilities"])  # as many as step_status writes
+    listener = Listener(env, LISTENER_BARE)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", ECHO, str(DEPTH), str(n_values), ends, *driver.pubs],
+        env=env, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        driver.wait_subscribed()
+        stamps, _ = driver.publish(msgs, rate)
+        _wait_quiet(lambda: len(listener.arrivals), settle_s=2.5)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+        listener.stop()
+    got = [int(line.split()[1]) for line in out.splitlines() if line.startswith("received")]
+    arrivals = [{**r, "start": float(r["start"]), "end": float(r["end"])} for r in listener.arrivals]
+    return latencies_ms(arrivals, offline, stamps), (got[0] if got else -1)
 
 
 BARE = """
@@ -370,28 +447,32 @@ def bare_run(driver: Driver, env: dict[str, str], msgs: list[tuple[str, bytes]],
     return (got[0] if got else -1), achieved
 
 
-def dds_figures(model_path: Path, model: ModelFile, bag: Path, rates: list[float]) -> dict[str, Any]:
+def percentiles(values: list[float], prefix: str) -> dict[str, Any]:
+    return {
+        f"{prefix}_median": float(np.median(values)) if values else None,
+        f"{prefix}_p99": float(np.percentile(values, 99)) if values else None,
+        f"{prefix}_steps": len(values),
+    }
+
+
+def dds_figures(
+    model_path: Path, model: ModelFile, bag: Path, latency_bag: Path, rates: list[float], latency_rate: float
+) -> dict[str, Any]:
     env = local_dds_env()
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     msgs, offline = offline_run(model, bag)
+    lat_msgs, lat_offline = offline_run(model, latency_bag)
     driver = Driver(sorted({t for t, _ in msgs}))
     out: dict[str, Any] = {"dds_messages_per_run": len(msgs), "dds_steps_per_run": len(offline)}
     try:
-        # latency at 4x DyRET's rate (2000 messages/s), arrivals noted by a listener process
-        listener = Listener(env)
-        try:
-            run = node_run(driver, env, model_path, msgs, rate=2000.0)
-        finally:
-            listener.stop()
-        lat = []
-        for r in listener.arrivals:
-            match = [i for i, o in offline if abs(o["start"] - r["start"]) < 1e-6 and abs(o["end"] - r["end"]) < 1e-6]
-            if match:
-                lat.append(1e3 * (r["t"] - run["stamps"][match[0]]))
-        out["step_latency_ms_median"] = float(np.median(lat)) if lat else None
-        out["step_latency_ms_p99"] = float(np.percentile(lat, 99)) if lat else None
-        out["step_latency_steps"] = len(lat)
-        out["latency_run_same_as_offline"] = same_as_offline(run["results"], offline)
+        # latency: the node, then the bare echo, on the longer walk
+        run = node_run(driver, env, model_path, lat_msgs, rate=latency_rate)
+        out.update(percentiles(latencies_ms(run["results"], lat_offline, run["stamps"]), "step_latency_ms"))
+        out["latency_run_same_as_offline"] = same_as_offline(run["results"], lat_offline)
+        echo, echo_received = echo_latency_run(driver, env, lat_msgs, lat_offline, latency_rate)
+        out.update(percentiles(echo, "echo_step_latency_ms"))
+        out["echo_received_all"] = echo_received == len(lat_msgs)
+        out["latency_rate_msgs_per_s"] = latency_rate
         # sustained rate: the node, then a bare subscriber, at increasing rates until one loses
         per_rate: list[dict[str, Any]] = []
         node_ok = bare_ok = True
@@ -432,7 +513,9 @@ def main() -> None:
     p.add_argument("--json")
     p.add_argument("--model", default=None)
     p.add_argument("--rates", default="2500,5000,7500,10000,15000,20000", help="input rates to try, messages/s")
-    p.add_argument("--steps", type=int, default=4, help="steps per terrain in the simulated walk")
+    p.add_argument("--steps", type=int, default=4, help="steps per terrain in the simulated walk of the rate runs")
+    p.add_argument("--latency-steps", type=int, default=16, help="steps per terrain in the latency runs' walk")
+    p.add_argument("--latency-rate", type=float, default=2000.0, help="input rate of the latency runs, messages/s")
     p.add_argument("--startups", type=int, default=7, help="node start-ups timed per model file format")
     a = p.parse_args()
     torch.set_num_threads(1)
@@ -452,7 +535,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         bag = simulate_walk(Path(d) / "walk", list(TERRAINS), steps=a.steps, speed=5, seed=777)
         out["replay_x_realtime"] = replay_speed(model, bag)
-        out.update(dds_figures(model_path, model, bag, [float(r) for r in a.rates.split(",")]))
+        latency_bag = simulate_walk(Path(d) / "long", list(TERRAINS), steps=a.latency_steps, speed=5, seed=778)
+        rates = [float(r) for r in a.rates.split(",")]
+        out.update(dds_figures(model_path, model, bag, latency_bag, rates, a.latency_rate))
         out.update(startup_figures(model_path, Path(d), a.startups))
     out["seconds"] = time.monotonic() - started
     for k, v in out.items():

@@ -57,10 +57,19 @@ def test_trained_model_flags_novel_steps_and_refuses_bad_statistics(small_datase
     assert {s["label"] for s in replay(strict, [walk]).steps} == {"unknown"}
     assert loaded.novelty.inputs == "state+frames"  # with the front-end: its mean frame features too
     assert json.loads(json.dumps(loaded.metadata()))["novelty"]["dims"] == 8 + model.net.n_features
+    # the score through the precision's Cholesky factor is the squared Mahalanobis distance
+    nov = loaded.novelty
+    x = nov.means[0] + np.random.default_rng(0).normal(size=nov.means.shape[1])
+    direct = min(float((x - m) @ nov.precision @ (x - m)) for m in nov.means)
+    assert nov.score(x) == pytest.approx(direct, rel=1e-9)
     bad = replace(loaded, novelty=replace(loaded.novelty, means=np.zeros((1, 1))))
     save_model_file(bad, path)
     with pytest.raises(ModelFileError, match="novelty statistics are invalid"):
         load_model_file(path)
+    indefinite = nov.precision.copy()
+    indefinite[0, 0] = -1.0
+    with pytest.raises(ValueError, match="not positive definite"):  # what load_model_file reads them with
+        Novelty.from_dict({**nov.summary(), "means": nov.means, "precision": indefinite}, 8, model.net.n_features)
 
 
 def test_cli_evaluate_walks_and_novelty(
