@@ -55,7 +55,7 @@ from terrain_classifier.files import write_json
 from terrain_classifier.learning.network import TerrainModel, TerrainRNN
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
-from terrain_classifier.ros.live import NodeProcess, local_dds_env
+from terrain_classifier.ros.live import NodeProcess, ResultListener, local_dds_env
 
 DEPTH = 5000  # queue depth of every publisher and subscriber in the DDS runs
 
@@ -192,7 +192,7 @@ def offline_run(model: ModelFile, bag: Path) -> tuple[list[tuple[str, bytes]], l
 
 class Driver:
     """This process's side of the DDS runs: publishers for the node's inputs and a /diagnostics
-    subscriber (the node's receive counts). Step results are read by a :class:`Listener` process."""
+    subscriber (the node's receive counts). Step results are read by a ResultListener process."""
 
     def __init__(self, topics: list[str]) -> None:
         import rclpy
@@ -260,67 +260,23 @@ def _wait_quiet(get_count: Any, settle_s: float, timeout: float = 60.0) -> None:
             last, since = now, time.monotonic()
 
 
-LISTENER = """
-import json, sys, time, rclpy
-from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from terrain_classifier.ros.node import parse_step_status
-rclpy.init()
-node = rclpy.create_node("terrain_bench_listener")
-def cb(msg):
-    t = time.monotonic()
-    print(json.dumps({"t": t, **parse_step_status(msg)}), flush=True)
-node.create_subscription(DiagnosticStatus, "terrain/step", cb, 1000)
-print("ready", flush=True)
-ex = SingleThreadedExecutor(); ex.add_node(node)
-try:
-    ex.spin()
-except (KeyboardInterrupt, ExternalShutdownException):
-    pass
-"""
-
-
-class Listener:
-    """A process of its own that reads each ``terrain/step`` result and notes when it arrived
-    (CLOCK_MONOTONIC, the same clock as this process's), so this process's publishing loop cannot
-    delay the reading; it is the results' only reader, as a consumer on the robot would be."""
-
-    def __init__(self, env: dict[str, str], script: str = LISTENER) -> None:
-        self.proc = subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, text=True)
-        self.arrivals: list[dict[str, Any]] = []
-        assert self.proc.stdout is not None
-        self.proc.stdout.readline()  # "ready"
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.arrivals.append(json.loads(line))
-
-    def stop(self) -> None:
-        self.proc.send_signal(signal.SIGINT)
-        self.proc.wait(20)
-        self._reader.join(5)
-
-
 def node_run(
     driver: Driver, env: dict[str, str], model_path: Path, msgs: list[tuple[str, bytes]], rate: float
 ) -> dict[str, Any]:
-    listener = Listener(env)
+    listener = ResultListener(env)
     node = NodeProcess(env, {"model_path": str(model_path), "reliable": True, "qos_depth": DEPTH})
     try:
         driver.received.clear()
         driver.wait_subscribed()
         stamps, achieved = driver.publish(msgs, rate)
-        _wait_quiet(lambda: (len(listener.arrivals), sum(driver.received.values())), settle_s=2.5)
+        _wait_quiet(lambda: (len(listener.steps), sum(driver.received.values())), settle_s=2.5)
     finally:
         node.stop()
         listener.stop()
     return {
         "stamps": stamps,
         "achieved": achieved,
-        "results": list(listener.arrivals),
+        "results": list(listener.steps),
         "received": dict(driver.received),
     }
 
@@ -343,7 +299,7 @@ def latencies_ms(
     offline run says which) to its arrival at the listener."""
     ends = {(round(o["start"], 6), round(o["end"], 6)): i for i, o in offline}
     keys = ((round(r["start"], 6), round(r["end"], 6)) for r in arrivals)
-    return [1e3 * (r["t"] - stamps[ends[k]]) for r, k in zip(arrivals, keys) if k in ends]
+    return [1e3 * (r["received"] - stamps[ends[k]]) for r, k in zip(arrivals, keys) if k in ends]
 
 
 ECHO = """
@@ -355,7 +311,7 @@ from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import Imu
 rclpy.init()
 node = rclpy.create_node("terrain_bench_echo")
-depth, n_values, ends = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+depth, classes, ends = int(sys.argv[1]), sys.argv[2].split(","), sys.argv[3]
 steps = {int(i): (s, e) for i, s, e in (x.split(":") for x in ends.split(","))}
 pub = node.create_publisher(DiagnosticStatus, "terrain/step", 10)
 count = [0]
@@ -364,8 +320,10 @@ def cb(_raw):
     count[0] += 1
     if i in steps:
         start, end = steps[i]
-        values = [KeyValue(key="start", value=start), KeyValue(key="end", value=end)]
-        values += [KeyValue(key=f"v{k}", value="0.0") for k in range(n_values - 2)]
+        kv = {"class": classes[0], "probability": "1.0", "start": start, "end": end, "samples": "0",
+              "novelty": "0.0", "model": "primary", "degraded": "false", "missing": ""}
+        kv.update({f"p/{c}": "0.0" for c in classes})
+        values = [KeyValue(key=k, value=v) for k, v in kv.items()]
         pub.publish(DiagnosticStatus(name="terrain_classifier/step", message="echo", values=values))
 qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
 subs = [node.create_subscription(Imu if t.endswith("imu") else WrenchStamped, t, cb, qos, raw=True)
@@ -377,8 +335,6 @@ except (KeyboardInterrupt, ExternalShutdownException):
     pass
 print("received", count[0], flush=True)
 """
-
-LISTENER_BARE = LISTENER.replace("**parse_step_status(msg)", "**{v.key: v.value for v in msg.values}")
 
 
 def echo_latency_run(
@@ -392,23 +348,21 @@ def echo_latency_run(
     messages (raw, no work) and, on each message that ends a step, publishes a ready-made result of
     the node's size to the same listener; returns its latencies and the messages it received."""
     ends = ",".join(f"{i}:{o['start']!r}:{o['end']!r}" for i, o in offline)
-    n_values = 9 + len(offline[0][1]["probabilities"])  # as many as step_status writes
-    listener = Listener(env, LISTENER_BARE)
+    classes = ",".join(offline[0][1]["probabilities"])  # the same keys and values as step_status writes
+    listener = ResultListener(env)
     proc = subprocess.Popen(
-        [sys.executable, "-c", ECHO, str(DEPTH), str(n_values), ends, *driver.pubs],
+        [sys.executable, "-c", ECHO, str(DEPTH), classes, ends, *driver.pubs],
         env=env, stdout=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
         driver.wait_subscribed()
         stamps, _ = driver.publish(msgs, rate)
-        _wait_quiet(lambda: len(listener.arrivals), settle_s=2.5)
+        _wait_quiet(lambda: len(listener.steps), settle_s=2.5)
     finally:
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=20)
+        out = _interrupt(proc)
         listener.stop()
     got = [int(line.split()[1]) for line in out.splitlines() if line.startswith("received")]
-    arrivals = [{**r, "start": float(r["start"]), "end": float(r["end"])} for r in listener.arrivals]
-    return latencies_ms(arrivals, offline, stamps), (got[0] if got else -1)
+    return latencies_ms(listener.steps, offline, stamps), (got[0] if got else -1)
 
 
 BARE = """
@@ -441,10 +395,20 @@ def bare_run(driver: Driver, env: dict[str, str], msgs: list[tuple[str, bytes]],
         _, achieved = driver.publish(msgs, rate)
         time.sleep(2.5)
     finally:
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=20)
+        out = _interrupt(proc)
     got = [int(line.split()[1]) for line in out.splitlines() if line.startswith("received")]
     return (got[0] if got else -1), achieved
+
+
+def _interrupt(proc: subprocess.Popen[str], timeout: float = 20.0) -> str:
+    """SIGINT a helper process and return its output; one that does not exit (an rclpy shutdown
+    that hung, seen once at 5,000 msg/s) is killed, and its count is then missing (-1)."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.communicate(timeout=timeout)[0]
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.communicate()[0]
 
 
 def percentiles(values: list[float], prefix: str) -> dict[str, Any]:

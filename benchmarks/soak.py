@@ -10,7 +10,9 @@ with a foot (in turn fl, fr, br, bl) silent for its middle half. What the node s
 known exactly: the offline replay of each segment as played (same pipeline, degraded mode). At
 ``--kill-at`` of the run the node is killed with SIGKILL and started again at once, beside the
 publishing, which goes on at the rate (before session 9 the publishing waited for the new process
-to be up, then sent what had come due meanwhile in one burst).
+to be up, then sent what had come due meanwhile in one burst). The results and the node's
+/diagnostics are read in a process of their own (ros/live.ResultListener; before session 10 in this
+one, where the publishing loop held the GIL while the reading waited).
 
 Figures: steps published against steps expected, steps lost while the node was up and while it
 was down (from the kill to the first step published after the restart: the new process's start-up
@@ -23,8 +25,10 @@ process at its start and end, step latency (the message that ends a step publish
 received) p50/p99 in the first and last 5 minutes, per minute (JSON), and the ten slowest; and for
 each step lost while the node was up, the node's counts on /diagnostics (dropped samples, steps,
 events, samples without a source, samples held) that changed in the 5 s either side of it; and each
-node process's counts in its last /diagnostics (``final_counts``), and its slowest message
-callback per minute (``node_callback_by_minute``, JSON).
+node process's counts in its last /diagnostics (``final_counts``), its slowest message callback
+per minute (``node_callback_by_minute``, JSON), when the restarted node was matched, received its
+first message and published its first result (``restarted_node_matched``), and every publish()
+call of the player slower than 20 ms (``publish_stalls``).
 """
 
 from __future__ import annotations
@@ -47,9 +51,10 @@ from terrain_classifier.data.bags import open_bag
 from terrain_classifier.data.simulate import TERRAINS, simulate, write_bag
 from terrain_classifier.files import write_json
 from terrain_classifier.resources import default_model_path
-from terrain_classifier.ros.live import QUEUE_DEPTH, NodeProcess, local_dds_env, node_values
+from terrain_classifier.ros.live import QUEUE_DEPTH, NodeProcess, ResultListener, local_dds_env
 
 FEET = ("fl", "fr", "br", "bl")
+STALL_S = 0.02  # a publish() call this slow is noted (publish_stalls): the player itself held up
 _STAMP = struct.Struct("<iI")  # sec, nanosec after the 4-byte CDR encapsulation header
 
 
@@ -114,16 +119,15 @@ def make_segments(folder: Path, model: Any, count: int, steps: int, seed: int) -
     return out
 
 
-class Listener:
-    """Publishers for the node's inputs and the result subscriber, in this process."""
+class Player:
+    """Publishers for the node's inputs, in this process (results are read in another: ResultListener)."""
 
     def __init__(self, topics: list[str], reliable: bool = True) -> None:
         import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        from terrain_classifier.ros.node import message_class, parse_step_status
+        from terrain_classifier.ros.node import message_class
 
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
@@ -133,20 +137,6 @@ class Listener:
         spec = load_model_file(default_model_path()).spec
         types = {s.topic: s.msg_type for s in spec.sources}
         self.pubs = {t: self.node.create_publisher(message_class(types[t]), t, qos) for t in topics}
-        self.results: list[dict[str, Any]] = []
-
-        def on_step(msg: DiagnosticStatus) -> None:
-            r = parse_step_status(msg)
-            r["received"] = time.monotonic()
-            self.results.append(r)
-
-        self.node.create_subscription(DiagnosticStatus, "terrain/step", on_step, QUEUE_DEPTH)
-        self.diagnostics: list[tuple[float, dict[str, str]]] = []  # (when, the node's /diagnostics values)
-
-        def on_diagnostics(msg: DiagnosticArray) -> None:
-            self.diagnostics += [(time.monotonic(), values) for values in node_values(msg)]
-
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         threading.Thread(target=self.executor.spin, daemon=True).start()
@@ -208,9 +198,10 @@ def main() -> None:
         segments = make_segments(Path(d), model, a.segments, a.steps, a.seed)
         prepare_s = time.monotonic() - t0
     topics = list(model.spec.topics)
-    listener = Listener(topics, not a.best_effort)
+    listener = ResultListener(env, QUEUE_DEPTH, diagnostics=True)
+    player = Player(topics, not a.best_effort)
     nodes = [start_node(env, not a.best_effort)]
-    listener.wait_subscribed()
+    player.wait_subscribed()
     rss = [{"pid": nodes[0].proc.pid, "start_mb": rss_mb(nodes[0].proc.pid)}]
     played: list[dict[str, Any]] = []  # per segment: offset, dead foot, wall span, the IMU stamps' publish times
     run_s, kill_wall, restart = 60.0 * a.minutes, None, {}
@@ -219,6 +210,7 @@ def main() -> None:
     offset, k = 0, 0
     next_outage = 60.0 * a.outage_every
     outages = 0
+    stalls: list[dict[str, Any]] = []  # publish() calls of this process slower than STALL_S
     while time.monotonic() - start < run_s:
         elapsed = time.monotonic() - start
         dead = None
@@ -234,8 +226,11 @@ def main() -> None:
             due_log = log0 + (now - wall0) * a.rate
             while i < n and messages[i][0] <= due_log:
                 _, topic, raw = messages[i]
-                if topic in listener.pubs:
-                    listener.pubs[topic].publish(shifted(raw, offset))
+                if topic in player.pubs:
+                    t_pub = time.monotonic()
+                    player.pubs[topic].publish(shifted(raw, offset))
+                    if time.monotonic() - t_pub > STALL_S:
+                        stalls.append({"wall_s": t_pub - start, "ms": 1e3 * (time.monotonic() - t_pub), "topic": topic})
                     if topic.endswith("imu"):
                         sec, nsec = _STAMP.unpack_from(raw, 4)
                         clock_stamps.append(sec + offset + nsec * 1e-9)
@@ -269,8 +264,10 @@ def main() -> None:
     rss[-1]["end_mb"] = rss_mb(nodes[-1].proc.pid)
     for node in nodes[1:]:
         node.stop()
-    listener.executor.shutdown()
-    out = figures(a, segments, played, listener.results, restart, rss, time.monotonic() - start, listener.diagnostics)
+    player.executor.shutdown()
+    listener.stop()
+    out = figures(a, segments, played, listener.steps, restart, rss, time.monotonic() - start, listener.diagnostics)
+    out["publish_stalls"] = stalls
     out["reliable"] = not a.best_effort
     out["prepare_s"] = prepare_s
     for key, value in out.items():
@@ -335,6 +332,29 @@ def node_callback_by_minute(diagnostics: list[tuple[float, dict[str, str]]], t_s
         m = int((t - t_start) // 60)
         worst[m] = max(worst.get(m, 0.0), ms)
     return [{"minute": m, "callback_ms_max": ms} for m, ms in sorted(worst.items())]
+
+
+def restart_matching(
+    diagnostics: list[tuple[float, dict[str, str]]], up: float, results: list[dict[str, Any]]
+) -> dict[str, float | None]:
+    """After the restart, seconds from the new node being up to: its first /diagnostics, the first
+    that says every input topic has a publisher matched on its side (sent at each match), the first
+    with a message received, and its first result: where a slow resumption spends its time."""
+
+    def first(pred: Any) -> float | None:
+        return next((t - up for t, v in diagnostics if t >= up and pred(v)), None)
+
+    def all_matched(v: dict[str, str]) -> bool:
+        counts = [int(x) for k, x in v.items() if k.startswith("publishers ")]
+        return bool(counts) and min(counts) > 0
+
+    received = lambda v: any(int(x) > 0 for k, x in v.items() if k.startswith("received "))  # noqa: E731
+    return {
+        "first_diagnostics_s": first(lambda v: True),
+        "all_inputs_matched_s": first(all_matched),
+        "first_message_received_s": first(received),
+        "first_result_s": next((r["received"] - up for r in results if r["received"] >= up), None),
+    }
 
 
 def latency_by_minute(lat: np.ndarray) -> list[dict[str, float]]:
@@ -420,6 +440,7 @@ def figures(
         "restart_s": down[1] - down[0],
         "first_step_after_restart_s": first_after - down[1],
         "steps_lost_begun_after_restart": lost_after_up,
+        "restarted_node_matched": restart_matching(diagnostics, down[1], results),
         "first_step_begun_after_restart": None
         if first_whole is None
         else {

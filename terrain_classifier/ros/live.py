@@ -82,6 +82,83 @@ def node_values(msg: Any) -> list[dict[str, str]]:
     return [{v.key: v.value for v in s.values} for s in msg.status if s.name.startswith(f"{NODE_NAME}:")]
 
 
+def _listen(depth: int, diagnostics: bool) -> None:
+    """The body of a :class:`ResultListener` process: one JSON line per ``terrain/step`` result (and
+    per classifier_node status on /diagnostics), stamped on arrival."""
+    import json
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    from .node import parse_step_status
+
+    rclpy.init()
+    node = rclpy.create_node("terrain_result_listener")
+
+    def on_step(msg: DiagnosticStatus) -> None:
+        t = time.monotonic()
+        print(json.dumps({"step": parse_step_status(msg), "t": t}), flush=True)
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        t = time.monotonic()
+        for values in node_values(msg):
+            print(json.dumps({"diagnostics": values, "t": t}), flush=True)
+
+    node.create_subscription(DiagnosticStatus, "terrain/step", on_step, depth)
+    if diagnostics:
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
+    print("ready", flush=True)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown()
+
+
+class ResultListener:
+    """The node's results (and, with ``diagnostics``, its /diagnostics) read in a process of its own,
+    as a consumer on the robot would: each stamped when it arrived there (CLOCK_MONOTONIC, the same
+    clock in every process), so a player holding this process's GIL cannot delay the reading.
+    ``steps``: parse_step_status dicts with ``received``; ``diagnostics``: (arrival, values)."""
+
+    def __init__(self, env: dict[str, str], depth: int = QUEUE_DEPTH, diagnostics: bool = False) -> None:
+        code = f"from terrain_classifier.ros.live import _listen; _listen({int(depth)}, {bool(diagnostics)})"
+        self.proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, text=True)
+        self.steps: list[dict[str, Any]] = []
+        self.diagnostics: list[tuple[float, dict[str, str]]] = []
+        assert self.proc.stdout is not None
+        if self.proc.stdout.readline().strip() != "ready":
+            raise RuntimeError("the result listener did not start")
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        import json
+
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            d = json.loads(line)
+            if "step" in d:
+                self.steps.append({**d["step"], "received": d["t"]})
+            else:
+                self.diagnostics.append((d["t"], d["diagnostics"]))
+
+    def stop(self, timeout: float = 20.0) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._reader.join(5)
+
+
 def node_sees_publishers(node: Any, topics: list[str], last: dict[str, str] | None = None) -> Callable[[], bool]:
     """A ``ready`` for :func:`play`: true once classifier_node says on /diagnostics that each of
     ``topics`` has a publisher matched on its side (its ``publishers <topic>``, sent at each match).

@@ -428,7 +428,7 @@ def main(args: list[str] | None = None) -> int:
     autostart = "--no-autostart" not in args
     args = [a for a in args if a not in ("--autostart", "--no-autostart")]
     # one BLAS thread: the node's products are small (the novelty score at a step's end is one
-    # 6 x 422 by 422 x 422 product, 0.2 ms), and waking OpenBLAS's worker threads for it cost the
+    # 422 by 422 x 422 product, about 0.1 ms), and waking OpenBLAS's worker threads for it cost the
     # step-end latency milliseconds (median 5.4 ms, p99 25 ms against 1.8 / 2.8 ms measured)
     threadpool_limits(limits=1, user_api="blas")
     try:
