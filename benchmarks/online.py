@@ -55,7 +55,7 @@ from terrain_classifier.files import write_json
 from terrain_classifier.learning.network import TerrainModel, TerrainRNN
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
-from terrain_classifier.ros.live import NodeProcess, ResultListener, local_dds_env
+from terrain_classifier.ros.live import NodeProcess, ResultListener, interrupt, local_dds_env
 
 DEPTH = 5000  # queue depth of every publisher and subscriber in the DDS runs
 
@@ -150,12 +150,7 @@ def node_startup(model_path: Path, timeout: float = 30.0) -> tuple[float, float]
         status = Path(f"/proc/{proc.pid}/status").read_text()
         rss = next(int(x.split()[1]) for x in status.splitlines() if x.startswith("VmRSS:")) / 1024
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        interrupt(proc, timeout)
     return ready, rss
 
 

@@ -30,6 +30,18 @@ def local_dds_env(domain_id: int | None = None) -> dict[str, str]:
     return env
 
 
+def interrupt(proc: subprocess.Popen[str], timeout: float) -> int:
+    """SIGINT a process (as Ctrl-C would) and wait; one still running after ``timeout`` is killed."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return int(proc.returncode)
+
+
 class NodeProcess:
     """classifier_node in its own process, stopped with SIGINT (as Ctrl-C would)."""
 
@@ -49,15 +61,9 @@ class NodeProcess:
             self.output.append(line.rstrip())
 
     def stop(self, timeout: float = 10.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        code = interrupt(self.proc, timeout)
         self._reader.join(2.0)
-        return int(self.proc.returncode)
+        return code
 
 
 def wait_active(node: Any, node_proc: NodeProcess, timeout_s: float = 60.0) -> None:
@@ -149,13 +155,7 @@ class ResultListener:
                 self.diagnostics.append((d["t"], d["diagnostics"]))
 
     def stop(self, timeout: float = 20.0) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        interrupt(self.proc, timeout)
         self._reader.join(5)
 
 
