@@ -142,3 +142,55 @@ def test_a_restarted_node_loses_no_step_once_up() -> None:
     trials = restart_trials(4)  # a start, then three restarts
     lost = [t["steps_lost_after_up"] for t in trials]
     assert all(n is not None and n <= 0 for n in lost), trials
+
+
+def test_result_listener_reads_steps_and_diagnostics_in_its_own_process() -> None:
+    """ResultListener (the benchmarks' reader): what it reads over DDS equals what was published,
+    and each arrival is stamped on CLOCK_MONOTONIC between the publication and its return here."""
+    import math
+    import os
+    import time
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    from terrain_classifier.core.streaming import StepResult
+    from terrain_classifier.ros.live import NODE_NAME, ResultListener, local_dds_env
+    from terrain_classifier.ros.node import parse_step_status, step_status
+
+    env = local_dds_env()
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    listener = ResultListener(env, diagnostics=True)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("listener_test", context=context)
+        steps = node.create_publisher(DiagnosticStatus, "terrain/step", 10)
+        diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        deadline = time.monotonic() + 30
+        while steps.get_subscription_count() == 0 or diagnostics.get_subscription_count() == 0:
+            assert time.monotonic() < deadline, "the listener never subscribed"
+            time.sleep(0.05)
+        time.sleep(0.5)  # the listener's side of the match
+        probabilities = {"grass": 0.25, "sand": 0.75}
+        result = StepResult(1.5, 3.25, 200, "sand", 0.75, probabilities, model="imu", missing=("br",))
+        status = step_status(result, ["grass", "sand"])
+        ours = DiagnosticStatus(name=f"{NODE_NAME}: inputs and steps", values=[KeyValue(key="state", value="active")])
+        other = DiagnosticStatus(name="some_driver", values=[KeyValue(key="state", value="x")])
+        sent = time.monotonic()
+        steps.publish(status)
+        diagnostics.publish(DiagnosticArray(status=[other, ours]))
+        while (not listener.steps or not listener.diagnostics) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        back = time.monotonic()
+    finally:
+        rclpy.try_shutdown(context=context)
+        listener.stop()
+    assert len(listener.steps) == 1 and len(listener.diagnostics) == 1, (listener.steps, listener.diagnostics)
+    got = dict(listener.steps[0])
+    assert sent < got.pop("received") < back
+    expected = parse_step_status(status)
+    assert math.isnan(got.pop("novelty")) and math.isnan(expected.pop("novelty"))  # no score: NaN both sides
+    assert got == expected and got["missing"] == ["br"] and got["model"] == "imu"
+    t, values = listener.diagnostics[0]
+    assert sent < t < back and values == {"state": "active"}  # only classifier_node's own status
