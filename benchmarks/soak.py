@@ -28,7 +28,8 @@ events, samples without a source, samples held) that changed in the 5 s either s
 node process's counts in its last /diagnostics (``final_counts``), its slowest message callback
 per minute (``node_callback_by_minute``, JSON), when the restarted node was matched, received its
 first message and published its first result (``restarted_node_matched``), and every publish()
-call of the player slower than 20 ms (``publish_stalls``).
+call of the player slower than 20 ms (``publish_stalls``), and per minute the share of the
+machine's CPU time that was busy and stolen by the hypervisor (``machine_by_minute``, JSON).
 """
 
 from __future__ import annotations
@@ -150,6 +151,30 @@ class Player:
         time.sleep(0.5)  # the readers' side of the match
 
 
+def cpu_times() -> tuple[float, list[int]]:
+    """(now, the machine's CPU time in jiffies from /proc/stat: user nice system idle iowait irq
+    softirq steal); empty where /proc/stat cannot be read."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:9]
+    except OSError:
+        fields = []
+    return time.monotonic(), [int(x) for x in fields]
+
+
+def machine_by_minute(cpu: list[tuple[float, list[int]]], start: float) -> list[dict[str, float]]:
+    """Per minute of wall time, the share of the machine's CPU time that was busy (all processes,
+    this run's and any other) and stolen by the hypervisor: whether a slow minute was the machine."""
+    out = []
+    for (t0, a), (_, b) in zip(cpu, cpu[1:]):
+        if len(a) < 8 or len(b) < 8:
+            continue
+        d = [y - x for x, y in zip(a, b)]
+        total = max(sum(d), 1)
+        busy = d[0] + d[1] + d[2] + d[5] + d[6]
+        out.append({"minute": round((t0 - start) / 60, 1), "busy": busy / total, "steal": d[7] / total})
+    return out
+
+
 def rss_mb(pid: int) -> float:
     try:
         status = Path(f"/proc/{pid}/status").read_text()
@@ -211,6 +236,7 @@ def main() -> None:
     next_outage = 60.0 * a.outage_every
     outages = 0
     stalls: list[dict[str, Any]] = []  # publish() calls of this process slower than STALL_S
+    cpu = [cpu_times()]  # the machine's CPU time, once a minute
     while time.monotonic() - start < run_s:
         elapsed = time.monotonic() - start
         dead = None
@@ -246,6 +272,8 @@ def main() -> None:
                 restarter = threading.Thread(target=restart_node, args=(env, not a.best_effort, nodes, restart, rss))
                 restart["killed"] = kill_wall
                 restarter.start()
+            if time.monotonic() - cpu[-1][0] >= 60.0:
+                cpu.append(cpu_times())
             time.sleep(0.002)
         played.append(
             {
@@ -268,10 +296,11 @@ def main() -> None:
     listener.stop()
     out = figures(a, segments, played, listener.steps, restart, rss, time.monotonic() - start, listener.diagnostics)
     out["publish_stalls"] = stalls
+    out["machine_by_minute"] = machine_by_minute(cpu, start)
     out["reliable"] = not a.best_effort
     out["prepare_s"] = prepare_s
     for key, value in out.items():
-        if key not in ("latency_by_minute", "node_callback_by_minute"):  # in the JSON
+        if key not in ("latency_by_minute", "node_callback_by_minute", "machine_by_minute"):  # in the JSON
             print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
     if a.json:
         write_json(a.json, out)
