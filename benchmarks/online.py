@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -396,14 +395,12 @@ def bare_run(driver: Driver, env: dict[str, str], msgs: list[tuple[str, bytes]],
 
 
 def _interrupt(proc: subprocess.Popen[str], timeout: float = 20.0) -> str:
-    """SIGINT a helper process and return its output; one that does not exit (an rclpy shutdown
-    that hung, seen once at 5,000 msg/s) is killed, and its count is then missing (-1)."""
-    proc.send_signal(signal.SIGINT)
-    try:
-        return proc.communicate(timeout=timeout)[0]
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        return proc.communicate()[0]
+    """SIGINT a helper process and return its output (one line, written as it exits); one that does
+    not exit (an rclpy shutdown that hung, seen once at 5,000 msg/s) is killed, and its count is
+    then missing (-1)."""
+    interrupt(proc, timeout)
+    assert proc.stdout is not None
+    return proc.stdout.read()
 
 
 def percentiles(values: list[float], prefix: str) -> dict[str, Any]:
