@@ -34,4 +34,5 @@ fit:
   device: auto              # auto (CUDA when present) | cpu | cuda
   augment_gain: 0.15        # sigma of a random log-normal gain per channel and example (0: off)
   augment_shift: 0.0        # probability of reading a step shifted into the next (for fixed windows; 0: off)
+  ensemble: 1               # networks from seeds seed, seed + 1, ... merged into one (mean logits); 3 tied on inner folds at 3x the cost (README)
   frame_loss: 0.0           # weight of the loss after every RNN update of a step (each frame told its class); 0: the step's end only (README)

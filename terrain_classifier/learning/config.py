@@ -67,6 +67,9 @@ class FitConfig:
     # weight of the loss of the result after every RNN update of a step (each frame told the step's
     # class) against the loss of the step's end result alone; 0: the end only
     frame_loss: Annotated[float, Ge(0), Le(1)] = 0.0
+    # networks trained from seeds seed, seed + 1, ... on the same data and merged into one whose
+    # logits are their mean (learning/ensemble.py; supervised training only); 1: one network
+    ensemble: Annotated[int, Ge(1), Le(16)] = 1
     ft_lr_factor: Annotated[float, Gt(0), Le(1)] = 0.1  # FE+FT: fine-tuning learning rate / lr
     novelty_quantile: Annotated[float, Gt(0), Lt(1)] = 0.99  # of validation novelty scores: the unknown threshold
 

@@ -292,7 +292,10 @@ def label_fraction_experiment(
     """Supervised-only, FE and FE+FT at each labelled fraction, ``repeats`` random splits each; each
     (fraction, repeat, arm) a task, FE and FE+FT after the split's pretraining (its own task).
 
-    The groups are the recordings; a class with fewer than 5 recordings has them cut into 5 time blocks."""
+    The groups are the recordings; a class with fewer than 5 recordings has them cut into 5 time blocks.
+    Every arm trains one network (``fit.ensemble`` 1): a predictor's stack is not merged, and the
+    arms are compared on equal terms."""
+    exp = replace(exp, fit=replace(exp.fit, ensemble=1))
     grouped = time_blocks(examples, 5)
     data = Shared(grouped)
     digest = fingerprint(grouped.x, grouped.labels, grouped.groups)

@@ -18,7 +18,8 @@ from torch import nn
 
 from ..core.novelty import Novelty
 from ..data.datasets import Examples, grouped_split
-from .config import ExperimentConfig
+from .config import ExperimentConfig, FitConfig
+from .ensemble import merge
 from .network import TerrainModel, TerrainRNN
 from .trainer import Classify, Outcome, batches, torch_device, train
 
@@ -212,33 +213,53 @@ def fit(
         raise ValueError(f"mode must be one of {', '.join(MODES)}, not {mode!r}")
     if (predictor is None) != (mode == "supervised"):
         raise ValueError("modes fe and fe-ft need a predictor; supervised takes none")
+    started, cfg = time.perf_counter(), exp.fit
+    if cfg.ensemble > 1 and predictor is not None:
+        raise ValueError(
+            f"fit.ensemble {cfg.ensemble} is for supervised training only: mode {mode} trains one network "
+            "(--set fit.ensemble=1)"
+        )
     if predictor is not None:
         check_predictor(predictor, exp)
-    started, cfg = time.perf_counter(), exp.fit
-    torch.manual_seed(cfg.seed)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     xs_np, labels, split, nexts = _examples(examples, val, exp)
     classes = sorted(set(labels)) if classes is None else list(classes)
     if set(labels) - set(classes):
         raise ValueError(f"labels {sorted(set(labels) - set(classes))} are not among the classes {classes}")
-    net = build_net(len(exp.channels), len(classes), exp, predictor)
-    if predictor is None:
-        set_normalisation(net, [xs_np[i] for i in split[0]])
     device = torch_device(cfg)
-    net.to(device)
     xs = [torch.from_numpy(np.ascontiguousarray(x)).to(device) for x in xs_np]
     y = torch.tensor([classes.index(lab) for lab in labels]).to(device)
+    members: list[tuple[TerrainRNN, Outcome, dict[str, Any]]] = []
+    for k in range(cfg.ensemble):  # member k: seed + k (its initial weights, batch order, augmentation)
+        member_cfg = replace(cfg, seed=cfg.seed + k)
+        torch.manual_seed(member_cfg.seed)
+        net = build_net(len(exp.channels), len(classes), exp, predictor)
+        if predictor is None and not members:
+            set_normalisation(net, [xs_np[i] for i in split[0]])
+        elif predictor is None:  # the same training steps: the first member's statistics
+            net.load_state_dict({n: b for n, b in members[0][0].named_buffers()}, strict=False)
+        net.to(device)
 
-    def run(lr: float, desc: str) -> Outcome:
-        objective = Classify(cfg.l2, frame_loss=cfg.frame_loss)
-        return train(net, objective, xs, y, split, cfg, lr=lr, desc=desc, progress=progress, successors=nexts)
+        def run(lr: float, desc: str, net: TerrainRNN = net, member_cfg: FitConfig = member_cfg) -> Outcome:
+            objective = Classify(member_cfg.l2, frame_loss=member_cfg.frame_loss)
+            return train(net, objective, xs, y, split, member_cfg, lr=lr, desc=desc, progress=progress,
+                         successors=nexts)  # fmt: skip
 
-    best = first = run(cfg.lr, "train")
-    stages = {"first": {"best_epoch": first.epoch, "val_accuracy": first.monitor, "epochs": len(first.history)}}
-    if mode == "fe-ft":
-        best, stages["fine_tune"] = _fine_tune(net, first, run, exp)
-    net.load_state_dict(best.state)
+        best = first = run(cfg.lr, "train")
+        stages = {"first": {"best_epoch": first.epoch, "val_accuracy": first.monitor, "epochs": len(first.history)}}
+        if mode == "fe-ft":
+            best, stages["fine_tune"] = _fine_tune(net, first, run, exp)
+        net.load_state_dict(best.state)
+        members.append((net.to("cpu").eval(), best, stages))
+    net, best, stages = members[0]
+    if len(members) > 1:
+        net = merge([m[0] for m in members])
+        val_x = [xs[i].cpu() for i in split[1]]
+        with torch.no_grad():
+            merged_val = Classify().validate(net, val_x, y.cpu()[split[1]])["val_accuracy"]
+        stages = {"members": [m[2] for m in members], "merged_val_accuracy": merged_val}
+        best = Outcome(best.state, merged_val, best.epoch, best.history)
     net.to("cpu").eval()
     train_x, val_x = [xs_np[i] for i in split[0]], [xs_np[i] for i in split[1]]
     novelty = fit_novelty(net, train_x, y.cpu().numpy()[split[0]], val_x, cfg.novelty_quantile)

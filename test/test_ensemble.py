@@ -1,0 +1,95 @@
+"""fit.ensemble: networks from several seeds merged into one wider RNN that computes the mean of
+their logits, and that the numpy runtime streams as it streams any RNN."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from terrain_classifier.core.netconfig import NetConfig
+from terrain_classifier.core.streaming import StreamingRNN
+from terrain_classifier.data.datasets import load_steps
+from terrain_classifier.learning.config import ExperimentConfig, FitConfig
+from terrain_classifier.learning.ensemble import merge
+from terrain_classifier.learning.network import TerrainRNN
+from terrain_classifier.learning.training import fit
+
+
+def _members(cfg: NetConfig, n: int) -> list[TerrainRNN]:
+    nets = []
+    for k in range(n):
+        torch.manual_seed(k)
+        net = TerrainRNN(3, 4, cfg).eval()
+        with torch.no_grad():
+            net.mean.copy_(torch.tensor([0.1, -0.2, 0.3]))
+            if cfg.frames:
+                net.feat_std.copy_(torch.linspace(0.5, 2, len(net.feat_std)))
+        nets.append(net)
+    for net in nets[1:]:  # trained on the same data: the same normalisation statistics
+        net.load_state_dict(dict(nets[0].named_buffers()), strict=False)
+    return nets
+
+
+@pytest.mark.parametrize(
+    "cell,layers,fc,frontend,pool",
+    [
+        ("gru", 1, 0, "stft", "logmean"),
+        ("lstm", 1, 0, "stft", "logmean"),
+        ("lstm", 2, 5, "stft", "mean"),
+        ("gru", 2, 0, "none", "none"),
+        ("gru", 1, 6, "stft", "none"),
+    ],
+)
+def test_merged_network_gives_the_mean_of_the_members_logits(
+    cell: str, layers: int, fc: int, frontend: str, pool: str
+) -> None:
+    cfg = NetConfig(cell=cell, hidden=7, layers=layers, fc=fc, frontend=frontend, window=16, hop=8, bands=4, pool=pool)
+    members = _members(cfg, 3)
+    merged = merge(members)
+    assert merged.net.hidden == 21 and merged.net.fc == 3 * fc
+    rng = np.random.default_rng(0)
+    steps = [torch.from_numpy(rng.normal(size=(n, 3)).astype(np.float32)) for n in (16, 40, 97)]
+    with torch.no_grad():
+        mean = torch.stack([m(steps) for m in members]).mean(0)
+        got = merged(steps)
+    assert float((got - mean).abs().max()) < 1e-5
+    assert float((members[0](steps) - mean).abs().max()) > 1e-3  # the members differ: the mean is not one of them
+
+
+def test_merge_refuses_networks_that_differ() -> None:
+    a = _members(NetConfig(hidden=5, fc=0), 1)[0]
+    b = _members(NetConfig(hidden=6, fc=0), 1)[0]
+    with pytest.raises(ValueError, match="same configuration"):
+        merge([a, b])
+
+
+def test_an_ensemble_trains_and_streams_as_one_rnn(small_dataset: Path) -> None:
+    """fit.ensemble 2: the model file holds one RNN of twice the units, its validation accuracy is the
+    merged network's, and the node's streaming runtime gives the batch probabilities."""
+    net = NetConfig(hidden=6, fc=0, frontend="stft", window=32, hop=16, bands=4, pool="logmean")
+    exp = ExperimentConfig(net=net, fit=FitConfig(max_epochs=2, batch_size=16, ensemble=2))
+    examples = load_steps([small_dataset], exp.spec, exp.segmentation)
+    result = fit(examples, exp, progress=False)
+    model = result.model
+    assert model.net.net.hidden == 12
+    assert result.model.info["training"]["stages"]["members"][1]["first"]["epochs"] >= 1
+    single = fit(examples, replace(exp, fit=replace(exp.fit, ensemble=1)), progress=False).model
+    steps = examples.columns(model.channels)[:6]
+    assert not np.allclose(model.predict_proba(steps), single.predict_proba(steps), atol=1e-4)
+    stream = StreamingRNN(model.runtime())
+    for step, expected in zip(steps, model.predict_proba(steps)):
+        for x in step:
+            stream.update(x)
+        assert np.abs(stream.probabilities() - expected).max() < 1e-5
+        stream.reset()
+
+
+def test_ensemble_is_refused_for_semi_supervised_modes() -> None:
+    """A predictor's stack cannot be merged: the mode is refused before anything is read."""
+    exp = ExperimentConfig(fit=FitConfig(ensemble=2))
+    with pytest.raises(ValueError, match="supervised training only"):
+        fit(None, exp, predictor=object(), mode="fe")  # type: ignore[arg-type]
