@@ -29,7 +29,9 @@ node process's counts in its last /diagnostics (``final_counts``), its slowest m
 per minute (``node_callback_by_minute``, JSON), when the restarted node was matched, received its
 first message and published its first result (``restarted_node_matched``), and every publish()
 call of the player slower than 20 ms (``publish_stalls``), and per minute the share of the
-machine's CPU time that was busy and stolen by the hypervisor (``machine_by_minute``, JSON).
+machine's CPU time that was busy and stolen by the hypervisor (``machine_by_minute``, JSON), and
+the page faults of the node, the listener and the player per minute (``faults_by_minute``, JSON;
+their sum over the run, ``major_faults``).
 """
 
 from __future__ import annotations
@@ -161,6 +163,30 @@ def cpu_times() -> tuple[float, list[int]]:
     return time.monotonic(), [int(x) for x in fields]
 
 
+def page_faults(pid: int) -> tuple[int, int]:
+    """(minor, major) page faults of a process so far, from /proc/PID/stat; (-1, -1) where unreadable."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return -1, -1
+    return int(fields[7]), int(fields[9])
+
+
+def faults_by_minute(
+    samples: list[tuple[float, dict[str, tuple[int, int, int]]]], start: float
+) -> list[dict[str, Any]]:
+    """Per minute of wall time, the major (and minor) page faults of the node, the listener and this
+    process: a process that faults in pages the machine took back stalls, whatever its own work."""
+    out = []
+    for (t0, a), (_, b) in zip(samples, samples[1:]):
+        row: dict[str, Any] = {"minute": round((t0 - start) / 60, 1)}
+        for name, (pid, minor, major) in b.items():
+            if name in a and a[name][0] == pid and major >= 0 and a[name][2] >= 0:
+                row[f"{name}_major"], row[f"{name}_minor"] = major - a[name][2], minor - a[name][1]
+        out.append(row)
+    return out
+
+
 def machine_by_minute(cpu: list[tuple[float, list[int]]], start: float) -> list[dict[str, float]]:
     """Per minute of wall time, the share of the machine's CPU time that was busy (all processes,
     this run's and any other) and stolen by the hypervisor: whether a slow minute was the machine."""
@@ -237,6 +263,12 @@ def main() -> None:
     outages = 0
     stalls: list[dict[str, Any]] = []  # publish() calls of this process slower than STALL_S
     cpu = [cpu_times()]  # the machine's CPU time, once a minute
+
+    def faults_now() -> tuple[float, dict[str, tuple[int, int, int]]]:
+        pids = {"node": nodes[-1].proc.pid, "listener": listener.proc.pid, "player": os.getpid()}
+        return time.monotonic(), {name: (pid, *page_faults(pid)) for name, pid in pids.items()}
+
+    faults = [faults_now()]
     while time.monotonic() - start < run_s:
         elapsed = time.monotonic() - start
         dead = None
@@ -274,6 +306,7 @@ def main() -> None:
                 restarter.start()
             if time.monotonic() - cpu[-1][0] >= 60.0:
                 cpu.append(cpu_times())
+                faults.append(faults_now())
             time.sleep(0.002)
         played.append(
             {
@@ -297,10 +330,12 @@ def main() -> None:
     out = figures(a, segments, played, listener.steps, restart, rss, time.monotonic() - start, listener.diagnostics)
     out["publish_stalls"] = stalls
     out["machine_by_minute"] = machine_by_minute(cpu, start)
+    out["faults_by_minute"] = faults_by_minute(faults, start)
+    out["major_faults"] = {k: sum(r.get(f"{k}_major", 0) for r in out["faults_by_minute"]) for k in faults[0][1]}
     out["reliable"] = not a.best_effort
     out["prepare_s"] = prepare_s
     for key, value in out.items():
-        if key not in ("latency_by_minute", "node_callback_by_minute", "machine_by_minute"):  # in the JSON
+        if key not in ("latency_by_minute", "node_callback_by_minute", "machine_by_minute", "faults_by_minute"):
             print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")
     if a.json:
         write_json(a.json, out)
