@@ -17,8 +17,6 @@ import torch
 
 from .network import TerrainRNN
 
-BUFFERS = ("mean", "std", "delta_std", "feat_mean", "feat_std")
-
 
 def _gates(net: TerrainRNN) -> int:
     return 3 if net.net.cell == "gru" else 4
@@ -64,13 +62,12 @@ def merge(members: list[TerrainRNN]) -> TerrainRNN:
     n_inputs, n_classes = len(first.mean), first.out.out_features
     merged = TerrainRNN(n_inputs, n_classes, cfg)
     state = merged.state_dict()
-    ref = first.state_dict()
-    for name in BUFFERS:
-        if name in ref:
-            state[name] = ref[name].clone()
-    for name in [k for k in ref if k.startswith("rnn.")]:
+    for name, buffer in first.named_buffers():  # the same training statistics in every member
+        state[name] = buffer.clone()
+    states = [m.state_dict() for m in members]
+    for name in [k for k in states[0] if k.startswith("rnn.")]:
         shared = name.startswith("rnn.weight_ih_l0")
-        state[name] = _rnn_block([m.state_dict()[name] for m in members], gates, h, shared)
+        state[name] = _rnn_block([s[name] for s in states], gates, h, shared)
     pooled = slice(h, None)  # the head's columns after the state: the pooled frame features, if any
     if fc:
         w = torch.zeros_like(state["fc.weight"])

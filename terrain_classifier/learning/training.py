@@ -259,8 +259,7 @@ def fit(
         with torch.no_grad():
             merged_val = Classify().validate(net, val_x, y.cpu()[split[1]])["val_accuracy"]
         stages = {"members": [m[2] for m in members], "merged_val_accuracy": merged_val}
-        best = Outcome(best.state, merged_val, best.epoch, best.history)
-    net.to("cpu").eval()
+        best = Outcome(net.state_dict(), merged_val, best.epoch, best.history)
     train_x, val_x = [xs_np[i] for i in split[0]], [xs_np[i] for i in split[1]]
     novelty = fit_novelty(net, train_x, y.cpu().numpy()[split[0]], val_x, cfg.novelty_quantile)
     recordings = sorted(set(examples.recordings) | set(val.recordings if val is not None else []))
