@@ -42,6 +42,12 @@ def test_bag_round_trip(tmp_path: Path, storage: str) -> None:
     assert log_times == sorted(log_times)
     track = read_label_track(path)
     assert track is not None and len(track) == 3 and track.at(rec.step_t[1] + 0.1) == "gravel"
+    # the storage file carries the bag's name (not the hidden name it was written under), and
+    # nothing is left beside the bag
+    suffix = {"mcap": ".mcap", "sqlite3": ".db3"}[storage]
+    assert sorted(p.name for p in path.iterdir()) == sorted(["metadata.yaml", f"{path.name}{suffix}"])
+    assert f"{path.name}{suffix}" in (path / "metadata.yaml").read_text()
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]
 
 
 def test_labels_file_and_find(small_dataset: Path) -> None:

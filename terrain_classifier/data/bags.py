@@ -141,7 +141,9 @@ def build_message(msgtype: str, t: float, values: dict[str, float]) -> Any:
 
 
 class BagWriter:
-    """Writes messages to a new bag; the bag appears only when complete (written aside, renamed)."""
+    """Writes messages to a new bag; the bag appears only when complete: written as
+    ``.NAME.partial/NAME`` beside it and moved into place, so its storage file is ``NAME.mcap``
+    (rosbags names it after the folder it writes), not the hidden name of the folder aside."""
 
     def __init__(self, path: str | Path, storage: str = "mcap") -> None:
         if storage not in STORAGES:
@@ -151,8 +153,8 @@ class BagWriter:
             raise FileExistsError(f"{self.path} exists; refusing to overwrite a bag")
         self._tmp = self.path.with_name(f".{self.path.name}.partial")
         shutil.rmtree(self._tmp, ignore_errors=True)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._writer = Writer(self._tmp, version=9, storage_plugin=STORAGES[storage])
+        self._tmp.mkdir(parents=True)
+        self._writer = Writer(self._tmp / self.path.name, version=9, storage_plugin=STORAGES[storage])
         self._connections: dict[str, Any] = {}
         self._pending: list[tuple[int, int, str, bytes]] = []
 
@@ -183,9 +185,8 @@ class BagWriter:
             shutil.rmtree(self._tmp, ignore_errors=True)
             raise
         if exc_type is None:
-            self._tmp.rename(self.path)
-        else:
-            shutil.rmtree(self._tmp, ignore_errors=True)
+            (self._tmp / self.path.name).rename(self.path)
+        shutil.rmtree(self._tmp, ignore_errors=True)
 
 
 @dataclass
