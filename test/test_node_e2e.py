@@ -194,3 +194,111 @@ def test_result_listener_reads_steps_and_diagnostics_in_its_own_process() -> Non
     assert got == expected and got["missing"] == ["br"] and got["model"] == "imu"
     t, values = listener.diagnostics[0]
     assert sent < t < back and values == {"state": "active"}  # only classifier_node's own status
+
+
+def _in_process_node(**params):
+    """classifier_node (the shipped model) configured and active in a context of its own."""
+    import os
+
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from terrain_classifier.ros.live import local_dds_env
+    from terrain_classifier.ros.node import ClassifierNode
+
+    env = local_dds_env()
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = ClassifierNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    node.trigger_configure()
+    node.trigger_activate()
+    return context, node
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+def test_a_backlog_is_taken_in_one_wake_up() -> None:
+    """Messages queued behind the one rclpy hands the callback are taken in the same executor
+    wake-up (up to DRAIN), in order; the node's publishers carry no QoS-event handlers and each input
+    only its matched one (reliable: and incompatible QoS), so the executor walks few waitables."""
+    import time
+
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from terrain_classifier.ros.node import DRAIN
+
+    topic, n = "/dyret/sensor/contact/fl", DRAIN + 20
+    context, node = _in_process_node(reliable=True, qos_depth=1000)
+    try:
+        assert all(not p.event_handlers for p in [node.pub_diag, *node._pubs])
+        assert [len(s.event_handlers) for s in node.subscriptions] == [2] * 5  # matched, incompatible QoS
+        pub_node = rclpy.create_node("backlog_test", context=context)
+        pub = pub_node.create_publisher(
+            WrenchStamped, topic, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        )
+        deadline = time.monotonic() + 30
+        while pub.get_subscription_count() == 0:
+            assert time.monotonic() < deadline, "the node never subscribed"
+            time.sleep(0.05)
+        for i in range(n):
+            msg = WrenchStamped()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 1000 + i // 100, (i % 100) * 10_000_000
+            msg.wrench.force.z = 10.0 + i
+            pub.publish(msg)
+        time.sleep(1.0)  # all queued at the node before it spins
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        wake_ups = 0
+        while node.received[topic] == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.5)
+            wake_ups += 1
+        assert node.received[topic] == DRAIN, (node.received[topic], wake_ups)
+        while node.received[topic] < n and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.5)
+        assert node.received[topic] == n
+        executor.shutdown()
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+def test_a_publisher_of_another_type_is_named_on_diagnostics(capfd: pytest.CaptureFixture[str]) -> None:
+    """An input topic with a publisher of the wrong type (which DDS never matches) is named in the
+    node's /diagnostics message; a best-effort publisher to a reliable node is named in its log."""
+    import time
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    context, node = _in_process_node(reliable=True)
+    other = rclpy.Context()
+    rclpy.init(context=other)  # another participant: Fast DDS refuses two types on one topic in one
+    try:
+        driver = rclpy.create_node("wrong_type_driver", context=other)
+        driver.create_publisher(String, "/dyret/sensor/imu", 10)
+        best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        driver.create_publisher(WrenchStamped, "/dyret/sensor/contact/fr", best_effort)
+        messages: list[str] = []
+        node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: messages.append(m.status[0].message), 10)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        deadline = time.monotonic() + 20
+        expected = "/dyret/sensor/imu has a publisher of std_msgs/msg/String, not sensor_msgs/msg/Imu"
+        while not any(expected in m for m in messages) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        assert any(expected in m for m in messages), messages
+        executor.shutdown()
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        rclpy.try_shutdown(context=other)
+    err = capfd.readouterr().err
+    assert "a publisher on /dyret/sensor/contact/fr offers QoS this reliable subscription does not accept" in err

@@ -26,10 +26,10 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_policy_name_from_kind, qos_profile_sensor_data
 from std_msgs.msg import Float32, String
 
 from ..core import cdr
@@ -41,6 +41,13 @@ from ..core.modelfile import PRIMARY, ModelFile, load_model_file
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
 from .participant import use_own_participant_id
+
+# The node's publishers get no QoS-event handlers (rclpy gives each two by default). Every handler
+# is a waitable that rclpy's executor walks in Python on each wake-up: with rclpy's defaults the
+# node had 29, and at 5,000 messages/s walking them cost more CPU than the node's own work. A reader
+# whose QoS does not fit a publisher is warned on its own side.
+_NO_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+DRAIN = 32  # messages an input's callback handles per executor wake-up, at most (see _callback)
 
 NODE_NAME = "terrain_classifier"
 
@@ -144,7 +151,7 @@ class ClassifierNode(LifecycleNode):
         self.matched: Counter[str] = Counter()  # publishers matched per input topic (reader side)
         self._last_received: Counter[str] = Counter()
         self._latency_max = 0.0
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10, event_callbacks=_NO_EVENTS)
         self._diag_t = time.monotonic()
         self.create_timer(
             float(self.get_parameter("diagnostics_period").value),
@@ -165,11 +172,11 @@ class ClassifierNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self.error = ""
         pub = self.create_lifecycle_publisher
-        self.pub_class = pub(String, "terrain/class", 10)
-        self.pub_prob = pub(Float32, "terrain/probability", 10)
-        self.pub_step = pub(DiagnosticStatus, "terrain/step", 10)
-        self.pub_estimate = pub(DiagnosticStatus, "terrain/estimate", 10)
-        self.pub_change = pub(DiagnosticStatus, "terrain/change", 10)
+        self.pub_class = pub(String, "terrain/class", 10, event_callbacks=_NO_EVENTS)
+        self.pub_prob = pub(Float32, "terrain/probability", 10, event_callbacks=_NO_EVENTS)
+        self.pub_step = pub(DiagnosticStatus, "terrain/step", 10, event_callbacks=_NO_EVENTS)
+        self.pub_estimate = pub(DiagnosticStatus, "terrain/estimate", 10, event_callbacks=_NO_EVENTS)
+        self.pub_change = pub(DiagnosticStatus, "terrain/change", 10, event_callbacks=_NO_EVENTS)
         self._pubs = [self.pub_class, self.pub_prob, self.pub_step, self.pub_estimate, self.pub_change]
         return TransitionCallbackReturn.SUCCESS
 
@@ -283,27 +290,50 @@ class ClassifierNode(LifecycleNode):
 
     def _subscribe(self, spec: InputSpec) -> list[Any]:
         """One sensor-data subscription per input source (best effort unless ``reliable``)."""
+        reliable = bool(self.get_parameter("reliable").value)
         qos = QoSProfile(
             history=qos_profile_sensor_data.history,
             depth=int(self.get_parameter("qos_depth").value),
-            reliability=ReliabilityPolicy.RELIABLE
-            if self.get_parameter("reliable").value
-            else ReliabilityPolicy.BEST_EFFORT,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
             durability=qos_profile_sensor_data.durability,
         )
         # a header followed by float64 fields (WrenchStamped, Imu, Vector3Stamped) arrives as CDR bytes and
         # is read in place (as replay reads bags); other types (JointState) as messages
-        return [
-            self.create_subscription(
+        subs = []
+        for s in spec.sources:
+            holder: list[Any] = []  # the subscription, for its callback to take what is queued behind
+            sub = self.create_subscription(
                 self._classes[s.msg_type],
                 s.topic,
-                self._callback(s.topic),
+                self._callback(s.topic, holder),
                 qos,
                 raw=self.pipeline.reads_raw(s.topic),
-                event_callbacks=SubscriptionEventCallbacks(matched=self._on_matched(s.topic)),
+                event_callbacks=self._events(s.topic, reliable),
             )
-            for s in spec.sources
-        ]
+            holder.append(sub)
+            subs.append(sub)
+        return subs
+
+    def _events(self, topic: str, reliable: bool) -> SubscriptionEventCallbacks:
+        """The events an input subscription reacts to, and no more (see _NO_EVENTS): matched
+        publishers and, when reliable, a best-effort publisher. A best-effort, volatile reader with
+        default deadline and liveliness accepts any publisher's QoS, so it needs no incompatible-QoS
+        handler; Fast DDS raises no incompatible-type event (a publisher of another type is found
+        by _wrong_types instead)."""
+        log = self.get_logger()
+
+        def incompatible_qos(info: Any) -> None:
+            policy = qos_policy_name_from_kind(info.last_policy_kind)
+            log.warn(
+                f"a publisher on {topic} offers QoS this reliable subscription does not accept ({policy}): "
+                "nothing is received from it (reliable:=false takes any publisher)"
+            )
+
+        return SubscriptionEventCallbacks(
+            matched=self._on_matched(topic),
+            incompatible_qos=incompatible_qos if reliable else None,
+            use_default_callbacks=False,
+        )
 
     def _on_matched(self, topic: str) -> Any:
         """Publishers this subscription has matched, reported on /diagnostics at once: what a player
@@ -324,15 +354,31 @@ class ClassifierNode(LifecycleNode):
                 self.pipeline.min_confidence = float(p.value)
         return SetParametersResult(successful=True)
 
-    def _callback(self, topic: str) -> Any:
+    def _callback(self, topic: str, holder: list[Any]) -> Any:
+        """The message callback of one input. It also takes up to DRAIN - 1 messages already queued
+        behind the one rclpy hands it: rclpy's executor takes one message per subscription per
+        wake-up and rebuilds its wait set in Python each time, which cost about ten times the
+        node's own work per message; under load, the queue is emptied in one wake-up instead. With no
+        backlog it takes one message, as before. Each topic's order is kept; how far one topic can
+        run ahead of the others (DRAIN messages) is well inside the fusion's hold."""
         push = self.pipeline.push_raw if self.pipeline.reads_raw(topic) else self.pipeline.push_msg
 
-        def on_msg(msg: Any) -> None:
-            t0 = time.perf_counter()
+        def handle(msg: Any) -> None:
             self.received[topic] += 1
             for result in push(topic, msg):
                 if result.ok:
                     self._publish(result)
+
+        def on_msg(msg: Any) -> None:
+            t0 = time.perf_counter()
+            handle(msg)
+            sub = holder[0]
+            for _ in range(DRAIN - 1):
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                handle(taken[0])
             self._latency_max = max(self._latency_max, time.perf_counter() - t0)
 
         return on_msg
@@ -392,7 +438,23 @@ class ClassifierNode(LifecycleNode):
             level, message = DiagnosticStatus.WARN, f"silent: {', '.join(silent)}"
         else:
             level, message = DiagnosticStatus.OK, "ok" if not stale else f"ok (stale seen: {', '.join(stale)})"
+        for topic, (offered, expected) in self._wrong_types(silent).items():
+            kv.append(KeyValue(key=f"wrong type {topic}", value=f"{offered} (expects {expected})"))
+            message += f"; {topic} has a publisher of {offered}, not {expected}"
         self._send_status(level, message, kv)
+
+    def _wrong_types(self, topics: list[str]) -> dict[str, tuple[str, str]]:
+        """Silent inputs that a publisher of another type is on: (offered, expected) per topic. DDS
+        does not match them and Fast DDS raises no incompatible-type event, so the node asks the
+        graph, for silent topics only, once per diagnostics period."""
+        assert self.pipeline is not None
+        expected = {s.topic: s.msg_type for s in self.pipeline.spec.sources}
+        out = {}
+        for topic in topics:
+            offered = {i.topic_type for i in self.get_publishers_info_by_topic(topic)} - {expected[topic]}
+            if offered:
+                out[topic] = (", ".join(sorted(offered)), expected[topic])
+        return out
 
     def _send_status(self, level: bytes, message: str, kv: list[KeyValue]) -> None:
         robot = self.model.spec.robot if self.model is not None else ""
