@@ -262,6 +262,7 @@ def node_run(
     try:
         driver.received.clear()
         driver.wait_subscribed()
+        listener.wait_matched()  # else the first results can be lost to a late match, not by the node
         stamps, achieved = driver.publish(msgs, rate)
         _wait_quiet(lambda: (len(listener.steps), sum(driver.received.values())), settle_s=2.5)
     finally:
@@ -350,6 +351,7 @@ def echo_latency_run(
     )  # fmt: skip
     try:
         driver.wait_subscribed()
+        listener.wait_matched()
         stamps, _ = driver.publish(msgs, rate)
         _wait_quiet(lambda: len(listener.steps), settle_s=2.5)
     finally:
@@ -442,6 +444,11 @@ def dds_figures(
                 entry.update(
                     node_received=received, node_steps=len(run["results"]), node_ok=node_ok, achieved=run["achieved"]
                 )
+                if not node_ok:  # which steps, by their place in the walk: the first ones are a late match
+                    got = {round(r["start"], 6) for r in run["results"]}
+                    entry["node_steps_missing_at"] = [
+                        k for k, (_, o) in enumerate(offline) if round(o["start"], 6) not in got
+                    ]
                 if node_ok:
                     node_max = max(node_max, run["achieved"])
             if bare_ok:

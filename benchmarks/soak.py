@@ -253,6 +253,7 @@ def main() -> None:
     player = Player(topics, not a.best_effort)
     nodes = [start_node(env, not a.best_effort)]
     player.wait_subscribed()
+    listener.wait_matched()
     rss = [{"pid": nodes[0].proc.pid, "start_mb": rss_mb(nodes[0].proc.pid)}]
     played: list[dict[str, Any]] = []  # per segment: offset, dead foot, wall span, the IMU stamps' publish times
     run_s, kill_wall, restart = 60.0 * a.minutes, None, {}

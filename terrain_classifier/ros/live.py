@@ -95,6 +95,7 @@ def _listen(depth: int, diagnostics: bool) -> None:
 
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     from .node import parse_step_status
@@ -111,7 +112,11 @@ def _listen(depth: int, diagnostics: bool) -> None:
         for values in node_values(msg):
             print(json.dumps({"diagnostics": values, "t": t}), flush=True)
 
-    node.create_subscription(DiagnosticStatus, "terrain/step", on_step, depth)
+    def on_matched(info: Any) -> None:  # the node's terrain/step publisher matched (or left) on this side
+        print(json.dumps({"matched": int(info.current_count), "t": time.monotonic()}), flush=True)
+
+    events = SubscriptionEventCallbacks(matched=on_matched)
+    node.create_subscription(DiagnosticStatus, "terrain/step", on_step, depth, event_callbacks=events)
     if diagnostics:
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
     print("ready", flush=True)
@@ -130,13 +135,15 @@ class ResultListener:
     """The node's results (and, with ``diagnostics``, its /diagnostics) read in a process of its own,
     as a consumer on the robot would: each stamped when it arrived there (CLOCK_MONOTONIC, the same
     clock in every process), so a player holding this process's GIL cannot delay the reading.
-    ``steps``: parse_step_status dicts with ``received``; ``diagnostics``: (arrival, values)."""
+    ``steps``: parse_step_status dicts with ``received``; ``diagnostics``: (arrival, values);
+    ``matched``: publishers of ``terrain/step`` matched on the listener's side."""
 
     def __init__(self, env: dict[str, str], depth: int = QUEUE_DEPTH, diagnostics: bool = False) -> None:
         code = f"from terrain_classifier.ros.live import _listen; _listen({int(depth)}, {bool(diagnostics)})"
         self.proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, text=True)
         self.steps: list[dict[str, Any]] = []
         self.diagnostics: list[tuple[float, dict[str, str]]] = []
+        self.matched = 0
         assert self.proc.stdout is not None
         if self.proc.stdout.readline().strip() != "ready":
             raise RuntimeError("the result listener did not start")
@@ -151,8 +158,20 @@ class ResultListener:
             d = json.loads(line)
             if "step" in d:
                 self.steps.append({**d["step"], "received": d["t"]})
+            elif "matched" in d:
+                self.matched = d["matched"]
             else:
                 self.diagnostics.append((d["t"], d["diagnostics"]))
+
+    def wait_matched(self, timeout: float = 30.0) -> None:
+        """Until the node's ``terrain/step`` publisher has matched this listener: DDS can match the
+        node's inputs a second or more before its results' reader, and a result sent in between is
+        lost to the listener (not by the node)."""
+        deadline = time.monotonic() + timeout
+        while self.matched == 0:
+            if time.monotonic() > deadline:
+                raise RuntimeError("the node's terrain/step publisher never matched the result listener")
+            time.sleep(0.02)
 
     def stop(self, timeout: float = 20.0) -> None:
         interrupt(self.proc, timeout)
