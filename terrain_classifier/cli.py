@@ -435,6 +435,11 @@ def cmd_play(args: argparse.Namespace) -> int:
         print(f"played {sent} messages from {args.bag}")
     except KeyboardInterrupt:
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # SIGTERM: rclpy's handler shut the context down under the loop (publish then raises);
+        # stop as Ctrl-C does, without a traceback
     finally:
         node.destroy_node()
         if rclpy.ok():

@@ -302,3 +302,23 @@ def test_a_publisher_of_another_type_is_named_on_diagnostics(capfd: pytest.Captu
         rclpy.try_shutdown(context=other)
     err = capfd.readouterr().err
     assert "a publisher on /dyret/sensor/contact/fr offers QoS this reliable subscription does not accept" in err
+
+
+def test_terrain_play_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
+    """`terrain play` killed with SIGTERM (as a launch file or a supervisor stops it) exits 0
+    without a traceback; it used to die in publish() on the context rclpy's handler had shut down."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from terrain_classifier.ros.live import local_dds_env
+
+    walk = simulate_walk(tmp_path / "walk", ["grass"], 4, speed=5, seed=9)
+    cmd = [sys.executable, "-m", "terrain_classifier.cli", "play", str(walk), "--rate", "1"]
+    proc = subprocess.Popen(cmd, env=local_dds_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(8.0)  # past its wait for subscribers (5 s, none come) and into the publishing loop
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0 and "Traceback" not in err, err
