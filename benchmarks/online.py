@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -54,7 +53,7 @@ from terrain_classifier.files import write_json
 from terrain_classifier.learning.network import TerrainModel, TerrainRNN
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
-from terrain_classifier.ros.live import NodeProcess, ResultListener, interrupt, local_dds_env
+from terrain_classifier.ros.live import NodeProcess, ResultListener, interrupt, local_dds_env, use_local_dds
 
 DEPTH = 5000  # queue depth of every publisher and subscriber in the DDS runs
 
@@ -416,8 +415,7 @@ def percentiles(values: list[float], prefix: str) -> dict[str, Any]:
 def dds_figures(
     model_path: Path, model: ModelFile, bag: Path, latency_bag: Path, rates: list[float], latency_rate: float
 ) -> dict[str, Any]:
-    env = local_dds_env()
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    env = use_local_dds()
     msgs, offline = offline_run(model, bag)
     lat_msgs, lat_offline = offline_run(model, latency_bag)
     driver = Driver(sorted({t for t, _ in msgs}))

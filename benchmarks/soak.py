@@ -54,7 +54,7 @@ from terrain_classifier.data.bags import open_bag
 from terrain_classifier.data.simulate import TERRAINS, simulate, write_bag
 from terrain_classifier.files import write_json
 from terrain_classifier.resources import default_model_path
-from terrain_classifier.ros.live import QUEUE_DEPTH, NodeProcess, ResultListener, local_dds_env
+from terrain_classifier.ros.live import QUEUE_DEPTH, NodeProcess, ResultListener, use_local_dds
 
 FEET = ("fl", "fr", "br", "bl")
 STALL_S = 0.02  # a publish() call this slow is noted (publish_stalls): the player itself held up
@@ -242,8 +242,7 @@ def main() -> None:
     p.add_argument("--json")
     a = p.parse_args()
     model = load_model_file(default_model_path())
-    env = local_dds_env()
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    env = use_local_dds()
     with tempfile.TemporaryDirectory() as d:
         t0 = time.monotonic()
         segments = make_segments(Path(d), model, a.segments, a.steps, a.seed)

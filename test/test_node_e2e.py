@@ -45,7 +45,6 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
     """classifier_node --no-autostart: configure, activate, deactivate, cleanup through its lifecycle
     services; it publishes only while active, every step of a bag played then, and /diagnostics says
     which state it is in."""
-    import os
     import threading
     import time
 
@@ -55,15 +54,14 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
     from lifecycle_msgs.srv import ChangeState, GetState
     from rclpy.executors import SingleThreadedExecutor
 
-    from terrain_classifier.ros.live import NodeProcess, local_dds_env
+    from terrain_classifier.ros.live import NodeProcess, use_local_dds
     from terrain_classifier.ros.node import parse_step_status
     from terrain_classifier.ros.player import play
 
     bag = simulate_walk(tmp_path / "walk", ["grass", "sand"], 3, speed=5, seed=77)
     offline = replay_bag(load_model_file(MODEL), bag).steps
     expected = len(offline)
-    env = local_dds_env()
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    env = use_local_dds()
     proc = NodeProcess(env, {"model_path": str(MODEL), "reliable": True, "qos_depth": 10000}, ("--no-autostart",))
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -148,18 +146,16 @@ def test_result_listener_reads_steps_and_diagnostics_in_its_own_process() -> Non
     """ResultListener (the benchmarks' reader): what it reads over DDS equals what was published,
     and each arrival is stamped on CLOCK_MONOTONIC between the publication and its return here."""
     import math
-    import os
     import time
 
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
     from terrain_classifier.core.streaming import StepResult
-    from terrain_classifier.ros.live import NODE_NAME, ResultListener, local_dds_env
+    from terrain_classifier.ros.live import NODE_NAME, ResultListener, use_local_dds
     from terrain_classifier.ros.node import parse_step_status, step_status
 
-    env = local_dds_env()
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    env = use_local_dds()
     listener = ResultListener(env, diagnostics=True)
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -198,16 +194,13 @@ def test_result_listener_reads_steps_and_diagnostics_in_its_own_process() -> Non
 
 def _in_process_node(**params):
     """classifier_node (the shipped model) configured and active in a context of its own."""
-    import os
-
     import rclpy
     from rclpy.parameter import Parameter
 
-    from terrain_classifier.ros.live import local_dds_env
+    from terrain_classifier.ros.live import use_local_dds
     from terrain_classifier.ros.node import ClassifierNode
 
-    env = local_dds_env()
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    use_local_dds()
     context = rclpy.Context()
     rclpy.init(context=context)
     node = ClassifierNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])

@@ -30,6 +30,14 @@ def local_dds_env(domain_id: int | None = None) -> dict[str, str]:
     return env
 
 
+def use_local_dds(domain_id: int | None = None) -> dict[str, str]:
+    """:func:`local_dds_env` for child processes, with this process's own rclpy (created after the
+    call) put on the same domain and discovery range."""
+    env = local_dds_env(domain_id)
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    return env
+
+
 def interrupt(proc: subprocess.Popen[str], timeout: float) -> int:
     """SIGINT a process (as Ctrl-C would) and wait; one still running after ``timeout`` is killed."""
     if proc.poll() is None:
@@ -222,8 +230,7 @@ def run_live(
     """Play ``bag`` to a fresh classifier_node; return the step results it published (with the
     estimate published for each step), and its log.
     With ``clock`` the player also publishes /clock (for a node with use_sim_time)."""
-    env = local_dds_env()
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    env = use_local_dds()
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor
@@ -307,8 +314,7 @@ def restart_trials(trials: int, reliable: bool = False, latched: bool = False) -
     from .node import parse_step_status
 
     min_swing_s = 0.1  # the segmenter's default: the foot must be seen up this long before a touchdown
-    env = local_dds_env()
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    env = use_local_dds()
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import WrenchStamped
