@@ -134,12 +134,15 @@ def test_a_restarted_node_loses_no_step_once_up() -> None:
     streams in real time: each time the first step it publishes is the first whose touchdown came
     after it and the publishers had matched. Before ros/participant.py the new node took the killed
     one's DDS ports, and received nothing for 1.3-2.4 s after matching in 4 of 5 restarts: a step lost
-    in about half of them."""
+    in about half of them. The node holds no Fast DDS shared-memory port (whose owner's death can
+    hang a publisher for good), and a killed node leaves no profile behind."""
     from terrain_classifier.ros.live import restart_trials
 
     trials = restart_trials(4)  # a start, then three restarts
     lost = [t["steps_lost_after_up"] for t in trials]
     assert all(n is not None and n <= 0 for n in lost), trials
+    assert [t["shm_ports"] for t in trials] == [0] * 4
+    assert [t["profiles_left"] for t in trials] == [[]] * 4
 
 
 def test_result_listener_reads_steps_and_diagnostics_in_its_own_process() -> None:

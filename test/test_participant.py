@@ -1,11 +1,12 @@
-"""A restarted node gets DDS ports of its own (ros/participant.py): a free participant ID, and the
-user's own Fast DDS profile or another RMW left alone."""
+"""The node's own Fast DDS profile (ros/participant.py): a free participant ID, UDP locators only,
+and the user's own Fast DDS profile or another RMW left alone."""
 
 from __future__ import annotations
 
 import os
 import socket
 from pathlib import Path
+from xml.etree import ElementTree
 
 import pytest
 
@@ -14,8 +15,10 @@ from terrain_classifier.ros.participant import (
     SWITCH,
     free_participant_id,
     participant_ports,
-    use_own_participant_id,
+    use_node_profile,
 )
+
+NS = {"e": "http://www.eprosima.com"}
 
 
 def test_ports_are_fast_dds_well_known_ports() -> None:
@@ -35,28 +38,33 @@ def test_an_id_whose_port_is_taken_is_skipped() -> None:
 
 def test_profile_written_for_fast_dds_only_and_never_over_the_users(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
-    assert use_own_participant_id({"ROS_DOMAIN_ID": "3", SWITCH: "0"}) is None  # switched off
+    assert use_node_profile({"ROS_DOMAIN_ID": "3", SWITCH: "0"}) is None  # switched off
     with pytest.raises(ValueError, match="allowed are 1 .* and 0"):
-        use_own_participant_id({SWITCH: "off"})  # not a silent "on"
+        use_node_profile({SWITCH: "off"})  # not a silent "on"
     env = {"ROS_DOMAIN_ID": str(40 + os.getpid() % 50)}  # on by default
-    profile = use_own_participant_id(env)
+    profile = use_node_profile(env)
     assert profile is not None
     try:
         assert all(env[v] == str(profile) for v in PROFILE_VARS)
-        assert "<participantID>" in profile.read_text()
+        rtps = ElementTree.parse(profile).getroot().find("e:participant/e:rtps", NS)
+        assert rtps is not None and rtps.find("e:participantID", NS) is not None
+        # UDPv4 unicast locators only, for user data and discovery: no shared-memory port for the node
+        for path in ("e:defaultUnicastLocatorList", "e:builtin/e:metatrafficUnicastLocatorList"):
+            locators = rtps.findall(f"{path}/e:locator", NS)
+            assert [[child.tag for child in loc] for loc in locators] == [[f"{{{NS['e']}}}udpv4"]]
     finally:
         profile.unlink()
-    assert use_own_participant_id({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) is None
-    assert use_own_participant_id({"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}) is None
+    assert use_node_profile({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) is None
+    assert use_node_profile({"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}) is None
     (tmp_path / "DEFAULT_FASTRTPS_PROFILES.xml").write_text("<profiles/>")
     mine: dict[str, str] = {}
-    assert use_own_participant_id(mine) is None and mine == {}
+    assert use_node_profile(mine) is None and mine == {}
 
 
 @pytest.mark.parametrize("domain", ["x", ""])
 def test_a_bad_domain_is_left_to_rclpy(domain: str) -> None:
     env = {"ROS_DOMAIN_ID": domain}
-    profile = use_own_participant_id(env)
+    profile = use_node_profile(env)
     if profile is not None:  # "" is domain 0
         profile.unlink()
     assert (profile is None) == (domain == "x")

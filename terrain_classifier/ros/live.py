@@ -6,10 +6,12 @@ machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) and on a domain of its own.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -300,7 +302,35 @@ def run_live(
     return results, [*node_proc.output, f"last /diagnostics: {diagnostics}"]
 
 
-def restart_trials(trials: int, reliable: bool = False, latched: bool = False) -> list[dict[str, Any]]:
+# the node's Fast DDS profile before session 13: its own participant ID, every transport's locators
+PROFILE_ID_ONLY = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com">
+  <participant profile_name="before" is_default_profile="true">
+    <rtps><participantID>{pid}</participantID></rtps>
+  </participant>
+</profiles>
+"""
+
+
+def shm_ports_held(pid: int) -> int:
+    """Fast DDS shared-memory ports a process has open (its /proc fds on /dev/shm/fastrtps_port*)."""
+    n = 0
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        with contextlib.suppress(OSError):  # closed meanwhile
+            n += os.readlink(fd).startswith("/dev/shm/fastrtps_port")
+    return n
+
+
+def restart_trials(
+    trials: int,
+    reliable: bool = False,
+    latched: bool = False,
+    rate_hz: float = 100.0,
+    pause_s: float = 1.0,
+    shm_profile: bool = False,
+    report: Callable[[dict[str, Any]], None] | None = None,
+    announce_s: float | None = None,
+) -> list[dict[str, Any]]:
     """How soon a restarted classifier_node is back (benchmarks/restart.py, test_node_e2e): a
     publisher streams synthetic DyRET messages in real time (all four feet down on even seconds of
     stamp, up on odd ones: a touchdown and a step every 2 s); the node is started, killed with
@@ -309,12 +339,20 @@ def restart_trials(trials: int, reliable: bool = False, latched: bool = False) -
     to this probe's terrain/step reader matching the node; the first step it published against the
     first touchdown after all that (``steps_lost_after_up``: 0 when none was lost); its
     /diagnostics. ``reliable``: reliable QoS, 10,000 deep, on both sides (else best effort, as on a
-    robot); ``latched``: this probe reads terrain/step transient-local."""
+    robot); ``latched``: this probe reads terrain/step transient-local; ``rate_hz``: messages per
+    second per topic (stamps still run in real time); ``pause_s``: from the kill to the next start;
+    ``shm_profile``: give each node a profile of this probe's with its participant ID only, so it
+    receives over shared memory as nodes before session 13 did (benchmarks/restart.py's "before").
+    Also per trial: the shared-memory ports the node held before the kill, and the profiles the
+    killed nodes have left behind (``profiles_left``, in a TMPDIR of their own); ``report`` is
+    called with each trial as it ends."""
     from ..resources import default_model_path
     from .node import parse_step_status
+    from .participant import PROFILE_VARS, announce_every, free_participant_id
 
     min_swing_s = 0.1  # the segmenter's default: the foot must be seen up this long before a touchdown
-    env = use_local_dds()
+    env = use_local_dds()  # the nodes' environment: without this probe's profile below
+    announce = announce_every(announce_s) if announce_s is not None else None
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import WrenchStamped
@@ -361,30 +399,36 @@ def restart_trials(trials: int, reliable: bool = False, latched: bool = False) -
     now = [1000.0]
     running = [True]
 
-    def stream() -> None:  # 100 Hz of stamps in real time; stance on even seconds
+    def stream() -> None:  # rate_hz of stamps in real time; stance on even seconds
         t0, k = time.monotonic(), 0
+        foot, body = WrenchStamped(), Imu()  # one of each, restamped: publish() serialises at once
+        body.orientation.w = 1.0
         while running[0]:
             k += 1
-            t = 1000.0 + 0.01 * k
+            t = 1000.0 + k / rate_hz
             now[0] = t
             sec, nsec = int(t), int(round((t % 1) * 1e9)) % 1_000_000_000
+            foot.header.stamp.sec, foot.header.stamp.nanosec = sec, nsec
+            foot.wrench.force.z = 40.0 if int(t) % 2 == 0 else 0.0
             for pub in feet:
-                m = WrenchStamped()
-                m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
-                m.wrench.force.z = 40.0 if int(t) % 2 == 0 else 0.0
-                pub.publish(m)
-            m = Imu()
-            m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
-            m.orientation.w = 1.0
-            imu.publish(m)
-            time.sleep(max(0.0, t0 + 0.01 * k - time.monotonic()))
+                pub.publish(foot)
+            body.header.stamp.sec, body.header.stamp.nanosec = sec, nsec
+            imu.publish(body)
+            time.sleep(max(0.0, t0 + k / rate_hz - time.monotonic()))
 
     threading.Thread(target=stream, daemon=True).start()
     params = {"model_path": str(default_model_path())} | ({"reliable": True, "qos_depth": 10000} if reliable else {})
     out: list[dict[str, Any]] = []
     proc: NodeProcess | None = None
+    profiles = tempfile.TemporaryDirectory(prefix="restart_profiles_")
+    env = env | {"TMPDIR": profiles.name}
+    domain = int(env["ROS_DOMAIN_ID"])
     try:
         for trial in range(trials):
+            if shm_profile:  # a user's profile: the node leaves it alone, and listens on shared memory too
+                own = Path(profiles.name) / f"before_{trial}.xml"
+                own.write_text(PROFILE_ID_ONLY.format(pid=free_participant_id(domain, (os.getpid() + trial) % 120)))
+                env = env | {v: str(own) for v in PROFILE_VARS}
             last: dict[str, str] = {}
             ready = node_sees_publishers(node, [*topics, "/dyret/sensor/imu"], last)
             result_matched.clear()
@@ -411,13 +455,17 @@ def restart_trials(trials: int, reliable: bool = False, latched: bool = False) -
             out.append({"matched_s": matched, "writers_matched_s": writers, "results_matched_s": results_s,
                            "node_published": node_published, "probe_received": received, "up_stamp": up,
                            "first_touchdown_after_up": touchdown, "first_step_start": first,
-                           "steps_lost_after_up": late, "node_diagnostics": dict(last)})  # fmt: skip
+                           "steps_lost_after_up": late, "shm_ports": shm_ports_held(proc.proc.pid),
+                           "node_diagnostics": dict(last)})  # fmt: skip
             print(f"trial {trial}: node side matched {matched} s, publishers' side {writers} s, this probe's "
                   f"terrain/step reader {results_s} s after start; steps lost after both: {late}; "
                   f"the node published {node_published}, the probe received {received}", flush=True)  # fmt: skip
             proc.proc.send_signal(signal.SIGKILL)
             proc.proc.wait()
-            time.sleep(1.0)
+            time.sleep(pause_s)
+            out[-1]["profiles_left"] = sorted(f.name for f in Path(profiles.name).iterdir() if f.stem[:7] != "before_")
+            if report is not None:
+                report(out[-1])
     finally:
         if proc is not None and proc.proc.poll() is None:
             proc.proc.kill()
@@ -425,4 +473,9 @@ def restart_trials(trials: int, reliable: bool = False, latched: bool = False) -
         running[0] = False
         executor.shutdown()
         rclpy.try_shutdown(context=context)
+        profiles.cleanup()
+        if announce is not None:
+            announce.unlink(missing_ok=True)
+            for v in PROFILE_VARS:
+                os.environ.pop(v, None)
     return out

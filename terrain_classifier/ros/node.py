@@ -40,7 +40,7 @@ from ..core.inputs import InputSpec
 from ..core.modelfile import PRIMARY, ModelFile, load_model_file
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
-from .participant import use_own_participant_id
+from .participant import use_node_profile
 
 # The node's publishers get no QoS-event handlers (rclpy gives each two by default). Every handler
 # is a waitable that rclpy's executor walks in Python on each wake-up: with rclpy's defaults the
@@ -494,7 +494,7 @@ def main(args: list[str] | None = None) -> int:
     # step-end latency milliseconds (median 5.4 ms, p99 25 ms against 1.8 / 2.8 ms measured)
     threadpool_limits(limits=1, user_api="blas")
     try:
-        profile = use_own_participant_id()  # a restarted node must not take the killed one's DDS ports
+        profile = use_node_profile()  # its own DDS ports, and no shared-memory port (ros/participant.py)
     except ValueError as e:
         print(f"{NODE_NAME}: {e}", file=sys.stderr)
         return 2
@@ -502,6 +502,8 @@ def main(args: list[str] | None = None) -> int:
     node = None
     try:
         node = ClassifierNode()
+        if profile is not None:  # read when the node's participant was made: a killed node leaves none
+            profile.unlink(missing_ok=True)
         if autostart:
             if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise RuntimeError(node.error or "configure failed")

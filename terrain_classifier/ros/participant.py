@@ -1,15 +1,27 @@
-"""DDS ports of its own for a (re)started node (Fast DDS, ROS 2's default RMW).
+"""The classifier node's own Fast DDS profile (Fast DDS is ROS 2's default RMW): a free participant
+ID, and UDP, not shared memory, to receive on.
 
-Fast DDS gives a new participant the lowest free participant ID, and with it its unicast ports. A
-node killed and started again at once (a crash and a launch respawn) so takes the killed
-participant's ports, while every publisher still holds the killed participant until its lease
-runs out (20 s by default). Measured (benchmarks/restart.py, best effort, 2026-12-14): the new node
-then received nothing for 1.3-2.4 s after both sides had matched in 4 of 5 restarts, and lost the
-first step it should have published in about half of them; with a participant ID of its own, its
-first message came 1-8 ms after the match in 5 of 5, and no step was lost. So the node starts from
-a free participant ID picked by its process ID (``TERRAIN_OWN_PARTICIPANT_ID=0`` in its environment
-turns that off). A user's own Fast DDS profile (the environment's profile file, or
-DEFAULT_FASTRTPS_PROFILES.xml in the working directory) and other RMWs are left alone.
+- **Participant ID.** Fast DDS gives a new participant the lowest free participant ID, and with it
+  its unicast ports. A node killed and started again at once (a crash and a launch respawn) so
+  takes the killed participant's ports, while every publisher still holds the killed participant
+  until its lease runs out (20 s by default). Measured (benchmarks/restart.py, best effort,
+  2026-12-14): the new node then received nothing for 1.3-2.4 s after both sides had matched in 4
+  of 5 restarts; with a participant ID of its own, its first message came 1-8 ms after the match
+  in 5 of 5. So the node takes a free participant ID picked by its process ID.
+- **No shared-memory listening ports.** With Fast DDS 2.14 (Jazzy) a publisher whose subscriber is
+  killed (SIGKILL, a crash, the OOM killer) while it sends to that subscriber's shared-memory port
+  can block in publish() for good: the stack is SharedMemManager::Port::try_push ->
+  regenerate_port -> a lock it never gets (eProsima/Fast-DDS#6485). Measured
+  (benchmarks/restart.py --rate 1000, 2026-12-17): a publisher of 5 topics at 1,000 messages/s each
+  hung for good within 5-13 restarts of the node in 3 of 4 runs. A robot's sensor drivers must
+  not hang because the classifier crashed, so the node lists only UDPv4 unicast locators (any
+  interface: its discovery range is unchanged); Fast DDS then opens no shared-memory port for it
+  and publishers send to it over UDP.
+
+The profile is written at start-up and deleted once the participant exists (the node deletes it
+again at exit), so a killed node leaves none behind. ``TERRAIN_OWN_PARTICIPANT_ID=0`` in the node's
+environment turns the profile off. A user's own Fast DDS profile (the environment's profile file,
+or DEFAULT_FASTRTPS_PROFILES.xml in the working directory) and other RMWs are left alone.
 """
 
 from __future__ import annotations
@@ -24,12 +36,18 @@ from pathlib import Path
 # in domain d are PORT_BASE + DOMAIN_GAIN * d + 10 (or 11) + PARTICIPANT_GAIN * p
 PORT_BASE, DOMAIN_GAIN, PARTICIPANT_GAIN, UNICAST_OFFSETS = 7400, 250, 2, (10, 11)
 MAX_PARTICIPANT_ID = 119  # the highest whose ports stay inside the domain's block of 250
-SWITCH = "TERRAIN_OWN_PARTICIPANT_ID"  # "0": leave the participant ID to Fast DDS
+SWITCH = "TERRAIN_OWN_PARTICIPANT_ID"  # "0": no profile of the node's own (the ID and the transport left to Fast DDS)
 PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com">
   <participant profile_name="terrain_classifier" is_default_profile="true">
-    <rtps><participantID>{pid}</participantID></rtps>
+    <rtps>
+      <participantID>{pid}</participantID>
+      <defaultUnicastLocatorList><locator><udpv4/></locator></defaultUnicastLocatorList>
+      <builtin>
+        <metatrafficUnicastLocatorList><locator><udpv4/></locator></metatrafficUnicastLocatorList>
+      </builtin>
+    </rtps>
   </participant>
 </profiles>
 """
@@ -58,15 +76,14 @@ def free_participant_id(domain: int, start: int) -> int | None:
     return None
 
 
-def use_own_participant_id(environ: MutableMapping[str, str] = os.environ) -> Path | None:
-    """Point Fast DDS at a profile with a free participant ID picked by this process's ID (call it
-    before rclpy.init). Returns the profile written (the caller deletes it at exit), or None when
-    it is switched off, the RMW is not Fast DDS, the user has a profile, or no ID is free."""
+def use_node_profile(environ: MutableMapping[str, str] = os.environ) -> Path | None:
+    """Point Fast DDS at the node's profile: a free participant ID picked by this process's ID, UDP
+    unicast locators only (call it before the first node is created). Returns the profile written
+    (the caller deletes it once the node exists), or None when it is switched off, the RMW is not
+    Fast DDS, the user has a profile, or no ID is free."""
     switch = environ.get(SWITCH, "1")
     if switch not in ("0", "1"):
-        raise ValueError(
-            f"{SWITCH}={switch!r}: allowed are 1 (the default: a free participant ID) and 0 (Fast DDS picks)"
-        )
+        raise ValueError(f"{SWITCH}={switch!r}: allowed are 1 (the default: the node's own DDS profile) and 0 (none)")
     if switch == "0":
         return None
     if environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
@@ -83,6 +100,32 @@ def use_own_participant_id(environ: MutableMapping[str, str] = os.environ) -> Pa
     fd, name = tempfile.mkstemp(prefix="terrain_classifier_dds_", suffix=".xml")
     with os.fdopen(fd, "w") as f:
         f.write(PROFILE.format(pid=pid))
+    for v in PROFILE_VARS:
+        environ[v] = name
+    return Path(name)
+
+
+# A publisher's (or any participant's) participant announcement period, for benchmarks and for a
+# robot's own processes: how long a participant that missed another's first announcement waits.
+ANNOUNCE_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com">
+  <participant profile_name="announce" is_default_profile="true">
+    <rtps><builtin><discovery_config>
+      <leaseAnnouncement><sec>{sec}</sec><nanosec>{nanosec}</nanosec></leaseAnnouncement>
+    </discovery_config></builtin></rtps>
+  </participant>
+</profiles>
+"""
+
+
+def announce_every(seconds: float, environ: MutableMapping[str, str] = os.environ) -> Path:
+    """Point Fast DDS at a profile announcing this process's participant every ``seconds`` (Fast DDS:
+    3 s) instead; call it before the process's first node. Returns the profile (the caller deletes it)."""
+    if not 0.05 <= seconds <= 3600:
+        raise ValueError(f"announcement period {seconds} s: allowed are 0.05 to 3600 s")
+    fd, name = tempfile.mkstemp(prefix="terrain_classifier_announce_", suffix=".xml")
+    with os.fdopen(fd, "w") as f:
+        f.write(ANNOUNCE_PROFILE.format(sec=int(seconds), nanosec=int(round((seconds % 1) * 1e9))))
     for v in PROFILE_VARS:
         environ[v] = name
     return Path(name)
