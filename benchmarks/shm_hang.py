@@ -1,18 +1,21 @@
 """Does a subscriber's death hang its publisher? A publisher process streams 5 topics (DyRET's four
-feet and IMU) at ``--rate`` messages/s each; a subscriber process (five best-effort subscriptions,
-as classifier_node has) is started, receives, and is killed with SIGKILL ``--gap`` seconds later,
-then started again, ``--trials`` times; prints and writes JSON.
+feet and IMU) at ``--rate`` messages/s each and itself starts a subscriber process (five
+best-effort subscriptions, as classifier_node has), which receives and is killed with SIGKILL
+``--gap`` seconds after its first messages, then started again, ``--trials`` times; prints and
+writes JSON.
 
     python benchmarks/shm_hang.py [--trials 12] [--rate 1000] [--gap 2] [--profile node|shm] --json FILE
 
 ``--profile node``: the subscriber gets classifier_node's own Fast DDS profile (ros/participant.py:
 its own participant ID, UDP locators only); ``shm``: its own participant ID only, so it also
 listens on shared memory, as the node did before session 13 and as any ROS 2 node does by default.
-The publisher writes a heartbeat twice a second, with its slowest publish() call since the last;
-a publisher blocked in publish() holds the GIL and writes none, so when none has come for
-``--watchdog`` seconds it is counted hung (``publisher_hung_after``: restarts done) and the run
-ends. Per trial: seconds from the kill to the new subscriber being up, from up to all five topics
-matched on its side and to a message on each, and the publisher's slowest publish() meanwhile.
+The publisher's process reports each trial as it ends; a publisher blocked in publish() holds the
+GIL and reports none, so when none has come for ``--watchdog`` seconds it is counted hung
+(``publisher_hung_after``: restarts done) and the run ends. Per trial: seconds from the kill to
+the new subscriber being up, from up to all five topics matched on its side and to a message on
+each, and the publisher's slowest publish() meanwhile. (A first version, with the subscriber
+started and killed by a process other than the publisher, did not hang in 3 runs of 12-16
+restarts: what else the hang needs is not known.)
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Soak: classifier_node over DDS for a long run of simulated walking, with feet dying and coming
 back and the node killed (-9) and restarted once; prints the figures and writes JSON.
 
-    python benchmarks/soak.py [--minutes 30] [--rate 10] [--json FILE]
+    python benchmarks/soak.py [--minutes 30] [--rate 10] [--announce S] [--json FILE]
 
 The walk is a cycle of distinct simulated segments (each a few minutes of robot time over random
 terrains), played back to back with their stamps shifted so that time runs on (the CDR header
@@ -32,6 +32,11 @@ call of the player slower than 20 ms (``publish_stalls``), and per minute the sh
 machine's CPU time that was busy and stolen by the hypervisor (``machine_by_minute``, JSON), and
 the page faults of the node, the listener and the player per minute (``faults_by_minute``, JSON;
 their sum over the run, ``major_faults``).
+
+``--announce S``: the player (this process) and the listener announce their DDS participant every
+S seconds instead of Fast DDS's 3 s (ros/participant.announce_every); the node is left as it is. A
+restarted node that missed the player's first answer waits for its next announcement (README,
+"Soak", session 13).
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ from terrain_classifier.data.simulate import TERRAINS, simulate, write_bag
 from terrain_classifier.files import write_json
 from terrain_classifier.resources import default_model_path
 from terrain_classifier.ros.live import QUEUE_DEPTH, NodeProcess, ResultListener, use_local_dds
+from terrain_classifier.ros.participant import PROFILE_VARS, announce_every
 
 FEET = ("fl", "fr", "br", "bl")
 STALL_S = 0.02  # a publish() call this slow is noted (publish_stalls): the player itself held up
@@ -239,16 +245,25 @@ def main() -> None:
     p.add_argument("--kill-at", type=float, default=0.5, help="fraction of the run at which the node is killed")
     p.add_argument("--seed", type=int, default=500)
     p.add_argument("--best-effort", action="store_true", help="best-effort inputs (the node's default on a robot)")
+    p.add_argument(
+        "--announce", type=float, help="the player's and listener's participant announcement period, s (Fast DDS: 3)"
+    )
     p.add_argument("--json")
     a = p.parse_args()
+    if a.announce is not None and not 0.05 <= a.announce <= 3600:
+        p.error(f"--announce {a.announce}: allowed are 0.05 to 3600 s")
     model = load_model_file(default_model_path())
-    env = use_local_dds()
+    env = use_local_dds()  # the node's environment
+    announce = None
+    if a.announce is not None:  # the player (this process) and the listener announce more often
+        announce = announce_every(a.announce)
     with tempfile.TemporaryDirectory() as d:
         t0 = time.monotonic()
         segments = make_segments(Path(d), model, a.segments, a.steps, a.seed)
         prepare_s = time.monotonic() - t0
     topics = list(model.spec.topics)
-    listener = ResultListener(env, QUEUE_DEPTH, diagnostics=True)
+    listener_env = env if announce is None else env | {v: str(announce) for v in PROFILE_VARS}
+    listener = ResultListener(listener_env, QUEUE_DEPTH, diagnostics=True)
     player = Player(topics, not a.best_effort)
     nodes = [start_node(env, not a.best_effort)]
     player.wait_subscribed()
@@ -333,7 +348,10 @@ def main() -> None:
     out["faults_by_minute"] = faults_by_minute(faults, start)
     out["major_faults"] = {k: sum(r.get(f"{k}_major", 0) for r in out["faults_by_minute"]) for k in faults[0][1]}
     out["reliable"] = not a.best_effort
+    out["publishers_announce_s"] = a.announce
     out["prepare_s"] = prepare_s
+    if announce is not None:
+        announce.unlink(missing_ok=True)
     for key, value in out.items():
         if key not in ("latency_by_minute", "node_callback_by_minute", "machine_by_minute", "faults_by_minute"):
             print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")

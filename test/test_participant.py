@@ -13,6 +13,7 @@ import pytest
 from terrain_classifier.ros.participant import (
     PROFILE_VARS,
     SWITCH,
+    announce_every,
     free_participant_id,
     participant_ports,
     use_node_profile,
@@ -52,6 +53,9 @@ def test_profile_written_for_fast_dds_only_and_never_over_the_users(tmp_path: Pa
         for path in ("e:defaultUnicastLocatorList", "e:builtin/e:metatrafficUnicastLocatorList"):
             locators = rtps.findall(f"{path}/e:locator", NS)
             assert [[child.tag for child in loc] for loc in locators] == [[f"{{{NS['e']}}}udpv4"]]
+        # and the multicast locator Fast DDS adds by default only when no unicast one is given
+        multicast = rtps.findtext("e:builtin/e:metatrafficMulticastLocatorList/e:locator/e:udpv4/e:address", None, NS)
+        assert multicast == "239.255.0.1"
     finally:
         profile.unlink()
     assert use_node_profile({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) is None
@@ -68,3 +72,89 @@ def test_a_bad_domain_is_left_to_rclpy(domain: str) -> None:
     if profile is not None:  # "" is domain 0
         profile.unlink()
     assert (profile is None) == (domain == "x")
+
+
+def test_announcement_profile_carries_its_period_and_refuses_a_bad_one() -> None:
+    env: dict[str, str] = {}
+    profile = announce_every(0.25, env)
+    try:
+        assert all(env[v] == str(profile) for v in PROFILE_VARS)
+        period = (
+            ElementTree.parse(profile)
+            .getroot()
+            .find("e:participant/e:rtps/e:builtin/e:discovery_config/e:leaseAnnouncement", NS)
+        )
+        assert period is not None
+        assert [period.findtext(f"e:{k}", namespaces=NS) for k in ("sec", "nanosec")] == ["0", "250000000"]
+    finally:
+        profile.unlink()
+    for bad in (0.0, -1.0, 1e9):
+        with pytest.raises(ValueError, match="allowed are 0.05 to 3600 s"):
+            announce_every(bad, {})
+
+
+SUBNET_PUBLISHER = """
+import time
+import rclpy
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node("subnet_publisher")
+pub = node.create_publisher(String, "/subnet_check", 10)
+while True:
+    pub.publish(String(data="x"))
+    time.sleep(0.05)
+"""
+
+SUBNET_SUBSCRIBER = """
+import os, time
+from terrain_classifier.ros.participant import use_node_profile
+profile = use_node_profile()
+import rclpy
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node("subnet_subscriber")
+if profile is not None:
+    profile.unlink()  # as the node does once its participant exists
+got = []
+node.create_subscription(String, "/subnet_check", got.append, 10)
+deadline = time.monotonic() + 15
+while not got and time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.1)
+fds = [os.readlink(f"/proc/self/fd/{f}") for f in os.listdir("/proc/self/fd") if os.path.islink(f"/proc/self/fd/{f}")]
+print("RESULT", bool(got), profile is not None, sum(f.startswith("/dev/shm/fastrtps_port") for f in fds))
+"""
+
+
+def _subnet_run(own_profile: bool, domain: int) -> tuple[bool, bool, int]:
+    """A default publisher and a subscriber, the latter with the node's profile or without, under
+    SUBNET discovery (a robot's default): did it receive, did it use the profile, its SHM ports."""
+    import subprocess
+    import sys
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET")
+    env[SWITCH] = "1" if own_profile else "0"
+    for v in PROFILE_VARS:
+        env.pop(v, None)
+    pub = subprocess.Popen([sys.executable, "-c", SUBNET_PUBLISHER], env=env)
+    try:
+        out = subprocess.run(
+            [sys.executable, "-c", SUBNET_SUBSCRIBER], env=env, capture_output=True, text=True, timeout=60
+        ).stdout
+    finally:
+        pub.kill()
+        pub.wait()
+    line = next(x for x in out.splitlines() if x.startswith("RESULT"))
+    _, got, used, shm = line.split()
+    return got == "True", used == "True", int(shm)
+
+
+def test_the_node_profile_discovers_on_the_subnet_as_the_default_does() -> None:
+    """Unicast locators of the node's own turn off Fast DDS's default multicast discovery locator
+    unless the profile lists it (a first version of the profile did not: under SUBNET the node then
+    discovered nothing). Skipped where SUBNET discovery does not work on this machine at all."""
+    domain = 150 + os.getpid() % 60
+    got, used, _ = _subnet_run(False, domain)
+    if not got:
+        pytest.skip("SUBNET discovery finds nothing on this machine even without the node's profile")
+    assert not used
+    assert _subnet_run(True, domain + 1) == (True, True, 0)  # received, with the profile, no SHM port

@@ -11,12 +11,16 @@ ID, and UDP, not shared memory, to receive on.
 - **No shared-memory listening ports.** With Fast DDS 2.14 (Jazzy) a publisher whose subscriber is
   killed (SIGKILL, a crash, the OOM killer) while it sends to that subscriber's shared-memory port
   can block in publish() for good: the stack is SharedMemManager::Port::try_push ->
-  regenerate_port -> a lock it never gets (eProsima/Fast-DDS#6485). Measured
-  (benchmarks/restart.py --rate 1000, 2026-12-17): a publisher of 5 topics at 1,000 messages/s each
-  hung for good within 5-13 restarts of the node in 3 of 4 runs. A robot's sensor drivers must
+  regenerate_port -> a lock it never gets (eProsima/Fast-DDS#6485). Measured (benchmarks/
+  shm_hang.py, 2026-12-17): a publisher of 5 topics at 1,000 messages/s each hung for good after 7
+  restarts of a subscriber listening on shared memory in one of two runs (16 in the other), and
+  ran 16 of 16 in both runs with this profile's subscriber. A robot's sensor drivers must
   not hang because the classifier crashed, so the node lists only UDPv4 unicast locators (any
   interface: its discovery range is unchanged); Fast DDS then opens no shared-memory port for it
-  and publishers send to it over UDP.
+  and publishers send to it over UDP. Given unicast locators, Fast DDS no longer adds its default
+  multicast discovery locator, so the profile lists that too (239.255.0.1, the port left to Fast
+  DDS): without it the node discovered nothing under SUBNET discovery, a robot's default
+  (test_participant checks it; under LOCALHOST the RMW drops multicast itself).
 
 The profile is written at start-up and deleted once the participant exists (the node deletes it
 again at exit), so a killed node leaves none behind. ``TERRAIN_OWN_PARTICIPANT_ID=0`` in the node's
@@ -46,6 +50,9 @@ PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
       <defaultUnicastLocatorList><locator><udpv4/></locator></defaultUnicastLocatorList>
       <builtin>
         <metatrafficUnicastLocatorList><locator><udpv4/></locator></metatrafficUnicastLocatorList>
+        <metatrafficMulticastLocatorList>
+          <locator><udpv4><address>239.255.0.1</address></udpv4></locator>
+        </metatrafficMulticastLocatorList>
       </builtin>
     </rtps>
   </participant>
@@ -123,9 +130,10 @@ def announce_every(seconds: float, environ: MutableMapping[str, str] = os.enviro
     3 s) instead; call it before the process's first node. Returns the profile (the caller deletes it)."""
     if not 0.05 <= seconds <= 3600:
         raise ValueError(f"announcement period {seconds} s: allowed are 0.05 to 3600 s")
+    sec, nanosec = divmod(round(seconds * 1e9), 1_000_000_000)
     fd, name = tempfile.mkstemp(prefix="terrain_classifier_announce_", suffix=".xml")
     with os.fdopen(fd, "w") as f:
-        f.write(ANNOUNCE_PROFILE.format(sec=int(seconds), nanosec=int(round((seconds % 1) * 1e9))))
+        f.write(ANNOUNCE_PROFILE.format(sec=sec, nanosec=nanosec))
     for v in PROFILE_VARS:
         environ[v] = name
     return Path(name)
