@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from terrain_classifier.files import write_json
-from terrain_classifier.ros.live import PROFILE_ID_ONLY, use_local_dds
+from terrain_classifier.ros.live import id_only_profile_env, use_local_dds
 
 TOPICS = [f"/dyret/sensor/contact/{f}" for f in ("fl", "fr", "br", "bl")] + ["/dyret/sensor/imu"]
 
@@ -138,18 +138,13 @@ def main() -> None:
     a = p.parse_args()
     if a.trials < 1 or a.rate <= 0 or a.gap < 0 or a.watchdog < 10:
         p.error("--trials >= 1, --rate > 0, --gap >= 0 and --watchdog >= 10 are allowed")
-    from terrain_classifier.ros.participant import PROFILE_VARS, free_participant_id
-
     env = use_local_dds()
     tmp = tempfile.TemporaryDirectory(prefix="shm_hang_")
     envs = []
     for trial in range(a.trials + 1):
         sub_env = env | {"SHM_HANG_PROFILE": a.profile, "TMPDIR": tmp.name}
         if a.profile == "shm":  # a user's profile, which use_node_profile leaves alone: an ID of its own
-            own = Path(tmp.name) / f"shm_{trial}.xml"
-            start = (os.getpid() + 7 * trial) % 120
-            own.write_text(PROFILE_ID_ONLY.format(pid=free_participant_id(int(env["ROS_DOMAIN_ID"]), start)))
-            sub_env |= {v: str(own) for v in PROFILE_VARS}
+            sub_env = id_only_profile_env(sub_env, Path(tmp.name) / f"shm_{trial}.xml", (os.getpid() + 7 * trial) % 120)
         envs.append(sub_env)
     code = PUBLISHER.format(
         topics=TOPICS, rate=a.rate, trials=a.trials, gap=a.gap, subscriber=SUBSCRIBER.format(topics=TOPICS), envs=envs

@@ -312,6 +312,15 @@ PROFILE_ID_ONLY = """<?xml version="1.0" encoding="UTF-8" ?>
 """
 
 
+def id_only_profile_env(env: dict[str, str], path: Path, start: int) -> dict[str, str]:
+    """``env`` pointed at PROFILE_ID_ONLY written to ``path``, with a free participant ID from
+    ``start`` on: a node's (or a benchmark subscriber's) profile as before session 13."""
+    from .participant import PROFILE_VARS, free_participant_id
+
+    path.write_text(PROFILE_ID_ONLY.format(pid=free_participant_id(int(env["ROS_DOMAIN_ID"]), start)))
+    return env | {v: str(path) for v in PROFILE_VARS}
+
+
 def shm_ports_held(pid: int) -> int:
     """Fast DDS shared-memory ports a process has open (its /proc fds on /dev/shm/fastrtps_port*)."""
     n = 0
@@ -348,7 +357,7 @@ def restart_trials(
     called with each trial as it ends."""
     from ..resources import default_model_path
     from .node import parse_step_status
-    from .participant import PROFILE_VARS, announce_every, free_participant_id
+    from .participant import PROFILE_VARS, announce_every
 
     min_swing_s = 0.1  # the segmenter's default: the foot must be seen up this long before a touchdown
     env = use_local_dds()  # the nodes' environment: without this probe's profile below
@@ -422,13 +431,10 @@ def restart_trials(
     proc: NodeProcess | None = None
     profiles = tempfile.TemporaryDirectory(prefix="restart_profiles_")
     env = env | {"TMPDIR": profiles.name}
-    domain = int(env["ROS_DOMAIN_ID"])
     try:
         for trial in range(trials):
             if shm_profile:  # a user's profile: the node leaves it alone, and listens on shared memory too
-                own = Path(profiles.name) / f"before_{trial}.xml"
-                own.write_text(PROFILE_ID_ONLY.format(pid=free_participant_id(domain, (os.getpid() + trial) % 120)))
-                env = env | {v: str(own) for v in PROFILE_VARS}
+                env = id_only_profile_env(env, Path(profiles.name) / f"before_{trial}.xml", (os.getpid() + trial) % 120)
             last: dict[str, str] = {}
             ready = node_sees_publishers(node, [*topics, "/dyret/sensor/imu"], last)
             result_matched.clear()
