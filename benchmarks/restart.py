@@ -3,7 +3,7 @@ publisher streams synthetic DyRET messages (a touchdown every 2 s of stamps, ste
 is started, timed, killed with SIGKILL and started again, ``--trials`` times; prints and writes JSON.
 
     python benchmarks/restart.py [--trials 5] [--reliable] [--rate 100] [--pause 1.0] [--before]
-        [--announce S] --json FILE
+        [--announce S] [--retries N] --json FILE
 
 Per trial: seconds from process start to the node reporting every input's publisher matched on its
 side (its ``publishers <topic>`` on /diagnostics) and to every publisher matching it (publisher
@@ -15,7 +15,8 @@ per second per topic (5 topics); ``--pause``: seconds from the kill to the next 
 as a respawn). ``--before``: each node gets a profile with its participant ID only, as before
 session 13, so it also listens on shared memory. ``--announce S``: the publishers' process announces
 its participant every S seconds (Fast DDS: 3 s): how long a node that missed the publishers' first
-announcement waits for the next.
+announcement waits for the next. ``--retries N``: the node's ``discovery_retries`` (0: it never makes
+its participant again when an input has no publisher soon after start).
 
 The trials run in a child process, watched: a publisher blocked in publish() holds the GIL, so the
 child can say nothing. When no trial has ended for ``--watchdog`` seconds the child is killed and
@@ -44,7 +45,17 @@ def child(a: argparse.Namespace) -> None:
     def report(trial: dict) -> None:
         print(TRIAL + json.dumps(trial), flush=True)
 
-    restart_trials(a.trials, a.reliable, a.latched, a.rate, a.pause, a.before, report=report, announce_s=a.announce)
+    restart_trials(
+        a.trials,
+        a.reliable,
+        a.latched,
+        a.rate,
+        a.pause,
+        a.before,
+        report=report,
+        announce_s=a.announce,
+        discovery_retries=a.retries,
+    )
 
 
 def main() -> None:
@@ -56,6 +67,7 @@ def main() -> None:
     p.add_argument("--pause", type=float, default=1.0, help="seconds from the kill to the next start")
     p.add_argument("--before", action="store_true", help="the node's DDS profile as before session 13")
     p.add_argument("--announce", type=float, help="the publishers' participant announcement period, s")
+    p.add_argument("--retries", type=int, help="the node's discovery_retries (default: the node's, 3)")
     p.add_argument("--watchdog", type=float, default=60.0, help="seconds without a trial ending: hung")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--json")
@@ -65,6 +77,8 @@ def main() -> None:
             p.error(f"{name} {v}: must be at least {lo}")
     if a.pause < 0:
         p.error(f"--pause {a.pause}: must be 0 or more")
+    if a.retries is not None and not 0 <= a.retries <= 10:
+        p.error(f"--retries {a.retries}: allowed are 0 to 10")
     if a.announce is not None and not 0.05 <= a.announce <= 3600:
         p.error(f"--announce {a.announce}: allowed are 0.05 to 3600 s")
     if a.child:
@@ -104,10 +118,12 @@ def main() -> None:
         "pause_s": a.pause,
         "before": a.before,
         "publishers_announce_s": a.announce,
+        "discovery_retries": a.retries,
         "trials": trials,
         "publisher_hung_after": hung,
         "child_exit": proc.returncode,
         "node_matched_s": [t["matched_s"] for t in trials],
+        "node_discovery_retried": [t["node_diagnostics"].get("discovery retried") for t in trials],
         "steps_lost_after_up": lost,
         "shm_ports": [t["shm_ports"] for t in trials],
         "profiles_left": trials[-1]["profiles_left"] if trials else None,

@@ -1,10 +1,12 @@
-"""The node's own Fast DDS profile (ros/participant.py): a free participant ID, UDP locators only,
-and the user's own Fast DDS profile or another RMW left alone."""
+"""The node's own Fast DDS profile (ros/participant.py): the ports of a free participant ID, UDP
+locators only, the throwaway participant's answers reaching the node's port, and the user's own
+Fast DDS profile or another RMW left alone."""
 
 from __future__ import annotations
 
 import os
 import socket
+import time
 from pathlib import Path
 from xml.etree import ElementTree
 
@@ -17,6 +19,7 @@ from terrain_classifier.ros.participant import (
     free_participant_id,
     participant_ports,
     use_node_profile,
+    write_profile,
 )
 
 NS = {"e": "http://www.eprosima.com"}
@@ -48,11 +51,21 @@ def test_profile_written_for_fast_dds_only_and_never_over_the_users(tmp_path: Pa
     try:
         assert all(env[v] == str(profile) for v in PROFILE_VARS)
         rtps = ElementTree.parse(profile).getroot().find("e:participant/e:rtps", NS)
-        assert rtps is not None and rtps.find("e:participantID", NS) is not None
+        # no participant ID (a set one allows one participant per process: no throwaway beside the
+        # node), but the ports of a free one
+        assert rtps is not None and rtps.find("e:participantID", NS) is None
+        ports = []
         # UDPv4 unicast locators only, for user data and discovery: no shared-memory port for the node
-        for path in ("e:defaultUnicastLocatorList", "e:builtin/e:metatrafficUnicastLocatorList"):
+        for path in ("e:builtin/e:metatrafficUnicastLocatorList", "e:defaultUnicastLocatorList"):
             locators = rtps.findall(f"{path}/e:locator", NS)
             assert [[child.tag for child in loc] for loc in locators] == [[f"{{{NS['e']}}}udpv4"]]
+            ports.append(int(locators[0].findtext("e:udpv4/e:port", None, NS)))
+        domain = int(env["ROS_DOMAIN_ID"])
+        assert any(participant_ports(domain, pid) == tuple(ports) for pid in range(120))
+        # the discovery port again as an external locator, on loopback first
+        external = rtps.findall("e:builtin/e:metatraffic_external_unicast_locators/e:udpv4", NS)
+        assert external[0].findtext("e:address", None, NS) == "127.0.0.1"
+        assert {int(x.findtext("e:port", None, NS)) for x in external} == {ports[0]}
         # and the multicast locator Fast DDS adds by default only when no unicast one is given
         multicast = rtps.findtext("e:builtin/e:metatrafficMulticastLocatorList/e:locator/e:udpv4/e:address", None, NS)
         assert multicast == "239.255.0.1"
@@ -158,3 +171,70 @@ def test_the_node_profile_discovers_on_the_subnet_as_the_default_does() -> None:
         pytest.skip("SUBNET discovery finds nothing on this machine even without the node's profile")
     assert not used
     assert _subnet_run(True, domain + 1) == (True, True, 0)  # received, with the profile, no SHM port
+
+
+NUDGE_PUBLISHER = """
+import time
+import rclpy
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node("nudge_publisher")
+pub = node.create_publisher(String, "/nudge_check", 10)
+while True:
+    time.sleep(0.1)
+"""
+
+NUDGE_ONLY = """
+import time
+from terrain_classifier.ros.participant import nudge
+with nudge():
+    time.sleep(1.5)
+"""
+
+
+def _spdp_from_others(sock: socket.socket, seconds: float) -> int:
+    """RTPS datagrams carrying a participant announcement (DATA to the SPDP reader) that reach
+    ``sock`` within ``seconds``."""
+    sock.settimeout(0.1)
+    end, n = time.monotonic() + seconds, 0
+    while time.monotonic() < end:
+        try:
+            data = sock.recv(65536)
+        except TimeoutError:
+            continue
+        n += data[:4] == b"RTPS" and bytes.fromhex("000100c7") in data
+    return n
+
+
+@pytest.mark.parametrize(("external", "publisher"), [(True, True), (False, True), (True, False)])
+def test_a_publisher_answers_the_throwaway_participant_on_the_node_port(external: bool, publisher: bool) -> None:
+    """What ros/participant.nudge rests on: a throwaway participant with the node's profile, made
+    while the node holds its discovery port, makes a publisher send its announcement to that port
+    (the profile's external locators). Nothing else sends there: none without the external
+    locators, none from the throwaway itself without a publisher."""
+    import subprocess
+    import sys
+
+    domain = 100 + os.getpid() % 30 + 30 * (2 * external + publisher)
+    pid = free_participant_id(domain, 60)  # above the participant IDs that Fast DDS's initial peers cover
+    assert pid is not None
+    profile = write_profile(domain, pid, external)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    for v in PROFILE_VARS:
+        env.pop(v, None)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as node_port:  # the node, listening
+        node_port.bind(("", participant_ports(domain, pid)[0]))
+        code = NUDGE_PUBLISHER if publisher else "import time; time.sleep(60)"
+        pub = subprocess.Popen([sys.executable, "-c", code], env=env)
+        try:
+            time.sleep(1.0)  # the publisher is up
+            throwaway = subprocess.Popen(
+                [sys.executable, "-c", NUDGE_ONLY], env=env | {v: str(profile) for v in PROFILE_VARS}
+            )
+            got = _spdp_from_others(node_port, 4.0)
+            assert throwaway.wait(30) == 0
+        finally:
+            pub.kill()
+            pub.wait()
+            profile.unlink()
+    assert (got > 0) == (external and publisher)

@@ -339,6 +339,7 @@ def restart_trials(
     shm_profile: bool = False,
     report: Callable[[dict[str, Any]], None] | None = None,
     announce_s: float | None = None,
+    discovery_retries: int | None = None,
 ) -> list[dict[str, Any]]:
     """How soon a restarted classifier_node is back (benchmarks/restart.py, test_node_e2e): a
     publisher streams synthetic DyRET messages in real time (all four feet down on even seconds of
@@ -354,7 +355,7 @@ def restart_trials(
     receives over shared memory as nodes before session 13 did (benchmarks/restart.py's "before").
     Also per trial: the shared-memory ports the node held before the kill, and the profiles the
     killed nodes have left behind (``profiles_left``, in a TMPDIR of their own); ``report`` is
-    called with each trial as it ends."""
+    called with each trial as it ends; ``discovery_retries``: the node's parameter (None: its default)."""
     from ..resources import default_model_path
     from .node import parse_step_status
     from .participant import PROFILE_VARS, announce_every
@@ -427,6 +428,8 @@ def restart_trials(
 
     threading.Thread(target=stream, daemon=True).start()
     params = {"model_path": str(default_model_path())} | ({"reliable": True, "qos_depth": 10000} if reliable else {})
+    if discovery_retries is not None:
+        params["discovery_retries"] = discovery_retries
     out: list[dict[str, Any]] = []
     proc: NodeProcess | None = None
     profiles = tempfile.TemporaryDirectory(prefix="restart_profiles_")

@@ -24,7 +24,7 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
@@ -40,7 +40,7 @@ from ..core.inputs import InputSpec
 from ..core.modelfile import PRIMARY, ModelFile, load_model_file
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
-from .participant import use_node_profile
+from .participant import nudge, publishers_seen, use_node_profile
 
 # The node's publishers get no QoS-event handlers (rclpy gives each two by default). Every handler
 # is a waitable that rclpy's executor walks in Python on each wake-up: with rclpy's defaults the
@@ -151,6 +151,7 @@ class ClassifierNode(LifecycleNode):
         self.matched: Counter[str] = Counter()  # publishers matched per input topic (reader side)
         self._last_received: Counter[str] = Counter()
         self._latency_max = 0.0
+        self.discovery_retried = 0  # throwaway participants made at start (discovery_retries)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10, event_callbacks=_NO_EVENTS)
         self._diag_t = time.monotonic()
         self.create_timer(
@@ -282,6 +283,20 @@ class ClassifierNode(LifecycleNode):
             "s of stamps a sample waits for a topic that arrives late (a silent one is seen after this long); "
             "raise it where topics lag more (a loaded machine, a bag played fast)",
         )  # fmt: skip
+        d(
+            "discovery_retries",
+            3,
+            ParameterDescriptor(
+                description="autostart: throwaway DDS participants made, one at a time, while an input has no "
+                "publisher discovery_retry_s after start (Fast DDS can miss a publisher's first answer); 0: none",
+                integer_range=[IntegerRange(from_value=0, to_value=10)],
+                read_only=True,
+            ),
+        )
+        ranged(
+            "discovery_retry_s", 0.3, 0.05, 10.0,
+            "autostart: s to wait for a publisher on every input in the DDS graph, at start and per throwaway",
+        )  # fmt: skip
         d("diagnostics_period", 1.0, ParameterDescriptor(description="seconds between /diagnostics", read_only=True))
         ranged(
             "switch_probability", DEFAULT_SWITCH_PROBABILITY, 0.0, 0.99,
@@ -403,7 +418,7 @@ class ClassifierNode(LifecycleNode):
             level = DiagnosticStatus.OK if not why else DiagnosticStatus.ERROR
             self._send_status(level, f"{state}{why}", [KeyValue(key="state", value=state)])
             return
-        kv = [KeyValue(key="state", value=state)]
+        kv = [KeyValue(key="state", value=state), KeyValue(key="discovery retried", value=str(self.discovery_retried))]
         silent = []
         for topic in p.topics:
             rate = (self.received[topic] - self._last_received[topic]) / dt
@@ -481,6 +496,42 @@ def make_executor(kind: str | None = None) -> Any:
     return SingleThreadedExecutor()
 
 
+def _configure(node: ClassifierNode) -> None:
+    if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+        raise RuntimeError(node.error or "configure failed")
+
+
+def _configure_and_activate(node: ClassifierNode, nudge_reaches_node: bool) -> None:
+    """Autostart: configure; while an input topic has no publisher in the node's DDS graph
+    ``discovery_retry_s`` after that, make a throwaway participant that every publisher answers, also
+    to the node (ros/participant.nudge), at most ``discovery_retries`` times; then activate. Fast
+    DDS 2.14 can miss a publisher's one immediate answer to a new participant, and then knows that
+    publisher only at its next periodic announcement, up to 3 s later: steps lost after a respawn.
+    With no publisher up yet the node activates up to (1 + ``discovery_retries``) x
+    ``discovery_retry_s`` later (plus the throwaways' own making), and discovers publishers as they
+    come, as before. Without the node's own profile (``nudge_reaches_node`` false: a user's profile,
+    TERRAIN_OWN_PARTICIPANT_ID=0) an answer would not reach the node, so none is made."""
+    _configure(node)
+    assert node.pipeline is not None
+    topics, retries = node.pipeline.spec.topics, int(node.get_parameter("discovery_retries").value)
+    retries = retries if nudge_reaches_node else 0
+    wait_s = float(node.get_parameter("discovery_retry_s").value)
+    missing = publishers_seen(node, topics, wait_s)
+    for attempt in range(1, retries + 1):
+        if not missing:
+            break
+        first = missing[0] + (", ..." if missing[1:] else "")
+        node.get_logger().info(
+            f"no publisher yet on {len(missing)} of {len(topics)} inputs ({first}): "
+            f"a throwaway DDS participant that every publisher answers, {attempt} of {retries} (Fast DDS may have "
+            "missed a publisher's first answer)"
+        )
+        node.discovery_retried = attempt
+        with nudge():
+            missing = publishers_seen(node, topics, wait_s)
+    node.trigger_activate()
+
+
 def main(args: list[str] | None = None) -> int:
     """``classifier_node [--no-autostart] [--ros-args ...]``: with autostart (the default) the node
     configures and activates itself; without, a lifecycle manager (``ros2 lifecycle set``) does."""
@@ -505,9 +556,7 @@ def main(args: list[str] | None = None) -> int:
         if profile is not None:  # read when the node's participant was made: a killed node leaves none
             profile.unlink(missing_ok=True)
         if autostart:
-            if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise RuntimeError(node.error or "configure failed")
-            node.trigger_activate()
+            _configure_and_activate(node, nudge_reaches_node=profile is not None)
         executor = make_executor()
         executor.add_node(node)
         executor.spin()

@@ -1,13 +1,17 @@
-"""The classifier node's own Fast DDS profile (Fast DDS is ROS 2's default RMW): a free participant
-ID, and UDP, not shared memory, to receive on.
+"""The classifier node's own Fast DDS profile (Fast DDS is ROS 2's default RMW): unicast ports of
+its own, and UDP, not shared memory, to receive on; and how the node makes sure it has heard every
+publisher's answer at start-up.
 
-- **Participant ID.** Fast DDS gives a new participant the lowest free participant ID, and with it
+- **Ports of its own.** Fast DDS gives a new participant the lowest free participant ID, and with it
   its unicast ports. A node killed and started again at once (a crash and a launch respawn) so
   takes the killed participant's ports, while every publisher still holds the killed participant
   until its lease runs out (20 s by default). Measured (benchmarks/restart.py, best effort,
   2026-12-14): the new node then received nothing for 1.3-2.4 s after both sides had matched in 4
-  of 5 restarts; with a participant ID of its own, its first message came 1-8 ms after the match
-  in 5 of 5. So the node takes a free participant ID picked by its process ID.
+  of 5 restarts; with ports of its own, its first message came 1-8 ms after the match in 5 of 5.
+  So the node's locators name the ports of a free participant ID picked by its process ID. The
+  participant ID itself is left to Fast DDS (it also opens that ID's discovery port): a profile
+  that sets it allows one participant per process ("Error generating GUID for participant"), and
+  the node may make its participant again (below).
 - **No shared-memory listening ports.** With Fast DDS 2.14 (Jazzy) a publisher whose subscriber is
   killed (SIGKILL, a crash, the OOM killer) while it sends to that subscriber's shared-memory port
   can block in publish() for good: the stack is SharedMemManager::Port::try_push ->
@@ -21,6 +25,16 @@ ID, and UDP, not shared memory, to receive on.
   multicast discovery locator, so the profile lists that too (239.255.0.1, the port left to Fast
   DDS): without it the node discovered nothing under SUBNET discovery, a robot's default
   (test_participant checks it; under LOCALHOST the RMW drops multicast itself).
+- **A publisher's first answer.** Fast DDS 2.14 announces a new participant before it starts to
+  receive (RTPSParticipantImpl::enable: the builtin protocols, then the receivers; a datagram that
+  comes in between is dropped), and a publisher answers a participant it has not seen with its own
+  announcement once, at once. When that answer comes too soon the node knows the publisher only
+  at the publisher's next periodic announcement, up to 3 s later (seen in a packet capture,
+  2026-12-17). So with autostart the node checks its DDS graph for a publisher on every input
+  shortly after start, and makes its participant again when one is missing (node.py,
+  ``discovery_retries``): a new participant is answered again. Measured (benchmarks/restart.py,
+  2026-12-17, 20 restarts each): inputs matched 1.4-3.4 s after start in 5 of 20 without, at most
+  1.13 s (0.52-1.13) with.
 
 The profile is written at start-up and deleted once the participant exists (the node deletes it
 again at exit), so a killed node leaves none behind. ``TERRAIN_OWN_PARTICIPANT_ID=0`` in the node's
@@ -30,29 +44,38 @@ or DEFAULT_FASTRTPS_PROFILES.xml in the working directory) and other RMWs are le
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import tempfile
-from collections.abc import MutableMapping
+import time
+from collections.abc import Iterable, Iterator, MutableMapping
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rclpy.node import Node
 
 # Fast DDS's well-known ports (RTPS spec defaults): unicast metatraffic and user data of participant p
 # in domain d are PORT_BASE + DOMAIN_GAIN * d + 10 (or 11) + PARTICIPANT_GAIN * p
 PORT_BASE, DOMAIN_GAIN, PARTICIPANT_GAIN, UNICAST_OFFSETS = 7400, 250, 2, (10, 11)
 MAX_PARTICIPANT_ID = 119  # the highest whose ports stay inside the domain's block of 250
-SWITCH = "TERRAIN_OWN_PARTICIPANT_ID"  # "0": no profile of the node's own (the ID and the transport left to Fast DDS)
+SWITCH = "TERRAIN_OWN_PARTICIPANT_ID"  # "0": no profile of the node's own (ports and transport left to Fast DDS)
 PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+EXTERNAL = """
+          <udpv4 externality="1" cost="0" mask="{mask}"><address>{address}</address><port>{port}</port></udpv4>"""
 PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com">
   <participant profile_name="terrain_classifier" is_default_profile="true">
     <rtps>
-      <participantID>{pid}</participantID>
-      <defaultUnicastLocatorList><locator><udpv4/></locator></defaultUnicastLocatorList>
+      <defaultUnicastLocatorList><locator><udpv4><port>{user}</port></udpv4></locator></defaultUnicastLocatorList>
       <builtin>
-        <metatrafficUnicastLocatorList><locator><udpv4/></locator></metatrafficUnicastLocatorList>
+        <metatrafficUnicastLocatorList><locator><udpv4><port>{meta}</port></udpv4></locator></metatrafficUnicastLocatorList>
         <metatrafficMulticastLocatorList>
           <locator><udpv4><address>239.255.0.1</address></udpv4></locator>
         </metatrafficMulticastLocatorList>
+        <metatraffic_external_unicast_locators>{external}
+        </metatraffic_external_unicast_locators>
       </builtin>
     </rtps>
   </participant>
@@ -83,9 +106,23 @@ def free_participant_id(domain: int, start: int) -> int | None:
     return None
 
 
+def write_profile(domain: int, pid: int, external: bool = True) -> Path:
+    """The node's profile, in a new temporary file: the unicast ports of participant ID ``pid`` in
+    ``domain``, and (``external``) the discovery port also as an external locator on each of this
+    host's IPv4 addresses, so that a publisher's answer to any participant of this process reaches
+    the node (:func:`nudge`)."""
+    meta, user = participant_ports(domain, pid)
+    masks = {a: 8 if a.startswith("127.") else 24 for a in ipv4_addresses()} if external else {}
+    locators = "".join(EXTERNAL.format(address=a, mask=m, port=meta) for a, m in masks.items())
+    fd, name = tempfile.mkstemp(prefix="terrain_classifier_dds_", suffix=".xml")
+    with os.fdopen(fd, "w") as f:
+        f.write(PROFILE.format(meta=meta, user=user, external=locators))
+    return Path(name)
+
+
 def use_node_profile(environ: MutableMapping[str, str] = os.environ) -> Path | None:
-    """Point Fast DDS at the node's profile: a free participant ID picked by this process's ID, UDP
-    unicast locators only (call it before the first node is created). Returns the profile written
+    """Point Fast DDS at the node's profile (:func:`write_profile`) for a free participant ID picked
+    by this process's ID (call it before the first node is created). Returns the profile written
     (the caller deletes it once the node exists), or None when it is switched off, the RMW is not
     Fast DDS, the user has a profile, or no ID is free."""
     switch = environ.get(SWITCH, "1")
@@ -104,12 +141,10 @@ def use_node_profile(environ: MutableMapping[str, str] = os.environ) -> Path | N
     pid = free_participant_id(domain, os.getpid() % (MAX_PARTICIPANT_ID + 1))
     if pid is None:
         return None
-    fd, name = tempfile.mkstemp(prefix="terrain_classifier_dds_", suffix=".xml")
-    with os.fdopen(fd, "w") as f:
-        f.write(PROFILE.format(pid=pid))
+    path = write_profile(domain, pid)
     for v in PROFILE_VARS:
-        environ[v] = name
-    return Path(name)
+        environ[v] = str(path)
+    return path
 
 
 # A publisher's (or any participant's) participant announcement period, for benchmarks and for a
@@ -137,3 +172,55 @@ def announce_every(seconds: float, environ: MutableMapping[str, str] = os.enviro
     for v in PROFILE_VARS:
         environ[v] = name
     return Path(name)
+
+
+def ipv4_addresses() -> list[str]:
+    """This host's IPv4 interface addresses, loopback first (Linux: SIOCGIFADDR per interface)."""
+    import fcntl
+    import struct
+
+    found = ["127.0.0.1"]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for _, name in socket.if_nameindex():
+            try:
+                packed = fcntl.ioctl(s.fileno(), 0x8915, struct.pack("256s", name[:15].encode()))  # SIOCGIFADDR
+            except OSError:  # no IPv4 address
+                continue
+            address = socket.inet_ntoa(packed[20:24])
+            if address not in found:
+                found.append(address)
+    return found
+
+
+def publishers_seen(node: Node, topics: Iterable[str], wait_s: float) -> list[str]:
+    """The topics still without a publisher in ``node``'s DDS graph after up to ``wait_s`` (polled
+    every 10 ms; empty once every topic has one)."""
+    end = time.monotonic() + wait_s
+    while True:
+        missing = [t for t in topics if node.count_publishers(t) == 0]
+        if not missing or time.monotonic() >= end:
+            return missing
+        time.sleep(0.01)
+
+
+@contextlib.contextmanager
+def nudge() -> Iterator[None]:
+    """A throwaway participant for the block's length, made after the node's own (call it once the
+    node exists). Every publisher answers it, a participant it has not seen, with its announcement,
+    and sends that to every locator the throwaway announces: the profile's external locators name
+    the node's own discovery port, which the node now listens on. So the node hears the answer it
+    may have missed at its start (module docstring)."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    try:
+        node = rclpy.create_node(
+            "terrain_classifier_discovery_nudge", context=context, enable_rosout=False, start_parameter_services=False
+        )
+        try:
+            yield
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
