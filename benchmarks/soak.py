@@ -25,7 +25,8 @@ process at its start and end, step latency (the message that ends a step publish
 received) p50/p99 in the first and last 5 minutes, per minute (JSON), and the ten slowest; and for
 each step lost while the node was up, the node's counts on /diagnostics (dropped samples, steps,
 events, samples without a source, samples held) that changed in the 5 s either side of it; and each
-node process's counts in its last /diagnostics (``final_counts``), its slowest message callback
+node process's counts in its last /diagnostics (``final_counts``; ``discovery retried``: the throwaway
+DDS participants it made at start-up), its slowest message callback
 per minute (``node_callback_by_minute``, JSON), when the restarted node was matched, received its
 first message and published its first result (``restarted_node_matched``), and every publish()
 call of the player slower than 20 ms (``publish_stalls``), and per minute the share of the
@@ -359,7 +360,7 @@ def main() -> None:
         write_json(a.json, out)
 
 
-COUNTED = ("dropped samples: ", "steps ", "event ", "samples without ", "samples held: ")  # counts, not rates
+COUNTED = ("dropped samples: ", "steps ", "event ", "samples without ", "samples held: ", "discovery retried")  # counts
 
 
 def counts(values: dict[str, str]) -> dict[str, float]:

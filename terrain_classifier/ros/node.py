@@ -40,7 +40,7 @@ from ..core.inputs import InputSpec
 from ..core.modelfile import PRIMARY, ModelFile, load_model_file
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
-from .participant import nudge, publishers_seen, use_node_profile
+from .participant import nudge, topics_without_publisher, use_node_profile
 
 # The node's publishers get no QoS-event handlers (rclpy gives each two by default). Every handler
 # is a waitable that rclpy's executor walks in Python on each wake-up: with rclpy's defaults the
@@ -516,7 +516,7 @@ def _configure_and_activate(node: ClassifierNode, nudge_reaches_node: bool) -> N
     topics, retries = node.pipeline.spec.topics, int(node.get_parameter("discovery_retries").value)
     retries = retries if nudge_reaches_node else 0
     wait_s = float(node.get_parameter("discovery_retry_s").value)
-    missing = publishers_seen(node, topics, wait_s)
+    missing = topics_without_publisher(node, topics, wait_s)
     for attempt in range(1, retries + 1):
         if not missing:
             break
@@ -528,7 +528,7 @@ def _configure_and_activate(node: ClassifierNode, nudge_reaches_node: bool) -> N
         )
         node.discovery_retried = attempt
         with nudge():
-            missing = publishers_seen(node, topics, wait_s)
+            missing = topics_without_publisher(node, topics, wait_s)
     node.trigger_activate()
 
 

@@ -11,7 +11,7 @@ publisher's answer at start-up.
   So the node's locators name the ports of a free participant ID picked by its process ID. The
   participant ID itself is left to Fast DDS (it also opens that ID's discovery port): a profile
   that sets it allows one participant per process ("Error generating GUID for participant"), and
-  the node may make its participant again (below).
+  the node may make a throwaway participant beside its own (below).
 - **No shared-memory listening ports.** With Fast DDS 2.14 (Jazzy) a publisher whose subscriber is
   killed (SIGKILL, a crash, the OOM killer) while it sends to that subscriber's shared-memory port
   can block in publish() for good: the stack is SharedMemManager::Port::try_push ->
@@ -26,15 +26,18 @@ publisher's answer at start-up.
   DDS): without it the node discovered nothing under SUBNET discovery, a robot's default
   (test_participant checks it; under LOCALHOST the RMW drops multicast itself).
 - **A publisher's first answer.** Fast DDS 2.14 announces a new participant before it starts to
-  receive (RTPSParticipantImpl::enable: the builtin protocols, then the receivers; a datagram that
-  comes in between is dropped), and a publisher answers a participant it has not seen with its own
-  announcement once, at once. When that answer comes too soon the node knows the publisher only
-  at the publisher's next periodic announcement, up to 3 s later (seen in a packet capture,
-  2026-12-17). So with autostart the node checks its DDS graph for a publisher on every input
-  shortly after start, and makes its participant again when one is missing (node.py,
-  ``discovery_retries``): a new participant is answered again. Measured (benchmarks/restart.py,
-  2026-12-17, 20 restarts each): inputs matched 1.4-3.4 s after start in 5 of 20 without, at most
-  1.13 s (0.52-1.13) with.
+  receive (RTPSParticipantImpl::enable: the builtin protocols, then the receivers;
+  ReceiverResource drops a datagram that comes in between), and a publisher answers a participant
+  it has not seen with its own announcement once, at once. When that answer comes too soon the
+  node learns of the publisher only at the publisher's next periodic announcement, up to 3 s
+  later (packet captures, 2026-12-17: in about a third of restarts beside a publisher at 5,000
+  messages/s). The node cannot ask again, but a new participant is answered again, at every
+  locator it announces: so the profile also lists the node's discovery port as an external
+  locator, and a throwaway participant made in the node's process once the node listens
+  (:func:`nudge`; node.py makes one while an input has no publisher, ``discovery_retries``) gets
+  every publisher's answer sent to the node too. Measured (benchmarks/restart.py --trials 12 --rate
+  1000 --pause 0, 2026-12-17, two alternating pairs): inputs matched over 1.3 s after process start
+  in 9 of 24 restarts without it (worst 3.61 s), 0 of 24 with it (worst 1.21 s).
 
 The profile is written at start-up and deleted once the participant exists (the node deletes it
 again at exit), so a killed node leaves none behind. ``TERRAIN_OWN_PARTICIPANT_ID=0`` in the node's
@@ -192,7 +195,7 @@ def ipv4_addresses() -> list[str]:
     return found
 
 
-def publishers_seen(node: Node, topics: Iterable[str], wait_s: float) -> list[str]:
+def topics_without_publisher(node: Node, topics: Iterable[str], wait_s: float) -> list[str]:
     """The topics still without a publisher in ``node``'s DDS graph after up to ``wait_s`` (polled
     every 10 ms; empty once every topic has one)."""
     end = time.monotonic() + wait_s
