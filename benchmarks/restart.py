@@ -15,8 +15,8 @@ per second per topic (5 topics); ``--pause``: seconds from the kill to the next 
 as a respawn). ``--before``: each node gets a profile with its participant ID only, as before
 session 13, so it also listens on shared memory. ``--announce S``: the publishers' process announces
 its participant every S seconds (Fast DDS: 3 s): how long a node that missed the publishers' first
-announcement waits for the next. ``--retries N``: the node's ``discovery_retries`` (0: it never makes
-its participant again when an input has no publisher soon after start).
+announcement waits for the next. ``--retries N``: the node's ``discovery_retries`` (0: it makes no
+throwaway participant when an input has no publisher soon after start; ros/participant.nudge).
 
 The trials run in a child process, watched: a publisher blocked in publish() holds the GIL, so the
 child can say nothing. When no trial has ended for ``--watchdog`` seconds the child is killed and
