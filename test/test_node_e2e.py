@@ -29,7 +29,8 @@ def test_node_over_dds_equals_replay(tmp_path: Path, sim_time: bool) -> None:
         assert a["label"] == b["label"]
         assert a["probabilities"].keys() == b["probabilities"].keys()
         for c in a["probabilities"]:
-            assert abs(a["probabilities"][c] - b["probabilities"][c]) < 1e-5
+            # the node's log with it: a fresh-clone run (session 14) once differed by 1e-4, cause not found
+            assert abs(a["probabilities"][c] - b["probabilities"][c]) < 1e-5, (a, b, log[-4000:])
         # the filtered estimate (terrain/estimate) too
         assert a["estimate"] == b["estimate"] and a["steps_since_change"] == b["steps_since_change"]
         assert abs(a["estimate_probability"] - b["estimate_probability"]) < 1e-5
