@@ -13,6 +13,7 @@ from xml.etree import ElementTree
 import pytest
 
 from terrain_classifier.ros.participant import (
+    NUDGE_SWITCH,
     PROFILE_VARS,
     SWITCH,
     announce_every,
@@ -51,21 +52,12 @@ def test_profile_written_for_fast_dds_only_and_never_over_the_users(tmp_path: Pa
     try:
         assert all(env[v] == str(profile) for v in PROFILE_VARS)
         rtps = ElementTree.parse(profile).getroot().find("e:participant/e:rtps", NS)
-        # no participant ID (a set one allows one participant per process: no throwaway beside the
-        # node), but the ports of a free one
-        assert rtps is not None and rtps.find("e:participantID", NS) is None
-        ports = []
+        assert rtps is not None and rtps.find("e:participantID", NS) is not None  # the default: the ID itself
+        assert rtps.find("e:builtin/e:metatraffic_external_unicast_locators", NS) is None
         # UDPv4 unicast locators only, for user data and discovery: no shared-memory port for the node
-        for path in ("e:builtin/e:metatrafficUnicastLocatorList", "e:defaultUnicastLocatorList"):
+        for path in ("e:defaultUnicastLocatorList", "e:builtin/e:metatrafficUnicastLocatorList"):
             locators = rtps.findall(f"{path}/e:locator", NS)
             assert [[child.tag for child in loc] for loc in locators] == [[f"{{{NS['e']}}}udpv4"]]
-            ports.append(int(locators[0].findtext("e:udpv4/e:port", None, NS)))
-        domain = int(env["ROS_DOMAIN_ID"])
-        assert any(participant_ports(domain, pid) == tuple(ports) for pid in range(120))
-        # the discovery port again as an external locator, on loopback first
-        external = rtps.findall("e:builtin/e:metatraffic_external_unicast_locators/e:udpv4", NS)
-        assert external[0].findtext("e:address", None, NS) == "127.0.0.1"
-        assert {int(x.findtext("e:port", None, NS)) for x in external} == {ports[0]}
         # and the multicast locator Fast DDS adds by default only when no unicast one is given
         multicast = rtps.findtext("e:builtin/e:metatrafficMulticastLocatorList/e:locator/e:udpv4/e:address", None, NS)
         assert multicast == "239.255.0.1"
@@ -238,3 +230,29 @@ def test_a_publisher_answers_the_throwaway_participant_on_the_node_port(external
             pub.wait()
             profile.unlink()
     assert (got > 0) == (external and publisher)
+
+
+def test_with_the_nudge_switch_the_profile_names_ports_and_external_locators() -> None:
+    with pytest.raises(ValueError, match="allowed are 0 .* and 1"):
+        use_node_profile({NUDGE_SWITCH: "yes"})
+    env = {"ROS_DOMAIN_ID": str(40 + os.getpid() % 50), NUDGE_SWITCH: "1"}
+    profile = use_node_profile(env)
+    assert profile is not None
+    try:
+        rtps = ElementTree.parse(profile).getroot().find("e:participant/e:rtps", NS)
+        # no participant ID (a set one allows one participant per process: no throwaway beside the
+        # node), but the ports of a free one
+        assert rtps is not None and rtps.find("e:participantID", NS) is None
+        ports = []
+        for path in ("e:builtin/e:metatrafficUnicastLocatorList", "e:defaultUnicastLocatorList"):
+            locators = rtps.findall(f"{path}/e:locator", NS)
+            assert [[child.tag for child in loc] for loc in locators] == [[f"{{{NS['e']}}}udpv4"]]
+            ports.append(int(locators[0].findtext("e:udpv4/e:port", None, NS)))
+        domain = int(env["ROS_DOMAIN_ID"])
+        assert any(participant_ports(domain, pid) == tuple(ports) for pid in range(120))
+        # the discovery port again as an external locator, on loopback first
+        external = rtps.findall("e:builtin/e:metatraffic_external_unicast_locators/e:udpv4", NS)
+        assert external[0].findtext("e:address", None, NS) == "127.0.0.1"
+        assert {int(x.findtext("e:port", None, NS)) for x in external} == {ports[0]}
+    finally:
+        profile.unlink()

@@ -355,10 +355,11 @@ def restart_trials(
     receives over shared memory as nodes before session 13 did (benchmarks/restart.py's "before").
     Also per trial: the shared-memory ports the node held before the kill, and the profiles the
     killed nodes have left behind (``profiles_left``, in a TMPDIR of their own); ``report`` is
-    called with each trial as it ends; ``discovery_retries``: the node's parameter (None: its default)."""
+    called with each trial as it ends; ``discovery_retries``: the node's parameter, with
+    TERRAIN_DISCOVERY_NUDGE=1 (None: neither)."""
     from ..resources import default_model_path
     from .node import parse_step_status
-    from .participant import PROFILE_VARS, announce_every
+    from .participant import NUDGE_SWITCH, PROFILE_VARS, announce_every
 
     min_swing_s = 0.1  # the segmenter's default: the foot must be seen up this long before a touchdown
     env = use_local_dds()  # the nodes' environment: without this probe's profile below
@@ -428,8 +429,9 @@ def restart_trials(
 
     threading.Thread(target=stream, daemon=True).start()
     params = {"model_path": str(default_model_path())} | ({"reliable": True, "qos_depth": 10000} if reliable else {})
-    if discovery_retries is not None:
+    if discovery_retries is not None:  # the throwaway participants, switched on (ros/participant.nudging)
         params["discovery_retries"] = discovery_retries
+        env = env | {NUDGE_SWITCH: "1"}
     out: list[dict[str, Any]] = []
     proc: NodeProcess | None = None
     profiles = tempfile.TemporaryDirectory(prefix="restart_profiles_")

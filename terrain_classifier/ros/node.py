@@ -40,7 +40,7 @@ from ..core.inputs import InputSpec
 from ..core.modelfile import PRIMARY, ModelFile, load_model_file
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
-from .participant import nudge, topics_without_publisher, use_node_profile
+from .participant import nudge, nudging, topics_without_publisher, use_node_profile
 
 # The node's publishers get no QoS-event handlers (rclpy gives each two by default). Every handler
 # is a waitable that rclpy's executor walks in Python on each wake-up: with rclpy's defaults the
@@ -287,15 +287,15 @@ class ClassifierNode(LifecycleNode):
             "discovery_retries",
             3,
             ParameterDescriptor(
-                description="autostart: throwaway DDS participants made, one at a time, while an input has no "
-                "publisher discovery_retry_s after start (Fast DDS can miss a publisher's first answer); 0: none",
+                description="autostart with TERRAIN_DISCOVERY_NUDGE=1: throwaway DDS participants, one at a time, "
+                "while an input has no publisher (Fast DDS can miss a publisher's first answer); 0: none",
                 integer_range=[IntegerRange(from_value=0, to_value=10)],
                 read_only=True,
             ),
         )
         ranged(
             "discovery_retry_s", 0.3, 0.05, 10.0,
-            "autostart: s to wait for a publisher on every input in the DDS graph, at start and per throwaway",
+            "autostart with TERRAIN_DISCOVERY_NUDGE=1: s to wait for every input's publisher in the graph, per look",
         )  # fmt: skip
         d("diagnostics_period", 1.0, ParameterDescriptor(description="seconds between /diagnostics", read_only=True))
         ranged(
@@ -509,8 +509,8 @@ def _configure_and_activate(node: ClassifierNode, nudge_reaches_node: bool) -> N
     publisher only at its next periodic announcement, up to 3 s later: steps lost after a respawn.
     With no publisher up yet the node activates up to (1 + ``discovery_retries``) x
     ``discovery_retry_s`` later (plus the throwaways' own making), and discovers publishers as they
-    come, as before. Without the node's own profile (``nudge_reaches_node`` false: a user's profile,
-    TERRAIN_OWN_PARTICIPANT_ID=0) an answer would not reach the node, so none is made."""
+    come, as before. Only with TERRAIN_DISCOVERY_NUDGE=1 and the node's own profile
+    (``nudge_reaches_node``): otherwise an answer would not reach the node, so none is made."""
     _configure(node)
     assert node.pipeline is not None
     topics, retries = node.pipeline.spec.topics, int(node.get_parameter("discovery_retries").value)
@@ -556,7 +556,7 @@ def main(args: list[str] | None = None) -> int:
         if profile is not None:  # read when the node's participant was made: a killed node leaves none
             profile.unlink(missing_ok=True)
         if autostart:
-            _configure_and_activate(node, nudge_reaches_node=profile is not None)
+            _configure_and_activate(node, nudge_reaches_node=profile is not None and nudging())
         executor = make_executor()
         executor.add_node(node)
         executor.spin()

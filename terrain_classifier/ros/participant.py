@@ -67,6 +67,23 @@ SWITCH = "TERRAIN_OWN_PARTICIPANT_ID"  # "0": no profile of the node's own (port
 PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 EXTERNAL = """
           <udpv4 externality="1" cost="0" mask="{mask}"><address>{address}</address><port>{port}</port></udpv4>"""
+NUDGE_SWITCH = "TERRAIN_DISCOVERY_NUDGE"  # "1": the profile below with ports and external locators, and nudge()
+PROFILE_ID = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com">
+  <participant profile_name="terrain_classifier" is_default_profile="true">
+    <rtps>
+      <participantID>{pid}</participantID>
+      <defaultUnicastLocatorList><locator><udpv4/></locator></defaultUnicastLocatorList>
+      <builtin>
+        <metatrafficUnicastLocatorList><locator><udpv4/></locator></metatrafficUnicastLocatorList>
+        <metatrafficMulticastLocatorList>
+          <locator><udpv4><address>239.255.0.1</address></udpv4></locator>
+        </metatrafficMulticastLocatorList>
+      </builtin>
+    </rtps>
+  </participant>
+</profiles>
+"""
 PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com">
   <participant profile_name="terrain_classifier" is_default_profile="true">
@@ -123,9 +140,21 @@ def write_profile(domain: int, pid: int, external: bool = True) -> Path:
     return Path(name)
 
 
+def nudging(environ: MutableMapping[str, str] = os.environ) -> bool:
+    """Whether ``TERRAIN_DISCOVERY_NUDGE=1``: the profile with ports and external locators
+    (:func:`write_profile`) and the throwaway participants at start-up. Off by default: with it on,
+    2 of 3 fresh-clone test suites (session 14) lost foot data at the start of their first DDS
+    test, cause not found."""
+    value = environ.get(NUDGE_SWITCH, "0")
+    if value not in ("0", "1"):
+        raise ValueError(f"{NUDGE_SWITCH}={value!r}: allowed are 0 (the default) and 1 (throwaway participants)")
+    return value == "1"
+
+
 def use_node_profile(environ: MutableMapping[str, str] = os.environ) -> Path | None:
-    """Point Fast DDS at the node's profile (:func:`write_profile`) for a free participant ID picked
-    by this process's ID (call it before the first node is created). Returns the profile written
+    """Point Fast DDS at the node's profile for a free participant ID picked by this process's ID:
+    that ID itself, or with ``TERRAIN_DISCOVERY_NUDGE=1`` its ports (:func:`write_profile`); call it
+    before the first node is created. Returns the profile written
     (the caller deletes it once the node exists), or None when it is switched off, the RMW is not
     Fast DDS, the user has a profile, or no ID is free."""
     switch = environ.get(SWITCH, "1")
@@ -144,7 +173,13 @@ def use_node_profile(environ: MutableMapping[str, str] = os.environ) -> Path | N
     pid = free_participant_id(domain, os.getpid() % (MAX_PARTICIPANT_ID + 1))
     if pid is None:
         return None
-    path = write_profile(domain, pid)
+    if nudging(environ):
+        path = write_profile(domain, pid)
+    else:  # the default: the participant ID itself set, no external locators (as in session 13)
+        fd, name = tempfile.mkstemp(prefix="terrain_classifier_dds_", suffix=".xml")
+        with os.fdopen(fd, "w") as f:
+            f.write(PROFILE_ID.format(pid=pid))
+        path = Path(name)
     for v in PROFILE_VARS:
         environ[v] = str(path)
     return path
