@@ -8,10 +8,11 @@ publisher's answer at start-up.
   until its lease runs out (20 s by default). Measured (benchmarks/restart.py, best effort,
   2026-12-14): the new node then received nothing for 1.3-2.4 s after both sides had matched in 4
   of 5 restarts; with ports of its own, its first message came 1-8 ms after the match in 5 of 5.
-  So the node's locators name the ports of a free participant ID picked by its process ID. The
-  participant ID itself is left to Fast DDS (it also opens that ID's discovery port): a profile
-  that sets it allows one participant per process ("Error generating GUID for participant"), and
-  the node may make a throwaway participant beside its own (below).
+  So the node takes a free participant ID picked by its process ID. With ``TERRAIN_DISCOVERY_NUDGE=1``
+  its locators name that ID's ports instead and the ID itself is left to Fast DDS (which also
+  opens its own pick's discovery port): a profile that sets the ID allows one participant per
+  process ("Error generating GUID for participant"), and the node then makes a throwaway
+  participant beside its own (below).
 - **No shared-memory listening ports.** With Fast DDS 2.14 (Jazzy) a publisher whose subscriber is
   killed (SIGKILL, a crash, the OOM killer) while it sends to that subscriber's shared-memory port
   can block in publish() for good: the stack is SharedMemManager::Port::try_push ->
@@ -35,9 +36,10 @@ publisher's answer at start-up.
   locator it announces: so the profile also lists the node's discovery port as an external
   locator, and a throwaway participant made in the node's process once the node listens
   (:func:`nudge`; node.py makes one while an input has no publisher, ``discovery_retries``) gets
-  every publisher's answer sent to the node too. Measured (benchmarks/restart.py --trials 12 --rate
-  1000 --pause 0, 2026-12-17, two alternating pairs): inputs matched over 1.3 s after process start
-  in 9 of 24 restarts without it (worst 3.61 s), 0 of 24 with it (worst 1.21 s).
+  every publisher's answer sent to the node too. Opt-in (:func:`nudging`). Measured
+  (benchmarks/restart.py --trials 12 --rate 1000 --pause 0, 2026-12-17, two alternating pairs):
+  inputs matched over 1.3 s after process start in 9 of 24 restarts without it (worst 3.61 s), 0
+  of 24 with it (worst 1.21 s).
 
 The profile is written at start-up and deleted once the participant exists (the node deletes it
 again at exit), so a killed node leaves none behind. ``TERRAIN_OWN_PARTICIPANT_ID=0`` in the node's
