@@ -136,9 +136,14 @@ def write_profile(domain: int, pid: int, external: bool = True) -> Path:
     meta, user = participant_ports(domain, pid)
     masks = {a: 8 if a.startswith("127.") else 24 for a in ipv4_addresses()} if external else {}
     locators = "".join(EXTERNAL.format(address=a, mask=m, port=meta) for a, m in masks.items())
-    fd, name = tempfile.mkstemp(prefix="terrain_classifier_dds_", suffix=".xml")
+    return _temp_profile("dds", PROFILE.format(meta=meta, user=user, external=locators))
+
+
+def _temp_profile(kind: str, xml: str) -> Path:
+    """``xml`` in a new temporary file of its own (the caller deletes it)."""
+    fd, name = tempfile.mkstemp(prefix=f"terrain_classifier_{kind}_", suffix=".xml")
     with os.fdopen(fd, "w") as f:
-        f.write(PROFILE.format(meta=meta, user=user, external=locators))
+        f.write(xml)
     return Path(name)
 
 
@@ -175,13 +180,8 @@ def use_node_profile(environ: MutableMapping[str, str] = os.environ) -> Path | N
     pid = free_participant_id(domain, os.getpid() % (MAX_PARTICIPANT_ID + 1))
     if pid is None:
         return None
-    if nudging(environ):
-        path = write_profile(domain, pid)
-    else:  # the default: the participant ID itself set, no external locators (as in session 13)
-        fd, name = tempfile.mkstemp(prefix="terrain_classifier_dds_", suffix=".xml")
-        with os.fdopen(fd, "w") as f:
-            f.write(PROFILE_ID.format(pid=pid))
-        path = Path(name)
+    # the default: the participant ID itself set, no external locators (as in session 13)
+    path = write_profile(domain, pid) if nudging(environ) else _temp_profile("dds", PROFILE_ID.format(pid=pid))
     for v in PROFILE_VARS:
         environ[v] = str(path)
     return path
@@ -206,12 +206,10 @@ def announce_every(seconds: float, environ: MutableMapping[str, str] = os.enviro
     if not 0.05 <= seconds <= 3600:
         raise ValueError(f"announcement period {seconds} s: allowed are 0.05 to 3600 s")
     sec, nanosec = divmod(round(seconds * 1e9), 1_000_000_000)
-    fd, name = tempfile.mkstemp(prefix="terrain_classifier_announce_", suffix=".xml")
-    with os.fdopen(fd, "w") as f:
-        f.write(ANNOUNCE_PROFILE.format(sec=sec, nanosec=nanosec))
+    path = _temp_profile("announce", ANNOUNCE_PROFILE.format(sec=sec, nanosec=nanosec))
     for v in PROFILE_VARS:
-        environ[v] = name
-    return Path(name)
+        environ[v] = str(path)
+    return path
 
 
 def ipv4_addresses() -> list[str]:
