@@ -516,7 +516,7 @@ def _configure_and_activate(node: ClassifierNode, nudge_reaches_node: bool) -> N
     topics, retries = node.pipeline.spec.topics, int(node.get_parameter("discovery_retries").value)
     retries = retries if nudge_reaches_node else 0
     wait_s = float(node.get_parameter("discovery_retry_s").value)
-    missing = topics_without_publisher(node, topics, wait_s)
+    missing = topics_without_publisher(node, topics, wait_s) if retries else []  # no look without a throwaway
     for attempt in range(1, retries + 1):
         if not missing:
             break
