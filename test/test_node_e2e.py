@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from terrain_classifier.core.modelfile import load_model_file
-from terrain_classifier.data.bags import read_label_track
+from terrain_classifier.data.bags import open_bag, read_label_track
 from terrain_classifier.data.simulate import TERRAINS, simulate_walk
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
@@ -39,6 +39,56 @@ def test_node_over_dds_equals_replay(tmp_path: Path, sim_time: bool) -> None:
     assert track is not None
     correct = sum(track.for_step(r["start"], r["end"]) == r["label"] for r in live)
     assert correct / len(live) >= 0.90, (correct, len(live))
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+def test_a_node_stalled_for_a_second_loses_no_message(tmp_path: Path) -> None:
+    """The node's process stopped (SIGSTOP) for 1 s of wall time after its first result, while a
+    bag plays to it at 4x (2,000 messages/s): every step still equals replay, and no sample misses a
+    source. With the system's default UDP receive buffer (208 KiB, about 0.1 s of this traffic) the
+    kernel dropped what came in meanwhile, reliable QoS resent it only at the publisher's next
+    heartbeat (Fast DDS: 3 s), too late for the fusion; fresh-clone test runs lost a step so
+    (session 15). The node's profile asks for a larger buffer (ros/participant.py)."""
+    import signal
+    import subprocess
+    import threading
+
+    bag = simulate_walk(tmp_path / "walk", ["grass", "sand"], steps=3, speed=5, seed=515)
+    offline = replay_bag(load_model_file(MODEL), bag).steps
+    node: list[subprocess.Popen[str]] = []
+    stalled = threading.Event()
+
+    def stall() -> None:
+        node[0].send_signal(signal.SIGSTOP)
+        try:
+            threading.Event().wait(1.0)
+        finally:
+            node[0].send_signal(signal.SIGCONT)
+
+    def on_result(_: dict) -> None:
+        if not stalled.is_set():
+            stalled.set()
+            threading.Thread(target=stall, daemon=True).start()
+
+    live, log = run_live(bag, MODEL, rate=4.0, on_result=on_result, on_active=node.append)
+    assert stalled.is_set(), log
+    assert [(r["start"], r["end"], r["samples"], r["label"]) for r in live] == [
+        (s["start"], s["end"], s["samples"], s["label"]) for s in offline
+    ], log[-4000:]
+    diagnostics = _last_diagnostics(log[-1])
+    assert diagnostics.get("steps published") == str(len(offline)), diagnostics
+    with open_bag(bag) as reader:  # every message the bag holds on each input reached the node
+        in_bag = {c.topic: c.msgcount for c in reader.connections if c.topic in load_model_file(MODEL).spec.topics}
+    assert {t: int(diagnostics[f"received {t}"]) for t in in_bag} == in_bag, str(diagnostics)
+
+
+def _last_diagnostics(line: str) -> dict[str, str]:
+    """The node's last /diagnostics values, from the last line of run_live's log."""
+    import ast
+
+    prefix = "last /diagnostics: "
+    assert line.startswith(prefix), line
+    return ast.literal_eval(line[len(prefix) :])
 
 
 @pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")

@@ -15,15 +15,43 @@ import pytest
 from terrain_classifier.ros.participant import (
     NUDGE_SWITCH,
     PROFILE_VARS,
+    RECEIVE_BUFFER_BYTES,
     SWITCH,
     announce_every,
     free_participant_id,
     participant_ports,
+    receive_buffer_cap,
     use_node_profile,
     write_profile,
 )
 
 NS = {"e": "http://www.eprosima.com"}
+
+
+def _own_udp_transport(profile: Path) -> None:
+    """The profile's one transport is its own UDPv4 with RECEIVE_BUFFER_BYTES of receive buffer, used
+    instead of the builtin ones (which the RMW replaces under LOCALHOST, buffer size and all)."""
+    root = ElementTree.parse(profile).getroot()
+    descriptors = root.findall("e:transport_descriptors/e:transport_descriptor", NS)
+    assert [d.findtext("e:type", None, NS) for d in descriptors] == ["UDPv4"]
+    assert descriptors[0].findtext("e:receiveBufferSize", None, NS) == str(RECEIVE_BUFFER_BYTES)
+    rtps = root.find("e:participant/e:rtps", NS)
+    assert rtps is not None
+    assert rtps.findtext("e:userTransports/e:transport_id", None, NS) == descriptors[0].findtext(
+        "e:transport_id", None, NS
+    )
+    assert rtps.findtext("e:useBuiltinTransports", None, NS) == "false"
+
+
+def test_the_receive_buffer_cap_is_read_from_the_kernel(tmp_path: Path) -> None:
+    rmem = tmp_path / "rmem_max"
+    rmem.write_text("212992\n")  # a stock kernel's cap: the node gets that, and warns
+    assert receive_buffer_cap(rmem) == 212992
+    rmem.write_text(f"{RECEIVE_BUFFER_BYTES}\n")
+    assert receive_buffer_cap(rmem) is None
+    rmem.write_text("not a number")
+    assert receive_buffer_cap(rmem) is None
+    assert receive_buffer_cap(tmp_path / "missing") is None  # not Linux: nothing to say
 
 
 def test_ports_are_fast_dds_well_known_ports() -> None:
@@ -53,6 +81,7 @@ def test_profile_written_for_fast_dds_only_and_never_over_the_users(tmp_path: Pa
         assert all(env[v] == str(profile) for v in PROFILE_VARS)
         rtps = ElementTree.parse(profile).getroot().find("e:participant/e:rtps", NS)
         assert rtps is not None and rtps.find("e:participantID", NS) is not None  # the default: the ID itself
+        _own_udp_transport(profile)
         assert rtps.find("e:builtin/e:metatraffic_external_unicast_locators", NS) is None
         # UDPv4 unicast locators only, for user data and discovery: no shared-memory port for the node
         for path in ("e:defaultUnicastLocatorList", "e:builtin/e:metatrafficUnicastLocatorList"):
@@ -243,6 +272,7 @@ def test_with_the_nudge_switch_the_profile_names_ports_and_external_locators() -
         # no participant ID (a set one allows one participant per process: no throwaway beside the
         # node), but the ports of a free one
         assert rtps is not None and rtps.find("e:participantID", NS) is None
+        _own_udp_transport(profile)
         ports = []
         for path in ("e:builtin/e:metatrafficUnicastLocatorList", "e:defaultUnicastLocatorList"):
             locators = rtps.findall(f"{path}/e:locator", NS)

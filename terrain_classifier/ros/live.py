@@ -228,10 +228,12 @@ def run_live(
     node_params: dict[str, Any] | None = None,
     timeout_s: float = 300.0,
     clock: bool = False,
+    on_active: Callable[[subprocess.Popen[str]], None] | None = None,
 ) -> tuple[list[dict[str, Any]], list[str]]:
     """Play ``bag`` to a fresh classifier_node; return the step results it published (with the
     estimate published for each step), and its log.
-    With ``clock`` the player also publishes /clock (for a node with use_sim_time)."""
+    With ``clock`` the player also publishes /clock (for a node with use_sim_time); ``on_active`` is
+    given the node's process once it is active, before the bag is played (a test that signals it)."""
     env = use_local_dds()
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
@@ -277,6 +279,8 @@ def run_live(
         spinner = threading.Thread(target=executor.spin, daemon=True)
         spinner.start()
         wait_active(node, node_proc)
+        if on_active is not None:
+            on_active(node_proc.proc)
         # wait for the node's inputs only (nobody subscribes the bag's ground-truth topic), on both sides
         play(
             node,

@@ -40,7 +40,14 @@ from ..core.inputs import InputSpec
 from ..core.modelfile import PRIMARY, ModelFile, load_model_file
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
-from .participant import nudge, nudging, topics_without_publisher, use_node_profile
+from .participant import (
+    RECEIVE_BUFFER_BYTES,
+    nudge,
+    nudging,
+    receive_buffer_cap,
+    topics_without_publisher,
+    use_node_profile,
+)
 
 # The node's publishers get no QoS-event handlers (rclpy gives each two by default). Every handler
 # is a waitable that rclpy's executor walks in Python on each wake-up: with rclpy's defaults the
@@ -555,6 +562,13 @@ def main(args: list[str] | None = None) -> int:
         node = ClassifierNode()
         if profile is not None:  # read when the node's participant was made: a killed node leaves none
             profile.unlink(missing_ok=True)
+            cap = receive_buffer_cap()
+            if cap is not None:
+                node.get_logger().warn(
+                    f"net.core.rmem_max is {cap} bytes: the kernel gives each UDP socket of this node that much "
+                    f"receive buffer, not the {RECEIVE_BUFFER_BYTES} asked for, and drops what overflows while "
+                    f"the node is not scheduled; raise it: sysctl -w net.core.rmem_max={RECEIVE_BUFFER_BYTES}"
+                )
         if autostart:
             _configure_and_activate(node, nudge_reaches_node=profile is not None and nudging())
         executor = make_executor()

@@ -41,6 +41,18 @@ publisher's answer at start-up.
   inputs matched over 1.3 s after process start in 9 of 24 restarts without it (worst 3.61 s), 0
   of 24 with it (worst 1.21 s).
 
+- **A receive buffer for bursts.** The profile asks for a UDP receive buffer of
+  ``RECEIVE_BUFFER_BYTES`` (4 MiB) on each of the node's sockets, where the system's default is 208
+  KiB: about 0.1 s of a bag played at 4x (2,000 small messages/s, each taking about 1 KiB of
+  buffer). While the node's process is not scheduled (a loaded machine, a page fault storm) the
+  kernel drops what overflows; reliable QoS resends it only at the publisher's next heartbeat
+  (Fast DDS: 3 s), too late for the fusion, and best effort never. Measured (test_node_e2e, the node
+  stopped for 1 s at 4x, session 15): 1,835 datagrams dropped, a step lost and one on the IMU
+  fallback with the default buffer; none dropped, every step as replay with this one. Fresh-clone
+  test runs (sessions 14-15) lost a step to it. The kernel caps the request at
+  ``net.core.rmem_max`` (often 208 KiB on a robot's stock kernel); the node warns when it does
+  (:func:`receive_buffer_cap`).
+
 The profile is written at start-up and deleted once the participant exists (the node deletes it
 again at exit), so a killed node leaves none behind. ``TERRAIN_OWN_PARTICIPANT_ID=0`` in the node's
 environment turns the profile off. A user's own Fast DDS profile (the environment's profile file,
@@ -70,11 +82,27 @@ PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE
 EXTERNAL = """
           <udpv4 externality="1" cost="0" mask="{mask}"><address>{address}</address><port>{port}</port></udpv4>"""
 NUDGE_SWITCH = "TERRAIN_DISCOVERY_NUDGE"  # "1": the profile below with ports and external locators, and nudge()
+RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024  # each UDP socket's receive buffer the node's profile asks for
+RMEM_MAX = Path("/proc/sys/net/core/rmem_max")  # the kernel's cap on a socket's receive buffer (Linux)
+# the node's one transport: UDPv4 with a larger receive buffer. Named in the profile, since Fast DDS
+# applies <listenSocketBufferSize> only to its builtin transports, which the RMW replaces with its own
+# under ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (measured: 208 KiB there with it)
+TRANSPORT = """
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>terrain_classifier_udp</transport_id>
+      <type>UDPv4</type>
+      <receiveBufferSize>{buffer}</receiveBufferSize>
+    </transport_descriptor>
+  </transport_descriptors>"""
+USE_TRANSPORT = """
+      <userTransports><transport_id>terrain_classifier_udp</transport_id></userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>"""
 PROFILE_ID = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com">
+<profiles xmlns="http://www.eprosima.com">{transports}
   <participant profile_name="terrain_classifier" is_default_profile="true">
     <rtps>
-      <participantID>{pid}</participantID>
+      <participantID>{pid}</participantID>{transport}
       <defaultUnicastLocatorList><locator><udpv4/></locator></defaultUnicastLocatorList>
       <builtin>
         <metatrafficUnicastLocatorList><locator><udpv4/></locator></metatrafficUnicastLocatorList>
@@ -87,9 +115,9 @@ PROFILE_ID = """<?xml version="1.0" encoding="UTF-8" ?>
 </profiles>
 """
 PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com">
+<profiles xmlns="http://www.eprosima.com">{transports}
   <participant profile_name="terrain_classifier" is_default_profile="true">
-    <rtps>
+    <rtps>{transport}
       <defaultUnicastLocatorList><locator><udpv4><port>{user}</port></udpv4></locator></defaultUnicastLocatorList>
       <builtin>
         <metatrafficUnicastLocatorList><locator><udpv4><port>{meta}</port></udpv4></locator></metatrafficUnicastLocatorList>
@@ -136,7 +164,12 @@ def write_profile(domain: int, pid: int, external: bool = True) -> Path:
     meta, user = participant_ports(domain, pid)
     masks = {a: 8 if a.startswith("127.") else 24 for a in ipv4_addresses()} if external else {}
     locators = "".join(EXTERNAL.format(address=a, mask=m, port=meta) for a, m in masks.items())
-    return _temp_profile("dds", PROFILE.format(meta=meta, user=user, external=locators))
+    return _temp_profile("dds", PROFILE.format(meta=meta, user=user, external=locators, **_transport()))
+
+
+def _transport() -> dict[str, str]:
+    """The profiles' transport parts: the node's UDPv4 transport, and its use instead of the builtin ones."""
+    return {"transports": TRANSPORT.format(buffer=RECEIVE_BUFFER_BYTES), "transport": USE_TRANSPORT}
 
 
 def _temp_profile(kind: str, xml: str) -> Path:
@@ -181,10 +214,24 @@ def use_node_profile(environ: MutableMapping[str, str] = os.environ) -> Path | N
     if pid is None:
         return None
     # the default: the participant ID itself set, no external locators (as in session 13)
-    path = write_profile(domain, pid) if nudging(environ) else _temp_profile("dds", PROFILE_ID.format(pid=pid))
+    path = (
+        write_profile(domain, pid)
+        if nudging(environ)
+        else _temp_profile("dds", PROFILE_ID.format(pid=pid, **_transport()))
+    )
     for v in PROFILE_VARS:
         environ[v] = str(path)
     return path
+
+
+def receive_buffer_cap(path: Path | None = None) -> int | None:
+    """``net.core.rmem_max`` when it is below RECEIVE_BUFFER_BYTES (the kernel then gives the node's
+    sockets that much, silently), else None; None too where it cannot be read (not Linux)."""
+    try:
+        cap = int((path or RMEM_MAX).read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+    return cap if cap < RECEIVE_BUFFER_BYTES else None
 
 
 # A publisher's (or any participant's) participant announcement period, for benchmarks and for a
