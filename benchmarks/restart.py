@@ -15,9 +15,9 @@ per second per topic (5 topics); ``--pause``: seconds from the kill to the next 
 as a respawn). ``--before``: each node gets a profile with its participant ID only, as before
 session 13, so it also listens on shared memory. ``--announce S``: the publishers' process announces
 its participant every S seconds (Fast DDS: 3 s): how long a node that missed the publishers' first
-announcement waits for the next. ``--retries N``: TERRAIN_DISCOVERY_NUDGE=1 for the node (its profile
-with ports and external locators) and its ``discovery_retries`` (0: no throwaway participant when
-an input has no publisher soon after start; ros/participant.nudge).
+announcement waits for the next. ``--retries N``: the node's ``discovery_retries`` (0: no throwaway
+participant when an input has no publisher soon after start; ros/participant.nudge), with
+TERRAIN_DISCOVERY_NUDGE=1 (the default since session 15) set for it; default: the node's own (3).
 
 The trials run in a child process, watched: a publisher blocked in publish() holds the GIL, so the
 child can say nothing. When no trial has ended for ``--watchdog`` seconds the child is killed and
@@ -68,7 +68,7 @@ def main() -> None:
     p.add_argument("--pause", type=float, default=1.0, help="seconds from the kill to the next start")
     p.add_argument("--before", action="store_true", help="the node's DDS profile as before session 13")
     p.add_argument("--announce", type=float, help="the publishers' participant announcement period, s")
-    p.add_argument("--retries", type=int, help="TERRAIN_DISCOVERY_NUDGE=1 and the node's discovery_retries")
+    p.add_argument("--retries", type=int, help="the node's discovery_retries (default: its own, 3)")
     p.add_argument("--watchdog", type=float, default=60.0, help="seconds without a trial ending: hung")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--json")

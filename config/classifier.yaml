@@ -12,6 +12,6 @@ terrain_classifier:
     silent_after_s: 0.1         # a source missing this long in a step takes the models that need it out
     fusion_wait_s: 0.5          # s of stamps a sample waits for a late topic (and a silent one takes to be seen)
     diagnostics_period: 1.0     # seconds between /diagnostics messages
-    discovery_retries: 3        # autostart, TERRAIN_DISCOVERY_NUDGE=1: throwaway DDS participants while an input has no publisher
-    discovery_retry_s: 0.3      # autostart, TERRAIN_DISCOVERY_NUDGE=1: s to wait for every input's publisher, per look
+    discovery_retries: 3        # autostart: throwaway DDS participants while an input has no publisher
+    discovery_retry_s: 0.3      # autostart: s to wait for every input's publisher, per look
     use_sim_time: false         # true when a bag is played with /clock

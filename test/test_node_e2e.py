@@ -12,6 +12,7 @@ from terrain_classifier.data.simulate import TERRAINS, simulate_walk
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
 from terrain_classifier.ros.live import run_live
+from terrain_classifier.ros.participant import receive_buffer_cap
 
 MODEL = default_model_path()
 
@@ -42,6 +43,9 @@ def test_node_over_dds_equals_replay(tmp_path: Path, sim_time: bool) -> None:
 
 
 @pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+@pytest.mark.skipif(
+    receive_buffer_cap() is not None, reason="net.core.rmem_max caps the node's UDP receive buffer below 4 MiB"
+)
 def test_a_node_stalled_for_a_second_loses_no_message(tmp_path: Path) -> None:
     """The node's process stopped (SIGSTOP) for 1 s of wall time after its first result, while a
     bag plays to it at 4x (2,000 messages/s): every step still equals replay, and no sample misses a

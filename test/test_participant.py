@@ -74,13 +74,13 @@ def test_profile_written_for_fast_dds_only_and_never_over_the_users(tmp_path: Pa
     assert use_node_profile({"ROS_DOMAIN_ID": "3", SWITCH: "0"}) is None  # switched off
     with pytest.raises(ValueError, match="allowed are 1 .* and 0"):
         use_node_profile({SWITCH: "off"})  # not a silent "on"
-    env = {"ROS_DOMAIN_ID": str(40 + os.getpid() % 50)}  # on by default
+    env = {"ROS_DOMAIN_ID": str(40 + os.getpid() % 50), NUDGE_SWITCH: "0"}  # on by default; no throwaways
     profile = use_node_profile(env)
     assert profile is not None
     try:
         assert all(env[v] == str(profile) for v in PROFILE_VARS)
         rtps = ElementTree.parse(profile).getroot().find("e:participant/e:rtps", NS)
-        assert rtps is not None and rtps.find("e:participantID", NS) is not None  # the default: the ID itself
+        assert rtps is not None and rtps.find("e:participantID", NS) is not None  # without them: the ID itself
         _own_udp_transport(profile)
         assert rtps.find("e:builtin/e:metatraffic_external_unicast_locators", NS) is None
         # UDPv4 unicast locators only, for user data and discovery: no shared-memory port for the node
@@ -261,10 +261,11 @@ def test_a_publisher_answers_the_throwaway_participant_on_the_node_port(external
     assert (got > 0) == (external and publisher)
 
 
-def test_with_the_nudge_switch_the_profile_names_ports_and_external_locators() -> None:
-    with pytest.raises(ValueError, match="allowed are 0 .* and 1"):
+@pytest.mark.parametrize("switch", [None, "1"], ids=["default", "switch-1"])
+def test_the_profile_names_ports_and_external_locators_unless_switched_off(switch: str | None) -> None:
+    with pytest.raises(ValueError, match="allowed are 1 .* and 0"):
         use_node_profile({NUDGE_SWITCH: "yes"})
-    env = {"ROS_DOMAIN_ID": str(40 + os.getpid() % 50), NUDGE_SWITCH: "1"}
+    env = {"ROS_DOMAIN_ID": str(40 + os.getpid() % 50)} | ({NUDGE_SWITCH: switch} if switch else {})
     profile = use_node_profile(env)
     assert profile is not None
     try:

@@ -360,7 +360,7 @@ def restart_trials(
     Also per trial: the shared-memory ports the node held before the kill, and the profiles the
     killed nodes have left behind (``profiles_left``, in a TMPDIR of their own); ``report`` is
     called with each trial as it ends; ``discovery_retries``: the node's parameter, with
-    TERRAIN_DISCOVERY_NUDGE=1 (None: neither)."""
+    TERRAIN_DISCOVERY_NUDGE=1 set for it (None: neither; the node's defaults, on and 3)."""
     from ..resources import default_model_path
     from .node import parse_step_status
     from .participant import NUDGE_SWITCH, PROFILE_VARS, announce_every
@@ -433,7 +433,7 @@ def restart_trials(
 
     threading.Thread(target=stream, daemon=True).start()
     params = {"model_path": str(default_model_path())} | ({"reliable": True, "qos_depth": 10000} if reliable else {})
-    if discovery_retries is not None:  # the throwaway participants, switched on (ros/participant.nudging)
+    if discovery_retries is not None:  # the throwaway participants (ros/participant.nudging), said explicitly
         params["discovery_retries"] = discovery_retries
         env = env | {NUDGE_SWITCH: "1"}
     out: list[dict[str, Any]] = []

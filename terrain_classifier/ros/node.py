@@ -294,7 +294,7 @@ class ClassifierNode(LifecycleNode):
             "discovery_retries",
             3,
             ParameterDescriptor(
-                description="autostart with TERRAIN_DISCOVERY_NUDGE=1: throwaway DDS participants, one at a time, "
+                description="autostart: throwaway DDS participants, one at a time, "
                 "while an input has no publisher (Fast DDS can miss a publisher's first answer); 0: none",
                 integer_range=[IntegerRange(from_value=0, to_value=10)],
                 read_only=True,
@@ -302,7 +302,7 @@ class ClassifierNode(LifecycleNode):
         )
         ranged(
             "discovery_retry_s", 0.3, 0.05, 10.0,
-            "autostart with TERRAIN_DISCOVERY_NUDGE=1: s to wait for every input's publisher in the graph, per look",
+            "autostart: s to wait for every input's publisher in the graph, per look",
         )  # fmt: skip
         d("diagnostics_period", 1.0, ParameterDescriptor(description="seconds between /diagnostics", read_only=True))
         ranged(
@@ -516,7 +516,7 @@ def _configure_and_activate(node: ClassifierNode, nudge_reaches_node: bool) -> N
     publisher only at its next periodic announcement, up to 3 s later: steps lost after a respawn.
     With no publisher up yet the node activates up to (1 + ``discovery_retries``) x
     ``discovery_retry_s`` later (plus the throwaways' own making), and discovers publishers as they
-    come, as before. Only with TERRAIN_DISCOVERY_NUDGE=1 and the node's own profile
+    come, as before. Only with the node's own profile and TERRAIN_DISCOVERY_NUDGE not 0
     (``nudge_reaches_node``): otherwise an answer would not reach the node, so none is made."""
     _configure(node)
     assert node.pipeline is not None

@@ -8,8 +8,8 @@ publisher's answer at start-up.
   until its lease runs out (20 s by default). Measured (benchmarks/restart.py, best effort,
   2026-12-14): the new node then received nothing for 1.3-2.4 s after both sides had matched in 4
   of 5 restarts; with ports of its own, its first message came 1-8 ms after the match in 5 of 5.
-  So the node takes a free participant ID picked by its process ID. With ``TERRAIN_DISCOVERY_NUDGE=1``
-  its locators name that ID's ports instead and the ID itself is left to Fast DDS (which also
+  So the node takes a free participant ID picked by its process ID: its locators name that ID's
+  ports (with ``TERRAIN_DISCOVERY_NUDGE=0``, the ID itself) and the ID itself is left to Fast DDS (which also
   opens its own pick's discovery port): a profile that sets the ID allows one participant per
   process ("Error generating GUID for participant"), and the node then makes a throwaway
   participant beside its own (below).
@@ -36,7 +36,7 @@ publisher's answer at start-up.
   locator it announces: so the profile also lists the node's discovery port as an external
   locator, and a throwaway participant made in the node's process once the node listens
   (:func:`nudge`; node.py makes one while an input has no publisher, ``discovery_retries``) gets
-  every publisher's answer sent to the node too. Opt-in (:func:`nudging`). Measured
+  every publisher's answer sent to the node too. On by default (:func:`nudging`). Measured
   (benchmarks/restart.py --trials 12 --rate 1000 --pause 0, 2026-12-17, two alternating pairs):
   inputs matched over 1.3 s after process start in 9 of 24 restarts without it (worst 3.61 s), 0
   of 24 with it (worst 1.21 s).
@@ -81,7 +81,9 @@ SWITCH = "TERRAIN_OWN_PARTICIPANT_ID"  # "0": no profile of the node's own (port
 PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 EXTERNAL = """
           <udpv4 externality="1" cost="0" mask="{mask}"><address>{address}</address><port>{port}</port></udpv4>"""
-NUDGE_SWITCH = "TERRAIN_DISCOVERY_NUDGE"  # "1": the profile below with ports and external locators, and nudge()
+NUDGE_SWITCH = (
+    "TERRAIN_DISCOVERY_NUDGE"  # "1" (default): the profile below with ports and external locators, and nudge()
+)
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024  # each UDP socket's receive buffer the node's profile asks for
 RMEM_MAX = Path("/proc/sys/net/core/rmem_max")  # the kernel's cap on a socket's receive buffer (Linux)
 # the node's one transport: UDPv4 with a larger receive buffer. Named in the profile, since Fast DDS
@@ -181,19 +183,20 @@ def _temp_profile(kind: str, xml: str) -> Path:
 
 
 def nudging(environ: MutableMapping[str, str] = os.environ) -> bool:
-    """Whether ``TERRAIN_DISCOVERY_NUDGE=1``: the profile with ports and external locators
-    (:func:`write_profile`) and the throwaway participants at start-up. Off by default: with it on,
-    2 of 3 fresh-clone test suites (session 14) lost foot data at the start of their first DDS
-    test, cause not found."""
-    value = environ.get(NUDGE_SWITCH, "0")
+    """Whether the profile with ports and external locators (:func:`write_profile`) and the
+    throwaway participants at start-up are on: ``TERRAIN_DISCOVERY_NUDGE`` unset or 1 (the default
+    since session 15), 0 off. Session 14 had it off by default after fresh-clone test suites lost
+    foot data with it on; the same failure came with it off, and was the UDP receive buffer
+    (RECEIVE_BUFFER_BYTES)."""
+    value = environ.get(NUDGE_SWITCH, "1")
     if value not in ("0", "1"):
-        raise ValueError(f"{NUDGE_SWITCH}={value!r}: allowed are 0 (the default) and 1 (throwaway participants)")
+        raise ValueError(f"{NUDGE_SWITCH}={value!r}: allowed are 1 (the default: throwaway participants) and 0 (none)")
     return value == "1"
 
 
 def use_node_profile(environ: MutableMapping[str, str] = os.environ) -> Path | None:
     """Point Fast DDS at the node's profile for a free participant ID picked by this process's ID:
-    that ID itself, or with ``TERRAIN_DISCOVERY_NUDGE=1`` its ports (:func:`write_profile`); call it
+    its ports (:func:`write_profile`), or with ``TERRAIN_DISCOVERY_NUDGE=0`` that ID itself; call it
     before the first node is created. Returns the profile written
     (the caller deletes it once the node exists), or None when it is switched off, the RMW is not
     Fast DDS, the user has a profile, or no ID is free."""
@@ -213,7 +216,7 @@ def use_node_profile(environ: MutableMapping[str, str] = os.environ) -> Path | N
     pid = free_participant_id(domain, os.getpid() % (MAX_PARTICIPANT_ID + 1))
     if pid is None:
         return None
-    # the default: the participant ID itself set, no external locators (as in session 13)
+    # TERRAIN_DISCOVERY_NUDGE=0: the participant ID itself set, no external locators (as in session 13)
     path = (
         write_profile(domain, pid)
         if nudging(environ)
