@@ -1,5 +1,5 @@
 """The classifier node's own Fast DDS profile (Fast DDS is ROS 2's default RMW): unicast ports of
-its own, and UDP, not shared memory, to receive on; and how the node makes sure it has heard every
+its own, UDP, not shared memory, with a receive buffer for bursts; and how the node makes sure it has heard every
 publisher's answer at start-up.
 
 - **Ports of its own.** Fast DDS gives a new participant the lowest free participant ID, and with it
@@ -9,10 +9,10 @@ publisher's answer at start-up.
   2026-12-14): the new node then received nothing for 1.3-2.4 s after both sides had matched in 4
   of 5 restarts; with ports of its own, its first message came 1-8 ms after the match in 5 of 5.
   So the node takes a free participant ID picked by its process ID: its locators name that ID's
-  ports (with ``TERRAIN_DISCOVERY_NUDGE=0``, the ID itself) and the ID itself is left to Fast DDS (which also
-  opens its own pick's discovery port): a profile that sets the ID allows one participant per
-  process ("Error generating GUID for participant"), and the node then makes a throwaway
-  participant beside its own (below).
+  ports and the ID itself is left to Fast DDS (which also opens its own pick's discovery port;
+  with ``TERRAIN_DISCOVERY_NUDGE=0`` the profile sets the ID instead): a profile that sets the ID
+  allows one participant per process ("Error generating GUID for participant"), and the node then
+  makes a throwaway participant beside its own (below).
 - **No shared-memory listening ports.** With Fast DDS 2.14 (Jazzy) a publisher whose subscriber is
   killed (SIGKILL, a crash, the OOM killer) while it sends to that subscriber's shared-memory port
   can block in publish() for good: the stack is SharedMemManager::Port::try_push ->
@@ -21,8 +21,9 @@ publisher's answer at start-up.
   restarts of a subscriber listening on shared memory in one of two runs (16 in the other), and
   ran 16 of 16 in both runs with this profile's subscriber. A robot's sensor drivers must
   not hang because the classifier crashed, so the node lists only UDPv4 unicast locators (any
-  interface: its discovery range is unchanged); Fast DDS then opens no shared-memory port for it
-  and publishers send to it over UDP. Given unicast locators, Fast DDS no longer adds its default
+  interface: its discovery range is unchanged) and names its one transport, UDPv4 (below): Fast
+  DDS then opens no shared-memory port for it, publishers send to it over UDP, and it sends over
+  UDP too. Given unicast locators, Fast DDS no longer adds its default
   multicast discovery locator, so the profile lists that too (239.255.0.1, the port left to Fast
   DDS): without it the node discovered nothing under SUBNET discovery, a robot's default
   (test_participant checks it; under LOCALHOST the RMW drops multicast itself).
@@ -81,9 +82,7 @@ SWITCH = "TERRAIN_OWN_PARTICIPANT_ID"  # "0": no profile of the node's own (port
 PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 EXTERNAL = """
           <udpv4 externality="1" cost="0" mask="{mask}"><address>{address}</address><port>{port}</port></udpv4>"""
-NUDGE_SWITCH = (
-    "TERRAIN_DISCOVERY_NUDGE"  # "1" (default): the profile below with ports and external locators, and nudge()
-)
+NUDGE_SWITCH = "TERRAIN_DISCOVERY_NUDGE"  # "1" (default): ports, external locators, nudge(); "0": PROFILE_ID
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024  # each UDP socket's receive buffer the node's profile asks for
 RMEM_MAX = Path("/proc/sys/net/core/rmem_max")  # the kernel's cap on a socket's receive buffer (Linux)
 # the node's one transport: UDPv4 with a larger receive buffer. Named in the profile, since Fast DDS
