@@ -101,6 +101,20 @@ def test_a_failing_task_is_retried_once_then_reported(tmp_path: Path, on_ray: bo
     assert rerun.reused == 1
 
 
+def test_results_cached_by_other_code_are_run_again(tmp_path: Path) -> None:
+    """The cache key holds the code's fingerprint (the package's source, the libraries' versions):
+    after an upgrade or an edit, a cached result is computed again, not reused."""
+    from terrain_classifier.learning.tasks import code_fingerprint
+
+    assert code_fingerprint() == code_fingerprint() and len(code_fingerprint()) == 64
+    tasks = [Task("once", _flaky, ("once", 0, str(tmp_path / "once")), {"t": "once"})]
+    assert run_tasks(tasks, None, TaskCache(tmp_path / "cache"), progress=False).reused == 0
+    assert run_tasks(tasks, None, TaskCache(tmp_path / "cache"), progress=False).reused == 1  # same code
+    other = TaskCache(tmp_path / "cache", code="0" * 64)  # as if the package had changed
+    assert run_tasks(tasks, None, other, progress=False).reused == 0
+    assert (tmp_path / "once").read_text() == "2"  # run twice: the first time and under the other code
+
+
 def _train_slowly(pid_file: str, seconds: float) -> int:
     """Writes its pid, then works; killed on its first attempt by the test."""
     path = Path(pid_file)

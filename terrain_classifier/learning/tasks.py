@@ -115,18 +115,40 @@ def fingerprint(*parts: Any) -> str:
     return h.hexdigest()
 
 
-class TaskCache:
-    """One JSON file per finished task under a folder, named by the digest of its key, written
-    atomically (arrays in the result go to a .npz beside it, written first, read without pickle):
-    a run killed at any moment leaves whole results or none."""
+def code_fingerprint() -> str:
+    """A digest of this package's source and the versions of the libraries that compute results:
+    part of every cache key, so results cached by other code (an upgrade, a local edit) are run
+    again, never reused."""
+    from importlib.metadata import PackageNotFoundError, version
 
-    def __init__(self, folder: str | Path) -> None:
+    package = Path(__file__).resolve().parent.parent
+    sources = [(str(f.relative_to(package)), f.read_bytes()) for f in sorted(package.rglob("*.py"))]
+    libraries = []
+    for name in ("torch", "numpy", "scikit-learn", "scipy"):
+        try:
+            libraries.append((name, version(name)))
+        except PackageNotFoundError:
+            libraries.append((name, None))
+    h = hashlib.sha256()
+    for rel, data in sources:
+        h.update(rel.encode() + b"\0" + hashlib.sha256(data).digest())
+    return fingerprint(h.hexdigest(), libraries)
+
+
+class TaskCache:
+    """One JSON file per finished task under a folder, named by the digest of its key and of the
+    code that computed it (:func:`code_fingerprint`), written atomically (arrays in the result go
+    to a .npz beside it, written first, read without pickle): a run killed at any moment leaves
+    whole results or none."""
+
+    def __init__(self, folder: str | Path, code: str | None = None) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.unreadable = 0
+        self.code = code_fingerprint() if code is None else code
 
     def _path(self, key: dict[str, Any]) -> Path:
-        return self.folder / f"{fingerprint(key)[:40]}.json"
+        return self.folder / f"{fingerprint(key, self.code)[:40]}.json"
 
     def get(self, key: dict[str, Any]) -> dict[str, Any] | None:
         import numpy as np
