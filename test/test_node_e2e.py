@@ -48,11 +48,12 @@ def test_node_over_dds_equals_replay(tmp_path: Path, sim_time: bool) -> None:
 )
 def test_a_node_stalled_for_a_second_loses_no_message(tmp_path: Path) -> None:
     """The node's process stopped (SIGSTOP) for 1 s of wall time after its first result, while a
-    bag plays to it at 4x (2,000 messages/s): every step still equals replay, and no sample misses a
-    source. With the system's default UDP receive buffer (208 KiB, about 0.1 s of this traffic) the
-    kernel dropped what came in meanwhile, reliable QoS resent it only at the publisher's next
-    heartbeat (Fast DDS: 3 s), too late for the fusion; fresh-clone test runs lost a step so
-    (session 15). The node's profile asks for a larger buffer (ros/participant.py)."""
+    bag plays to it at 4x (2,000 messages/s): every step still equals replay, and every message of
+    the bag reaches the node. With the system's default UDP receive buffer (208 KiB, about 0.1 s of
+    this traffic) the kernel dropped what came in meanwhile (1,835 datagrams), reliable QoS resent it
+    only at the publisher's next heartbeat (Fast DDS: 3 s), too late for the fusion, and a step was
+    lost; fresh-clone test runs lost one so (sessions 14-15). The node's profile asks for a larger
+    buffer (ros/participant.py)."""
     import signal
     import subprocess
     import threading
