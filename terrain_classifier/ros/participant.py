@@ -82,51 +82,33 @@ SWITCH = "TERRAIN_OWN_PARTICIPANT_ID"  # "0": no profile of the node's own (port
 PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 EXTERNAL = """
           <udpv4 externality="1" cost="0" mask="{mask}"><address>{address}</address><port>{port}</port></udpv4>"""
-NUDGE_SWITCH = "TERRAIN_DISCOVERY_NUDGE"  # "1" (default): ports, external locators, nudge(); "0": PROFILE_ID
+NUDGE_SWITCH = "TERRAIN_DISCOVERY_NUDGE"  # "1" (default): ports, external locators, nudge(); "0": the ID itself
 RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024  # each UDP socket's receive buffer the node's profile asks for
 RMEM_MAX = Path("/proc/sys/net/core/rmem_max")  # the kernel's cap on a socket's receive buffer (Linux)
-# the node's one transport: UDPv4 with a larger receive buffer. Named in the profile, since Fast DDS
-# applies <listenSocketBufferSize> only to its builtin transports, which the RMW replaces with its own
-# under ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (measured: 208 KiB there with it)
-TRANSPORT = """
+# The node's profile. Its one transport is UDPv4 with a larger receive buffer, named here since Fast
+# DDS applies <listenSocketBufferSize> only to its builtin transports, which the RMW replaces with
+# its own under ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (measured: 208 KiB there with it). The slots:
+# {participant} a <participantID> or nothing, {user}/{meta} a <port> or nothing, {external} the
+# external locators or nothing.
+PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com">
   <transport_descriptors>
     <transport_descriptor>
       <transport_id>terrain_classifier_udp</transport_id>
       <type>UDPv4</type>
       <receiveBufferSize>{buffer}</receiveBufferSize>
     </transport_descriptor>
-  </transport_descriptors>"""
-USE_TRANSPORT = """
+  </transport_descriptors>
+  <participant profile_name="terrain_classifier" is_default_profile="true">
+    <rtps>{participant}
       <userTransports><transport_id>terrain_classifier_udp</transport_id></userTransports>
-      <useBuiltinTransports>false</useBuiltinTransports>"""
-PROFILE_ID = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com">{transports}
-  <participant profile_name="terrain_classifier" is_default_profile="true">
-    <rtps>
-      <participantID>{pid}</participantID>{transport}
-      <defaultUnicastLocatorList><locator><udpv4/></locator></defaultUnicastLocatorList>
+      <useBuiltinTransports>false</useBuiltinTransports>
+      <defaultUnicastLocatorList><locator><udpv4>{user}</udpv4></locator></defaultUnicastLocatorList>
       <builtin>
-        <metatrafficUnicastLocatorList><locator><udpv4/></locator></metatrafficUnicastLocatorList>
+        <metatrafficUnicastLocatorList><locator><udpv4>{meta}</udpv4></locator></metatrafficUnicastLocatorList>
         <metatrafficMulticastLocatorList>
           <locator><udpv4><address>239.255.0.1</address></udpv4></locator>
-        </metatrafficMulticastLocatorList>
-      </builtin>
-    </rtps>
-  </participant>
-</profiles>
-"""
-PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com">{transports}
-  <participant profile_name="terrain_classifier" is_default_profile="true">
-    <rtps>{transport}
-      <defaultUnicastLocatorList><locator><udpv4><port>{user}</port></udpv4></locator></defaultUnicastLocatorList>
-      <builtin>
-        <metatrafficUnicastLocatorList><locator><udpv4><port>{meta}</port></udpv4></locator></metatrafficUnicastLocatorList>
-        <metatrafficMulticastLocatorList>
-          <locator><udpv4><address>239.255.0.1</address></udpv4></locator>
-        </metatrafficMulticastLocatorList>
-        <metatraffic_external_unicast_locators>{external}
-        </metatraffic_external_unicast_locators>
+        </metatrafficMulticastLocatorList>{external}
       </builtin>
     </rtps>
   </participant>
@@ -165,12 +147,16 @@ def write_profile(domain: int, pid: int, external: bool = True) -> Path:
     meta, user = participant_ports(domain, pid)
     masks = {a: 8 if a.startswith("127.") else 24 for a in ipv4_addresses()} if external else {}
     locators = "".join(EXTERNAL.format(address=a, mask=m, port=meta) for a, m in masks.items())
-    return _temp_profile("dds", PROFILE.format(meta=meta, user=user, external=locators, **_transport()))
+    external = f"""
+        <metatraffic_external_unicast_locators>{locators}
+        </metatraffic_external_unicast_locators>"""
+    return _node_profile(user=f"<port>{user}</port>", meta=f"<port>{meta}</port>", external=external)
 
 
-def _transport() -> dict[str, str]:
-    """The profiles' transport parts: the node's UDPv4 transport, and its use instead of the builtin ones."""
-    return {"transports": TRANSPORT.format(buffer=RECEIVE_BUFFER_BYTES), "transport": USE_TRANSPORT}
+def _node_profile(participant: str = "", user: str = "", meta: str = "", external: str = "") -> Path:
+    """PROFILE with its slots filled, in a new temporary file (the caller deletes it)."""
+    xml = PROFILE.format(participant=participant, user=user, meta=meta, external=external, buffer=RECEIVE_BUFFER_BYTES)
+    return _temp_profile("dds", xml)
 
 
 def _temp_profile(kind: str, xml: str) -> Path:
@@ -219,7 +205,7 @@ def use_node_profile(environ: MutableMapping[str, str] = os.environ) -> Path | N
     path = (
         write_profile(domain, pid)
         if nudging(environ)
-        else _temp_profile("dds", PROFILE_ID.format(pid=pid, **_transport()))
+        else _node_profile(participant=f"\n      <participantID>{pid}</participantID>")
     )
     for v in PROFILE_VARS:
         environ[v] = str(path)
