@@ -152,6 +152,10 @@ def test_frontend_window_and_hop_are_checked_against_rate_and_step_length() -> N
     allowed = "input should be 'none', 'mean' or 'logmean'"
     with pytest.raises(ConfigError, match=f"net.pool = 'max' is not allowed: {allowed}"):
         load_experiment(None, [*stft, "net.pool=max"])
+    with pytest.raises(ConfigError, match="net.prototypes 64 compares the step's pooled frame features: it needs"):
+        load_experiment(None, [*stft, "net.pool=none", "net.prototypes=64"])
+    with pytest.raises(ConfigError, match="net.prototypes = -1 is not allowed"):
+        load_experiment(None, [*stft, "net.pool=logmean", "net.prototypes=-1"])
     assert load_experiment(None, [*stft, "net.window=150"]).net.window == 150  # 1.5 s: exactly the shortest step
 
 

@@ -9,6 +9,7 @@ from terrain_classifier.core.robots import robot_spec
 from terrain_classifier.core.segmentation import SegmentationConfig
 from terrain_classifier.core.streaming import StreamingRNN
 from terrain_classifier.learning.network import TerrainModel, TerrainRNN
+from terrain_classifier.learning.training import set_prototypes
 
 
 def _lively(net_cfg: NetConfig, classes: list[str], seed: int) -> TerrainModel:
@@ -27,6 +28,8 @@ def _lively(net_cfg: NetConfig, classes: list[str], seed: int) -> TerrainModel:
         if net_cfg.frames:
             net.feat_mean.copy_(torch.linspace(-3, 1, len(net.feat_mean)))
             net.feat_std.copy_(torch.linspace(0.5, 3, len(net.feat_std)))
+        if net_cfg.prototypes:  # the prototypes: set from the steps of the test (training.set_prototypes)
+            net.proto_out.weight.copy_(torch.randn(net.proto_out.weight.shape) * 3)
     return TerrainModel(net, classes, spec, channels, SegmentationConfig())
 
 
@@ -67,37 +70,44 @@ def test_whole_step_normalisation_is_refused_online() -> None:
 
 
 def _frontend_model(
-    cell: str, layers: int, window: int, hop: int, bands: int, fc: int, pool: str = "none"
+    cell: str, layers: int, window: int, hop: int, bands: int, fc: int, pool: str = "none", prototypes: int = 0
 ) -> TerrainModel:
     net_cfg = NetConfig(
-        cell=cell, hidden=16, layers=layers, fc=fc, frontend="stft", window=window, hop=hop, bands=bands, pool=pool
-    )
+        cell=cell, hidden=16, layers=layers, fc=fc, frontend="stft", window=window, hop=hop, bands=bands, pool=pool,
+        prototypes=prototypes,
+    )  # fmt: skip
     return _lively(net_cfg, ["a", "b", "c"], seed=2)
 
 
 @pytest.mark.parametrize(
-    "cell,layers,window,hop,bands,fc,pool",
+    "cell,layers,window,hop,bands,fc,pool,prototypes",
     [
-        ("gru", 1, 32, 16, 8, 8, "none"),
-        ("gru", 2, 16, 5, 3, 0, "none"),
-        ("lstm", 1, 20, 20, 10, 8, "none"),
-        ("lstm", 2, 8, 1, 4, 0, "none"),
-        ("gru", 1, 16, 8, 4, 8, "mean"),
-        ("lstm", 2, 20, 7, 5, 0, "mean"),
-        ("lstm", 1, 16, 8, 4, 0, "logmean"),
-        ("gru", 2, 20, 7, 5, 8, "logmean"),
+        ("gru", 1, 32, 16, 8, 8, "none", 0),
+        ("gru", 2, 16, 5, 3, 0, "none", 0),
+        ("lstm", 1, 20, 20, 10, 8, "none", 0),
+        ("lstm", 2, 8, 1, 4, 0, "none", 0),
+        ("gru", 1, 16, 8, 4, 8, "mean", 0),
+        ("lstm", 2, 20, 7, 5, 0, "mean", 0),
+        ("lstm", 1, 16, 8, 4, 0, "logmean", 0),
+        ("gru", 2, 20, 7, 5, 8, "logmean", 0),
+        ("lstm", 1, 16, 8, 4, 0, "logmean", 20),
+        ("gru", 1, 20, 7, 5, 8, "mean", 7),
     ],
 )
 def test_frontend_streaming_equals_batch(
-    cell: str, layers: int, window: int, hop: int, bands: int, fc: int, pool: str
+    cell: str, layers: int, window: int, hop: int, bands: int, fc: int, pool: str, prototypes: int
 ) -> None:
     """The node's ring buffer and per-frame update give what the batch forward gives, for every
-    step length from one window up, including lengths that end between two frames (with ``pool:
-    mean`` the head's mean frame features too)."""
-    model = _frontend_model(cell, layers, window, hop, bands, fc, pool)
+    step length from one window up, including lengths that end between two frames (with a ``pool``
+    the head's pooled frame features too, and with ``prototypes`` the kernel head on them)."""
+    model = _frontend_model(cell, layers, window, hop, bands, fc, pool, prototypes)
     rng = np.random.default_rng(1)
     lengths = [window, window + 1, window + hop - 1, window + hop, *rng.integers(window, 600, 20)]
     steps = [(rng.normal(size=(n, 10)) * 2 + np.sin(np.arange(n) / 3)[:, None]).astype(np.float32) for n in lengths]
+    if prototypes:  # as training does: the kernel then scores each step against steps like it
+        set_prototypes(model.net, steps, seed=0)
+        kernel = model.net.similarity(model.net.pooled([torch.from_numpy(x) for x in steps])).detach()
+        assert float(kernel.max()) > 0.9 and float(kernel.min()) < 0.5  # near its own step, far from others
     offline = model.predict_proba(steps)
     stream = StreamingRNN(model.runtime())
     worst = 0.0

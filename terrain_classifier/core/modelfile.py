@@ -61,6 +61,9 @@ def expected_weights(config: NetConfig, n_inputs: int, n_classes: int) -> dict[s
     if config.fc:
         shapes |= {"fc.weight": (config.fc, head), "fc.bias": (config.fc,)}
     shapes |= {"out.weight": (n_classes, config.fc or head), "out.bias": (n_classes,)}
+    if config.prototypes:
+        shapes |= {"proto_points": (config.prototypes, n_features), "proto_out.weight": (n_classes, config.prototypes)}
+        shapes |= {"proto_mean": (n_features,), "proto_std": (n_features,)}
     return shapes
 
 
@@ -253,6 +256,13 @@ def check_weights(path: Path, tensors: dict[str, np.ndarray], shapes: dict[str, 
             raise ModelFileError(f"{path}: weights {name} hold NaN or Inf")
 
 
+def check_positive(path: Path, weights: dict[str, np.ndarray], config: NetConfig) -> None:
+    """Every normalisation std of a network is positive (a division by it must not give Inf)."""
+    positive = ["std", "delta_std"] + ["feat_std"] * config.frames + ["proto_std"] * bool(config.prototypes)
+    if not all((weights[k] > 0).all() for k in positive):
+        raise ModelFileError(f"{path}: normalisation std must be positive")
+
+
 def load_model_file(path: str | Path) -> ModelFile:
     """Read a model file (format 2, or format 1 with torch) without executing code; refuse anything
     that is not a complete model, with the reason."""
@@ -268,9 +278,7 @@ def load_model_file(path: str | Path) -> ModelFile:
         raise ModelFileError(f"{path}: model classes {classes} are empty or repeated")
     weights = {k: v for k, v in tensors.items() if not k.startswith(("novelty.", "fallback."))}
     check_weights(path, weights, expected_weights(config, len(channels), len(classes)))
-    positive = ["std", "delta_std", *(["feat_std"] if config.frames else [])]
-    if not all((weights[k] > 0).all() for k in positive):
-        raise ModelFileError(f"{path}: normalisation std must be positive")
+    check_positive(path, weights, config)
     novelty = None
     if "novelty" in meta:  # refuse a malformed entry at load, not at the first step
         try:
@@ -314,6 +322,7 @@ def _fallback(
     prefix = f"fallback.{name}."
     weights = {k.removeprefix(prefix): v for k, v in tensors.items() if k.startswith(prefix)}
     check_weights(path, weights, expected_weights(config, len(channels), len(classes)))
+    check_positive(path, weights, config)
     info = dict(entry.get("info", {}))
     return ModelFile(
         classes=classes,

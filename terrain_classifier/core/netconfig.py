@@ -35,6 +35,9 @@ class NetConfig:
     # linear recurrence kept beside the GRU's state; logmean: the log of the step's running mean band
     # powers instead of the mean of their logs (Welch's estimate; normalised as the frame features)
     pool: Literal["none", "mean", "logmean"] = "none"
+    # > 0: the head also scores the pooled features through an RBF kernel against this many training
+    # windows (prototypes; all of them when there are fewer), one learnt weight per prototype and class
+    prototypes: Annotated[int, Ge(0)] = 0
 
     def __post_init__(self) -> None:
         if self.cell not in ("gru", "lstm"):
@@ -49,6 +52,13 @@ class NetConfig:
             raise ValueError(f"net.pool must be 'none', 'mean' or 'logmean', not {self.pool!r}")
         if self.pool != "none" and self.frontend == "none":
             raise ValueError(f"net.pool {self.pool} averages the front-end's frames: it needs net.frontend stft")
+        if self.prototypes < 0:
+            raise ValueError(f"net.prototypes must be 0 (none) or more, not {self.prototypes}")
+        if self.prototypes and self.pool == "none":
+            raise ValueError(
+                f"net.prototypes {self.prototypes} compares the step's pooled frame features: it needs net.pool "
+                "mean or logmean"
+            )
         if self.frontend == "stft":
             if self.hop > self.window:
                 raise ValueError(

@@ -75,6 +75,11 @@ class StreamingRNN:
         self.pool = cfg.pool  # what else the head reads: the step's mean frame features (mean, logmean)
         self.fc = (f32("fc.weight"), f32("fc.bias")) if cfg.fc else None
         self.out = (f32("out.weight"), f32("out.bias"))
+        self.proto = None  # the kernel head: prototypes, their squared norms, standardisation, weights
+        if cfg.prototypes:
+            points = f32("proto_points").astype(np.float64)
+            scale = (f32("proto_mean"), f32("proto_std"))
+            self.proto = (points, (points * points).sum(1), *scale, f32("proto_out.weight"))
         self._zeros = np.zeros_like(self.mean)  # the delta at a step's first sample
         self.reset()
 
@@ -165,14 +170,22 @@ class StreamingRNN:
     def probabilities(self) -> np.ndarray:
         """Class probabilities from the current state (float64, sums to 1)."""
         h = self.h[-1].astype(np.float64)
+        pooled = None
         if self.pool == "mean":
-            h = np.concatenate([h, self._frame_mean()])
+            pooled = self._frame_mean()
         elif self.pool == "logmean":
             n = max(self.steps, 1)
-            h = np.concatenate([h, self._normalised(frontend.features_of(self.power_sum / n, self.mean_sum / n))])
+            pooled = self._normalised(frontend.features_of(self.power_sum / n, self.mean_sum / n))
+        if pooled is not None:
+            h = np.concatenate([h, pooled])
         if self.fc is not None:
             h = np.tanh(self.fc[0] @ h + self.fc[1])
         logits = self.out[0] @ h + self.out[1]
+        if self.proto is not None and pooled is not None:  # the kernel head (learning/network.py similarity)
+            points, norms, mean, std, weight = self.proto
+            z = (pooled - mean) / std
+            d2 = np.maximum(z @ z - 2.0 * (points @ z) + norms, 0.0)
+            logits = logits + weight @ np.exp(-d2 / points.shape[1])
         e = np.exp(logits - logits.max())
         return e / e.sum()
 

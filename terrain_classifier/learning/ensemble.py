@@ -84,5 +84,7 @@ def merge(members: list[TerrainRNN]) -> TerrainRNN:
             w[:, n * h :] += m.out.weight[:, pooled] / n
         state["out.weight"] = w
     state["out.bias"] = torch.stack([m.out.bias for m in members]).mean(0).detach()
+    if first.proto_out is not None:  # the same prototypes (the first member's buffers): the mean weights
+        state["proto_out.weight"] = torch.stack([m.proto_out.weight for m in members]).mean(0).detach()
     merged.load_state_dict({k: v.detach() for k, v in state.items()}, strict=True)
     return merged.eval()

@@ -143,12 +143,33 @@ class TerrainRNN(StepInputs):
         self.fc = nn.Linear(head, net.fc) if net.fc else None
         self.dropout = nn.Dropout(net.dropout)
         self.out = nn.Linear(net.fc or head, n_classes)
+        self.proto_out = nn.Linear(net.prototypes, n_classes, bias=False) if net.prototypes else None
+        if self.proto_out is not None:  # the prototypes: set from the training windows (training.set_prototypes)
+            nn.init.zeros_(self.proto_out.weight)  # training starts from the plain head
+            self.register_buffer("proto_points", torch.zeros(net.prototypes, n_features))
+            self.register_buffer("proto_mean", torch.zeros(n_features))
+            self.register_buffer("proto_std", torch.ones(n_features))
 
     def head(self, h: torch.Tensor) -> torch.Tensor:
-        """Logits from what the head reads (batch, head inputs: :meth:`head_input`)."""
-        if self.fc is not None:
-            h = torch.tanh(self.fc(h))
-        return self.out(self.dropout(h))
+        """Logits from what the head reads (..., head inputs: :meth:`head_input`)."""
+        logits = self.out(self.dropout(torch.tanh(self.fc(h)) if self.fc is not None else h))
+        if self.proto_out is not None:
+            logits = logits + self.proto_out(self.similarity(h[..., self.net.hidden :]))
+        return logits
+
+    def similarity(self, pooled: torch.Tensor) -> torch.Tensor:
+        """RBF kernel of pooled frame features (..., features) with every prototype (..., prototypes):
+        exp(-|z - p|^2 / features), z and p standardised by the training windows' pooled features
+        (scikit-learn's ``gamma='scale'`` on standardised inputs). The kernel, not the linear head, is
+        what lets a classifier of a few hundred windows draw the RBF SVM's boundaries (README)."""
+        z = (pooled - self.proto_mean) / self.proto_std
+        p = self.proto_points
+        d2 = (z * z).sum(-1, keepdim=True) - 2.0 * z @ p.T + (p * p).sum(-1)
+        return torch.exp(-d2.clamp(min=0.0) / p.shape[1])
+
+    def pooled(self, steps: list[torch.Tensor]) -> torch.Tensor:
+        """The step-end pooled frame features of each step (batch, features): what the kernel reads."""
+        return self.head_input(steps)[:, self.net.hidden :]
 
     def encode(self, steps: list[torch.Tensor]) -> torch.Tensor:
         """The last valid RNN output of each step (batch, hidden), padding never entering."""

@@ -62,6 +62,21 @@ def set_normalisation(net: nn.Module, steps: list[np.ndarray]) -> None:
         net.feat_std.copy_(torch.from_numpy(feat_std))
 
 
+def set_prototypes(net: TerrainRNN, steps: list[np.ndarray], seed: int) -> None:
+    """The kernel head's prototypes (``net.prototypes`` of the training steps, drawn at random when
+    there are more) and the standardisation of the pooled features, from the training steps'
+    pooled features."""
+    with torch.no_grad():
+        pooled = torch.cat([net.pooled([torch.from_numpy(np.ascontiguousarray(x)) for x in b]) for b in batches(steps)])
+    mean, std = channel_stats([pooled.double().numpy()])
+    n = net.proto_points.shape[0]
+    pick = np.sort(np.random.default_rng(seed).choice(len(steps), size=n, replace=False))
+    with torch.no_grad():
+        net.proto_mean.copy_(torch.from_numpy(mean))
+        net.proto_std.copy_(torch.from_numpy(std))
+        net.proto_points.copy_((pooled[pick] - net.proto_mean) / net.proto_std)
+
+
 def check_predictor(predictor: Predictor, exp: ExperimentConfig) -> None:
     """A predictor can carry a classifier only for the inputs, steps and channels it was trained on."""
     if predictor.spec.to_dict() != exp.spec.to_dict() or predictor.segmentation != exp.segmentation:
@@ -231,14 +246,20 @@ def fit(
     xs = [torch.from_numpy(np.ascontiguousarray(x)).to(device) for x in xs_np]
     y = torch.tensor([classes.index(lab) for lab in labels]).to(device)
     members: list[tuple[TerrainRNN, Outcome, dict[str, Any]]] = []
+    if exp.net.prototypes > len(split[0]):  # a kernel head on every training window when there are fewer
+        exp_net = replace(exp, net=replace(exp.net, prototypes=len(split[0])))
+    else:
+        exp_net = exp
     for k in range(cfg.ensemble):  # member k: seed + k (its initial weights, batch order, augmentation)
         member_cfg = replace(cfg, seed=cfg.seed + k)
         torch.manual_seed(member_cfg.seed)
-        net = build_net(len(exp.channels), len(classes), exp, predictor)
+        net = build_net(len(exp.channels), len(classes), exp_net, predictor)
         if predictor is None and not members:
             set_normalisation(net, [xs_np[i] for i in split[0]])
         elif predictor is None:  # the same training steps: the first member's statistics
             net.load_state_dict({n: b for n, b in members[0][0].named_buffers()}, strict=False)
+        if net.proto_out is not None and not members:
+            set_prototypes(net, [xs_np[i] for i in split[0]], cfg.seed)
         net.to(device)
 
         def run(lr: float, desc: str, net: TerrainRNN = net, member_cfg: FitConfig = member_cfg) -> Outcome:
