@@ -75,7 +75,9 @@ def test_fe_keeps_the_predictor_frozen_and_the_stack_streams(predictor_and_data,
         stream.reset()
         for x in step:
             stream.update(x)
-        worst = max(worst, float(np.abs(stream.probabilities() - expected).max()))
+        diff = float(np.abs(stream.probabilities() - expected).max())
+        assert np.isfinite(diff)  # max() below would pass a NaN over
+        worst = max(worst, diff)
     assert worst < 1e-5
     with pytest.raises(ValueError, match="need a predictor"):
         fit(data, exp, progress=False, mode="fe")

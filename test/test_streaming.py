@@ -59,7 +59,9 @@ def test_streaming_equals_batch(cell: str, layers: int, deltas: bool, fc: int, n
     for step, expected in zip(steps, offline):
         for x in step:
             stream.update(x)
-        worst = max(worst, float(np.abs(stream.probabilities() - expected).max()))
+        diff = float(np.abs(stream.probabilities() - expected).max())
+        assert np.isfinite(diff)  # max() below would pass a NaN over
+        worst = max(worst, diff)
         stream.reset()
     assert worst < 1e-5
 
@@ -115,7 +117,9 @@ def test_frontend_streaming_equals_batch(
         for x in step:
             stream.update(x)
         assert stream.steps == (len(step) - window) // hop + 1  # one RNN update per frame, not per sample
-        worst = max(worst, float(np.abs(stream.probabilities() - expected).max()))
+        diff = float(np.abs(stream.probabilities() - expected).max())
+        assert np.isfinite(diff)  # max() below would pass a NaN over
+        worst = max(worst, diff)
         stream.reset()
     assert worst < 1e-5
     with pytest.raises(ValueError, match="shorter than one"):

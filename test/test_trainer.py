@@ -16,7 +16,7 @@ from terrain_classifier.data.datasets import grouped_split, load_steps
 from terrain_classifier.learning.config import ExperimentConfig, FitConfig
 from terrain_classifier.learning.network import TerrainRNN
 from terrain_classifier.learning.trainer import frame_loss, train
-from terrain_classifier.learning.training import fit
+from terrain_classifier.learning.training import fit, set_prototypes
 
 
 @dataclass
@@ -81,16 +81,21 @@ def test_same_seed_same_data_same_model(small_dataset: Path, augment: dict) -> N
     assert not all(torch.allclose(a[k], plain[k], atol=1e-6, rtol=0) for k in a)
 
 
-@pytest.mark.parametrize("pool", ["none", "mean", "logmean"])
+@pytest.mark.parametrize("pool,prototypes", [("none", 0), ("mean", 0), ("logmean", 0), ("logmean", 3)])
 @pytest.mark.parametrize("cell", ["gru", "lstm"])
-def test_frame_logits_are_the_results_of_the_step_cut_after_each_update(cell: str, pool: str) -> None:
+def test_frame_logits_are_the_results_of_the_step_cut_after_each_update(cell: str, pool: str, prototypes: int) -> None:
     """fit.frame_loss trains on the result after every RNN update of a step: each valid entry is what
     the step cut there would give (its last: the step's own result), padding is masked, and at
-    weight 0 the loss is the plain cross-entropy of the step's result."""
+    weight 0 the loss is the plain cross-entropy of the step's result (with the kernel head too)."""
     torch.manual_seed(0)
-    cfg = NetConfig(frontend="stft", window=16, hop=8, bands=4, pool=pool, cell=cell, hidden=6, fc=4)
+    cfg = NetConfig(frontend="stft", window=16, hop=8, bands=4, pool=pool, cell=cell, hidden=6, fc=4,
+                    prototypes=prototypes)  # fmt: skip
     net = TerrainRNN(5, 3, cfg).eval()
     steps = [torch.randn(n, 5) for n in (40, 90, 16)]
+    if prototypes:  # the three steps, and kernel weights far from 0
+        set_prototypes(net, [s.numpy() for s in steps], seed=0)
+        with torch.no_grad():
+            net.proto_out.weight.normal_(std=1.0)
     with torch.no_grad():
         logits, mask = net.frame_logits(steps)
         assert mask.sum(1).tolist() == [4, 10, 1]
