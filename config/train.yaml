@@ -18,6 +18,7 @@ net:
   hop: 32                   # stft: samples between frames: the GRU advances once per hop
   bands: 16                 # stft: frequency bands per channel (equal width above DC), plus the frame's mean
   pool: logmean             # none | mean | logmean: the head also reads the log of the step's mean band powers (Welch's estimate; chosen on inner validation folds, README)
+  prototypes: 0             # > 0: and scores them through an RBF kernel against that many training steps; 512 tied on inner folds (99.71 against 99.74 %), so not taken (README)
 fit:
   lr: 0.005
   batch_size: 64

@@ -19,11 +19,12 @@ net:
   window: 32                # 0.64 s at 50 Hz
   hop: 16
   bands: 16
-  pool: logmean             # the head also reads the log of the window's mean band powers (Welch's estimate); with fc 0, l2 0.003 and dropout 0.3, chosen on inner validation folds (README)
+  pool: logmean             # the head also reads the log of the window's mean band powers (Welch's estimate); with fc 0 and dropout 0.3, chosen on inner validation folds (README)
+  prototypes: 512           # and scores them through an RBF kernel against 512 training windows (a learnt weight per window and class); with l2 0.0003, chosen on inner validation folds (README)
 fit:
   lr: 0.005
   batch_size: 32
-  l2: 0.003
+  l2: 0.0003
   max_epochs: 40
   patience: 15
   lr_drop_patience: 5
