@@ -36,4 +36,5 @@ fit:
   augment_gain: 0.15        # sigma of a random log-normal gain per channel and example (0: off)
   augment_shift: 0.0        # probability of reading a step shifted into the next (for fixed windows; 0: off)
   ensemble: 1               # networks from seeds seed, seed + 1, ... merged into one (mean logits); 3 tied on inner folds at 3x the cost (README)
+  head_refit: false         # true: the linear head fitted again to convergence after training (learning/headfit.py); 99.60 against 99.74 % on inner folds, so not taken (README)
   frame_loss: 0.0           # weight of the loss after every RNN update of a step (each frame told its class); 0: the step's end only (README)

@@ -70,6 +70,9 @@ class FitConfig:
     # networks trained from seeds seed, seed + 1, ... on the same data and merged into one whose
     # logits are their mean (learning/ensemble.py; supervised training only); 1: one network
     ensemble: Annotated[int, Ge(1), Le(16)] = 1
+    # after training, the (linear) head fitted again to convergence: an L2 logistic regression on the
+    # training steps, its weight by a grouped 3-fold (learning/headfit.py); needs net.fc 0
+    head_refit: bool = False
     ft_lr_factor: Annotated[float, Gt(0), Le(1)] = 0.1  # FE+FT: fine-tuning learning rate / lr
     novelty_quantile: Annotated[float, Gt(0), Lt(1)] = 0.99  # of validation novelty scores: the unknown threshold
 
@@ -87,6 +90,8 @@ class ExperimentConfig:
     fit: FitConfig = field(default_factory=FitConfig)
 
     def __post_init__(self) -> None:
+        if self.fit.head_refit and self.net.fc:
+            raise ValueError(f"fit.head_refit refits a linear head: it needs net.fc 0, not {self.net.fc}")
         if self.net.frames:  # a front-end window must fit in the shortest step the segmenter passes
             rate = robot_spec(self.data.robot).sample_rate_hz
             window_s = self.net.window / rate

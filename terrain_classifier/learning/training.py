@@ -20,6 +20,7 @@ from ..core.novelty import Novelty
 from ..data.datasets import Examples, grouped_split
 from .config import ExperimentConfig, FitConfig
 from .ensemble import merge
+from .headfit import refit_head
 from .network import TerrainModel, TerrainRNN
 from .trainer import Classify, Outcome, batches, torch_device, train
 
@@ -274,13 +275,21 @@ def fit(
         net.load_state_dict(best.state)
         members.append((net.to("cpu").eval(), best, stages))
     net, best, stages = members[0]
+    val_x, val_y = [xs[i].cpu() for i in split[1]], y.cpu()[split[1]]
     if len(members) > 1:
         net = merge([m[0] for m in members])
-        val_x = [xs[i].cpu() for i in split[1]]
         with torch.no_grad():
-            merged_val = Classify().validate(net, val_x, y.cpu()[split[1]])["val_accuracy"]
+            merged_val = Classify().validate(net, val_x, val_y)["val_accuracy"]
         stages = {"members": [m[2] for m in members], "merged_val_accuracy": merged_val}
         best = Outcome(net.state_dict(), merged_val, best.epoch, best.history)
+    if cfg.head_refit:  # the head to convergence on the training steps (learning/headfit.py)
+        groups = long_enough(examples, exp).groups
+        train_y = y.cpu().numpy()[split[0]]
+        refit = refit_head(net, [xs_np[i] for i in split[0]], train_y, [groups[i] for i in split[0]], cfg.seed)
+        with torch.no_grad():
+            refit["val_accuracy"] = Classify().validate(net, val_x, val_y)["val_accuracy"]
+        stages["head_refit"] = refit
+        best = Outcome(net.state_dict(), refit["val_accuracy"], best.epoch, best.history)
     train_x, val_x = [xs_np[i] for i in split[0]], [xs_np[i] for i in split[1]]
     novelty = fit_novelty(net, train_x, y.cpu().numpy()[split[0]], val_x, cfg.novelty_quantile)
     recordings = sorted(set(examples.recordings) | set(val.recordings if val is not None else []))

@@ -1,0 +1,89 @@
+"""``fit.head_refit``: after training, the network's head fitted again, to convergence, as the convex
+problem it is once the RNN is fixed.
+
+With ``net.fc: 0`` the head is linear in what it reads (the RNN's state at the step's end, the pooled
+frame features, and with ``net.prototypes`` the kernel similarities), so fitting it is an L2
+logistic regression. Gradient descent with early stopping on a validation split of a few dozen
+windows leaves it where that split happened to like it; scikit-learn's solver takes it to the
+optimum, with the L2 weight chosen by a grouped 3-fold over the training steps (a recording never on
+both sides). The refitted head keeps the network's shape, so the model file, streaming and the node
+are unchanged.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from .network import TerrainRNN
+from .trainer import batches
+
+C_GRID = (0.1, 1.0, 10.0)  # inverse L2 weights tried (scikit-learn's C, on standardised inputs)
+
+
+def head_inputs(net: TerrainRNN, steps: list[np.ndarray]) -> np.ndarray:
+    """What the head reads for each step, then the kernel similarities (steps, head + prototypes)."""
+    out = []
+    with torch.no_grad():
+        for b in batches([torch.from_numpy(np.ascontiguousarray(x)) for x in steps]):
+            h = net.head_input(b)
+            if net.proto_out is not None:
+                h = torch.cat([h, net.similarity(h[:, net.net.hidden :])], dim=1)
+            out.append(h.double().numpy())
+    return np.concatenate(out)
+
+
+def _folds(y: np.ndarray, groups: list[str], seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """A grouped 3-fold over the training steps; with fewer than 3 groups a stratified 2-fold; none
+    when a class has a single step."""
+    from sklearn.model_selection import GroupKFold, StratifiedKFold
+
+    if len(set(groups)) >= 3:
+        return list(GroupKFold(3).split(y, y, groups))
+    if np.unique(y, return_counts=True)[1].min() >= 2:
+        return list(StratifiedKFold(2, shuffle=True, random_state=seed).split(y, y))
+    return []
+
+
+def refit_head(net: TerrainRNN, steps: list[np.ndarray], y: np.ndarray, groups: list[str], seed: int) -> dict[str, Any]:
+    """Fit ``net``'s head (``out`` and ``proto_out``) to the training ``steps`` (labels ``y``, class
+    indices) in place; returns the C chosen and each C's grouped 3-fold accuracy."""
+    from sklearn.linear_model import LogisticRegression
+
+    if net.fc is not None:
+        raise ValueError("fit.head_refit refits a linear head: it needs net.fc 0")
+    x = head_inputs(net, steps)
+    mu, sd = x.mean(0), x.std(0)
+    sd = np.where(sd > 1e-9, sd, 1.0)
+    z = (x - mu) / sd
+
+    def model(c: float) -> Any:
+        return LogisticRegression(C=c, max_iter=5000)
+
+    scores: dict[str, float] = {}
+    folds = _folds(y, groups, seed)
+    for c in C_GRID if folds else ():
+        right = sum(int((model(c).fit(z[a], y[a]).predict(z[b]) == y[b]).sum()) for a, b in folds)
+        scores[str(c)] = right / sum(len(b) for _, b in folds)
+    best = max(C_GRID, key=lambda c: scores[str(c)]) if folds else 1.0  # the first (strongest L2) on a tie
+    lr = model(best).fit(z, y)
+    n_classes = net.out.out_features
+    coef = np.zeros((n_classes, z.shape[1]))
+    intercept = np.full(n_classes, -1e3)  # a class without a training step is never the result
+    rows = lr.classes_.astype(int)
+    if len(rows) == 2:  # scikit-learn's binary model: one row, the logit of the second class
+        coef[rows] = np.stack([-lr.coef_[0] / 2, lr.coef_[0] / 2])
+        intercept[rows] = [-lr.intercept_[0] / 2, lr.intercept_[0] / 2]
+    else:
+        coef[rows], intercept[rows] = lr.coef_, lr.intercept_
+    w = coef / sd  # back to the network's own units
+    b = intercept - w @ mu
+    head = net.out.in_features
+    with torch.no_grad():
+        net.out.weight.copy_(torch.from_numpy(w[:, :head]))
+        net.out.bias.copy_(torch.from_numpy(b))
+        if net.proto_out is not None:
+            net.proto_out.weight.copy_(torch.from_numpy(w[:, head:]))
+    return {"C": best, "inner_accuracy": scores}
