@@ -110,6 +110,11 @@ def test_fallbacks_round_trip_and_are_checked(models: tuple[Path, Path], tmp_pat
     write_tagged(tmp_path / "bad.safetensors", replace(model, novelty=None).metadata(), tensors)
     with pytest.raises(ModelFileError, match=r"out.bias have shape \(7,\)"):
         load_model_file(tmp_path / "bad.safetensors")
+    tensors["fallback.imu.out.bias"] = model.fallbacks[0].weights["out.bias"]
+    tensors["fallback.imu.std"] = np.zeros_like(model.fallbacks[0].weights["std"])  # a std of 0: Inf online
+    write_tagged(tmp_path / "zero_std.safetensors", replace(model, novelty=None).metadata(), tensors)
+    with pytest.raises(ModelFileError, match="normalisation std must be positive"):
+        load_model_file(tmp_path / "zero_std.safetensors")
 
 
 def test_bad_fallback_names_are_refused(small_dataset: Path, tmp_path: Path) -> None:
