@@ -124,7 +124,8 @@ class StepInputs(nn.Module):
 
 
 class TerrainRNN(StepInputs):
-    """RNN over a step's samples -> (FC tanh -> dropout) -> class logits from the last valid output."""
+    """RNN over a step's samples -> (FC tanh -> dropout) -> class logits from the last valid output
+    (with a ``pool`` beside it, and with ``prototypes`` the kernel head's logits added)."""
 
     def __init__(self, n_inputs: int, n_classes: int, net: NetConfig) -> None:
         super().__init__(n_inputs, net.deltas, net.norm, (net.window, net.hop, net.bands) if net.frames else None)

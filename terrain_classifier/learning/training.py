@@ -149,9 +149,9 @@ def successors(examples: Examples, among: np.ndarray, gap_s: float = 0.1) -> np.
 
 def _examples(
     examples: Examples, val: Examples | None, exp: ExperimentConfig
-) -> tuple[list[np.ndarray], list[str], tuple[np.ndarray, np.ndarray], np.ndarray | None]:
-    """Arrays and labels of the training (then validation) examples, the (train, val) indices, and
-    with ``fit.augment_shift`` each training example's successor (:func:`successors`)."""
+) -> tuple[list[np.ndarray], list[str], list[str], tuple[np.ndarray, np.ndarray], np.ndarray | None]:
+    """Arrays, labels and groups of the training (then validation) examples, the (train, val)
+    indices, and with ``fit.augment_shift`` each training example's successor (:func:`successors`)."""
     if len(examples) < 2:
         raise ValueError(f"too few usable examples to train on ({examples.summary()})")
     if any(lab is None for lab in examples.labels):
@@ -161,14 +161,15 @@ def _examples(
     if val is None:
         split = grouped_split(examples.groups, exp.fit.val_fraction, exp.fit.seed, labels)
         nexts = successors(examples, split[0]) if exp.fit.augment_shift else None
-        return xs, labels, split, nexts
+        return xs, labels, examples.groups, split, nexts
     if not len(val):
         raise ValueError("the validation set is empty")
     split = (np.arange(len(xs)), np.arange(len(xs), len(xs) + len(val)))
     nexts = None
     if exp.fit.augment_shift:  # the validation examples come after, and are nobody's successor
         nexts = np.concatenate([successors(examples, split[0]), np.full(len(val), -1)])
-    return xs + val.columns(exp.channels), labels + [str(lab) for lab in val.labels], split, nexts
+    labels += [str(lab) for lab in val.labels]
+    return xs + val.columns(exp.channels), labels, examples.groups + val.groups, split, nexts
 
 
 def fit_novelty(
@@ -239,7 +240,7 @@ def fit(
         check_predictor(predictor, exp)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    xs_np, labels, split, nexts = _examples(examples, val, exp)
+    xs_np, labels, groups, split, nexts = _examples(examples, val, exp)
     classes = sorted(set(labels)) if classes is None else list(classes)
     if set(labels) - set(classes):
         raise ValueError(f"labels {sorted(set(labels) - set(classes))} are not among the classes {classes}")
@@ -283,7 +284,6 @@ def fit(
         stages = {"members": [m[2] for m in members], "merged_val_accuracy": merged_val}
         best = Outcome(net.state_dict(), merged_val, best.epoch, best.history)
     if cfg.head_refit:  # the head to convergence on the training steps (learning/headfit.py)
-        groups = long_enough(examples, exp).groups
         train_y = y.cpu().numpy()[split[0]]
         refit = refit_head(net, [xs_np[i] for i in split[0]], train_y, [groups[i] for i in split[0]], cfg.seed)
         with torch.no_grad():

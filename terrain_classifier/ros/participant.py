@@ -147,10 +147,10 @@ def write_profile(domain: int, pid: int, external: bool = True) -> Path:
     meta, user = participant_ports(domain, pid)
     masks = {a: 8 if a.startswith("127.") else 24 for a in ipv4_addresses()} if external else {}
     locators = "".join(EXTERNAL.format(address=a, mask=m, port=meta) for a, m in masks.items())
-    external = f"""
+    external_xml = f"""
         <metatraffic_external_unicast_locators>{locators}
         </metatraffic_external_unicast_locators>"""
-    return _node_profile(user=f"<port>{user}</port>", meta=f"<port>{meta}</port>", external=external)
+    return _node_profile(user=f"<port>{user}</port>", meta=f"<port>{meta}</port>", external=external_xml)
 
 
 def _node_profile(participant: str = "", user: str = "", meta: str = "", external: str = "") -> Path:
