@@ -17,6 +17,7 @@ net:
   window: 64                # stft: samples per frame (0.64 s; chosen on validation splits of training folds, README)
   hop: 32                   # stft: samples between frames: the GRU advances once per hop
   bands: 16                 # stft: frequency bands per channel (equal width above DC), plus the frame's mean
+  dc: false                 # stft: true: the DC bin's power (the frame's mean removed) as one more band; 99.71 against 99.74 % on inner folds, so not taken (README)
   pool: logmean             # none | mean | logmean: the head also reads the log of the step's mean band powers (Welch's estimate; chosen on inner validation folds, README)
   prototypes: 0             # > 0: and scores them through an RBF kernel against that many training steps; 512 tied on inner folds (99.71 against 99.74 %), so not taken (README)
 fit:

@@ -156,6 +156,8 @@ def test_frontend_window_and_hop_are_checked_against_rate_and_step_length() -> N
         load_experiment(None, [*stft, "net.pool=none", "net.prototypes=64"])
     with pytest.raises(ConfigError, match="net.prototypes = -1 is not allowed"):
         load_experiment(None, [*stft, "net.pool=logmean", "net.prototypes=-1"])
+    with pytest.raises(ConfigError, match="net.dc = 'maybe' is not allowed"):
+        load_experiment(None, [*stft, "net.dc=maybe"])
     assert load_experiment(None, [*stft, "net.window=150"]).net.window == 150  # 1.5 s: exactly the shortest step
 
 

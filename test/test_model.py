@@ -85,6 +85,7 @@ def test_format_1_files_still_load_and_convert(tmp_path: Path) -> None:
         NetConfig(frontend="stft", window=16, hop=8, bands=4, pool="mean", fc=0),
         NetConfig(frontend="stft", window=16, hop=8, bands=4, pool="logmean", fc=0),
         NetConfig(frontend="stft", window=16, hop=8, bands=4, pool="logmean", fc=3, prototypes=9),
+        NetConfig(frontend="stft", window=16, hop=8, bands=4, pool="logmean", fc=0, prototypes=5, dc=True),
     ],
 )
 def test_expected_weights_are_the_torch_networks(cfg: NetConfig) -> None:
@@ -134,6 +135,9 @@ def test_mismatched_files_refused(tmp_path: Path) -> None:
     write_tagged(tmp_path / "seg.st", {**meta, "segmentation": {"mode": "sideways"}}, weights)
     with pytest.raises(ModelFileError, match="metadata is incomplete or invalid"):
         load_model_file(tmp_path / "seg.st")
+    write_tagged(tmp_path / "dc.st", {**meta, "net": {**meta["net"], "dc": "yes"}}, weights)
+    with pytest.raises(ModelFileError, match="net.dc must be true or false, not 'yes'"):
+        load_model_file(tmp_path / "dc.st")
     for cut in (100, 8, 3):
         (tmp_path / "trunc.st").write_bytes(path.read_bytes()[:cut])
         with pytest.raises(ModelFileError):

@@ -148,13 +148,13 @@ def test_cli_pretrain_train_fe_and_label_fractions(small_dataset: Path, tmp_path
 def test_the_stack_runs_the_frontend_and_streams(small_dataset: Path) -> None:
     """Predictor and classifier on front-end frames: the predictor beats copying the last frame, and
     the stacked model streams (ring buffer, both GRUs once per frame) exactly as it runs offline."""
-    net = NetConfig(hidden=10, fc=8, frontend="stft", window=32, hop=16, bands=4)
+    net = NetConfig(hidden=10, fc=8, frontend="stft", window=32, hop=16, bands=4, dc=True)
     exp = replace(IMU, net=net, fit=FitConfig(max_epochs=4, batch_size=16))
     data = load_steps([small_dataset], SPEC, SEG)
     res = pretrain(data.unlabelled(), exp, PredictorConfig.for_experiment(exp, 12), False)
     assert res.predictor.net.spectral is not None and res.val_mse < res.val_copy_mse
     model = fit(data, exp, progress=False, predictor=res.predictor, mode="fe-ft").model
-    assert model.net.net.frames and model.net.net.predictor_hidden == 12
+    assert model.net.net.frames and model.net.net.predictor_hidden == 12 and model.net.net.dc  # the predictor's DC band
     steps = data.subset(range(10)).columns(model.channels)
     offline = model.predict_proba(steps)
     stream = StreamingRNN(model.runtime())

@@ -72,37 +72,47 @@ def test_whole_step_normalisation_is_refused_online() -> None:
 
 
 def _frontend_model(
-    cell: str, layers: int, window: int, hop: int, bands: int, fc: int, pool: str = "none", prototypes: int = 0
+    cell: str,
+    layers: int,
+    window: int,
+    hop: int,
+    bands: int,
+    fc: int,
+    pool: str = "none",
+    prototypes: int = 0,
+    dc: bool = False,
 ) -> TerrainModel:
     net_cfg = NetConfig(
         cell=cell, hidden=16, layers=layers, fc=fc, frontend="stft", window=window, hop=hop, bands=bands, pool=pool,
-        prototypes=prototypes,
+        prototypes=prototypes, dc=dc,
     )  # fmt: skip
     return _lively(net_cfg, ["a", "b", "c"], seed=2)
 
 
 @pytest.mark.parametrize(
-    "cell,layers,window,hop,bands,fc,pool,prototypes",
+    "cell,layers,window,hop,bands,fc,pool,prototypes,dc",
     [
-        ("gru", 1, 32, 16, 8, 8, "none", 0),
-        ("gru", 2, 16, 5, 3, 0, "none", 0),
-        ("lstm", 1, 20, 20, 10, 8, "none", 0),
-        ("lstm", 2, 8, 1, 4, 0, "none", 0),
-        ("gru", 1, 16, 8, 4, 8, "mean", 0),
-        ("lstm", 2, 20, 7, 5, 0, "mean", 0),
-        ("lstm", 1, 16, 8, 4, 0, "logmean", 0),
-        ("gru", 2, 20, 7, 5, 8, "logmean", 0),
-        ("lstm", 1, 16, 8, 4, 0, "logmean", 20),
-        ("gru", 1, 20, 7, 5, 8, "mean", 7),
+        ("gru", 1, 32, 16, 8, 8, "none", 0, False),
+        ("gru", 2, 16, 5, 3, 0, "none", 0, False),
+        ("lstm", 1, 20, 20, 10, 8, "none", 0, False),
+        ("lstm", 2, 8, 1, 4, 0, "none", 0, False),
+        ("gru", 1, 16, 8, 4, 8, "mean", 0, False),
+        ("lstm", 2, 20, 7, 5, 0, "mean", 0, False),
+        ("lstm", 1, 16, 8, 4, 0, "logmean", 0, False),
+        ("gru", 2, 20, 7, 5, 8, "logmean", 0, False),
+        ("lstm", 1, 16, 8, 4, 0, "logmean", 20, False),
+        ("gru", 1, 20, 7, 5, 8, "mean", 7, False),
+        ("gru", 1, 16, 5, 8, 0, "none", 0, True),
+        ("lstm", 1, 16, 8, 4, 0, "logmean", 20, True),
     ],
 )
 def test_frontend_streaming_equals_batch(
-    cell: str, layers: int, window: int, hop: int, bands: int, fc: int, pool: str, prototypes: int
+    cell: str, layers: int, window: int, hop: int, bands: int, fc: int, pool: str, prototypes: int, dc: bool
 ) -> None:
     """The node's ring buffer and per-frame update give what the batch forward gives, for every
     step length from one window up, including lengths that end between two frames (with a ``pool``
     the head's pooled frame features too, and with ``prototypes`` the kernel head on them)."""
-    model = _frontend_model(cell, layers, window, hop, bands, fc, pool, prototypes)
+    model = _frontend_model(cell, layers, window, hop, bands, fc, pool, prototypes, dc)
     rng = np.random.default_rng(1)
     lengths = [window, window + 1, window + hop - 1, window + hop, *rng.integers(window, 600, 20)]
     steps = [(rng.normal(size=(n, 10)) * 2 + np.sin(np.arange(n) / 3)[:, None]).astype(np.float32) for n in lengths]
@@ -134,3 +144,20 @@ def test_frontend_features_see_frequency() -> None:
     f = frame_features(frame, taper(64), band_matrix(64, 8)).reshape(3, 9)
     assert f[0, :8].argmax() == 4 and f[1, :8].argmax() == 0  # 30 Hz: the fifth of eight 6.25 Hz bands
     assert np.allclose(f[2, :8], np.log(1e-4)) and f[2, 8] == pytest.approx(2.0)  # flat: floor power, its mean
+
+
+def test_frontend_dc_band_holds_slow_shape_not_the_level() -> None:
+    """``net.dc``: the DC bin's power, first of the bands. The frame's mean is removed before the
+    taper, so a constant gives none, and a bowl (a change slower than the frame) gives it its power."""
+    from terrain_classifier.core.frontend import band_matrix, frame_features, taper
+
+    t = np.arange(32, dtype=np.float64)
+    bowl = ((t - 15.5) / 8.0) ** 2
+    frame = np.column_stack([np.full(32, 5.0), bowl, np.sin(2 * np.pi * t * 4 / 32)])  # level, bowl, bin 4
+    with_dc = frame_features(frame, taper(32), band_matrix(32, 16, dc=True)).reshape(3, 18)
+    without = frame_features(frame, taper(32), band_matrix(32, 16)).reshape(3, 17)
+    assert np.allclose(with_dc[:, 1:], without)  # the other bands and the mean as before
+    assert with_dc[0, 0] == pytest.approx(np.log(1e-4)) and with_dc[0, 17] == pytest.approx(5.0)  # level: no DC power
+    centred = bowl - bowl.mean()
+    assert with_dc[1, 0] == pytest.approx(np.log(np.sum(centred * taper(32)) ** 2 + 1e-4))  # the bowl's DC power
+    assert with_dc[1, 0] == with_dc[1, :17].max() and with_dc[2, 0] < with_dc[2, 4]  # the bowl's, not the sine's

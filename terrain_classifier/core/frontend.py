@@ -15,12 +15,17 @@ import numpy as np
 POWER_EPS = 1e-4  # floor of a band's power (normalised units): a flat channel gives log(eps), not -inf
 
 
-def band_matrix(window: int, bands: int) -> np.ndarray:
-    """(window // 2 + 1, bands): averages the power of the rFFT bins above DC into equal-width bands."""
+def band_matrix(window: int, bands: int, dc: bool = False) -> np.ndarray:
+    """(window // 2 + 1, bands + dc): averages the power of the rFFT bins above DC into equal-width
+    bands; with ``dc``, the DC bin's own power first. The frame's mean is removed before the taper, so
+    that bin holds no level: it is what changes slower than the frame (a bowl or a bump), which
+    Welch's estimate keeps as its first bin."""
     bins = np.arange(1, window // 2 + 1)
-    m = np.zeros((window // 2 + 1, bands))
+    m = np.zeros((window // 2 + 1, bands + dc))
+    if dc:
+        m[0, 0] = 1.0
     for b, group in enumerate(np.array_split(bins, bands)):
-        m[group, b] = 1.0 / len(group)
+        m[group, b + dc] = 1.0 / len(group)
     return m
 
 
@@ -31,6 +36,7 @@ def taper(window: int) -> np.ndarray:
 
 
 def n_features(n_channels: int, bands: int) -> int:
+    """Features per frame: each channel's ``bands`` band powers (counting a DC band) and its mean."""
     return n_channels * (bands + 1)
 
 

@@ -40,8 +40,8 @@ def expected_weights(config: NetConfig, n_inputs: int, n_classes: int) -> dict[s
     state dict: learning/network.py; a test keeps the two equal)."""
     shapes: dict[str, tuple[int, ...]] = {}
     if config.frames:
-        n_features = frontend.n_features(n_inputs, config.bands)
-        shapes |= {"spectral.band": (config.window // 2 + 1, config.bands), "spectral.hann": (config.window,)}
+        n_features = frontend.n_features(n_inputs, config.band_columns)
+        shapes |= {"spectral.band": (config.window // 2 + 1, config.band_columns), "spectral.hann": (config.window,)}
         shapes |= {"feat_mean": (n_features,), "feat_std": (n_features,)}
     else:
         n_features = (2 if config.deltas else 1) * n_inputs
@@ -283,7 +283,7 @@ def load_model_file(path: str | Path) -> ModelFile:
     if "novelty" in meta:  # refuse a malformed entry at load, not at the first step
         try:
             arrays = {k.removeprefix("novelty."): v for k, v in tensors.items() if k.startswith("novelty.")}
-            frames = frontend.n_features(len(channels), config.bands) if config.frames else 0
+            frames = frontend.n_features(len(channels), config.band_columns) if config.frames else 0
             novelty = Novelty.from_dict({**meta["novelty"], **arrays}, config.hidden, frames)
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise ModelFileError(f"{path}: novelty statistics are invalid ({e})") from e

@@ -31,6 +31,8 @@ class NetConfig:
     window: Annotated[int, Ge(4)] = 32  # stft: samples per frame
     hop: Annotated[int, Ge(1)] = 16  # stft: samples between frames (the GRU advances once per hop)
     bands: Annotated[int, Ge(1)] = 8  # stft: frequency bands per channel
+    # stft: the DC bin's power as one more band (the frame's mean is removed first: what changes slower than a frame)
+    dc: bool = False
     # mean: the head also reads the step's running mean of the (normalised) frame features, a
     # linear recurrence kept beside the GRU's state; logmean: the log of the step's running mean band
     # powers instead of the mean of their logs (Welch's estimate; normalised as the frame features)
@@ -48,6 +50,8 @@ class NetConfig:
             raise ValueError(f"norm must be one of {NORMS}, not {self.norm!r}")
         if self.predictor_hidden < 0 or self.predictor_layers < 1:
             raise ValueError(f"bad predictor size: {self}")
+        if not isinstance(self.dc, bool):  # a model file's metadata is read without the config's checks
+            raise ValueError(f"net.dc must be true or false, not {self.dc!r}")
         if self.pool not in ("none", "mean", "logmean"):
             raise ValueError(f"net.pool must be 'none', 'mean' or 'logmean', not {self.pool!r}")
         if self.pool != "none" and self.frontend == "none":
@@ -73,6 +77,16 @@ class NetConfig:
                 raise ValueError(
                     f"net.frontend stft normalises by the training statistics: net.norm must be train, not {self.norm}"
                 )
+
+    @property
+    def band_columns(self) -> int:
+        """Band powers per channel and frame: the ``bands``, and the DC bin with ``dc``."""
+        return self.bands + self.dc
+
+    @property
+    def spectral(self) -> tuple[int, int, int, bool] | None:
+        """The front-end's (window, hop, bands, dc), or None without one."""
+        return (self.window, self.hop, self.bands, self.dc) if self.frames else None
 
     @property
     def frames(self) -> bool:

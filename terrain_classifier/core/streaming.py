@@ -65,7 +65,7 @@ class StreamingRNN:
         self.frames = cfg.frames  # the spectral front-end: the RNN advances once per hop
         if self.frames:
             self.window, self.hop = cfg.window, cfg.hop
-            self.band = frontend.band_matrix(self.window, cfg.bands)
+            self.band = frontend.band_matrix(self.window, cfg.bands, cfg.dc)
             self.hann = frontend.taper(self.window)
             self.feat_mean, self.feat_std = f32("feat_mean"), f32("feat_std")
             self._order = np.arange(self.window)

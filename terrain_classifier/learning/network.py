@@ -63,10 +63,10 @@ class SpectralFrontend(nn.Module):
     complete frame's band powers and channel means (:meth:`parts`; ``features_of`` makes them the
     frame features)."""
 
-    def __init__(self, window: int, hop: int, bands: int) -> None:
+    def __init__(self, window: int, hop: int, bands: int, dc: bool) -> None:
         super().__init__()
         self.window, self.hop = window, hop
-        self.register_buffer("band", torch.from_numpy(frontend.band_matrix(window, bands)).float())
+        self.register_buffer("band", torch.from_numpy(frontend.band_matrix(window, bands, dc)).float())
         self.register_buffer("hann", torch.from_numpy(frontend.taper(window)).float())
 
     def parts(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -91,11 +91,12 @@ class StepInputs(nn.Module):
     alike: the training statistics (mean, std, delta_std buffers), and the front-end with the
     training statistics of its features (feat_mean, feat_std), all fixed after training (causal)."""
 
-    def __init__(self, n_inputs: int, deltas: bool, norm: str, frames: tuple[int, int, int] | None) -> None:
+    def __init__(self, n_inputs: int, deltas: bool, norm: str, frames: tuple[int, int, int, bool] | None) -> None:
         super().__init__()
         self.deltas, self.norm = deltas, norm
         self.spectral = SpectralFrontend(*frames) if frames else None
-        self.n_features = frontend.n_features(n_inputs, frames[2]) if frames else (2 if deltas else 1) * n_inputs
+        columns = frames[2] + frames[3] if frames else 0  # the bands, and the DC band with dc
+        self.n_features = frontend.n_features(n_inputs, columns) if frames else (2 if deltas else 1) * n_inputs
         if frames:
             self.register_buffer("feat_mean", torch.zeros(self.n_features))
             self.register_buffer("feat_std", torch.ones(self.n_features))
@@ -128,7 +129,7 @@ class TerrainRNN(StepInputs):
     (with a ``pool`` beside it, and with ``prototypes`` the kernel head's logits added)."""
 
     def __init__(self, n_inputs: int, n_classes: int, net: NetConfig) -> None:
-        super().__init__(n_inputs, net.deltas, net.norm, (net.window, net.hop, net.bands) if net.frames else None)
+        super().__init__(n_inputs, net.deltas, net.norm, net.spectral)
         self.net = net
         rnn_cls = nn.GRU if net.cell == "gru" else nn.LSTM
         n_features = self.n_features

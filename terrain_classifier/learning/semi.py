@@ -43,12 +43,13 @@ class PredictorConfig:
     window: int = 32
     hop: int = 16
     bands: int = 8
+    dc: bool = False
 
     @classmethod
     def for_experiment(cls, exp: ExperimentConfig, hidden: int | None = None) -> PredictorConfig:
         """The predictor of an experiment: net.hidden units (unless given), its inputs and normalisation."""
         n = exp.net
-        return cls(hidden or n.hidden, 1, n.deltas, n.norm, n.frontend, n.window, n.hop, n.bands)
+        return cls(hidden or n.hidden, 1, n.deltas, n.norm, n.frontend, n.window, n.hop, n.bands, n.dc)
 
 
 class PredictorRNN(StepInputs):
@@ -57,7 +58,7 @@ class PredictorRNN(StepInputs):
     copy-the-last guess."""
 
     def __init__(self, n_inputs: int, cfg: PredictorConfig) -> None:
-        frames = (cfg.window, cfg.hop, cfg.bands) if cfg.frontend == "stft" else None
+        frames = (cfg.window, cfg.hop, cfg.bands, cfg.dc) if cfg.frontend == "stft" else None
         super().__init__(n_inputs, cfg.deltas, cfg.norm, frames)
         self.cfg = cfg
         self.rnn = nn.GRU(self.n_features, cfg.hidden, num_layers=cfg.layers, batch_first=True)

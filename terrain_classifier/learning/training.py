@@ -104,6 +104,7 @@ def build_net(n_inputs: int, n_classes: int, exp: ExperimentConfig, predictor: P
         window=pre.cfg.window,
         hop=pre.cfg.hop,
         bands=pre.cfg.bands,
+        dc=pre.cfg.dc,
     )
     net = TerrainRNN(n_inputs, n_classes, net_cfg)
     assert net.pre is not None
