@@ -6,10 +6,13 @@ those training groups (what early stopping already uses). With ``--inner K`` the
 inner K-fold of the protocol over each outer fold's training part instead (trained on K-1 inner
 folds, scored on the one left out; pooled over every inner and outer fold): on Vulpi grouped, the
 validation split is about 40 windows, too few to tell candidates apart. The test folds are not
-read. Prints a table (mean and SD over the outer folds, training seconds) and writes JSON.
+read. With ``--repeats R`` the inner folds are drawn R times (repeat r > 0 from other seeds, for the
+inner split and the networks alike; repeat 0 is the single draw): two candidates within a few tenths
+of a point on one draw are told apart, or not, by the spread over the draws. Prints a table (mean
+and SD over the outer folds, and over the repeats, training seconds) and writes JSON.
 
     python benchmarks/choose_frontend.py DATA [--config config/vulpi.yaml] [--protocol grouped|partition]
-        [--folds 5] [--inner 0] [--candidates none,stft:32:16:8,...] --json FILE
+        [--folds 5] [--inner 0] [--repeats 1] [--candidates none,stft:32:16:8,...] --json FILE
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ def main() -> None:
     p.add_argument(
         "--inner", type=int, default=0, help="inner folds over each training part (0: fit's validation split)"
     )
+    p.add_argument("--repeats", type=int, default=1, help="with --inner: draws of the inner folds (and network seeds)")
     p.add_argument(
         "--candidates", default="none,stft:16:8:4,stft:32:8:8,stft:32:16:8,stft:64:16:16", help="comma-separated"
     )
@@ -60,35 +64,46 @@ def main() -> None:
     a = p.parse_args()
     if not a.inner and set(a.candidates.split(",")) & set(BASELINES):
         p.error("a baseline among --candidates is scored with --inner only")
+    if a.repeats < 1 or (a.repeats > 1 and not a.inner):
+        p.error(f"--repeats must be 1 or more, and above 1 only with --inner, not {a.repeats}")
     exp = experiment_for(a.data, a.config, a.set)
     examples = load_protocol(a.data, exp, a.protocol, a.folds)
     folds = make_folds(examples, a.folds, fold_seed(a.protocol, None, exp))
     rows = {}
     for text in a.candidates.split(","):
         cand = candidate(exp, text)
-        val, secs = [], []
-        for k, (train, _test) in enumerate(folds):  # the test part of each fold is never read
-            started = time.perf_counter()
-            seeded = replace(cand, fit=replace(cand.fit, seed=exp.fit.seed + k))
-            part = examples.subset(train)
-            if a.inner:
-                right = total = 0
-                model = BASELINES[text] if text in BASELINES else rnn_choice(seeded)
-                for itrain, ival in make_folds(part, a.inner, exp.fit.seed + 100 + k):
-                    held = part.subset(ival)
-                    guess, _ = fit_predict(
-                        model, part.subset(itrain), held, cand.channels, examples.classes, seeded.fit.seed
-                    )
-                    right += sum(g == t for g, t in zip(guess, held.labels))
-                    total += len(held)
-                val.append(right / total)
-            else:
-                val.append(fit(part, seeded, progress=False).val_accuracy)
-            secs.append(time.perf_counter() - started)
-        rows[text] = {"val_accuracy": val, "mean": float(np.mean(val)), "sd": float(np.std(val, ddof=1)),
+        draws, secs = [], []
+        for r in range(a.repeats):
+            val = []
+            for k, (train, _test) in enumerate(folds):  # the test part of each fold is never read
+                started = time.perf_counter()
+                seeded = replace(cand, fit=replace(cand.fit, seed=exp.fit.seed + k + 1000 * r))
+                part = examples.subset(train)
+                if a.inner:
+                    right = total = 0
+                    model = BASELINES[text] if text in BASELINES else rnn_choice(seeded)
+                    for itrain, ival in make_folds(part, a.inner, exp.fit.seed + 100 + k + 1000 * r):
+                        held = part.subset(ival)
+                        guess, _ = fit_predict(
+                            model, part.subset(itrain), held, cand.channels, examples.classes, seeded.fit.seed
+                        )
+                        right += sum(g == t for g, t in zip(guess, held.labels))
+                        total += len(held)
+                    val.append(right / total)
+                else:
+                    val.append(fit(part, seeded, progress=False).val_accuracy)
+                secs.append(time.perf_counter() - started)
+            draws.append(val)
+        means = [float(np.mean(v)) for v in draws]
+        val = draws[0]
+        rows[text] = {"val_accuracy": val, "mean": float(np.mean(means)), "sd": float(np.std(val, ddof=1)),
                       "seconds_per_fold": float(np.median(secs))}  # fmt: skip
-        print(f"{text:<16} validation {100 * np.mean(val):6.2f} +/- {100 * np.std(val, ddof=1):5.2f} %  "
-              f"({np.median(secs):.0f} s a fold)", flush=True)  # fmt: skip
+        spread = ""
+        if a.repeats > 1:
+            rows[text] |= {"draws": draws, "draw_means": means, "draw_sd": float(np.std(means, ddof=1))}
+            spread = f"; {a.repeats} draws: " + " ".join(f"{100 * m:.2f}" for m in means)
+        print(f"{text:<16} validation {100 * np.mean(means):6.2f} +/- {100 * np.std(val, ddof=1):5.2f} %  "
+              f"({np.median(secs):.0f} s a fold{spread})", flush=True)  # fmt: skip
     best = max((t for t in rows if t not in BASELINES), key=lambda t: rows[t]["mean"], default=None)
     print(f"best front-end on validation: {best}")
     write_json(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -12,6 +13,13 @@ from . import __version__
 from .core.estimate import DEFAULT_SWITCH_PROBABILITY
 from .data.bags import GROUND_TRUTH_TOPIC
 from .files import write_json
+
+
+def _delays(figures: dict[str, Any]) -> str:
+    """The estimate's delay to a terrain change, for a person: none to time when it detected none."""
+    if not math.isfinite(figures["delay_median"]):
+        return "no change detected to time its delay"
+    return f"delay median {figures['delay_median']:g} / p90 {figures['delay_p90']:g} steps"
 
 
 def _csv(text: str) -> list[str]:
@@ -275,8 +283,8 @@ def _estimate_and_novelty(args: argparse.Namespace, exp) -> int:
         out["walks"] = w = walk_figures(fit(data, exp, progress=not args.quiet).model, args.walks)
         print(
             f"walks: per-step accuracy {w['per_step_accuracy']:.3f}, filtered {w['accuracy']:.3f}; changes detected "
-            f"{w['true_changes'] - w['missed_changes']} of {w['true_changes']}, delay median {w['delay_median']:g} / "
-            f"p90 {w['delay_p90']:g} steps; {w['false_changes_per_100_steps']:.2f} false changes per 100 steps"
+            f"{w['true_changes'] - w['missed_changes']} of {w['true_changes']}, {_delays(w)}; "
+            f"{w['false_changes_per_100_steps']:.2f} false changes per 100 steps"
         )
     if args.novelty:
 
@@ -416,7 +424,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         found = e["true_changes"] - e["missed_changes"]
         print(
             f"estimate: accuracy {e['accuracy']:.3f}; terrain changes detected {found} of {e['true_changes']}, "
-            f"delay median {e['delay_median']:g} / p90 {e['delay_p90']:g} steps; "
+            f"{_delays(e)}; "
             f"{e['false_changes_per_100_steps']:.1f} false changes per 100 steps"
         )
     print(f"accuracy {report.accuracy:.3f} over {len(report.scored)} steps")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from terrain_classifier.core.estimate import TerrainFilter, change_figures
+from terrain_classifier.core.estimate import TerrainFilter, change_figures, pooled_change_figures
 
 CLASSES = ["grass", "sand", "gravel"]
 
@@ -55,3 +55,14 @@ def test_change_figures() -> None:
     assert missed["missed_changes"] == 1 and missed["delays"] == [] and missed["false_changes"] == 0
     with pytest.raises(ValueError):
         change_figures(["a"], [])
+
+
+def test_a_walk_without_changes_has_no_delay_and_says_so() -> None:
+    """A walk on one terrain: no change to time, so no delay (NaN in the figures), which the CLI
+    prints as words, not as ``nan``."""
+    from terrain_classifier.cli import _delays
+
+    f = pooled_change_figures([change_figures(["grass"] * 6, ["grass"] * 6)])
+    assert f["true_changes"] == 0 and np.isnan(f["delay_median"])
+    assert _delays(f) == "no change detected to time its delay"
+    assert _delays({"delay_median": 1.0, "delay_p90": 2.5}) == "delay median 1 / p90 2.5 steps"
