@@ -17,7 +17,7 @@ from .files import write_json
 
 def _delays(figures: dict[str, Any]) -> str:
     """The estimate's delay to a terrain change, for a person: none to time when it detected none."""
-    if not math.isfinite(figures["delay_median"]):
+    if figures["delay_median"] is None or not math.isfinite(figures["delay_median"]):
         return "no change detected to time its delay"
     return f"delay median {figures['delay_median']:g} / p90 {figures['delay_p90']:g} steps"
 

@@ -4,6 +4,7 @@ figures) appears whole or not at all, even when the writer fails or the machine 
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from collections.abc import Callable
@@ -39,6 +40,18 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
     return write_atomic(path, lambda f: f.write(text.encode()))
 
 
+def finite_or_none(data: Any) -> Any:
+    """``data`` with every NaN or infinite float (a figure with nothing to measure: the delay of a walk
+    without a terrain change) as None, in dicts, lists and tuples: strict JSON has no NaN."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {k: finite_or_none(v) for k, v in data.items()}
+    if isinstance(data, (list, tuple)):
+        return [finite_or_none(v) for v in data]
+    return data
+
+
 def write_json(path: str | Path, data: object) -> Path:
-    """JSON with one-space indents."""
-    return write_text_atomic(path, json.dumps(data, indent=1))
+    """Strict JSON (NaN and infinities as null: :func:`finite_or_none`), with one-space indents."""
+    return write_text_atomic(path, json.dumps(finite_or_none(data), indent=1, allow_nan=False))

@@ -3,10 +3,14 @@ step, and the change figures count delays and false changes as the README define
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from terrain_classifier.core.estimate import TerrainFilter, change_figures, pooled_change_figures
+from terrain_classifier.files import write_json
 
 CLASSES = ["grass", "sand", "gravel"]
 
@@ -57,12 +61,20 @@ def test_change_figures() -> None:
         change_figures(["a"], [])
 
 
-def test_a_walk_without_changes_has_no_delay_and_says_so() -> None:
+def test_a_walk_without_changes_has_no_delay_and_says_so(tmp_path: Path) -> None:
     """A walk on one terrain: no change to time, so no delay (NaN in the figures), which the CLI
-    prints as words, not as ``nan``."""
+    prints as words, not as ``nan``, and the JSON files hold as null (strict JSON has no NaN)."""
     from terrain_classifier.cli import _delays
 
     f = pooled_change_figures([change_figures(["grass"] * 6, ["grass"] * 6)])
     assert f["true_changes"] == 0 and np.isnan(f["delay_median"])
     assert _delays(f) == "no change detected to time its delay"
     assert _delays({"delay_median": 1.0, "delay_p90": 2.5}) == "delay median 1 / p90 2.5 steps"
+
+    def strict(text: str) -> float:
+        raise ValueError(f"{text} is not JSON")
+
+    write_json(tmp_path / "f.json", {"estimate": f, "rows": [(1.5, float("inf"))]})
+    back = json.loads((tmp_path / "f.json").read_text(), parse_constant=strict)
+    assert back["estimate"]["delay_median"] is None and back["estimate"]["accuracy"] == 1.0
+    assert back["rows"] == [[1.5, None]] and _delays(back["estimate"]) == "no change detected to time its delay"
