@@ -3,9 +3,12 @@
 Runs, in one go: Vulpi (imported with `terrain import vulpi`) under the partition protocol and
 grouped by run, and simulated DyRET grouped by recording; each with the shipped configs
 (config/vulpi.yaml, config/train.yaml) unless --set changes them. Prints the paper's table per
-run and writes every figure (and the seconds each model took) to JSON.
+run and writes every figure (and the seconds each model took) to JSON. ``--rnn-seeds 100,200`` trains
+the RNN again from those seeds too (fold k from seed + k, as the config's own seed), on the same
+folds, and prints its mean over every seed: how much of a gap to a baseline is the seed's.
 
-    python benchmarks/accuracy.py --vulpi V --sim SIM [--folds 5] [--set net.frontend=none] --json FILE
+    python benchmarks/accuracy.py --vulpi V --sim SIM [--folds 5] [--set net.frontend=none]
+        [--rnn-seeds 100,200] --json FILE
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+
+import numpy as np
 
 from terrain_classifier.files import write_json
 from terrain_classifier.learning.config import experiment_for
@@ -22,7 +27,7 @@ from terrain_classifier.learning.tables import format_table
 from terrain_classifier.learning.zoo import BASELINES, rnn_choice
 
 
-def run(name: str, data: Path, protocol: str, folds: int, overrides: list[str]) -> dict:
+def run(name: str, data: Path, protocol: str, folds: int, overrides: list[str], rnn_seeds: list[int]) -> dict:
     started = time.perf_counter()
     exp = experiment_for([data], None, overrides)  # the config of the robot recorded with the data
     examples = load_protocol([data], exp, protocol, folds)
@@ -33,11 +38,22 @@ def run(name: str, data: Path, protocol: str, folds: int, overrides: list[str]) 
     print(f"\n{name}: {protocol}, {folds} folds, {len(examples)} examples")
     print(format_table(figures))
     print("seconds: " + ", ".join(f"{m} {f['seconds']:.0f}" for m, f in figures.items()), flush=True)
+    seeded = {exp.fit.seed: figures["rnn"]}
+    for s in rnn_seeds:
+        again, _, _ = cross_validate([rnn_choice(exp, "rnn")], examples, splits, exp.channels, s, progress=False)
+        seeded[s] = again["rnn"]
+    means = [f["accuracy"]["mean"] for f in seeded.values()]
+    if rnn_seeds:
+        print(f"rnn over seeds {', '.join(map(str, seeded))}: {100 * float(np.mean(means)):.2f} % "
+              f"(SD {100 * float(np.std(means, ddof=1)):.2f}; each: {', '.join(f'{100 * m:.2f}' for m in means)})",
+              flush=True)  # fmt: skip
     return {
         "protocol": protocol_summary(examples, folds, seed, exp.channels),
         "experiment": exp.to_dict(),
         "models": figures,
         "rnn_minus_psd_svm": figures["rnn"]["accuracy"]["mean"] - figures["psd_svm"]["accuracy"]["mean"],
+        "rnn_by_seed": {str(s): f for s, f in seeded.items()},
+        "rnn_mean_over_seeds": float(np.mean(means)),
         "seconds": time.perf_counter() - started,
     }
 
@@ -48,14 +64,19 @@ def main() -> None:
     p.add_argument("--sim", type=Path, help="simulated DyRET bags (terrain simulate)")
     p.add_argument("--folds", type=int, default=5)
     p.add_argument("--set", action="append", default=[], help="config override for the RNN of every run")
+    p.add_argument("--rnn-seeds", default="", help="comma-separated: the RNN trained again from each")
     p.add_argument("--json", required=True)
     a = p.parse_args()
+    try:
+        rnn_seeds = [int(s) for s in a.rnn_seeds.split(",") if s.strip()]
+    except ValueError:
+        p.error(f"--rnn-seeds must be comma-separated integers, not {a.rnn_seeds!r}")
     runs = []
     if a.vulpi:
         runs += [("vulpi_partition", a.vulpi, "partition"), ("vulpi_grouped", a.vulpi, "grouped")]
     if a.sim:
         runs.append(("sim_dyret_grouped", a.sim, "grouped"))
-    out = {name: run(name, data, protocol, a.folds, a.set) for name, data, protocol in runs}
+    out = {name: run(name, data, protocol, a.folds, a.set, rnn_seeds) for name, data, protocol in runs}
     write_json(a.json, out)
 
 
