@@ -158,3 +158,16 @@ def test_shift_augmentation_reads_into_the_next_window_of_the_recording() -> Non
         assert x[:, 0].tolist() == [*range(o, 5), *[10.0 + k for k in range(o)]]
     assert _shifted([xs[0]], [-1], xs, 1.0, gen)[0] is xs[0]  # no successor: as it was
     assert _shifted([xs[0]], [1], xs, 0.0, gen)[0] is xs[0]  # p 0: as it was
+
+
+@pytest.mark.parametrize("pool", ["mean", "logmean"])
+def test_pooled_features_are_what_the_head_reads_without_the_rnn(pool: str) -> None:
+    """``TerrainRNN.pooled`` (what set_prototypes and the refit standardise) computes, without the
+    RNN, exactly the pooled part of what the head reads, for steps of any length."""
+    torch.manual_seed(0)
+    cfg = NetConfig(hidden=5, fc=0, frontend="stft", window=16, hop=8, bands=4, pool=pool, dc=pool == "logmean")
+    net = TerrainRNN(4, 3, cfg).eval()
+    rng = np.random.default_rng(0)
+    steps = [torch.from_numpy(rng.normal(size=(int(n), 4)).astype(np.float32)) for n in (16, 17, 23, 24, 89)]
+    with torch.no_grad():
+        assert torch.equal(net.pooled(steps), net.head_input(steps)[:, 5:])

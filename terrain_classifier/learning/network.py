@@ -170,8 +170,16 @@ class TerrainRNN(StepInputs):
         return torch.exp(-d2.clamp(min=0.0) / p.shape[1])
 
     def pooled(self, steps: list[torch.Tensor]) -> torch.Tensor:
-        """The step-end pooled frame features of each step (batch, features): what the kernel reads."""
-        return self.head_input(steps)[:, self.net.hidden :]
+        """The step-end pooled frame features of each step (batch, features): what the kernel reads,
+        as :meth:`head_input` computes them, without running the RNN."""
+        if self.net.pool == "logmean":
+            return torch.stack([self._logmean_end(*self.frame_parts(s)) for s in steps])
+        return torch.stack([self.features(s).mean(0) for s in steps])
+
+    def _logmean_end(self, power: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
+        """``pool: logmean``'s features at a step's end from its frames' band powers and means: the last
+        row of :meth:`_running_logmean`'s running means, computed the same way (same rounding)."""
+        return self.normalised_frames(features_of(power.cumsum(0)[-1] / len(power), mean.cumsum(0)[-1] / len(mean)))
 
     def encode(self, steps: list[torch.Tensor]) -> torch.Tensor:
         """The last valid RNN output of each step (batch, hidden), padding never entering."""
@@ -185,12 +193,7 @@ class TerrainRNN(StepInputs):
         if self.net.pool == "logmean":  # the frames' spectra once, for the RNN and the pool
             parts = [self.frame_parts(s) for s in steps]
             h = self._last_output([self.normalised_frames(features_of(p, m)) for p, m in parts])
-            # the last row of _running_logmean's running means, computed the same way (same rounding)
-            pooled = [
-                self.normalised_frames(features_of(p.cumsum(0)[-1] / len(p), m.cumsum(0)[-1] / len(m)))
-                for p, m in parts
-            ]
-            return torch.cat([h, torch.stack(pooled)], dim=1)
+            return torch.cat([h, torch.stack([self._logmean_end(p, m) for p, m in parts])], dim=1)
         h, feats = self.encode_with_features(steps)
         if self.net.pool == "mean":
             h = torch.cat([h, torch.stack([f.mean(0) for f in feats])], dim=1)
