@@ -62,6 +62,11 @@ def summary(f: dict[str, float]) -> str:
     )
 
 
+def _or_inf(x: float) -> float:
+    """``x``, or infinity where it is NaN (no change detected: the longest delay)."""
+    return float(x) if np.isfinite(x) else float("inf")
+
+
 def filter_cost_us(classes: list[str], n: int = 20000) -> float:
     f = TerrainFilter(classes)
     p = np.random.default_rng(0).dirichlet(np.ones(len(classes)), n)
@@ -91,12 +96,13 @@ def main() -> None:
     for prior, f in on_val.items():
         print(f"validation, switch {prior}: {summary(f)}")
     # the most accurate filter on validation; ties go to fewer false changes, then the shorter delay
+    # (a NaN delay, no change detected, is the longest: NaN would make the order depend on PRIORS')
     best = max(
         PRIORS,
         key=lambda q: (
             on_val[q]["filtered_accuracy"],
             -on_val[q]["false_changes_per_100_steps"],
-            -on_val[q]["delay_median"],
+            -_or_inf(on_val[q]["delay_median"]),
         ),
     )
     reported = figures(model, test, best)

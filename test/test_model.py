@@ -62,6 +62,26 @@ def test_save_load_round_trip(tmp_path: Path) -> None:
     assert [p.name for p in tmp_path.iterdir()] == ["m.safetensors"]  # no temporary left behind
 
 
+def test_metadata_is_strict_json(tmp_path: Path) -> None:
+    """A NaN or infinite figure in a model's info (a loss with nothing to measure) is null in the
+    file: the header's metadata parses with a strict JSON parser, and the model loads."""
+    from safetensors import safe_open
+
+    model = _model()
+    model.info.update(val_loss=float("nan"), best=[1.5, float("inf")])
+    path = tmp_path / "m.safetensors"
+    save_model(model, path)
+    with safe_open(str(path), framework="numpy") as f:
+        text = f.metadata()["metadata"]
+
+    def strict(word: str) -> float:
+        raise ValueError(f"{word} is not JSON")
+
+    assert json.loads(text, parse_constant=strict)["best"] == [1.5, None]
+    loaded = load_model(path)
+    assert loaded.info["val_loss"] is None and loaded.info["note"] == "test"
+
+
 def test_format_1_files_still_load_and_convert(tmp_path: Path) -> None:
     model = _model()
     old = tmp_path / "old.pt"

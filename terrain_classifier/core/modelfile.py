@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..files import write_atomic
+from ..files import finite_or_none, write_atomic
 from . import frontend
 from .inputs import InputSpec
 from .netconfig import NetConfig
@@ -130,13 +130,14 @@ class ModelFile:
 
 def write_tagged(path: str | Path, metadata: dict[str, Any], tensors: dict[str, np.ndarray]) -> None:
     """A safetensors file: ``tensors``, and in its header the format tag, version and ``metadata``
-    as JSON; written atomically (what :func:`read_tagged` reads)."""
+    as strict JSON (a NaN or infinite figure in it, such as a loss with nothing to measure, as null);
+    written atomically (what :func:`read_tagged` reads)."""
     from safetensors.numpy import save
 
     header = {
         "format": str(metadata["format"]),
         "format_version": str(metadata["format_version"]),
-        "metadata": json.dumps(metadata),
+        "metadata": json.dumps(finite_or_none(metadata), allow_nan=False),
     }
     data = save({k: np.ascontiguousarray(v) for k, v in tensors.items()}, metadata=header)
     write_atomic(path, lambda f: f.write(data))
