@@ -22,6 +22,7 @@ net:
   dc: false                 # true: the DC bin's power (the frame's mean removed) as one more band; a tie on inner folds, within their draw-to-draw spread, so not taken (README)
   pool: logmean             # the head also reads the log of the window's mean band powers (Welch's estimate); with fc 0 and dropout 0.3, chosen on inner validation folds (README)
   prototypes: 512           # and scores them through an RBF kernel against 512 training windows (a learnt weight per window and class); with l2 0.0003, chosen on inner validation folds (README)
+  stats: false              # true: the step's statistics (mean, std, min, max, skewness, kurtosis per channel) beside the pool, learnt by the refit; a tie on inner folds (three draws), so not taken (README)
 fit:
   lr: 0.005
   batch_size: 32

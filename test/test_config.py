@@ -158,6 +158,14 @@ def test_frontend_window_and_hop_are_checked_against_rate_and_step_length() -> N
         load_experiment(None, [*stft, "net.pool=logmean", "net.prototypes=-1"])
     with pytest.raises(ConfigError, match="net.dc = 'maybe' is not allowed"):
         load_experiment(None, [*stft, "net.dc=maybe"])
+    with pytest.raises(ConfigError, match="net.stats = 'maybe' is not allowed"):
+        load_experiment(None, [*stft, "net.stats=maybe"])
+    with pytest.raises(ConfigError, match="net.stats are read beside the step's pooled frame features"):
+        load_experiment(None, [*stft, "net.pool=none", "net.stats=true"])
+    refit = ["net.pool=logmean", "net.fc=0", "net.stats=true"]
+    with pytest.raises(ConfigError, match="net.stats' weights are learnt by the head refit only"):
+        load_experiment(None, [*stft, *refit])
+    assert load_experiment(None, [*stft, *refit, "fit.head_refit=true"]).net.stats
     assert load_experiment(None, [*stft, "net.window=150"]).net.window == 150  # 1.5 s: exactly the shortest step
 
 

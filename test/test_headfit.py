@@ -15,7 +15,7 @@ from terrain_classifier.core.streaming import StreamingRNN
 from terrain_classifier.data.datasets import load_steps
 from terrain_classifier.learning.config import ConfigError, ExperimentConfig, FitConfig, load_experiment
 from terrain_classifier.learning.headfit import C_GRID, head_inputs, refit_head
-from terrain_classifier.learning.network import TerrainRNN
+from terrain_classifier.learning.network import TerrainRNN, load_model, save_model
 from terrain_classifier.learning.training import fit, set_normalisation, set_prototypes
 
 
@@ -70,18 +70,32 @@ def test_a_class_without_training_steps_is_never_the_result() -> None:
     assert float(p[:, 3].max()) < 1e-6
 
 
-def test_fit_with_head_refit_records_it_and_streams(small_dataset: Path) -> None:
-    net = NetConfig(hidden=6, fc=0, frontend="stft", window=32, hop=16, bands=4, pool="logmean", prototypes=50)
+@pytest.mark.parametrize("stats", [False, True])
+def test_fit_with_head_refit_records_it_and_streams(small_dataset: Path, tmp_path: Path, stats: bool) -> None:
+    """The refit is recorded and changes the result; with ``net.stats`` the head and the kernel read
+    the step statistics too (their weights from the refit alone), and the saved model streams as it
+    predicts."""
+    net = NetConfig(
+        hidden=6, fc=0, frontend="stft", window=32, hop=16, bands=4, pool="logmean", prototypes=50, stats=stats
+    )
     exp = ExperimentConfig(net=net, fit=FitConfig(max_epochs=2, batch_size=16, head_refit=True, l2=0.0003))
     examples = load_steps([small_dataset], exp.spec, exp.segmentation)
     result = fit(examples, exp, progress=False)
     refit = result.model.info["training"]["stages"]["head_refit"]
     assert refit["C"] in C_GRID and result.val_accuracy == refit["val_accuracy"]
-    plain = fit(examples, replace(exp, fit=replace(exp.fit, head_refit=False)), progress=False).model
+    model = result.model
+    if stats:
+        width = len(model.channels) * (4 + 1) + 6 * len(model.channels)  # logmean features, then statistics
+        assert model.net.net.stats and model.net.proto_points.shape[1] == width
+        assert float(model.net.out.weight[:, 6 + width - 6 * len(model.channels) :].abs().min()) > 0
+        save_model(model, tmp_path / "m.safetensors")
+        model = load_model(tmp_path / "m.safetensors")
+    plain_exp = replace(exp, net=replace(exp.net, stats=False), fit=replace(exp.fit, head_refit=False))
+    plain = fit(examples, plain_exp, progress=False).model
     steps = examples.columns(plain.channels)[:6]
-    assert not np.allclose(result.model.predict_proba(steps), plain.predict_proba(steps), atol=1e-4)
-    stream = StreamingRNN(result.model.runtime())
-    for step, expected in zip(steps, result.model.predict_proba(steps)):
+    assert not np.allclose(model.predict_proba(steps), plain.predict_proba(steps), atol=1e-4)
+    stream = StreamingRNN(model.runtime())
+    for step, expected in zip(steps, model.predict_proba(steps)):
         for x in step:
             stream.update(x)
         assert np.abs(stream.probabilities() - expected).max() < 1e-5

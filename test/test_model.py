@@ -106,6 +106,7 @@ def test_format_1_files_still_load_and_convert(tmp_path: Path) -> None:
         NetConfig(frontend="stft", window=16, hop=8, bands=4, pool="logmean", fc=0),
         NetConfig(frontend="stft", window=16, hop=8, bands=4, pool="logmean", fc=3, prototypes=9),
         NetConfig(frontend="stft", window=16, hop=8, bands=4, pool="logmean", fc=0, prototypes=5, dc=True),
+        NetConfig(frontend="stft", window=16, hop=8, bands=4, pool="logmean", fc=0, prototypes=5, stats=True),
     ],
 )
 def test_expected_weights_are_the_torch_networks(cfg: NetConfig) -> None:

@@ -81,41 +81,56 @@ def _frontend_model(
     pool: str = "none",
     prototypes: int = 0,
     dc: bool = False,
+    stats: bool = False,
 ) -> TerrainModel:
     net_cfg = NetConfig(
         cell=cell, hidden=16, layers=layers, fc=fc, frontend="stft", window=window, hop=hop, bands=bands, pool=pool,
-        prototypes=prototypes, dc=dc,
+        prototypes=prototypes, dc=dc, stats=stats,
     )  # fmt: skip
     return _lively(net_cfg, ["a", "b", "c"], seed=2)
 
 
 @pytest.mark.parametrize(
-    "cell,layers,window,hop,bands,fc,pool,prototypes,dc",
+    "cell,layers,window,hop,bands,fc,pool,prototypes,dc,stats",
     [
-        ("gru", 1, 32, 16, 8, 8, "none", 0, False),
-        ("gru", 2, 16, 5, 3, 0, "none", 0, False),
-        ("lstm", 1, 20, 20, 10, 8, "none", 0, False),
-        ("lstm", 2, 8, 1, 4, 0, "none", 0, False),
-        ("gru", 1, 16, 8, 4, 8, "mean", 0, False),
-        ("lstm", 2, 20, 7, 5, 0, "mean", 0, False),
-        ("lstm", 1, 16, 8, 4, 0, "logmean", 0, False),
-        ("gru", 2, 20, 7, 5, 8, "logmean", 0, False),
-        ("lstm", 1, 16, 8, 4, 0, "logmean", 20, False),
-        ("gru", 1, 20, 7, 5, 8, "mean", 7, False),
-        ("gru", 1, 16, 5, 8, 0, "none", 0, True),
-        ("lstm", 1, 16, 8, 4, 0, "logmean", 20, True),
+        ("gru", 1, 32, 16, 8, 8, "none", 0, False, False),
+        ("gru", 2, 16, 5, 3, 0, "none", 0, False, False),
+        ("lstm", 1, 20, 20, 10, 8, "none", 0, False, False),
+        ("lstm", 2, 8, 1, 4, 0, "none", 0, False, False),
+        ("gru", 1, 16, 8, 4, 8, "mean", 0, False, False),
+        ("lstm", 2, 20, 7, 5, 0, "mean", 0, False, False),
+        ("lstm", 1, 16, 8, 4, 0, "logmean", 0, False, False),
+        ("gru", 2, 20, 7, 5, 8, "logmean", 0, False, False),
+        ("lstm", 1, 16, 8, 4, 0, "logmean", 20, False, False),
+        ("gru", 1, 20, 7, 5, 8, "mean", 7, False, False),
+        ("gru", 1, 16, 5, 8, 0, "none", 0, True, False),
+        ("lstm", 1, 16, 8, 4, 0, "logmean", 20, True, False),
+        ("lstm", 1, 16, 8, 4, 0, "logmean", 20, False, True),
+        ("gru", 2, 20, 7, 5, 0, "mean", 0, True, True),
     ],
 )
 def test_frontend_streaming_equals_batch(
-    cell: str, layers: int, window: int, hop: int, bands: int, fc: int, pool: str, prototypes: int, dc: bool
+    cell: str,
+    layers: int,
+    window: int,
+    hop: int,
+    bands: int,
+    fc: int,
+    pool: str,
+    prototypes: int,
+    dc: bool,
+    stats: bool,
 ) -> None:
     """The node's ring buffer and per-frame update give what the batch forward gives, for every
     step length from one window up, including lengths that end between two frames (with a ``pool``
-    the head's pooled frame features too, and with ``prototypes`` the kernel head on them)."""
-    model = _frontend_model(cell, layers, window, hop, bands, fc, pool, prototypes, dc)
+    the head's pooled frame features too, with ``prototypes`` the kernel head on them, and with
+    ``stats`` the step statistics from running sums, a flat channel among them)."""
+    model = _frontend_model(cell, layers, window, hop, bands, fc, pool, prototypes, dc, stats)
     rng = np.random.default_rng(1)
     lengths = [window, window + 1, window + hop - 1, window + hop, *rng.integers(window, 600, 20)]
     steps = [(rng.normal(size=(n, 10)) * 2 + np.sin(np.arange(n) / 3)[:, None]).astype(np.float32) for n in lengths]
+    for s in steps[::2]:
+        s[:, 2] = 0.7  # a flat channel: its skewness and kurtosis are 0, not NaN
     if prototypes:  # as training does: the kernel then scores each step against steps like it
         set_prototypes(model.net, steps, seed=0)
         kernel = model.net.similarity(model.net.pooled([torch.from_numpy(x) for x in steps])).detach()
@@ -134,6 +149,28 @@ def test_frontend_streaming_equals_batch(
     assert worst < 1e-5
     with pytest.raises(ValueError, match="shorter than one"):
         model.predict_proba([steps[0][: window - 1]])
+
+
+def test_step_statistics_are_the_baselines_and_stream() -> None:
+    """core/stepstats.py gives what the PSD + SVM baseline's statistics (scipy) give, from running
+    sums one sample at a time as from the whole step; a flat channel has skewness and kurtosis 0,
+    and a level far from 0 does not cost the sums their precision."""
+    from terrain_classifier.core.stepstats import RunningStats, step_stats
+    from terrain_classifier.learning.features import stat_features
+
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.normal(size=(300, 2)), rng.exponential(size=(300, 1)), np.full((300, 1), 0.7)], axis=1)
+    x[:, 1] += 1e4  # a level: the offset from the first sample keeps the moments' precision
+    np.testing.assert_allclose(step_stats(x[:, :3]), stat_features(x[:, :3]), rtol=1e-7, atol=1e-9)
+    got = step_stats(x).reshape(6, 4)  # mean, std, min, max, skewness, kurtosis (rows) of each channel
+    assert got[4, 2] > 1.0  # the exponential channel's skewness
+    assert (got[[1, 4, 5], 3] == 0).all() and (got[[0, 2, 3], 3] == np.float64(0.7)).all()  # flat: no spread
+    np.testing.assert_allclose(got[:, :3].ravel(), step_stats(x[:, :3]))
+    running = RunningStats(4)
+    assert not running.features().any()
+    for row in x:
+        running.update(row)
+    np.testing.assert_allclose(running.features(), step_stats(x), rtol=1e-9, atol=1e-12)
 
 
 def test_frontend_features_see_frequency() -> None:

@@ -57,13 +57,14 @@ def expected_weights(config: NetConfig, n_inputs: int, n_classes: int) -> dict[s
     if config.predictor_hidden:
         rnn("pre", 3, n_features, config.predictor_hidden, config.predictor_layers)
     rnn("rnn", 3 if config.cell == "gru" else 4, config.predictor_hidden or n_features, config.hidden, config.layers)
-    head = config.head_inputs(n_features)
+    head = config.head_inputs(n_features, n_inputs)
     if config.fc:
         shapes |= {"fc.weight": (config.fc, head), "fc.bias": (config.fc,)}
     shapes |= {"out.weight": (n_classes, config.fc or head), "out.bias": (n_classes,)}
     if config.prototypes:
-        shapes |= {"proto_points": (config.prototypes, n_features), "proto_out.weight": (n_classes, config.prototypes)}
-        shapes |= {"proto_mean": (n_features,), "proto_std": (n_features,)}
+        pooled = config.pooled_features(n_features, n_inputs)
+        shapes |= {"proto_points": (config.prototypes, pooled), "proto_out.weight": (n_classes, config.prototypes)}
+        shapes |= {"proto_mean": (pooled,), "proto_std": (pooled,)}
     return shapes
 
 

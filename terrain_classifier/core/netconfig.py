@@ -11,6 +11,8 @@ from typing import Annotated, Literal
 
 from annotated_types import Ge, Lt
 
+from .stepstats import N_STATS
+
 
 @dataclass(frozen=True)
 class NetConfig:
@@ -40,6 +42,9 @@ class NetConfig:
     # > 0: the head also scores the pooled features through an RBF kernel against this many training
     # windows (prototypes; all of them when there are fewer), one learnt weight per prototype and class
     prototypes: Annotated[int, Ge(0)] = 0
+    # the step's statistics (each channel's mean, std, min, max, skewness, kurtosis: core/stepstats.py)
+    # beside the pooled features, for the linear head and the kernel; learnt by fit.head_refit only
+    stats: bool = False
 
     def __post_init__(self) -> None:
         if self.cell not in ("gru", "lstm"):
@@ -52,6 +57,12 @@ class NetConfig:
             raise ValueError(f"bad predictor size: {self}")
         if not isinstance(self.dc, bool):  # a model file's metadata is read without the config's checks
             raise ValueError(f"net.dc must be true or false, not {self.dc!r}")
+        if not isinstance(self.stats, bool):
+            raise ValueError(f"net.stats must be true or false, not {self.stats!r}")
+        if self.stats and self.pool == "none":
+            raise ValueError(
+                "net.stats are read beside the step's pooled frame features: it needs net.pool mean or logmean"
+            )
         if self.pool not in ("none", "mean", "logmean"):
             raise ValueError(f"net.pool must be 'none', 'mean' or 'logmean', not {self.pool!r}")
         if self.pool != "none" and self.frontend == "none":
@@ -93,9 +104,14 @@ class NetConfig:
         """Whether the RNN reads frames of the spectral front-end rather than samples."""
         return self.frontend != "none"
 
-    def head_inputs(self, n_features: int) -> int:
-        """What the head reads: the last layer's state, and with a ``pool`` the step's pooled frame features."""
-        return self.hidden + (n_features if self.pool != "none" else 0)
+    def pooled_features(self, n_features: int, n_inputs: int) -> int:
+        """What the kernel reads: the pooled frame features, and with ``stats`` the step statistics."""
+        return n_features + (N_STATS * n_inputs if self.stats else 0)
+
+    def head_inputs(self, n_features: int, n_inputs: int) -> int:
+        """What the head reads: the last layer's state, and with a ``pool`` the step's pooled frame
+        features (and with ``stats`` the step statistics)."""
+        return self.hidden + (self.pooled_features(n_features, n_inputs) if self.pool != "none" else 0)
 
 
 NORMS = ("train", "causal_step", "step")

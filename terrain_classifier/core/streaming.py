@@ -27,6 +27,7 @@ from .inputs import InputSpec, MessageDecoder
 from .modelfile import PRIMARY, ModelFile
 from .netconfig import STEP_EPS
 from .segmentation import StepCutter, StepEnd
+from .stepstats import RunningStats
 
 UNKNOWN = "unknown"
 NO_MODEL = "none"  # the model of a step no model could classify (published UNKNOWN)
@@ -73,6 +74,7 @@ class StreamingRNN:
             # filled every slot, so nothing is cleared between steps
             self.ring = np.zeros((self.window, len(self.mean)), dtype=np.float32)
         self.pool = cfg.pool  # what else the head reads: the step's mean frame features (mean, logmean)
+        self.stats = RunningStats(len(self.mean)) if cfg.stats else None  # and the step statistics
         self.fc = (f32("fc.weight"), f32("fc.bias")) if cfg.fc else None
         self.out = (f32("out.weight"), f32("out.bias"))
         self.proto = None  # the kernel head: prototypes, their squared norms, standardisation, weights
@@ -95,6 +97,8 @@ class StreamingRNN:
         if self.pool == "logmean":  # the step's sums of band powers and channel means
             self.power_sum = np.zeros((len(self.mean), self.band.shape[1]))
             self.mean_sum = np.zeros((len(self.mean), 1))
+        if self.stats is not None:
+            self.stats.reset()
 
     def update(self, x: np.ndarray) -> None:
         """Advance by one sample (the model's channels, raw units)."""
@@ -122,7 +126,10 @@ class StreamingRNN:
 
     def _frame_update(self, x: np.ndarray) -> None:
         """Ring-buffer one sample; at the end of a frame, its features advance the RNN (O(window) once per hop)."""
-        self.ring[self.count % self.window] = (x - self.mean) / self.std
+        f = (x - self.mean) / self.std
+        self.ring[self.count % self.window] = f
+        if self.stats is not None:
+            self.stats.update(f)
         self.count += 1
         if self.count >= self.window and (self.count - self.window) % self.hop == 0:
             frame = self.ring[(self._order + self.count) % self.window]  # oldest first
@@ -176,6 +183,8 @@ class StreamingRNN:
         elif self.pool == "logmean":
             n = max(self.steps, 1)
             pooled = self._normalised(frontend.features_of(self.power_sum / n, self.mean_sum / n))
+        if pooled is not None and self.stats is not None:  # float32, as the network's head reads them
+            pooled = np.concatenate([pooled, self.stats.features().astype(np.float32)])
         if pooled is not None:
             h = np.concatenate([h, pooled])
         if self.fc is not None:

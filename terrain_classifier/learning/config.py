@@ -92,6 +92,8 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if self.fit.head_refit and self.net.fc:
             raise ValueError(f"fit.head_refit refits a linear head: it needs net.fc 0, not {self.net.fc}")
+        if self.net.stats and not self.fit.head_refit:
+            raise ValueError("net.stats' weights are learnt by the head refit only: it needs fit.head_refit true")
         if self.net.frames:  # a front-end window must fit in the shortest step the segmenter passes
             rate = robot_spec(self.data.robot).sample_rate_hz
             window_s = self.net.window / rate

@@ -24,6 +24,7 @@ from ..core.modelfile import PRIMARY, ModelFile, load_model_file, save_model_fil
 from ..core.netconfig import STEP_EPS, NetConfig
 from ..core.novelty import Novelty
 from ..core.segmentation import SegmentationConfig
+from ..core.stepstats import step_stats
 
 
 def normalise(
@@ -141,16 +142,17 @@ class TerrainRNN(StepInputs):
         )
         rnn_inputs = net.predictor_hidden or n_features
         self.rnn = rnn_cls(rnn_inputs, net.hidden, num_layers=net.layers, batch_first=True)
-        head = net.head_inputs(n_features)
+        head = net.head_inputs(n_features, n_inputs)
         self.fc = nn.Linear(head, net.fc) if net.fc else None
         self.dropout = nn.Dropout(net.dropout)
         self.out = nn.Linear(net.fc or head, n_classes)
         self.proto_out = nn.Linear(net.prototypes, n_classes, bias=False) if net.prototypes else None
         if self.proto_out is not None:  # the prototypes: set from the training windows (training.set_prototypes)
             nn.init.zeros_(self.proto_out.weight)  # training starts from the plain head
-            self.register_buffer("proto_points", torch.zeros(net.prototypes, n_features))
-            self.register_buffer("proto_mean", torch.zeros(n_features))
-            self.register_buffer("proto_std", torch.ones(n_features))
+            pooled = net.pooled_features(n_features, n_inputs)
+            self.register_buffer("proto_points", torch.zeros(net.prototypes, pooled))
+            self.register_buffer("proto_mean", torch.zeros(pooled))
+            self.register_buffer("proto_std", torch.ones(pooled))
 
     def head(self, h: torch.Tensor) -> torch.Tensor:
         """Logits from what the head reads (..., head inputs: :meth:`head_input`)."""
@@ -170,11 +172,23 @@ class TerrainRNN(StepInputs):
         return torch.exp(-d2.clamp(min=0.0) / p.shape[1])
 
     def pooled(self, steps: list[torch.Tensor]) -> torch.Tensor:
-        """The step-end pooled frame features of each step (batch, features): what the kernel reads,
-        as :meth:`head_input` computes them, without running the RNN."""
+        """The step-end pooled frame features of each step (batch, features), and with ``stats`` the
+        step statistics: what the kernel reads, as :meth:`head_input` computes them, without running
+        the RNN."""
         if self.net.pool == "logmean":
-            return torch.stack([self._logmean_end(*self.frame_parts(s)) for s in steps])
-        return torch.stack([self.features(s).mean(0) for s in steps])
+            pooled = torch.stack([self._logmean_end(*self.frame_parts(s)) for s in steps])
+        else:
+            pooled = torch.stack([self.features(s).mean(0) for s in steps])
+        return self._with_stats(pooled, steps)
+
+    def _with_stats(self, pooled: torch.Tensor, steps: list[torch.Tensor]) -> torch.Tensor:
+        """``pooled`` (batch, features), and with ``stats`` each step's statistics after it: computed in
+        numpy (core/stepstats.py, as the streaming runtime does), float32 as the rest of the head."""
+        if not self.net.stats:
+            return pooled
+        rows = [step_stats(((s - self.mean) / self.std).detach().cpu().numpy()) for s in steps]
+        stats = torch.from_numpy(np.stack(rows).astype(np.float32)).to(pooled.device)
+        return torch.cat([pooled, stats], dim=1)
 
     def _logmean_end(self, power: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
         """``pool: logmean``'s features at a step's end from its frames' band powers and means: the last
@@ -193,10 +207,11 @@ class TerrainRNN(StepInputs):
         if self.net.pool == "logmean":  # the frames' spectra once, for the RNN and the pool
             parts = [self.frame_parts(s) for s in steps]
             h = self._last_output([self.normalised_frames(features_of(p, m)) for p, m in parts])
-            return torch.cat([h, torch.stack([self._logmean_end(p, m) for p, m in parts])], dim=1)
+            pooled = torch.stack([self._logmean_end(p, m) for p, m in parts])
+            return torch.cat([h, self._with_stats(pooled, steps)], dim=1)
         h, feats = self.encode_with_features(steps)
         if self.net.pool == "mean":
-            h = torch.cat([h, torch.stack([f.mean(0) for f in feats])], dim=1)
+            h = torch.cat([h, self._with_stats(torch.stack([f.mean(0) for f in feats]), steps)], dim=1)
         return h
 
     def _running_logmean(self, steps: list[torch.Tensor]) -> list[torch.Tensor]:
@@ -241,6 +256,8 @@ class TerrainRNN(StepInputs):
         the mask of the valid ones (batch, updates): what the result would be had the step ended
         there. With a ``pool`` the head reads the pooled features of the frames so far, as the
         streaming RNN does. Training only (``fit.frame_loss``); the last valid entry is :meth:`forward`."""
+        if self.net.stats:  # training runs without them (training.with_stats adds them for the refit)
+            raise ValueError("frame_logits is for training, which runs without net.stats")
         x, lengths = self._padded([self.features(s) for s in steps])
         out, _ = self.rnn(self._packed(x, lengths))
         h, _ = pad_packed_sequence(out, batch_first=True, total_length=x.shape[1])  # (B, T, hidden)

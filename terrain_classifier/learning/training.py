@@ -78,6 +78,25 @@ def set_prototypes(net: TerrainRNN, steps: list[np.ndarray], seed: int) -> None:
         net.proto_points.copy_((pooled[pick] - net.proto_mean) / net.proto_std)
 
 
+def with_stats(net: TerrainRNN, steps: list[np.ndarray], seed: int) -> TerrainRNN:
+    """``net`` (trained without ``net.stats``) with the step statistics beside its pooled features: the
+    same RNN and training statistics, the head widened (the statistics' weights 0, for
+    :func:`headfit.refit_head` to fit) and the kernel's prototypes drawn again (the same training
+    steps) in the wider space. Gradient descent never sees the statistics: with them in the head from
+    the start, training lowered the held-out figures (README, session 16)."""
+    wide = TerrainRNN(len(net.mean), net.out.out_features, replace(net.net, stats=True))
+    kept = {k: v for k, v in net.state_dict().items() if not k.startswith(("out.", "proto_"))}
+    missing = set(wide.load_state_dict(kept, strict=False).missing_keys)
+    assert all(k.startswith(("out.", "proto_")) for k in missing), missing
+    with torch.no_grad():
+        wide.out.weight.zero_()
+        wide.out.weight[:, : net.out.in_features] = net.out.weight
+        wide.out.bias.copy_(net.out.bias)
+    if wide.proto_out is not None:
+        set_prototypes(wide, steps, seed)
+    return wide.eval()
+
+
 def check_predictor(predictor: Predictor, exp: ExperimentConfig) -> None:
     """A predictor can carry a classifier only for the inputs, steps and channels it was trained on."""
     if predictor.spec.to_dict() != exp.spec.to_dict() or predictor.segmentation != exp.segmentation:
@@ -253,6 +272,7 @@ def fit(
         exp_net = replace(exp, net=replace(exp.net, prototypes=len(split[0])))
     else:
         exp_net = exp
+    exp_net = replace(exp_net, net=replace(exp_net.net, stats=False))  # added after training: with_stats
     for k in range(cfg.ensemble):  # member k: seed + k (its initial weights, batch order, augmentation)
         member_cfg = replace(cfg, seed=cfg.seed + k)
         torch.manual_seed(member_cfg.seed)
@@ -284,6 +304,8 @@ def fit(
             merged_val = Classify().validate(net, val_x, val_y)["val_accuracy"]
         stages = {"members": [m[2] for m in members], "merged_val_accuracy": merged_val}
         best = Outcome(net.state_dict(), merged_val, best.epoch, best.history)
+    if exp.net.stats:  # the step statistics beside the pooled features, for the refit below
+        net = with_stats(net, [xs_np[i] for i in split[0]], cfg.seed)
     if cfg.head_refit:  # the head to convergence on the training steps (learning/headfit.py)
         train_y = y.cpu().numpy()[split[0]]
         refit = refit_head(net, [xs_np[i] for i in split[0]], train_y, [groups[i] for i in split[0]], cfg.seed)
