@@ -15,7 +15,7 @@ from terrain_classifier.core.netconfig import NetConfig
 from terrain_classifier.data.datasets import grouped_split, load_steps
 from terrain_classifier.learning.config import ExperimentConfig, FitConfig
 from terrain_classifier.learning.network import TerrainRNN
-from terrain_classifier.learning.trainer import frame_loss, train
+from terrain_classifier.learning.trainer import frame_loss, train, train_schedule
 from terrain_classifier.learning.training import fit, set_prototypes
 
 
@@ -60,6 +60,44 @@ def test_lower_is_better_for_min_objectives() -> None:
     out, objective = _run([3.0, 2.0, 2.5, 1.0, 1.5], "min", patience=10, lr_drop_patience=10)
     assert out.epoch == 4 and out.monitor == 1.0 and len(out.history) == 5
     assert torch.equal(out.state["weight"], objective.seen[3])
+
+
+def test_a_schedule_is_trained_epoch_by_epoch_at_its_rates() -> None:
+    """fit.retrain_all's trainer: one epoch per rate, in order, each at its rate, no selection (the
+    net is left where the last epoch took it): an epoch at rate 0 moves nothing."""
+    xs = [torch.randn(3, generator=torch.Generator().manual_seed(k)) for k in range(8)]
+
+    def weights(rates: list[float]) -> torch.Tensor:
+        torch.manual_seed(0)
+        net = nn.Linear(3, 1)
+        objective = Scripted([])
+        train_schedule(net, objective, xs, None, np.arange(8), FitConfig(batch_size=4), rates)
+        return net.weight.detach().clone()
+
+    start = weights([])
+    assert torch.equal(weights([0.0, 0.0]), start)
+    assert torch.equal(weights([0.1, 0.0]), weights([0.1])) and not torch.equal(weights([0.1]), start)
+    assert not torch.equal(weights([0.1, 0.05]), weights([0.1]))  # the second epoch ran at its rate
+
+
+def test_retrain_all_trains_again_on_the_validation_steps_too(small_dataset: Path) -> None:
+    """fit.retrain_all: each network trained again from its start on every labelled step, for the
+    epochs early stopping chose; the validation figure reported is the one from before (the split is
+    in the training data after), and the result differs from the network trained without the split."""
+    exp = ExperimentConfig(
+        net=NetConfig(hidden=6, fc=0, frontend="stft", window=32, hop=16, bands=4, pool="logmean"),
+        fit=FitConfig(max_epochs=3, batch_size=16, ensemble=2),
+    )
+    data = load_steps([small_dataset], exp.spec, exp.segmentation)
+    plain = fit(data, exp, progress=False)
+    again = fit(data, replace(exp, fit=replace(exp.fit, retrain_all=True)), progress=False)
+    stages = again.model.info["training"]["stages"]
+    for member, first in zip(stages["members"], plain.model.info["training"]["stages"]["members"]):
+        assert member["retrain_all"] == {"epochs": first["first"]["best_epoch"], "steps": len(data)}
+    assert again.val_accuracy == stages["retrain_all_val_accuracy_before"] == plain.val_accuracy
+    a, b = plain.model.net.state_dict(), again.model.net.state_dict()
+    assert not all(torch.allclose(a[k], b[k]) for k in a if k.startswith(("rnn.", "out.")))
+    assert all(torch.equal(a[k], b[k]) for k in ("mean", "std", "feat_mean", "feat_std"))  # same statistics
 
 
 @pytest.mark.parametrize(
@@ -171,3 +209,10 @@ def test_pooled_features_are_what_the_head_reads_without_the_rnn(pool: str) -> N
     steps = [torch.from_numpy(rng.normal(size=(int(n), 4)).astype(np.float32)) for n in (16, 17, 23, 24, 89)]
     with torch.no_grad():
         assert torch.equal(net.pooled(steps), net.head_input(steps)[:, 5:])
+
+
+def test_retrain_all_is_refused_for_semi_supervised_modes() -> None:
+    """FE and FE+FT train on a predictor's stack in stages of their own: refused before anything is read."""
+    exp = ExperimentConfig(fit=FitConfig(retrain_all=True))
+    with pytest.raises(ValueError, match="fit.retrain_all is for supervised training only, not mode fe"):
+        fit(None, exp, predictor=object(), mode="fe")  # type: ignore[arg-type]

@@ -73,6 +73,10 @@ class FitConfig:
     # after training, the (linear) head fitted again to convergence: an L2 logistic regression on the
     # training steps, its weight by a grouped 3-fold (learning/headfit.py); needs net.fc 0
     head_refit: bool = False
+    # after early stopping chose the epoch on the validation split, each network trained again from its
+    # initial weights on the training and validation steps together, for that many epochs, the
+    # learning rate following the first run's (supervised training only)
+    retrain_all: bool = False
     ft_lr_factor: Annotated[float, Gt(0), Le(1)] = 0.1  # FE+FT: fine-tuning learning rate / lr
     novelty_quantile: Annotated[float, Gt(0), Lt(1)] = 0.99  # of validation novelty scores: the unknown threshold
 

@@ -168,6 +168,29 @@ def train(
     return out
 
 
+def train_schedule(
+    net: nn.Module,
+    objective: Objective,
+    xs: list[torch.Tensor],
+    y: torch.Tensor | None,
+    idx: np.ndarray,
+    cfg: FitConfig,
+    lrs: list[float],
+    successors: np.ndarray | None = None,
+) -> None:
+    """Train ``net`` on ``xs[idx]`` for ``len(lrs)`` epochs, epoch k at learning rate ``lrs[k]``: a
+    schedule another run chose on its validation split (fit.retrain_all), no selection here."""
+    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=lrs[0] if lrs else cfg.lr)
+    rng = np.random.default_rng(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    for lr in lrs:
+        for group in opt.param_groups:
+            group["lr"] = lr
+        _train_mode(net)
+        _epoch(net, objective, xs, y, rng.permutation(idx), cfg, opt, gen, successors)
+    net.eval()
+
+
 def batches(xs: list[torch.Tensor], size: int = VAL_BATCH) -> list[list[torch.Tensor]]:
     return [xs[i : i + size] for i in range(0, len(xs), size)]
 

@@ -22,7 +22,7 @@ from .config import ExperimentConfig, FitConfig
 from .ensemble import merge
 from .headfit import refit_head
 from .network import TerrainModel, TerrainRNN
-from .trainer import Classify, Outcome, batches, torch_device, train
+from .trainer import Classify, Outcome, batches, torch_device, train, train_schedule
 
 if TYPE_CHECKING:
     from .semi import Predictor
@@ -76,6 +76,30 @@ def set_prototypes(net: TerrainRNN, steps: list[np.ndarray], seed: int) -> None:
         net.proto_mean.copy_(torch.from_numpy(mean))
         net.proto_std.copy_(torch.from_numpy(std))
         net.proto_points.copy_((pooled[pick] - net.proto_mean) / net.proto_std)
+
+
+def _retrained(
+    net: TerrainRNN,
+    n_inputs: int,
+    n_classes: int,
+    exp: ExperimentConfig,
+    cfg: FitConfig,
+    best: Outcome,
+    xs: list[torch.Tensor],
+    y: torch.Tensor,
+    split: tuple[np.ndarray, np.ndarray],
+    nexts: np.ndarray | None,
+) -> TerrainRNN:
+    """``fit.retrain_all``: a network of ``net``'s seed and buffers (normalisation, prototypes) trained
+    on the training and validation steps for ``best.epoch`` epochs, at the rates ``net``'s run used."""
+    torch.manual_seed(cfg.seed)
+    again = build_net(n_inputs, n_classes, exp, None)
+    again.load_state_dict({n: b for n, b in net.named_buffers()}, strict=False)
+    again.to(xs[0].device)
+    lrs = [cfg.lr] + [h["lr"] for h in best.history[: best.epoch - 1]]
+    objective = Classify(cfg.l2, frame_loss=cfg.frame_loss)
+    train_schedule(again, objective, xs, y, np.concatenate(split), cfg, lrs, nexts)
+    return again.to("cpu").eval()
 
 
 def with_stats(net: TerrainRNN, steps: list[np.ndarray], seed: int) -> TerrainRNN:
@@ -256,6 +280,10 @@ def fit(
             f"fit.ensemble {cfg.ensemble} is for supervised training only: mode {mode} trains one network "
             "(--set fit.ensemble=1)"
         )
+    if cfg.retrain_all and predictor is not None:
+        raise ValueError(
+            f"fit.retrain_all is for supervised training only, not mode {mode} (--set fit.retrain_all=false)"
+        )
     if predictor is not None:
         check_predictor(predictor, exp)
     if cfg.threads:
@@ -268,6 +296,7 @@ def fit(
     xs = [torch.from_numpy(np.ascontiguousarray(x)).to(device) for x in xs_np]
     y = torch.tensor([classes.index(lab) for lab in labels]).to(device)
     members: list[tuple[TerrainRNN, Outcome, dict[str, Any]]] = []
+    chosen: list[TerrainRNN] = []  # fit.retrain_all: each member as early stopping chose it
     if exp.net.prototypes > len(split[0]):  # a kernel head on every training window when there are fewer
         exp_net = replace(exp, net=replace(exp.net, prototypes=len(split[0])))
     else:
@@ -295,9 +324,17 @@ def fit(
         if mode == "fe-ft":
             best, stages["fine_tune"] = _fine_tune(net, first, run, exp)
         net.load_state_dict(best.state)
+        if cfg.retrain_all:  # again from the same start, on every labelled step
+            chosen.append(net.to("cpu").eval())
+            net = _retrained(net, len(exp.channels), len(classes), exp_net, member_cfg, best, xs, y, split, nexts)
+            stages["retrain_all"] = {"epochs": best.epoch, "steps": len(split[0]) + len(split[1])}
         members.append((net.to("cpu").eval(), best, stages))
     net, best, stages = members[0]
     val_x, val_y = [xs[i].cpu() for i in split[1]], y.cpu()[split[1]]
+    held_out = None  # with retrain_all: the validation accuracy of the networks before they saw the split
+    if chosen:
+        with torch.no_grad():
+            held_out = Classify().validate(merge(chosen), val_x, val_y)["val_accuracy"]
     if len(members) > 1:
         net = merge([m[0] for m in members])
         with torch.no_grad():
@@ -307,12 +344,16 @@ def fit(
     if exp.net.stats:  # the step statistics beside the pooled features, for the refit below
         net = with_stats(net, [xs_np[i] for i in split[0]], cfg.seed)
     if cfg.head_refit:  # the head to convergence on the training steps (learning/headfit.py)
-        train_y = y.cpu().numpy()[split[0]]
-        refit = refit_head(net, [xs_np[i] for i in split[0]], train_y, [groups[i] for i in split[0]], cfg.seed)
+        seen = np.concatenate(split) if cfg.retrain_all else split[0]  # the steps the network trained on
+        train_y = y.cpu().numpy()[seen]
+        refit = refit_head(net, [xs_np[i] for i in seen], train_y, [groups[i] for i in seen], cfg.seed)
         with torch.no_grad():
             refit["val_accuracy"] = Classify().validate(net, val_x, val_y)["val_accuracy"]
         stages["head_refit"] = refit
         best = Outcome(net.state_dict(), refit["val_accuracy"], best.epoch, best.history)
+    if held_out is not None:  # the split is in the training data now: its figure is the one before
+        stages["retrain_all_val_accuracy_before"] = held_out
+        best = Outcome(net.state_dict(), held_out, best.epoch, best.history)
     train_x, val_x = [xs_np[i] for i in split[0]], [xs_np[i] for i in split[1]]
     novelty = fit_novelty(net, train_x, y.cpu().numpy()[split[0]], val_x, cfg.novelty_quantile)
     recordings = sorted(set(examples.recordings) | set(val.recordings if val is not None else []))
