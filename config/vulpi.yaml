@@ -22,7 +22,7 @@ net:
   dc: false                 # true: the DC bin's power (the frame's mean removed) as one more band; a tie on inner folds, within their draw-to-draw spread, so not taken (README)
   pool: logmean             # the head also reads the log of the window's mean band powers (Welch's estimate); with fc 0 and dropout 0.3, chosen on inner validation folds (README)
   prototypes: 512           # and scores them through an RBF kernel against 512 training windows (a learnt weight per window and class); with l2 0.0003, chosen on inner validation folds (README)
-  stats: false              # true: the step's statistics (mean, std, min, max, skewness, kurtosis per channel) beside the pool, learnt by the refit; a tie on inner folds (three draws), so not taken (README)
+  stats: true               # the step's statistics (mean, std, min, max, skewness, kurtosis per channel) beside the pool, learnt by the refit; with fit.retrain_all, chosen on inner validation folds (README)
 fit:
   lr: 0.005
   batch_size: 32
@@ -41,4 +41,5 @@ fit:
   augment_shift: 0.0        # probability of reading a window shifted into the next one of its run
   ensemble: 3               # LSTMs from seeds 0, 1, 2 merged into one (their mean logits); chosen on inner validation folds (README)
   head_refit: true          # the linear + kernel head fitted again to convergence (L2 logistic regression, C by a grouped 3-fold); chosen on inner validation folds (README)
+  retrain_all: true         # each network trained again on the training and validation steps, for the epochs early stopping chose; with net.stats, chosen on inner validation folds (README)
   frame_loss: 0.0           # weight of the loss after every RNN update of a step (each frame told its class); 0: the step's end only (README)
