@@ -54,14 +54,23 @@ class RunningStats:
         self.sums = np.zeros((4, self.channels))
         self.lo = np.full(self.channels, np.inf)
         self.hi = np.full(self.channels, -np.inf)
+        self._rows = tuple(self.sums)  # views of the sums' rows, made once: added to in place
+        self._scratch = tuple(np.zeros((4, self.channels)))  # the sample, its offset, its square, a product
 
     def update(self, sample: np.ndarray) -> None:
-        f = np.asarray(sample, dtype=np.float64)
+        """Add one sample (channels,): in-place operations on preallocated float64 rows (the sample is
+        cast once; mixed-precision operations cost twice as much), nothing allocated."""
+        f, d, d2, t = self._scratch
+        f[:] = sample
         if self.n == 0:
-            self.first = f.copy()
-        d = f - self.first
-        d2 = d * d
-        self.sums += np.stack([d, d2, d2 * d, d2 * d2])
+            self.first[:] = f
+        s1, s2, s3, s4 = self._rows
+        np.subtract(f, self.first, out=d)
+        s1 += d
+        np.multiply(d, d, out=d2)
+        s2 += d2
+        s3 += np.multiply(d2, d, out=t)
+        s4 += np.multiply(d2, d2, out=t)
         np.minimum(self.lo, f, out=self.lo)
         np.maximum(self.hi, f, out=self.hi)
         self.n += 1
