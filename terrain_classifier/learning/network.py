@@ -105,10 +105,15 @@ class StepInputs(nn.Module):
         self.register_buffer("std", torch.ones(n_inputs))
         self.register_buffer("delta_std", torch.ones(n_inputs))
 
+    def samples(self, step: torch.Tensor) -> torch.Tensor:
+        """A step's samples in the training statistics' units: what the front-end and the step
+        statistics read (the node's ring buffer holds the same)."""
+        return (step - self.mean) / self.std
+
     def frame_parts(self, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Each frame's band powers and channel means (SpectralFrontend.parts) of a step's samples."""
         assert self.spectral is not None
-        return self.spectral.parts((step - self.mean) / self.std)
+        return self.spectral.parts(self.samples(step))
 
     def frame_features(self, step: torch.Tensor) -> torch.Tensor:
         """The front-end's features of a step's frames (frames, features), before their normalisation."""
@@ -186,7 +191,7 @@ class TerrainRNN(StepInputs):
         numpy (core/stepstats.py, as the streaming runtime does), float32 as the rest of the head."""
         if not self.net.stats:
             return pooled
-        rows = [step_stats(((s - self.mean) / self.std).detach().cpu().numpy()) for s in steps]
+        rows = [step_stats(self.samples(s).detach().cpu().numpy()) for s in steps]
         stats = torch.from_numpy(np.stack(rows).astype(np.float32)).to(pooled.device)
         return torch.cat([pooled, stats], dim=1)
 
