@@ -95,3 +95,52 @@ def test_cli_evaluate_walks_and_novelty(
     assert set(d["novelty"]["terrains"]) == {"concrete", "grass", "sand"}
     for r in d["novelty"]["terrains"].values():
         assert 0 <= r["held_out_flagged"] <= 1 and r["held_out_steps"] > 0 and r["known_steps"] > 0
+
+
+@pytest.mark.parametrize("inputs", ["state", "state+frames", "frames"])
+def test_streamed_novelty_score_is_the_batch_score(small_dataset: Path, tmp_path: Path, inputs: str) -> None:
+    """What the node scores at a step's end (StreamingRNN.novelty_input) is what fit scored for the
+    threshold, for each of fit.novelty_inputs' choices."""
+    import torch
+
+    from terrain_classifier.core.netconfig import NetConfig
+    from terrain_classifier.data.datasets import load_steps
+    from terrain_classifier.learning.config import ExperimentConfig, FitConfig
+    from terrain_classifier.learning.training import fit
+
+    net = NetConfig(hidden=8, fc=0, frontend="stft", window=64, hop=32, bands=8)
+    exp = ExperimentConfig(net=net, fit=FitConfig(max_epochs=2, batch_size=16, novelty_inputs=inputs))
+    model = fit(load_steps([small_dataset], exp.spec, exp.segmentation), exp, progress=False).model
+    assert model.novelty is not None and model.novelty.inputs == inputs
+    dims = {"state": 8, "state+frames": 8 + model.net.n_features, "frames": model.net.n_features}[inputs]
+    assert model.novelty.means.shape[1] == dims
+    path = tmp_path / "m.pt"
+    save_model(model, path)
+    loaded = load_model_file(path)
+    walk = simulate_walk(tmp_path / "walk", ["grass", "sand"], 3, speed=5, seed=8)
+    streamed = [s["novelty"] for s in replay(loaded, [walk]).steps]
+    steps = load_steps([walk], exp.spec, exp.segmentation).columns(exp.channels)
+    assert len(streamed) == len(steps) > 0
+    with torch.no_grad():
+        h, feats = model.net.encode_with_features([torch.from_numpy(np.ascontiguousarray(x)) for x in steps])
+    f = np.stack([q.double().mean(0).numpy() for q in feats])
+    batch = {"state": h.numpy(), "state+frames": np.concatenate([h.numpy(), f], axis=1), "frames": f}[inputs]
+    assert np.allclose(streamed, model.novelty.scores(batch), rtol=1e-4, atol=1e-6)
+
+
+def test_novelty_inputs_are_checked_against_the_network() -> None:
+    """fit.novelty_inputs auto: the state and the frames with a front-end, the state without one;
+    frames asked of a network without a front-end is one line naming what is allowed."""
+    from terrain_classifier.core.netconfig import NetConfig
+    from terrain_classifier.learning.config import ConfigError, ExperimentConfig, FitConfig, validate
+
+    stft = NetConfig(hidden=8, fc=0, frontend="stft", window=64, hop=32, bands=8)
+    assert ExperimentConfig(net=stft).novelty_inputs == "state+frames"
+    assert ExperimentConfig(net=stft, fit=FitConfig(retrain_all=True)).novelty_inputs == "state+frames"
+    assert ExperimentConfig(net=stft, fit=FitConfig(novelty_inputs="frames")).novelty_inputs == "frames"
+    assert ExperimentConfig(net=NetConfig(frontend="none")).novelty_inputs == "state"
+    base = ExperimentConfig(net=NetConfig(frontend="none")).to_dict()
+    with pytest.raises(ConfigError, match="fit.novelty_inputs frames reads the front-end's frames.*allowed"):
+        validate({**base, "fit": {**base["fit"], "novelty_inputs": "frames"}}, "test")
+    with pytest.raises(ConfigError, match="novelty_inputs"):
+        validate({**base, "fit": {**base["fit"], "novelty_inputs": "mean"}}, "test")

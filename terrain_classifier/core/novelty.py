@@ -1,8 +1,10 @@
 """Novelty: how unlike every training terrain a step is.
 
-What is scored: the RNN's state at the step's end and, with the front-end, the step's mean of the
-(normalised) frame features beside it (``inputs: state+frames``; chosen on a validation set, see the
-README). The score is the squared Mahalanobis distance to the nearest class mean, with one
+What is scored (``inputs``): the RNN's state at the step's end and, with the front-end, the step's
+mean of the (normalised) frame features beside it (``state+frames``; chosen on a validation set,
+see the README), or those frame features alone (``frames``: nothing learnt in them, so the
+validation steps that set the threshold are held out even when ``fit.retrain_all`` trained the
+network on them). The score is the squared Mahalanobis distance to the nearest class mean, with one
 covariance pooled over the classes (fitted on the training steps, stored in the model file). A step
 whose score exceeds the threshold (a quantile of the scores of the training data's validation
 steps, also stored) is published as ``unknown`` instead of being forced into a known class.
@@ -15,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+NOVELTY_INPUTS = ("state", "state+frames", "frames")
+
 
 @dataclass(frozen=True)
 class Novelty:
@@ -22,7 +26,7 @@ class Novelty:
     precision: np.ndarray  # (hidden, hidden), the inverse of the pooled covariance
     threshold: float
     quantile: float
-    inputs: str = "state"  # state | state+frames: what the score reads (StreamingRNN.novelty_input)
+    inputs: str = "state"  # state | state+frames | frames: what the score reads (StreamingRNN.novelty_input)
     # precision = L L^T: a score is then one vector-matrix product, ||x L - mean L||^2, where the
     # distance to every class mean read the (cache-cold) precision matrix once per class
     _factor: np.ndarray = field(init=False, repr=False, compare=False)
@@ -84,12 +88,12 @@ class Novelty:
         """Read from a model file's metadata; a malformed entry is refused (ValueError) with the reason.
         ``hidden``: the RNN's state size; ``frame_features``: the front-end's (0 without one)."""
         inputs = str(d.get("inputs", "state"))
-        if inputs not in ("state", "state+frames") or (inputs == "state+frames" and not frame_features):
+        if inputs not in NOVELTY_INPUTS or (inputs != "state" and not frame_features):
             raise ValueError(f"novelty inputs {inputs!r} do not fit this network")
-        dim = hidden + (frame_features if inputs == "state+frames" else 0)
+        dim = (hidden if "state" in inputs else 0) + (frame_features if "frames" in inputs else 0)
         means, precision = np.asarray(d["means"], dtype=np.float64), np.asarray(d["precision"], dtype=np.float64)
         if means.ndim != 2 or means.shape[1] != dim or precision.shape != (dim, dim):
-            raise ValueError(f"novelty statistics do not fit a {hidden}-unit RNN state ({inputs}: {dim} values)")
+            raise ValueError(f"novelty statistics do not fit a {hidden}-unit RNN ({inputs}: {dim} values)")
         if not (np.isfinite(means).all() and np.isfinite(precision).all() and np.isfinite(d["threshold"])):
             raise ValueError("novelty statistics hold NaN or Inf")
         return cls(means, precision, float(d["threshold"]), float(d["quantile"]), inputs)

@@ -164,7 +164,10 @@ class StreamingRNN:
 
     def novelty_input(self, inputs: str) -> np.ndarray:
         """What the novelty score reads at a step's end: the last layer's state, and for
-        ``state+frames`` the step's mean (normalised) frame features beside it."""
+        ``state+frames`` the step's mean (normalised) frame features beside it; for ``frames`` those
+        features alone."""
+        if inputs == "frames" and self.frame_sum is not None:
+            return self._frame_mean()
         if inputs == "state+frames" and self.frame_sum is not None and self.steps:
             return np.concatenate([self.h[-1], self._frame_mean()])
         return self.h[-1]

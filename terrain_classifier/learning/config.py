@@ -79,6 +79,10 @@ class FitConfig:
     retrain_all: bool = False
     ft_lr_factor: Annotated[float, Gt(0), Le(1)] = 0.1  # FE+FT: fine-tuning learning rate / lr
     novelty_quantile: Annotated[float, Gt(0), Lt(1)] = 0.99  # of validation novelty scores: the unknown threshold
+    # what the novelty score reads (core/novelty.py); auto: the state and the mean frame features with a
+    # front-end, the state alone without one; frames: the mean frame features alone (nothing learnt: a
+    # held-out threshold with retrain_all too; fewer known steps flagged, fewer novel ones, README)
+    novelty_inputs: Literal["auto", "state", "state+frames", "frames"] = "auto"
 
 
 SECTIONS = {"data": DataConfig, "segmentation": SegmentationConfig, "net": NetConfig, "fit": FitConfig}
@@ -98,6 +102,11 @@ class ExperimentConfig:
             raise ValueError(f"fit.head_refit refits a linear head: it needs net.fc 0, not {self.net.fc}")
         if self.net.stats and not self.fit.head_refit:
             raise ValueError("net.stats' weights are learnt by the head refit only: it needs fit.head_refit true")
+        if self.fit.novelty_inputs in ("state+frames", "frames") and not self.net.frames:
+            raise ValueError(
+                f"fit.novelty_inputs {self.fit.novelty_inputs} reads the front-end's frames: it needs net.frontend "
+                "stft, not none (allowed without one: auto, state)"
+            )
         if self.net.frames:  # a front-end window must fit in the shortest step the segmenter passes
             rate = robot_spec(self.data.robot).sample_rate_hz
             window_s = self.net.window / rate
@@ -106,6 +115,13 @@ class ExperimentConfig:
                     f"net.window of {self.net.window} samples is {window_s:g} s at {rate:g} Hz, longer than "
                     f"segmentation.min_duration_s ({self.segmentation.min_duration_s:g} s): no step would fill a window"
                 )
+
+    @property
+    def novelty_inputs(self) -> str:
+        """What the novelty score reads, ``fit.novelty_inputs`` with ``auto`` resolved."""
+        if self.fit.novelty_inputs != "auto":
+            return self.fit.novelty_inputs
+        return "state+frames" if self.net.frames else "state"
 
     @property
     def spec(self) -> InputSpec:

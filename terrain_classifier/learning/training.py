@@ -217,11 +217,16 @@ def _examples(
 
 
 def fit_novelty(
-    net: TerrainRNN, train: list[np.ndarray], train_labels: np.ndarray, val: list[np.ndarray], quantile: float
+    net: TerrainRNN,
+    train: list[np.ndarray],
+    train_labels: np.ndarray,
+    val: list[np.ndarray],
+    quantile: float,
+    inputs: str = "state",
 ) -> Novelty:
     """The novelty statistics of a trained network: class means and covariance of what it scores
-    (its final state, and with the front-end the step's mean frame features) on the training
-    examples, the threshold a quantile of the validation examples' scores."""
+    (``inputs``: its final state, the step's mean frame features, or both) on the training examples,
+    the threshold a quantile of the validation examples' scores."""
 
     def states(xs: list[np.ndarray]) -> np.ndarray:
         hs, frames = [], []
@@ -230,10 +235,9 @@ def fit_novelty(
                 h, feats = net.encode_with_features(batch)
                 hs.append(h.numpy())
                 frames += [f.double().mean(0).numpy() for f in feats]
-        h = np.concatenate(hs)
-        return np.concatenate([h, np.stack(frames)], axis=1) if net.net.frames else h
+        h, f = np.concatenate(hs), np.stack(frames)
+        return {"state": h, "state+frames": np.concatenate([h, f], axis=1), "frames": f}[inputs]
 
-    inputs = "state+frames" if net.net.frames else "state"
     return Novelty.fit(states(train), train_labels, states(val), quantile, inputs)
 
 
@@ -355,7 +359,7 @@ def fit(
         stages["retrain_all_val_accuracy_before"] = held_out
         best = Outcome(net.state_dict(), held_out, best.epoch, best.history)
     train_x, val_x = [xs_np[i] for i in split[0]], [xs_np[i] for i in split[1]]
-    novelty = fit_novelty(net, train_x, y.cpu().numpy()[split[0]], val_x, cfg.novelty_quantile)
+    novelty = fit_novelty(net, train_x, y.cpu().numpy()[split[0]], val_x, cfg.novelty_quantile, exp.novelty_inputs)
     recordings = sorted(set(examples.recordings) | set(val.recordings if val is not None else []))
     training = {"device": str(device), "mode": mode, "stages": stages, "best_epoch": best.epoch}
     training |= {"epochs_run": len(best.history), "val_accuracy": best.monitor, "recordings": recordings}
