@@ -73,6 +73,10 @@ class FitConfig:
     # after training, the (linear) head fitted again to convergence: an L2 logistic regression on the
     # training steps, its weight by a grouped 3-fold (learning/headfit.py); needs net.fc 0
     head_refit: bool = False
+    # what the refit reads: all (the state, the pooled features and the kernel similarities, each
+    # standardised) or kernel (the raw kernel similarities and the state at a small scale: a kernel
+    # logistic regression with the GRU's state beside it; needs net.prototypes; learning/headfit.py)
+    refit_inputs: Literal["all", "kernel"] = "all"
     # after early stopping chose the epoch on the validation split, each network trained again from its
     # initial weights on the training and validation steps together, for that many epochs, the
     # learning rate following the first run's (supervised training only)
@@ -100,6 +104,11 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if self.fit.head_refit and self.net.fc:
             raise ValueError(f"fit.head_refit refits a linear head: it needs net.fc 0, not {self.net.fc}")
+        if self.fit.refit_inputs == "kernel" and not (self.fit.head_refit and self.net.prototypes):
+            raise ValueError(
+                "fit.refit_inputs kernel refits the kernel head: it needs fit.head_refit true and net.prototypes "
+                f"above 0 (head_refit {str(self.fit.head_refit).lower()}, prototypes {self.net.prototypes})"
+            )
         if self.net.stats and not self.fit.head_refit:
             raise ValueError("net.stats' weights are learnt by the head refit only: it needs fit.head_refit true")
         if self.fit.novelty_inputs in ("state+frames", "frames") and not self.net.frames:

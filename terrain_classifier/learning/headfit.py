@@ -21,6 +21,11 @@ from .network import TerrainRNN
 from .trainer import batches
 
 C_GRID = (0.1, 1.0, 10.0)  # inverse L2 weights tried (scikit-learn's C, on standardised inputs)
+KERNEL_C_GRID = (0.01, 0.1, 1.0, 10.0, 100.0)  # refit_inputs kernel: C tried (raw similarities)
+# refit_inputs kernel: the standardised state's scale beside the raw kernel similarities, i.e. an L2
+# weight on the state's weights 1 / scale^2 times the kernel's (chosen on Vulpi's inner folds, README)
+STATE_SCALE = 0.01
+REFIT_INPUTS = ("all", "kernel")
 
 
 def head_inputs(net: TerrainRNN, steps: list[np.ndarray]) -> np.ndarray:
@@ -47,27 +52,47 @@ def _folds(y: np.ndarray, groups: list[str], seed: int) -> list[tuple[np.ndarray
     return []
 
 
-def refit_head(net: TerrainRNN, steps: list[np.ndarray], y: np.ndarray, groups: list[str], seed: int) -> dict[str, Any]:
+def _scaling(x: np.ndarray, hidden: int, head: int, inputs: str) -> tuple[np.ndarray, np.ndarray]:
+    """The shift and scale that make the regression's inputs ``(x - shift) * scale``: ``all``, every
+    column standardised; ``kernel``, the state standardised then x :data:`STATE_SCALE`, the pooled
+    features left out (scale 0: their weights are 0) and the kernel similarities as they are (a kernel
+    logistic regression: standardising each similarity blew up far prototypes' tiny ones)."""
+    mu, sd = x.mean(0), x.std(0)
+    sd = np.where(sd > 1e-9, sd, 1.0)
+    if inputs == "all":
+        return mu, 1.0 / sd
+    shift, scale = np.zeros(x.shape[1]), np.zeros(x.shape[1])
+    shift[:hidden], scale[:hidden], scale[head:] = mu[:hidden], STATE_SCALE / sd[:hidden], 1.0
+    return shift, scale
+
+
+def refit_head(
+    net: TerrainRNN, steps: list[np.ndarray], y: np.ndarray, groups: list[str], seed: int, inputs: str = "all"
+) -> dict[str, Any]:
     """Fit ``net``'s head (``out`` and ``proto_out``) to the training ``steps`` (labels ``y``, class
-    indices) in place; returns the C chosen and each C's grouped 3-fold accuracy."""
+    indices) in place, reading ``inputs`` (:func:`_scaling`); returns the C chosen and each C's
+    grouped 3-fold accuracy."""
     from sklearn.linear_model import LogisticRegression
 
     if net.fc is not None:
         raise ValueError("fit.head_refit refits a linear head: it needs net.fc 0")
+    if inputs not in REFIT_INPUTS or (inputs == "kernel" and net.proto_out is None):
+        raise ValueError(f"fit.refit_inputs {inputs!r} does not fit this network (kernel needs net.prototypes)")
     x = head_inputs(net, steps)
-    mu, sd = x.mean(0), x.std(0)
-    sd = np.where(sd > 1e-9, sd, 1.0)
-    z = (x - mu) / sd
+    head = net.out.in_features
+    shift, scale = _scaling(x, net.net.hidden, head, inputs)
+    z = (x - shift) * scale
+    grid = KERNEL_C_GRID if inputs == "kernel" else C_GRID
 
     def model(c: float) -> Any:
         return LogisticRegression(C=c, max_iter=5000)
 
     scores: dict[str, float] = {}
     folds = _folds(y, groups, seed)
-    for c in C_GRID if folds else ():
+    for c in grid if folds else ():
         right = sum(int((model(c).fit(z[a], y[a]).predict(z[b]) == y[b]).sum()) for a, b in folds)
         scores[str(c)] = right / sum(len(b) for _, b in folds)
-    best = max(C_GRID, key=lambda c: scores[str(c)]) if folds else 1.0  # the first (strongest L2) on a tie
+    best = max(grid, key=lambda c: scores[str(c)]) if folds else 1.0  # the first (strongest L2) on a tie
     lr = model(best).fit(z, y)
     n_classes = net.out.out_features
     coef = np.zeros((n_classes, z.shape[1]))
@@ -78,12 +103,11 @@ def refit_head(net: TerrainRNN, steps: list[np.ndarray], y: np.ndarray, groups: 
         intercept[rows] = [-lr.intercept_[0] / 2, lr.intercept_[0] / 2]
     else:
         coef[rows], intercept[rows] = lr.coef_, lr.intercept_
-    w = coef / sd  # back to the network's own units
-    b = intercept - w @ mu
-    head = net.out.in_features
+    w = coef * scale  # back to the network's own units
+    b = intercept - w @ shift
     with torch.no_grad():
         net.out.weight.copy_(torch.from_numpy(w[:, :head]))
         net.out.bias.copy_(torch.from_numpy(b))
         if net.proto_out is not None:
             net.proto_out.weight.copy_(torch.from_numpy(w[:, head:]))
-    return {"C": best, "inner_accuracy": scores}
+    return {"C": best, "inner_accuracy": scores, "inputs": inputs}

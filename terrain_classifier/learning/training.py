@@ -350,7 +350,8 @@ def fit(
     if cfg.head_refit:  # the head to convergence on the training steps (learning/headfit.py)
         seen = np.concatenate(split) if cfg.retrain_all else split[0]  # the steps the network trained on
         train_y = y.cpu().numpy()[seen]
-        refit = refit_head(net, [xs_np[i] for i in seen], train_y, [groups[i] for i in seen], cfg.seed)
+        seen_x, seen_groups = [xs_np[i] for i in seen], [groups[i] for i in seen]
+        refit = refit_head(net, seen_x, train_y, seen_groups, cfg.seed, cfg.refit_inputs)
         with torch.no_grad():
             refit["val_accuracy"] = Classify().validate(net, val_x, val_y)["val_accuracy"]
         stages["head_refit"] = refit
