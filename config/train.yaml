@@ -39,5 +39,6 @@ fit:
   augment_shift: 0.0        # probability of reading a step shifted into the next (for fixed windows; 0: off)
   ensemble: 1               # networks from seeds seed, seed + 1, ... merged into one (mean logits); 3 tied on inner folds at 3x the cost (README)
   head_refit: false         # true: the linear head fitted again to convergence after training (learning/headfit.py); 99.60 against 99.74 % on inner folds, so not taken (README)
+  refit_inputs: all         # kernel: the refit as a kernel logistic regression (needs head_refit and net.prototypes, which this config does not take)
   retrain_all: false        # true: each network trained again on the training and validation steps for the epochs early stopping chose; not tried on DyRET (README)
   frame_loss: 0.0           # weight of the loss after every RNN update of a step (each frame told its class); 0: the step's end only (README)

@@ -8,6 +8,11 @@ windows leaves it where that split happened to like it; scikit-learn's solver ta
 optimum, with the L2 weight chosen by a grouped 3-fold over the training steps (a recording never on
 both sides). The refitted head keeps the network's shape, so the model file, streaming and the node
 are unchanged.
+
+``fit.refit_inputs: kernel`` fits a kernel logistic regression instead: the kernel similarities as
+they are and the state, standardised, at a small scale beside them. On Vulpi's inner folds the
+standardised pooled features and similarities let the linear part overfit a few hundred windows,
+where the kernel alone, as the RBF SVM baseline uses it, did not (README, "Choosing").
 """
 
 from __future__ import annotations
