@@ -100,6 +100,33 @@ def test_retrain_all_trains_again_on_the_validation_steps_too(small_dataset: Pat
     assert all(torch.equal(a[k], b[k]) for k in ("mean", "std", "feat_mean", "feat_std"))  # same statistics
 
 
+@pytest.mark.parametrize("stats", [False, True])
+def test_retrain_all_draws_the_prototypes_from_every_labelled_step(small_dataset: Path, stats: bool) -> None:
+    """With fit.retrain_all and fit.head_refit the kernel's prototypes are drawn again before the refit
+    from every labelled step (the network has learnt from them all); without retrain_all, from the
+    training split; the model streams as it predicts."""
+    from terrain_classifier.core.streaming import StreamingRNN
+
+    net = NetConfig(hidden=6, fc=0, frontend="stft", window=32, hop=16, bands=4, pool="logmean", prototypes=1000)
+    refit = FitConfig(max_epochs=2, batch_size=16, head_refit=True, refit_inputs="kernel")
+    exp = ExperimentConfig(net=replace(net, stats=stats), fit=refit)
+    data = load_steps([small_dataset], exp.spec, exp.segmentation)
+    plain = fit(data, exp, progress=False).model
+    assert plain.net.proto_points.shape[0] == plain.info["training"]["train_steps"] < len(data)
+    model = fit(data, replace(exp, fit=replace(exp.fit, retrain_all=True)), progress=False).model
+    assert model.net.proto_points.shape[0] == model.net.net.prototypes == len(data)
+    steps = data.columns(model.channels)
+    pooled = model.net.pooled([torch.from_numpy(np.ascontiguousarray(x)) for x in steps])
+    points = (pooled - model.net.proto_mean) / model.net.proto_std
+    assert torch.allclose(torch.sort(points, dim=0).values, torch.sort(model.net.proto_points, dim=0).values)
+    stream = StreamingRNN(model.runtime())
+    for step, expected in zip(steps[:4], model.predict_proba(steps[:4])):
+        for x in step:
+            stream.update(x)
+        assert np.abs(stream.probabilities() - expected).max() < 1e-5
+        stream.reset()
+
+
 @pytest.mark.parametrize(
     "augment",
     [{"augment_gain": 0.1}, {"augment_shift": 0.5}, {"frame_loss": 0.5}],

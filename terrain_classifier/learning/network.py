@@ -261,7 +261,7 @@ class TerrainRNN(StepInputs):
         the mask of the valid ones (batch, updates): what the result would be had the step ended
         there. With a ``pool`` the head reads the pooled features of the frames so far, as the
         streaming RNN does. Training only (``fit.frame_loss``); the last valid entry is :meth:`forward`."""
-        if self.net.stats:  # training runs without them (training.with_stats adds them for the refit)
+        if self.net.stats:  # training runs without them (training.for_refit adds them for the refit)
             raise ValueError("frame_logits is for training, which runs without net.stats")
         x, lengths = self._padded([self.features(s) for s in steps])
         out, _ = self.rnn(self._packed(x, lengths))

@@ -102,13 +102,15 @@ def _retrained(
     return again.to("cpu").eval()
 
 
-def with_stats(net: TerrainRNN, steps: list[np.ndarray], seed: int) -> TerrainRNN:
-    """``net`` (trained without ``net.stats``) with the step statistics beside its pooled features: the
-    same RNN and training statistics, the head widened (the statistics' weights 0, for
-    :func:`headfit.refit_head` to fit) and the kernel's prototypes drawn again (the same training
-    steps) in the wider space. Gradient descent never sees the statistics: with them in the head from
-    the start, training lowered the held-out figures (README, session 16)."""
-    wide = TerrainRNN(len(net.mean), net.out.out_features, replace(net.net, stats=True))
+def for_refit(net: TerrainRNN, steps: list[np.ndarray], seed: int, stats: bool, prototypes: int) -> TerrainRNN:
+    """``net``'s head rebuilt for :func:`headfit.refit_head` to fit on ``steps``: the same RNN and
+    training statistics; with ``stats`` the step statistics beside the pooled features (their
+    weights 0: ``net`` trained without them); and the kernel's ``prototypes`` drawn again from
+    ``steps`` in that space (with ``fit.retrain_all``, every labelled step, as the network learnt
+    from). Gradient descent never sees the statistics: with them in the head from the start,
+    training lowered the held-out figures (README, session 16)."""
+    cfg = replace(net.net, stats=stats, prototypes=prototypes if net.net.prototypes else 0)
+    wide = TerrainRNN(len(net.mean), net.out.out_features, cfg)
     kept = {k: v for k, v in net.state_dict().items() if not k.startswith(("out.", "proto_"))}
     missing = set(wide.load_state_dict(kept, strict=False).missing_keys)
     assert all(k.startswith(("out.", "proto_")) for k in missing), missing
@@ -305,7 +307,7 @@ def fit(
         exp_net = replace(exp, net=replace(exp.net, prototypes=len(split[0])))
     else:
         exp_net = exp
-    exp_net = replace(exp_net, net=replace(exp_net.net, stats=False))  # added after training: with_stats
+    exp_net = replace(exp_net, net=replace(exp_net.net, stats=False))  # added after training: for_refit
     for k in range(cfg.ensemble):  # member k: seed + k (its initial weights, batch order, augmentation)
         member_cfg = replace(cfg, seed=cfg.seed + k)
         torch.manual_seed(member_cfg.seed)
@@ -345,10 +347,10 @@ def fit(
             merged_val = Classify().validate(net, val_x, val_y)["val_accuracy"]
         stages = {"members": [m[2] for m in members], "merged_val_accuracy": merged_val}
         best = Outcome(net.state_dict(), merged_val, best.epoch, best.history)
-    if exp.net.stats:  # the step statistics beside the pooled features, for the refit below
-        net = with_stats(net, [xs_np[i] for i in split[0]], cfg.seed)
+    seen = np.concatenate(split) if cfg.retrain_all else split[0]  # the steps the network trained on
+    if exp.net.stats or (cfg.retrain_all and cfg.head_refit and exp.net.prototypes):  # for the refit below
+        net = for_refit(net, [xs_np[i] for i in seen], cfg.seed, exp.net.stats, min(exp.net.prototypes, len(seen)))
     if cfg.head_refit:  # the head to convergence on the training steps (learning/headfit.py)
-        seen = np.concatenate(split) if cfg.retrain_all else split[0]  # the steps the network trained on
         train_y = y.cpu().numpy()[seen]
         seen_x, seen_groups = [xs_np[i] for i in seen], [groups[i] for i in seen]
         refit = refit_head(net, seen_x, train_y, seen_groups, cfg.seed, cfg.refit_inputs)
