@@ -12,7 +12,7 @@ from typing import Any
 from . import __version__
 from .core.estimate import DEFAULT_SWITCH_PROBABILITY
 from .data.bags import GROUND_TRUTH_TOPIC
-from .files import write_json
+from .files import finite_or_none, write_json
 
 
 def _delays(figures: dict[str, Any]) -> str:
@@ -385,7 +385,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
     model = load_model_file(args.model)
     kind = {1: "1 (torch archive; terrain convert rewrites it)", 2: "2 (safetensors)"}[model.format_version]
-    print(json.dumps({"file_format": kind, **model.metadata()}, indent=2))
+    print(json.dumps(finite_or_none({"file_format": kind, **model.metadata()}), indent=2, allow_nan=False))
     return 0
 
 

@@ -66,7 +66,11 @@ def test_cli_simulate_train_info(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert main(["train", str(data), "--out", str(model), "--epochs", "2", "--hidden", "8", "--quiet"]) == 0
     capsys.readouterr()
     assert main(["info", str(model)]) == 0
-    meta = json.loads(capsys.readouterr().out)
+
+    def no_nan(name: str) -> None:
+        raise AssertionError(f"terrain info printed {name}: not strict JSON")
+
+    meta = json.loads(capsys.readouterr().out, parse_constant=no_nan)
     assert meta["classes"] == ["concrete", "sand"] and len(meta["channels"]) == 22
     assert meta["training"]["train_steps"] + meta["training"]["val_steps"] == 2 * 2 * 3
     assert meta["experiment"]["net"]["hidden"] == 8 and meta["experiment"]["fit"]["max_epochs"] == 2
