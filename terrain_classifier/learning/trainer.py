@@ -71,6 +71,16 @@ def _train_mode(net: nn.Module) -> None:
             module.eval()
 
 
+def _start(
+    net: nn.Module, cfg: FitConfig, lr: float
+) -> tuple[torch.optim.Optimizer, np.random.Generator, torch.Generator]:
+    """A run's optimiser over the trainable parameters and its draws (batch order, augmentation) from
+    ``cfg.seed``: :func:`train` and :func:`train_schedule` start alike, so a retraining reads the
+    batches in the order its first run did."""
+    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=lr)
+    return opt, np.random.default_rng(cfg.seed), torch.Generator().manual_seed(cfg.seed)
+
+
 def _epoch(
     net: nn.Module,
     objective: Objective,
@@ -139,12 +149,10 @@ def train(
     (per example, the index of the next window of its recording, or -1) feeds ``cfg.augment_shift``."""
     lr = cfg.lr if lr is None else lr
     train_idx, val_idx = split
-    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=lr)
+    opt, rng, gen = _start(net, cfg, lr)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
         opt, mode=objective.mode, factor=cfg.lr_drop_factor, patience=cfg.lr_drop_patience, min_lr=min(cfg.min_lr, lr)
     )
-    rng = np.random.default_rng(cfg.seed)
-    gen = torch.Generator().manual_seed(cfg.seed)
     xva, yva = [xs[i] for i in val_idx], None if y is None else y[val_idx]
     best: dict[str, float] | None = None
     out = Outcome(copy.deepcopy(net.state_dict()), float("nan"), 0)
@@ -180,9 +188,7 @@ def train_schedule(
 ) -> None:
     """Train ``net`` on ``xs[idx]`` for ``len(lrs)`` epochs, epoch k at learning rate ``lrs[k]``: a
     schedule another run chose on its validation split (fit.retrain_all), no selection here."""
-    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=lrs[0] if lrs else cfg.lr)
-    rng = np.random.default_rng(cfg.seed)
-    gen = torch.Generator().manual_seed(cfg.seed)
+    opt, rng, gen = _start(net, cfg, lrs[0] if lrs else cfg.lr)
     for lr in lrs:
         for group in opt.param_groups:
             group["lr"] = lr
