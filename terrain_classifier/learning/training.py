@@ -78,6 +78,11 @@ def set_prototypes(net: TerrainRNN, steps: list[np.ndarray], seed: int) -> None:
         net.proto_points.copy_((pooled[pick] - net.proto_mean) / net.proto_std)
 
 
+def _objective(cfg: FitConfig) -> Classify:
+    """The supervised objective of a member's runs (the first, and fit.retrain_all's again)."""
+    return Classify(cfg.l2, frame_loss=cfg.frame_loss)
+
+
 def _retrained(
     net: TerrainRNN,
     n_inputs: int,
@@ -97,8 +102,7 @@ def _retrained(
     again.load_state_dict({n: b for n, b in net.named_buffers()}, strict=False)
     again.to(xs[0].device)
     lrs = [cfg.lr] + [h["lr"] for h in best.history[: best.epoch - 1]]
-    objective = Classify(cfg.l2, frame_loss=cfg.frame_loss)
-    train_schedule(again, objective, xs, y, np.concatenate(split), cfg, lrs, nexts)
+    train_schedule(again, _objective(cfg), xs, y, np.concatenate(split), cfg, lrs, nexts)
     return again.to("cpu").eval()
 
 
@@ -321,8 +325,7 @@ def fit(
         net.to(device)
 
         def run(lr: float, desc: str, net: TerrainRNN = net, member_cfg: FitConfig = member_cfg) -> Outcome:
-            objective = Classify(member_cfg.l2, frame_loss=member_cfg.frame_loss)
-            return train(net, objective, xs, y, split, member_cfg, lr=lr, desc=desc, progress=progress,
+            return train(net, _objective(member_cfg), xs, y, split, member_cfg, lr=lr, desc=desc, progress=progress,
                          successors=nexts)  # fmt: skip
 
         best = first = run(cfg.lr, "train")
@@ -348,12 +351,12 @@ def fit(
         stages = {"members": [m[2] for m in members], "merged_val_accuracy": merged_val}
         best = Outcome(net.state_dict(), merged_val, best.epoch, best.history)
     seen = np.concatenate(split) if cfg.retrain_all else split[0]  # the steps the network trained on
+    seen_x = [xs_np[i] for i in seen]
     if exp.net.stats or (cfg.retrain_all and cfg.head_refit and exp.net.prototypes):  # for the refit below
-        net = for_refit(net, [xs_np[i] for i in seen], cfg.seed, exp.net.stats, min(exp.net.prototypes, len(seen)))
+        net = for_refit(net, seen_x, cfg.seed, exp.net.stats, min(exp.net.prototypes, len(seen)))
     if cfg.head_refit:  # the head to convergence on the training steps (learning/headfit.py)
-        train_y = y.cpu().numpy()[seen]
-        seen_x, seen_groups = [xs_np[i] for i in seen], [groups[i] for i in seen]
-        refit = refit_head(net, seen_x, train_y, seen_groups, cfg.seed, cfg.refit_inputs)
+        seen_y, seen_groups = y.cpu().numpy()[seen], [groups[i] for i in seen]
+        refit = refit_head(net, seen_x, seen_y, seen_groups, cfg.seed, cfg.refit_inputs)
         with torch.no_grad():
             refit["val_accuracy"] = Classify().validate(net, val_x, val_y)["val_accuracy"]
         stages["head_refit"] = refit
