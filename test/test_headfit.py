@@ -12,11 +12,19 @@ import torch
 
 from terrain_classifier.core.netconfig import NetConfig
 from terrain_classifier.core.streaming import StreamingRNN
-from terrain_classifier.data.datasets import load_steps
+from terrain_classifier.data.datasets import grouped_split, load_steps
 from terrain_classifier.learning.config import ConfigError, ExperimentConfig, FitConfig, load_experiment
-from terrain_classifier.learning.headfit import C_GRID, KERNEL_C_GRID, STATE_SCALE, head_inputs, refit_head
+from terrain_classifier.learning.headfit import (
+    C_GRID,
+    KERNEL_C_GRID,
+    STATE_SCALE,
+    _folds,
+    head_inputs,
+    refit_head,
+    shifted_reads,
+)
 from terrain_classifier.learning.network import TerrainRNN, load_model, save_model
-from terrain_classifier.learning.training import fit, set_normalisation, set_prototypes
+from terrain_classifier.learning.training import fit, set_normalisation, set_prototypes, successors
 
 
 def _steps(n_classes: int, seed: int) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
@@ -88,6 +96,55 @@ def test_the_kernel_refit_is_a_kernel_logistic_regression_beside_the_scaled_stat
         refit_head(TerrainRNN(4, n_classes, replace(cfg, prototypes=0)), steps, y, groups, seed=0, inputs="kernel")
 
 
+def test_shifted_reads_are_the_windows_between_a_step_and_its_successor() -> None:
+    """fit.refit_shifts: each step with a successor read at i / (n + 1) of its length into it, the same
+    length; a step without one (or n 0) gives none."""
+    a, b, c = (np.arange(k, k + 12, dtype=np.float32)[:, None] * [1, -1] for k in (0, 12, 40))
+    reads, origin = shifted_reads([a, b, c], np.array([1, -1, -1]), 3)
+    assert origin.tolist() == [0, 0, 0]
+    both = np.concatenate([a, b])
+    for read, o in zip(reads, (3, 6, 9)):
+        np.testing.assert_array_equal(read, both[o : o + 12])
+    short = np.zeros((4, 2), np.float32)  # a successor shorter than the offset: only the reads it holds
+    reads, origin = shifted_reads([a, short], np.array([1, -1]), 3)
+    assert [len(r) for r in reads] == [12] and origin.tolist() == [0]
+    assert shifted_reads([a, b], np.array([1, -1]), 0)[0] == []
+
+
+def test_the_refit_with_shifted_reads_fits_them_and_scores_its_c_on_the_steps() -> None:
+    """The shifted reads are rows of the kernel regression with their step's class (scikit-learn's on
+    the steps and the reads together, the C it chose), and each C's grouped 3-fold figure is over the
+    steps only, every read in its step's fold."""
+    from sklearn.linear_model import LogisticRegression
+
+    torch.manual_seed(0)
+    cfg = NetConfig(hidden=5, fc=0, frontend="stft", window=16, hop=8, bands=4, pool="logmean", prototypes=30)
+    net = TerrainRNN(4, 3, cfg).eval()
+    steps, y, groups = _steps(3, seed=3)
+    nexts = np.array([k + 3 if k + 3 < len(steps) else -1 for k in range(len(steps))])  # same class and recording
+    set_normalisation(net, steps)
+    set_prototypes(net, steps, seed=0)
+    info = refit_head(net, steps, y, groups, seed=0, inputs="kernel", successors=nexts, shifts=2)
+    reads, origin = shifted_reads(steps, nexts, 2)
+    assert info["shifted_reads"] == len(reads) > len(steps)
+    x = head_inputs(net, steps + reads)
+    rows_y = np.concatenate([y, y[origin]])
+    state = x[:, :5]
+    sd = np.where(state.std(0) > 1e-9, state.std(0), 1.0)
+    z = np.hstack([STATE_SCALE * (state - state.mean(0)) / sd, x[:, net.out.in_features :]])
+    with torch.no_grad():
+        got = torch.softmax(net([torch.from_numpy(s) for s in steps]), dim=1).double().numpy()
+    expected = LogisticRegression(C=info["C"], max_iter=5000).fit(z, rows_y)
+    np.testing.assert_allclose(got, expected.predict_proba(z[: len(steps)]), atol=1e-5)
+    rows_of = np.concatenate([np.arange(len(steps)), origin])
+    c = info["C"]
+    right = 0
+    for a, b in _folds(y, groups, 0):
+        train = np.flatnonzero(np.isin(rows_of, a))
+        right += int((LogisticRegression(C=c, max_iter=5000).fit(z[train], rows_y[train]).predict(z[b]) == y[b]).sum())
+    assert info["inner_accuracy"][str(c)] == right / len(steps)
+
+
 def test_a_class_without_training_steps_is_never_the_result() -> None:
     torch.manual_seed(0)
     net = TerrainRNN(4, 4, NetConfig(hidden=5, fc=0, frontend="stft", window=16, hop=8, bands=4, pool="mean")).eval()
@@ -99,23 +156,31 @@ def test_a_class_without_training_steps_is_never_the_result() -> None:
     assert float(p[:, 3].max()) < 1e-6
 
 
-@pytest.mark.parametrize("stats,inputs", [(False, "all"), (True, "all"), (True, "kernel")])
+@pytest.mark.parametrize("stats,inputs,shifts", [(False, "all", 0), (True, "all", 0), (True, "kernel", 2)])
 def test_fit_with_head_refit_records_it_and_streams(
-    small_dataset: Path, tmp_path: Path, stats: bool, inputs: str
+    small_dataset: Path, tmp_path: Path, stats: bool, inputs: str, shifts: int
 ) -> None:
     """The refit is recorded and changes the result; with ``net.stats`` the head and the kernel read
-    the step statistics too (their weights from the refit alone), and the saved model streams as it
-    predicts."""
+    the step statistics too (their weights from the refit alone), with ``fit.refit_shifts`` the
+    training steps' reads into their successors too, and the saved model streams as it predicts."""
     net = NetConfig(
         hidden=6, fc=0, frontend="stft", window=32, hop=16, bands=4, pool="logmean", prototypes=50, stats=stats
     )
-    fit_cfg = FitConfig(max_epochs=2, batch_size=16, head_refit=True, l2=0.0003, refit_inputs=inputs)
+    fit_cfg = FitConfig(
+        max_epochs=2, batch_size=16, head_refit=True, l2=0.0003, refit_inputs=inputs, refit_shifts=shifts
+    )
     exp = ExperimentConfig(net=net, fit=fit_cfg)
     examples = load_steps([small_dataset], exp.spec, exp.segmentation)
     result = fit(examples, exp, progress=False)
     refit = result.model.info["training"]["stages"]["head_refit"]
     assert refit["C"] in (KERNEL_C_GRID if inputs == "kernel" else C_GRID) and refit["inputs"] == inputs
     assert result.val_accuracy == refit["val_accuracy"]
+    train_idx, _ = grouped_split(examples.groups, fit_cfg.val_fraction, fit_cfg.seed, [str(a) for a in examples.labels])
+    with_successor = int((successors(examples, train_idx) >= 0).sum())  # the refit's steps: the training split
+    if shifts:
+        assert with_successor > 0 and 0 < refit["shifted_reads"] <= shifts * with_successor
+    else:
+        assert refit["shifted_reads"] == 0
     model = result.model
     if stats and inputs == "kernel":  # the statistics reach the result through the kernel only
         assert float(model.net.out.weight[:, 6:].abs().max()) == 0.0
@@ -128,7 +193,7 @@ def test_fit_with_head_refit_records_it_and_streams(
         assert float(model.net.out.weight[:, 6 + width - 6 * len(model.channels) :].abs().min()) > 0
         save_model(model, tmp_path / "m.safetensors")
         model = load_model(tmp_path / "m.safetensors")
-    plain_fit = replace(exp.fit, head_refit=False, refit_inputs="all")
+    plain_fit = replace(exp.fit, head_refit=False, refit_inputs="all", refit_shifts=0)
     plain_exp = replace(exp, net=replace(exp.net, stats=False), fit=plain_fit)
     plain = fit(examples, plain_exp, progress=False).model
     steps = examples.columns(plain.channels)[:6]
@@ -151,3 +216,7 @@ def test_head_refit_needs_a_linear_head() -> None:
         load_experiment(None, [*stft, "net.prototypes=20", "fit.refit_inputs=kernel"])
     with pytest.raises(ConfigError, match="fit.refit_inputs = 'svm' is not allowed"):
         load_experiment(None, ["fit.refit_inputs=svm"])
+    with pytest.raises(ConfigError, match="fit.refit_shifts 3 adds rows to the head's refit: it needs fit.head_refit"):
+        load_experiment(None, ["fit.refit_shifts=3"])
+    with pytest.raises(ConfigError, match="fit.refit_shifts"):
+        load_experiment(None, ["fit.head_refit=true", "fit.refit_shifts=16"])

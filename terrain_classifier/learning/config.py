@@ -77,6 +77,9 @@ class FitConfig:
     # standardised) or kernel (the raw kernel similarities and the state at a small scale: a kernel
     # logistic regression with the GRU's state beside it; needs net.prototypes; learning/headfit.py)
     refit_inputs: Literal["all", "kernel"] = "all"
+    # the refit's rows: each labelled step and, where it has a back-to-back successor of its class (a
+    # wheeled robot's fixed windows), n more reads of it shifted into that successor (learning/headfit.py)
+    refit_shifts: Annotated[int, Ge(0), Le(15)] = 0
     # after early stopping chose the epoch on the validation split, each network trained again from its
     # initial weights on the training and validation steps together, for that many epochs, the
     # learning rate following the first run's (supervised training only)
@@ -104,6 +107,10 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if self.fit.head_refit and self.net.fc:
             raise ValueError(f"fit.head_refit refits a linear head: it needs net.fc 0, not {self.net.fc}")
+        if self.fit.refit_shifts and not self.fit.head_refit:
+            raise ValueError(
+                f"fit.refit_shifts {self.fit.refit_shifts} adds rows to the head's refit: it needs fit.head_refit true"
+            )
         if self.fit.refit_inputs == "kernel" and not (self.fit.head_refit and self.net.prototypes):
             raise ValueError(
                 "fit.refit_inputs kernel refits the kernel head: it needs fit.head_refit true and net.prototypes "

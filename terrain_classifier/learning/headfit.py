@@ -13,6 +13,11 @@ are unchanged.
 they are and the state, standardised, at a small scale beside them. On Vulpi's inner folds the
 standardised pooled features and similarities let the linear part overfit a few hundred windows,
 where the kernel alone, as the RBF SVM baseline uses it, did not (README, "Choosing").
+
+``fit.refit_shifts: n`` gives the regression more rows than there are steps: each labelled step that
+has a back-to-back successor (a wheeled robot's fixed windows) read again at n offsets into it, with
+its class. A fixed window starts wherever the clock put it; the shifted reads are windows the
+recording also holds. The prototypes stay the steps themselves.
 """
 
 from __future__ import annotations
@@ -45,6 +50,23 @@ def head_inputs(net: TerrainRNN, steps: list[np.ndarray]) -> np.ndarray:
     return np.concatenate(out)
 
 
+def shifted_reads(steps: list[np.ndarray], successors: np.ndarray, n: int) -> tuple[list[np.ndarray], np.ndarray]:
+    """Each step with a successor (its index in ``steps``, or -1) read again from ``n`` offsets into it,
+    at i / (n + 1) of its length: the same length, the samples of the two steps back to back. Returns
+    the reads and, per read, the index of the step it was read from."""
+    reads, origin = [], []
+    for i, nxt in enumerate(successors):
+        if nxt < 0 or n == 0:
+            continue
+        both = np.concatenate([steps[i], steps[nxt]])
+        room = min(len(steps[i]), len(steps[nxt]))
+        for o in sorted({int(round(k * len(steps[i]) / (n + 1))) for k in range(1, n + 1)}):
+            if 1 <= o <= room:
+                reads.append(both[o : o + len(steps[i])])
+                origin.append(i)
+    return reads, np.asarray(origin, dtype=int)
+
+
 def _folds(y: np.ndarray, groups: list[str], seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """A grouped 3-fold over the training steps; with fewer than 3 groups a stratified 2-fold; none
     when a class has a single step."""
@@ -72,18 +94,29 @@ def _scaling(x: np.ndarray, hidden: int, head: int, inputs: str) -> tuple[np.nda
 
 
 def refit_head(
-    net: TerrainRNN, steps: list[np.ndarray], y: np.ndarray, groups: list[str], seed: int, inputs: str = "all"
+    net: TerrainRNN,
+    steps: list[np.ndarray],
+    y: np.ndarray,
+    groups: list[str],
+    seed: int,
+    inputs: str = "all",
+    successors: np.ndarray | None = None,
+    shifts: int = 0,
 ) -> dict[str, Any]:
     """Fit ``net``'s head (``out`` and ``proto_out``) to the training ``steps`` (labels ``y``, class
-    indices) in place, reading ``inputs`` (:func:`_scaling`); returns the C chosen and each C's
-    grouped 3-fold accuracy."""
+    indices) in place, reading ``inputs`` (:func:`_scaling`), with ``shifts`` reads of each step into
+    its successor (:func:`shifted_reads`) as more rows; returns the C chosen and each C's grouped
+    3-fold accuracy. The folds are drawn on the steps; a shifted read sits in its step's fold."""
     from sklearn.linear_model import LogisticRegression
 
     if net.fc is not None:
         raise ValueError("fit.head_refit refits a linear head: it needs net.fc 0")
     if inputs not in REFIT_INPUTS or (inputs == "kernel" and net.proto_out is None):
         raise ValueError(f"fit.refit_inputs {inputs!r} does not fit this network (kernel needs net.prototypes)")
-    x = head_inputs(net, steps)
+    reads, origin = shifted_reads(steps, successors, shifts) if successors is not None else ([], np.zeros(0, int))
+    x = head_inputs(net, steps + reads)
+    rows_of = np.concatenate([np.arange(len(steps)), origin])  # per row, the step it is (or was read from)
+    y_rows = y[rows_of]
     head = net.out.in_features
     shift, scale = _scaling(x, net.net.hidden, head, inputs)
     z = (x - shift) * scale
@@ -93,12 +126,12 @@ def refit_head(
         return LogisticRegression(C=c, max_iter=5000)
 
     scores: dict[str, float] = {}
-    folds = _folds(y, groups, seed)
+    folds = [(np.flatnonzero(np.isin(rows_of, a)), b) for a, b in _folds(y, groups, seed)]  # scored on steps
     for c in grid if folds else ():
-        right = sum(int((model(c).fit(z[a], y[a]).predict(z[b]) == y[b]).sum()) for a, b in folds)
+        right = sum(int((model(c).fit(z[a], y_rows[a]).predict(z[b]) == y[b]).sum()) for a, b in folds)
         scores[str(c)] = right / sum(len(b) for _, b in folds)
     best = max(grid, key=lambda c: scores[str(c)]) if folds else 1.0  # the first (strongest L2) on a tie
-    lr = model(best).fit(z, y)
+    lr = model(best).fit(z, y_rows)
     n_classes = net.out.out_features
     coef = np.zeros((n_classes, z.shape[1]))
     intercept = np.full(n_classes, -1e3)  # a class without a training step is never the result
@@ -115,4 +148,4 @@ def refit_head(
         net.out.bias.copy_(torch.from_numpy(b))
         if net.proto_out is not None:
             net.proto_out.weight.copy_(torch.from_numpy(w[:, head:]))
-    return {"C": best, "inner_accuracy": scores, "inputs": inputs}
+    return {"C": best, "inner_accuracy": scores, "inputs": inputs, "shifted_reads": len(reads)}

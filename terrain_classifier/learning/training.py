@@ -199,9 +199,9 @@ def successors(examples: Examples, among: np.ndarray, gap_s: float = 0.1) -> np.
 
 def _examples(
     examples: Examples, val: Examples | None, exp: ExperimentConfig
-) -> tuple[list[np.ndarray], list[str], list[str], tuple[np.ndarray, np.ndarray], np.ndarray | None]:
+) -> tuple[list[np.ndarray], list[str], list[str], tuple[np.ndarray, np.ndarray], np.ndarray]:
     """Arrays, labels and groups of the training (then validation) examples, the (train, val)
-    indices, and with ``fit.augment_shift`` each training example's successor (:func:`successors`)."""
+    indices, and each example's successor (:func:`successors`, within its own side of the split)."""
     if len(examples) < 2:
         raise ValueError(f"too few usable examples to train on ({examples.summary()})")
     if any(lab is None for lab in examples.labels):
@@ -210,14 +210,16 @@ def _examples(
     xs, labels = examples.columns(exp.channels), [str(lab) for lab in examples.labels]
     if val is None:
         split = grouped_split(examples.groups, exp.fit.val_fraction, exp.fit.seed, labels)
-        nexts = successors(examples, split[0]) if exp.fit.augment_shift else None
+        nexts = np.full(len(examples), -1)
+        for side in split:
+            nexts[side] = successors(examples, side)[side]
         return xs, labels, examples.groups, split, nexts
     if not len(val):
         raise ValueError("the validation set is empty")
     split = (np.arange(len(xs)), np.arange(len(xs), len(xs) + len(val)))
-    nexts = None
-    if exp.fit.augment_shift:  # the validation examples come after, and are nobody's successor
-        nexts = np.concatenate([successors(examples, split[0]), np.full(len(val), -1)])
+    nexts = successors(examples, split[0])
+    val_nexts = successors(val, np.arange(len(val)))
+    nexts = np.concatenate([nexts, np.where(val_nexts >= 0, val_nexts + len(xs), -1)])
     labels += [str(lab) for lab in val.labels]
     return xs + val.columns(exp.channels), labels, examples.groups + val.groups, split, nexts
 
@@ -299,6 +301,9 @@ def fit(
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     xs_np, labels, groups, split, nexts = _examples(examples, val, exp)
+    train_nexts = None  # fit.augment_shift reads the training split's successors only
+    if cfg.augment_shift:
+        train_nexts = np.where(np.isin(np.arange(len(nexts)), split[0]), nexts, -1)
     classes = sorted(set(labels)) if classes is None else list(classes)
     if set(labels) - set(classes):
         raise ValueError(f"labels {sorted(set(labels) - set(classes))} are not among the classes {classes}")
@@ -326,7 +331,7 @@ def fit(
 
         def run(lr: float, desc: str, net: TerrainRNN = net, member_cfg: FitConfig = member_cfg) -> Outcome:
             return train(net, _objective(member_cfg), xs, y, split, member_cfg, lr=lr, desc=desc, progress=progress,
-                         successors=nexts)  # fmt: skip
+                         successors=train_nexts)  # fmt: skip
 
         best = first = run(cfg.lr, "train")
         stages = {"first": {"best_epoch": first.epoch, "val_accuracy": first.monitor, "epochs": len(first.history)}}
@@ -335,7 +340,7 @@ def fit(
         net.load_state_dict(best.state)
         if cfg.retrain_all:  # again from the same start, on every labelled step
             chosen.append(net.to("cpu").eval())
-            net = _retrained(net, len(exp.channels), len(classes), exp_net, member_cfg, best, xs, y, split, nexts)
+            net = _retrained(net, len(exp.channels), len(classes), exp_net, member_cfg, best, xs, y, split, train_nexts)
             stages["retrain_all"] = {"epochs": best.epoch, "steps": len(split[0]) + len(split[1])}
         members.append((net.to("cpu").eval(), best, stages))
     net, best, stages = members[0]
@@ -356,7 +361,9 @@ def fit(
         net = for_refit(net, seen_x, cfg.seed, exp.net.stats, min(exp.net.prototypes, len(seen)))
     if cfg.head_refit:  # the head to convergence on the training steps (learning/headfit.py)
         seen_y, seen_groups = y.cpu().numpy()[seen], [groups[i] for i in seen]
-        refit = refit_head(net, seen_x, seen_y, seen_groups, cfg.seed, cfg.refit_inputs)
+        at = {int(i): p for p, i in enumerate(seen)}  # successors as positions in seen_x
+        seen_nexts = np.array([at.get(int(nexts[i]), -1) for i in seen])
+        refit = refit_head(net, seen_x, seen_y, seen_groups, cfg.seed, cfg.refit_inputs, seen_nexts, cfg.refit_shifts)
         with torch.no_grad():
             refit["val_accuracy"] = Classify().validate(net, val_x, val_y)["val_accuracy"]
         stages["head_refit"] = refit
