@@ -42,5 +42,6 @@ fit:
   ensemble: 3               # LSTMs from seeds 0, 1, 2 merged into one (their mean logits); chosen on inner validation folds (README)
   head_refit: true          # the linear + kernel head fitted again to convergence (L2 logistic regression, C by a grouped 3-fold); chosen on inner validation folds (README)
   refit_inputs: kernel      # that refit as a kernel logistic regression (the raw similarities, the state at scale 0.01 beside them); chosen on inner validation folds (README)
+  refit_shifts: 3           # and each fixed window read again at 1/4, 1/2 and 3/4 into the next one of its run, as more rows of that refit; chosen on inner validation folds (README)
   retrain_all: true         # each network trained again on the training and validation steps, for the epochs early stopping chose; with net.stats, chosen on inner validation folds (README)
   frame_loss: 0.0           # weight of the loss after every RNN update of a step (each frame told its class); 0: the step's end only (README)
