@@ -19,7 +19,7 @@ net:
   window: 32                # 0.64 s at 50 Hz
   hop: 16
   bands: 16
-  dc: false                 # true: the DC bin's power (the frame's mean removed) as one more band; a tie on inner folds (sessions 17 and 19: +0.41 on three draws), so not taken (README)
+  dc: true                  # the DC bin's power (the frame's mean removed) as one more band; a tie in sessions 17 and 19, taken in session 20 on top of fit.refit_shifts (inner folds, README)
   pool: logmean             # the head also reads the log of the window's mean band powers (Welch's estimate); with fc 0 and dropout 0.3, chosen on inner validation folds (README)
   prototypes: 512           # and scores them through an RBF kernel against 512 training windows (a learnt weight per window and class); with l2 0.0003, chosen on inner validation folds (README)
   stats: true               # the step's statistics (mean, std, min, max, skewness, kurtosis per channel) beside the pool, learnt by the refit; with fit.retrain_all, chosen on inner validation folds (README)
