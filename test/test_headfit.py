@@ -145,6 +145,50 @@ def test_the_refit_with_shifted_reads_fits_them_and_scores_its_c_on_the_steps() 
     assert info["inner_accuracy"][str(c)] == right / len(steps)
 
 
+@pytest.mark.parametrize("n_prototypes", [60, 25])
+def test_the_refits_folds_can_leave_out_the_held_out_steps_own_prototypes(n_prototypes: int) -> None:
+    """fit.refit_cv_prototypes training: each C's grouped 3-fold figure is the regression's with the
+    held-out steps' own kernel similarities dropped (recomputed by hand), every prototype drawn from
+    the steps (all of them, or some at random); the final fit reads every prototype, as with all."""
+    from sklearn.linear_model import LogisticRegression
+
+    torch.manual_seed(0)
+    cfg = NetConfig(hidden=5, fc=0, frontend="stft", window=16, hop=8, bands=4, pool="logmean", prototypes=n_prototypes)
+    net = TerrainRNN(4, 3, cfg).eval()
+    steps, y, groups = _steps(3, seed=4)
+    set_normalisation(net, steps)
+    pick = set_prototypes(net, steps, seed=0)
+    assert len(set(pick.tolist())) == n_prototypes and pick.max() < len(steps)
+    both = TerrainRNN(4, 3, cfg).eval()
+    both.load_state_dict(net.state_dict())
+    info = refit_head(net, steps, y, groups, seed=0, inputs="kernel", prototype_steps=pick, cv_prototypes="training")
+    plain = refit_head(both, steps, y, groups, seed=0, inputs="kernel")
+    assert info["cv_prototypes"] == "training" and plain["cv_prototypes"] == "all"
+    x = head_inputs(net, steps)
+    head = net.out.in_features
+    state = x[:, :5]
+    sd = np.where(state.std(0) > 1e-9, state.std(0), 1.0)
+    z = np.hstack([STATE_SCALE * (state - state.mean(0)) / sd, x[:, head:]])
+    differs = 0
+    for c in KERNEL_C_GRID:
+        right = left_in = 0
+        for a, b in _folds(y, groups, 0):
+            keep = np.r_[np.arange(5), 5 + np.flatnonzero(~np.isin(pick, b))]  # the state, the others' prototypes
+            lr = LogisticRegression(C=c, max_iter=5000)
+            right += int((lr.fit(z[a][:, keep], y[a]).predict(z[b][:, keep]) == y[b]).sum())
+            left_in += int((LogisticRegression(C=c, max_iter=5000).fit(z[a], y[a]).predict(z[b]) == y[b]).sum())
+        assert info["inner_accuracy"][str(c)] == right / len(steps)
+        assert plain["inner_accuracy"][str(c)] == left_in / len(steps)
+        differs += right != left_in
+    assert differs  # a held-out step's own prototype changes some C's figure: the check can fail
+    expected = LogisticRegression(C=info["C"], max_iter=5000).fit(z, y)
+    with torch.no_grad():
+        got = torch.softmax(net([torch.from_numpy(s) for s in steps]), dim=1).double().numpy()
+    np.testing.assert_allclose(got, expected.predict_proba(z), atol=1e-5)
+    with pytest.raises(ValueError, match="refit_cv_prototypes 'training' needs net.prototypes and their steps"):
+        refit_head(net, steps, y, groups, seed=0, inputs="kernel", cv_prototypes="training")
+
+
 def test_a_class_without_training_steps_is_never_the_result() -> None:
     torch.manual_seed(0)
     net = TerrainRNN(4, 4, NetConfig(hidden=5, fc=0, frontend="stft", window=16, hop=8, bands=4, pool="mean")).eval()
@@ -156,9 +200,11 @@ def test_a_class_without_training_steps_is_never_the_result() -> None:
     assert float(p[:, 3].max()) < 1e-6
 
 
-@pytest.mark.parametrize("stats,inputs,shifts", [(False, "all", 0), (True, "all", 0), (True, "kernel", 2)])
+@pytest.mark.parametrize(
+    "stats,inputs,shifts,cv", [(False, "all", 0, "all"), (True, "all", 0, "all"), (True, "kernel", 2, "training")]
+)
 def test_fit_with_head_refit_records_it_and_streams(
-    small_dataset: Path, tmp_path: Path, stats: bool, inputs: str, shifts: int
+    small_dataset: Path, tmp_path: Path, stats: bool, inputs: str, shifts: int, cv: str
 ) -> None:
     """The refit is recorded and changes the result; with ``net.stats`` the head and the kernel read
     the step statistics too (their weights from the refit alone), with ``fit.refit_shifts`` the
@@ -167,13 +213,15 @@ def test_fit_with_head_refit_records_it_and_streams(
         hidden=6, fc=0, frontend="stft", window=32, hop=16, bands=4, pool="logmean", prototypes=50, stats=stats
     )
     fit_cfg = FitConfig(
-        max_epochs=2, batch_size=16, head_refit=True, l2=0.0003, refit_inputs=inputs, refit_shifts=shifts
-    )
+        max_epochs=2, batch_size=16, head_refit=True, l2=0.0003, refit_inputs=inputs, refit_shifts=shifts,
+        refit_cv_prototypes=cv,
+    )  # fmt: skip
     exp = ExperimentConfig(net=net, fit=fit_cfg)
     examples = load_steps([small_dataset], exp.spec, exp.segmentation)
     result = fit(examples, exp, progress=False)
     refit = result.model.info["training"]["stages"]["head_refit"]
     assert refit["C"] in (KERNEL_C_GRID if inputs == "kernel" else C_GRID) and refit["inputs"] == inputs
+    assert refit["cv_prototypes"] == cv
     assert result.val_accuracy == refit["val_accuracy"]
     train_idx, _ = grouped_split(examples.groups, fit_cfg.val_fraction, fit_cfg.seed, [str(a) for a in examples.labels])
     with_successor = int((successors(examples, train_idx) >= 0).sum())  # the refit's steps: the training split
@@ -193,7 +241,7 @@ def test_fit_with_head_refit_records_it_and_streams(
         assert float(model.net.out.weight[:, 6 + width - 6 * len(model.channels) :].abs().min()) > 0
         save_model(model, tmp_path / "m.safetensors")
         model = load_model(tmp_path / "m.safetensors")
-    plain_fit = replace(exp.fit, head_refit=False, refit_inputs="all", refit_shifts=0)
+    plain_fit = replace(exp.fit, head_refit=False, refit_inputs="all", refit_shifts=0, refit_cv_prototypes="all")
     plain_exp = replace(exp, net=replace(exp.net, stats=False), fit=plain_fit)
     plain = fit(examples, plain_exp, progress=False).model
     steps = examples.columns(plain.channels)[:6]
@@ -220,3 +268,7 @@ def test_head_refit_needs_a_linear_head() -> None:
         load_experiment(None, ["fit.refit_shifts=3"])
     with pytest.raises(ConfigError, match="fit.refit_shifts"):
         load_experiment(None, ["fit.head_refit=true", "fit.refit_shifts=16"])
+    with pytest.raises(ConfigError, match=r"refit_cv_prototypes training .* \(head_refit true, prototypes 0\)"):
+        load_experiment(None, [*stft, "fit.head_refit=true", "fit.refit_cv_prototypes=training"])
+    with pytest.raises(ConfigError, match="fit.refit_cv_prototypes = 'held_out' is not allowed"):
+        load_experiment(None, ["fit.refit_cv_prototypes=held_out"])

@@ -80,6 +80,10 @@ class FitConfig:
     # the refit's rows: each labelled step and, where it has a back-to-back successor of its class (a
     # wheeled robot's fixed windows), n more reads of it shifted into that successor (learning/headfit.py)
     refit_shifts: Annotated[int, Ge(0), Le(15)] = 0
+    # the kernel similarities that the refit's grouped 3-fold (its choice of C) reads: all (every
+    # prototype, a held-out step's own among them) or training (those of the fold's training steps
+    # only, as a new recording has none of its own); needs net.prototypes (learning/headfit.py)
+    refit_cv_prototypes: Literal["all", "training"] = "all"
     # after early stopping chose the epoch on the validation split, each network trained again from its
     # initial weights on the training and validation steps together, for that many epochs, the
     # learning rate following the first run's (supervised training only)
@@ -115,6 +119,12 @@ class ExperimentConfig:
             raise ValueError(
                 "fit.refit_inputs kernel refits the kernel head: it needs fit.head_refit true and net.prototypes "
                 f"above 0 (head_refit {str(self.fit.head_refit).lower()}, prototypes {self.net.prototypes})"
+            )
+        if self.fit.refit_cv_prototypes == "training" and not (self.fit.head_refit and self.net.prototypes):
+            raise ValueError(
+                "fit.refit_cv_prototypes training drops prototypes from the refit's folds: it needs fit.head_refit "
+                f"true and net.prototypes above 0 (head_refit {str(self.fit.head_refit).lower()}, "
+                f"prototypes {self.net.prototypes})"
             )
         if self.net.stats and not self.fit.head_refit:
             raise ValueError("net.stats' weights are learnt by the head refit only: it needs fit.head_refit true")

@@ -18,6 +18,11 @@ where the kernel alone, as the RBF SVM baseline uses it, did not (README, "Choos
 has a back-to-back successor (a wheeled robot's fixed windows) read again at n offsets into it, with
 its class. A fixed window starts wherever the clock put it; the shifted reads are windows the
 recording also holds. The prototypes stay the steps themselves.
+
+``fit.refit_cv_prototypes: training``: in the grouped 3-fold that chooses C, each fold's held-out
+steps lose their own kernel similarities (the prototypes drawn from them), as a step of a new
+recording has no prototype of its own; with ``all`` a held-out step meets itself, at similarity 1,
+and the folds favour a C that trusts that (README, "Choosing").
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ KERNEL_C_GRID = (0.01, 0.1, 1.0, 10.0, 100.0)  # refit_inputs kernel: C tried (r
 # weight on the state's weights 1 / scale^2 times the kernel's (chosen on Vulpi's inner folds, README)
 STATE_SCALE = 0.01
 REFIT_INPUTS = ("all", "kernel")
+CV_PROTOTYPES = ("all", "training")
 
 
 def head_inputs(net: TerrainRNN, steps: list[np.ndarray]) -> np.ndarray:
@@ -102,17 +108,25 @@ def refit_head(
     inputs: str = "all",
     successors: np.ndarray | None = None,
     shifts: int = 0,
+    prototype_steps: np.ndarray | None = None,
+    cv_prototypes: str = "all",
 ) -> dict[str, Any]:
     """Fit ``net``'s head (``out`` and ``proto_out``) to the training ``steps`` (labels ``y``, class
     indices) in place, reading ``inputs`` (:func:`_scaling`), with ``shifts`` reads of each step into
     its successor (:func:`shifted_reads`) as more rows; returns the C chosen and each C's grouped
-    3-fold accuracy. The folds are drawn on the steps; a shifted read sits in its step's fold."""
+    3-fold accuracy. The folds are drawn on the steps; a shifted read sits in its step's fold. With
+    ``cv_prototypes`` training, a fold's held-out steps' own prototypes (``prototype_steps``: per
+    prototype, the index in ``steps`` of the step it is, -1 for none) are left out of that fold."""
     from sklearn.linear_model import LogisticRegression
 
     if net.fc is not None:
         raise ValueError("fit.head_refit refits a linear head: it needs net.fc 0")
     if inputs not in REFIT_INPUTS or (inputs == "kernel" and net.proto_out is None):
         raise ValueError(f"fit.refit_inputs {inputs!r} does not fit this network (kernel needs net.prototypes)")
+    if cv_prototypes not in CV_PROTOTYPES or (
+        cv_prototypes == "training" and (net.proto_out is None or prototype_steps is None)
+    ):
+        raise ValueError(f"fit.refit_cv_prototypes {cv_prototypes!r} needs net.prototypes and their steps")
     reads, origin = shifted_reads(steps, successors, shifts) if successors is not None else ([], np.zeros(0, int))
     x = head_inputs(net, steps + reads)
     rows_of = np.concatenate([np.arange(len(steps)), origin])  # per row, the step it is (or was read from)
@@ -125,10 +139,21 @@ def refit_head(
     def model(c: float) -> Any:
         return LogisticRegression(C=c, max_iter=5000)
 
+    def fold_inputs(b: np.ndarray) -> np.ndarray:
+        """The inputs with held-out steps ``b``'s own prototypes dropped (their columns 0: weight 0)."""
+        if cv_prototypes == "all":
+            return z
+        out = z.copy()
+        out[:, head + np.flatnonzero(np.isin(prototype_steps, b))] = 0.0
+        return out
+
     scores: dict[str, float] = {}
     folds = [(np.flatnonzero(np.isin(rows_of, a)), b) for a, b in _folds(y, groups, seed)]  # scored on steps
+    inputs_of = [fold_inputs(b) for _, b in folds]
     for c in grid if folds else ():
-        right = sum(int((model(c).fit(z[a], y_rows[a]).predict(z[b]) == y[b]).sum()) for a, b in folds)
+        right = sum(
+            int((model(c).fit(zf[a], y_rows[a]).predict(zf[b]) == y[b]).sum()) for (a, b), zf in zip(folds, inputs_of)
+        )
         scores[str(c)] = right / sum(len(b) for _, b in folds)
     best = max(grid, key=lambda c: scores[str(c)]) if folds else 1.0  # the first (strongest L2) on a tie
     lr = model(best).fit(z, y_rows)
@@ -148,4 +173,10 @@ def refit_head(
         net.out.bias.copy_(torch.from_numpy(b))
         if net.proto_out is not None:
             net.proto_out.weight.copy_(torch.from_numpy(w[:, head:]))
-    return {"C": best, "inner_accuracy": scores, "inputs": inputs, "shifted_reads": len(reads)}
+    return {
+        "C": best,
+        "inner_accuracy": scores,
+        "inputs": inputs,
+        "shifted_reads": len(reads),
+        "cv_prototypes": cv_prototypes,
+    }

@@ -63,10 +63,10 @@ def set_normalisation(net: nn.Module, steps: list[np.ndarray]) -> None:
         net.feat_std.copy_(torch.from_numpy(feat_std))
 
 
-def set_prototypes(net: TerrainRNN, steps: list[np.ndarray], seed: int) -> None:
+def set_prototypes(net: TerrainRNN, steps: list[np.ndarray], seed: int) -> np.ndarray:
     """The kernel head's prototypes (``net.prototypes`` of the training steps, drawn at random when
     there are more) and the standardisation of the pooled features, from the training steps'
-    pooled features."""
+    pooled features. Returns, per prototype, the index of the step it is."""
     with torch.no_grad():
         pooled = torch.cat([net.pooled([torch.from_numpy(np.ascontiguousarray(x)) for x in b]) for b in batches(steps)])
     mean, std = channel_stats([pooled.double().numpy()])
@@ -76,6 +76,7 @@ def set_prototypes(net: TerrainRNN, steps: list[np.ndarray], seed: int) -> None:
         net.proto_mean.copy_(torch.from_numpy(mean))
         net.proto_std.copy_(torch.from_numpy(std))
         net.proto_points.copy_((pooled[pick] - net.proto_mean) / net.proto_std)
+    return pick
 
 
 def _objective(cfg: FitConfig) -> Classify:
@@ -106,7 +107,9 @@ def _retrained(
     return again.to("cpu").eval()
 
 
-def for_refit(net: TerrainRNN, steps: list[np.ndarray], seed: int, stats: bool, prototypes: int) -> TerrainRNN:
+def for_refit(
+    net: TerrainRNN, steps: list[np.ndarray], seed: int, stats: bool, prototypes: int
+) -> tuple[TerrainRNN, np.ndarray | None]:
     """``net``'s head rebuilt for :func:`headfit.refit_head` to fit on ``steps``: the same RNN and
     training statistics; with ``stats`` the step statistics beside the pooled features (their
     weights 0: ``net`` trained without them); and the kernel's ``prototypes`` drawn again from
@@ -122,9 +125,8 @@ def for_refit(net: TerrainRNN, steps: list[np.ndarray], seed: int, stats: bool, 
         wide.out.weight.zero_()
         wide.out.weight[:, : net.out.in_features] = net.out.weight
         wide.out.bias.copy_(net.out.bias)
-    if wide.proto_out is not None:
-        set_prototypes(wide, steps, seed)
-    return wide.eval()
+    pick = set_prototypes(wide, steps, seed) if wide.proto_out is not None else None
+    return wide.eval(), pick
 
 
 def check_predictor(predictor: Predictor, exp: ExperimentConfig) -> None:
@@ -311,6 +313,7 @@ def fit(
     xs = [torch.from_numpy(np.ascontiguousarray(x)).to(device) for x in xs_np]
     y = torch.tensor([classes.index(lab) for lab in labels]).to(device)
     members: list[tuple[TerrainRNN, Outcome, dict[str, Any]]] = []
+    proto_steps = None  # per prototype, its step's position among the steps the refit reads
     chosen: list[TerrainRNN] = []  # fit.retrain_all: each member as early stopping chose it
     if exp.net.prototypes > len(split[0]):  # a kernel head on every training window when there are fewer
         exp_net = replace(exp, net=replace(exp.net, prototypes=len(split[0])))
@@ -325,8 +328,8 @@ def fit(
             set_normalisation(net, [xs_np[i] for i in split[0]])
         elif predictor is None:  # the same training steps: the first member's statistics
             net.load_state_dict({n: b for n, b in members[0][0].named_buffers()}, strict=False)
-        if net.proto_out is not None and not members:
-            set_prototypes(net, [xs_np[i] for i in split[0]], cfg.seed)
+        if net.proto_out is not None and not members:  # shared by every member (the first's buffers)
+            proto_steps = set_prototypes(net, [xs_np[i] for i in split[0]], cfg.seed)
         net.to(device)
 
         def run(lr: float, desc: str, net: TerrainRNN = net, member_cfg: FitConfig = member_cfg) -> Outcome:
@@ -358,12 +361,13 @@ def fit(
     seen = np.concatenate(split) if cfg.retrain_all else split[0]  # the steps the network trained on
     seen_x = [xs_np[i] for i in seen]
     if exp.net.stats or (cfg.retrain_all and cfg.head_refit and exp.net.prototypes):  # for the refit below
-        net = for_refit(net, seen_x, cfg.seed, exp.net.stats, min(exp.net.prototypes, len(seen)))
+        net, proto_steps = for_refit(net, seen_x, cfg.seed, exp.net.stats, min(exp.net.prototypes, len(seen)))
     if cfg.head_refit:  # the head to convergence on the training steps (learning/headfit.py)
         seen_y, seen_groups = y.cpu().numpy()[seen], [groups[i] for i in seen]
         at = {int(i): p for p, i in enumerate(seen)}  # successors as positions in seen_x
         seen_nexts = np.array([at.get(int(nexts[i]), -1) for i in seen])
-        refit = refit_head(net, seen_x, seen_y, seen_groups, cfg.seed, cfg.refit_inputs, seen_nexts, cfg.refit_shifts)
+        refit = refit_head(net, seen_x, seen_y, seen_groups, cfg.seed, cfg.refit_inputs, seen_nexts, cfg.refit_shifts,
+                           proto_steps, cfg.refit_cv_prototypes)  # fmt: skip
         with torch.no_grad():
             refit["val_accuracy"] = Classify().validate(net, val_x, val_y)["val_accuracy"]
         stages["head_refit"] = refit
