@@ -41,5 +41,6 @@ fit:
   head_refit: false         # true: the linear head fitted again to convergence after training (learning/headfit.py); 99.60 against 99.74 % on inner folds, so not taken (README)
   refit_inputs: all         # kernel: the refit as a kernel logistic regression (needs head_refit and net.prototypes, which this config does not take)
   refit_shifts: 0           # n more refit rows per step read into its back-to-back successor (needs head_refit; config/vulpi.yaml takes 3)
+  refit_cv_prototypes: all  # training: the refit's C folds without the held-out steps' own prototypes (needs head_refit and net.prototypes)
   retrain_all: false        # true: each network trained again on the training and validation steps for the epochs early stopping chose; not tried on DyRET (README)
   frame_loss: 0.0           # weight of the loss after every RNN update of a step (each frame told its class); 0: the step's end only (README)
