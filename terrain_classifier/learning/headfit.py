@@ -22,7 +22,7 @@ recording also holds. The prototypes stay the steps themselves.
 ``fit.refit_cv_prototypes: training``: in the grouped 3-fold that chooses C, each fold's held-out
 steps lose their own kernel similarities (the prototypes drawn from them), as a step of a new
 recording has no prototype of its own; with ``all`` a held-out step meets itself, at similarity 1,
-and the folds favour a C that trusts that (README, "Choosing").
+so the folds score C on steps less new than a new recording's (README, "Choosing").
 """
 
 from __future__ import annotations
