@@ -34,6 +34,11 @@ class ConfigError(ValueError):
     """A config value or file that cannot be used; the message is one line naming the key."""
 
 
+# the values of fit.refit_inputs and fit.refit_cv_prototypes (learning/headfit.py checks against these)
+RefitInputs = Literal["all", "kernel"]
+RefitCvPrototypes = Literal["all", "training"]
+
+
 @dataclass(frozen=True)
 class DataConfig:
     __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
@@ -76,14 +81,14 @@ class FitConfig:
     # what the refit reads: all (the state, the pooled features and the kernel similarities, each
     # standardised) or kernel (the raw kernel similarities and the state at a small scale: a kernel
     # logistic regression with the GRU's state beside it; needs net.prototypes; learning/headfit.py)
-    refit_inputs: Literal["all", "kernel"] = "all"
+    refit_inputs: RefitInputs = "all"
     # the refit's rows: each labelled step and, where it has a back-to-back successor of its class (a
     # wheeled robot's fixed windows), n more reads of it shifted into that successor (learning/headfit.py)
     refit_shifts: Annotated[int, Ge(0), Le(15)] = 0
     # the kernel similarities that the refit's grouped 3-fold (its choice of C) reads: all (every
     # prototype, a held-out step's own among them) or training (those of the fold's training steps
     # only, as a new recording has none of its own); needs net.prototypes (learning/headfit.py)
-    refit_cv_prototypes: Literal["all", "training"] = "all"
+    refit_cv_prototypes: RefitCvPrototypes = "all"
     # after early stopping chose the epoch on the validation split, each network trained again from its
     # initial weights on the training and validation steps together, for that many epochs, the
     # learning rate following the first run's (supervised training only)

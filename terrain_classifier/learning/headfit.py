@@ -27,11 +27,12 @@ so the folds score C on steps less new than a new recording's (README, "Choosing
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 import torch
 
+from .config import RefitCvPrototypes, RefitInputs
 from .network import TerrainRNN
 from .trainer import batches
 
@@ -40,8 +41,8 @@ KERNEL_C_GRID = (0.01, 0.1, 1.0, 10.0, 100.0)  # refit_inputs kernel: C tried (r
 # refit_inputs kernel: the standardised state's scale beside the raw kernel similarities, i.e. an L2
 # weight on the state's weights 1 / scale^2 times the kernel's (chosen on Vulpi's inner folds, README)
 STATE_SCALE = 0.01
-REFIT_INPUTS = ("all", "kernel")
-CV_PROTOTYPES = ("all", "training")
+REFIT_INPUTS = get_args(RefitInputs)
+CV_PROTOTYPES = get_args(RefitCvPrototypes)
 
 
 def head_inputs(net: TerrainRNN, steps: list[np.ndarray]) -> np.ndarray:
