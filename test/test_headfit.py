@@ -24,7 +24,7 @@ from terrain_classifier.learning.headfit import (
     shifted_reads,
 )
 from terrain_classifier.learning.network import TerrainRNN, load_model, save_model
-from terrain_classifier.learning.training import fit, set_normalisation, set_prototypes, successors
+from terrain_classifier.learning.training import fit, for_refit, set_normalisation, set_prototypes, successors
 
 
 def _steps(n_classes: int, seed: int) -> tuple[list[np.ndarray], np.ndarray, list[str]]:
@@ -187,6 +187,23 @@ def test_the_refits_folds_can_leave_out_the_held_out_steps_own_prototypes(n_prot
     np.testing.assert_allclose(got, expected.predict_proba(z), atol=1e-5)
     with pytest.raises(ValueError, match="refit_cv_prototypes 'training' needs net.prototypes and their steps"):
         refit_head(net, steps, y, groups, seed=0, inputs="kernel", cv_prototypes="training")
+
+
+def test_for_refit_says_which_step_each_prototype_is() -> None:
+    """What fit hands the refit as the prototypes' steps: each prototype of the rebuilt head (with the
+    statistics, in the wider space) is that step's pooled features, standardised."""
+    torch.manual_seed(0)
+    cfg = NetConfig(hidden=5, fc=0, frontend="stft", window=16, hop=8, bands=4, pool="logmean", prototypes=20)
+    net = TerrainRNN(4, 3, cfg).eval()
+    steps, _, _ = _steps(3, seed=5)
+    set_normalisation(net, steps[:30])
+    set_prototypes(net, steps[:30], seed=0)
+    wide, pick = for_refit(net, steps, seed=1, stats=True, prototypes=25)
+    assert pick is not None and len(set(pick.tolist())) == 25 and pick.max() < len(steps)
+    with torch.no_grad():
+        pooled = wide.pooled([torch.from_numpy(steps[i]) for i in pick])
+        np.testing.assert_allclose(wide.proto_points, (pooled - wide.proto_mean) / wide.proto_std, atol=1e-5)
+    assert for_refit(TerrainRNN(4, 3, replace(cfg, prototypes=0)), steps, 1, True, 0)[1] is None
 
 
 def test_a_class_without_training_steps_is_never_the_result() -> None:
