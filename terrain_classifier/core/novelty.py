@@ -13,11 +13,13 @@ steps, also stored) is published as ``unknown`` instead of being forced into a k
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 
-NOVELTY_INPUTS = ("state", "state+frames", "frames")
+# what a novelty score can read (fit.novelty_inputs adds "auto" to these)
+NoveltyInputs = Literal["state", "state+frames", "frames"]
+NOVELTY_INPUTS: tuple[str, ...] = get_args(NoveltyInputs)
 
 
 @dataclass(frozen=True)

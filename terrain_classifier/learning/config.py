@@ -20,6 +20,7 @@ from annotated_types import Ge, Gt, Le, Lt
 
 from ..core.inputs import InputSpec
 from ..core.netconfig import NetConfig
+from ..core.novelty import NoveltyInputs
 from ..core.robots import RobotFileError, load_robot, robot_spec
 from ..core.segmentation import SegmentationConfig
 from ..data.bags import GROUND_TRUTH_TOPIC
@@ -98,7 +99,7 @@ class FitConfig:
     # what the novelty score reads (core/novelty.py); auto: the state and the mean frame features with a
     # front-end, the state alone without one; frames: the mean frame features alone (nothing learnt: a
     # held-out threshold with retrain_all too; fewer known steps flagged, fewer novel ones, README)
-    novelty_inputs: Literal["auto", "state", "state+frames", "frames"] = "auto"
+    novelty_inputs: Literal["auto", NoveltyInputs] = "auto"
 
 
 SECTIONS = {"data": DataConfig, "segmentation": SegmentationConfig, "net": NetConfig, "fit": FitConfig}
