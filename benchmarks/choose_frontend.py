@@ -8,7 +8,11 @@ folds, scored on the one left out; pooled over every inner and outer fold): on V
 validation split is about 40 windows, too few to tell candidates apart. The test folds are not
 read. With ``--repeats R`` the inner folds are drawn R times (repeat r > 0 from other seeds, for the
 inner split and the networks alike; repeat 0 is the single draw): two candidates within a few tenths
-of a point on one draw are told apart, or not, by the spread over the draws. Prints a table (mean
+of a point on one draw are told apart, or not, by the spread over the draws. The grouped protocol's
+splitter (scikit-learn's StratifiedGroupKFold) shuffles only to break ties between recordings of
+equal size, so two draws can hold out the same recordings: the script prints how many of the
+draws' inner splits are distinct, for each outer fold (on Vulpi grouped, 9 of 15 at 3 draws; the
+draws then differ by their network seeds alone). Prints a table (mean
 and SD over the outer folds, and over the repeats, training seconds) and writes JSON.
 
     python benchmarks/choose_frontend.py DATA [--config config/vulpi.yaml] [--protocol grouped|partition]
@@ -46,6 +50,26 @@ def candidate(exp: ExperimentConfig, text: str) -> ExperimentConfig:
     return validate(apply_overrides(exp.to_dict(), settings + overrides), text)
 
 
+def inner_folds(part, inner: int, seed: int, k: int, r: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Draw ``r`` of the inner folds of outer fold ``k``'s training part."""
+    return make_folds(part, inner, seed + 100 + k + 1000 * r)
+
+
+def distinct_inner_splits(examples, folds, inner: int, repeats: int, seed: int) -> list[int]:
+    """For each outer fold, how many of the ``repeats`` draws of its inner folds are different splits
+    (a split: the set of held-out group sets)."""
+    out = []
+    for k, (train, _test) in enumerate(folds):
+        part = examples.subset(train)
+        groups = np.asarray(part.groups)
+        splits = {
+            frozenset(frozenset(groups[ival].tolist()) for _, ival in inner_folds(part, inner, seed, k, r))
+            for r in range(repeats)
+        }
+        out.append(len(splits))
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("data", nargs="+")
@@ -69,6 +93,10 @@ def main() -> None:
     exp = experiment_for(a.data, a.config, a.set)
     examples = load_protocol(a.data, exp, a.protocol, a.folds)
     folds = make_folds(examples, a.folds, fold_seed(a.protocol, None, exp))
+    distinct = distinct_inner_splits(examples, folds, a.inner, a.repeats, exp.fit.seed) if a.repeats > 1 else None
+    if distinct:
+        print(f"distinct inner splits over {a.repeats} draws, per outer fold: {distinct} "
+              f"({sum(distinct)} of {a.repeats * len(folds)})", flush=True)  # fmt: skip
     rows = {}
     for text in a.candidates.split(","):
         cand = candidate(exp, text)
@@ -82,7 +110,7 @@ def main() -> None:
                 if a.inner:
                     right = total = 0
                     model = BASELINES[text] if text in BASELINES else rnn_choice(seeded)
-                    for itrain, ival in make_folds(part, a.inner, exp.fit.seed + 100 + k + 1000 * r):
+                    for itrain, ival in inner_folds(part, a.inner, exp.fit.seed, k, r):
                         held = part.subset(ival)
                         guess, _ = fit_predict(
                             model, part.subset(itrain), held, cand.channels, examples.classes, seeded.fit.seed
@@ -108,7 +136,15 @@ def main() -> None:
     print(f"best front-end on validation: {best}")
     write_json(
         a.json,
-        {"protocol": a.protocol, "folds": a.folds, "inner": a.inner, "data": a.data, "candidates": rows, "best": best},
+        {
+            "protocol": a.protocol,
+            "folds": a.folds,
+            "inner": a.inner,
+            "data": a.data,
+            "candidates": rows,
+            "best": best,
+            "distinct_inner_splits": distinct,
+        },
     )
 
 
