@@ -17,6 +17,7 @@ sources:
     msg_type: sensor_msgs/msg/JointState   # read by index: velocity[0] is the left wheel
     fields: ["velocity[0]", "velocity[1]", "effort[0]", "effort[1]"]
     channels: [vel_left, vel_right, cur_left, cur_right]
+    rate_hz: 15.0           # held between messages on the IMU's 50 Hz clock (net.nyquist reads no band above 7.5 Hz)
 subsets:
   imu: [ang_vel_x, ang_vel_y, ang_vel_z, lin_acc_x, lin_acc_y, lin_acc_z]
   wheels: [vel_left, vel_right, cur_left, cur_right]

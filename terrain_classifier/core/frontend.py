@@ -29,6 +29,20 @@ def band_matrix(window: int, bands: int, dc: bool = False) -> np.ndarray:
     return m
 
 
+def band_keep(window: int, bands: int, dc: bool, sample_rate_hz: float, rates: list[float | None]) -> np.ndarray:
+    """(channels, bands + dc) of 1.0 and 0.0 (``net.nyquist``): 0 for a band of a channel whose source
+    publishes at ``rates[c]`` Hz, slower than the fused ``sample_rate_hz``, and whose lowest bin lies at
+    or above that source's Nyquist frequency. Between its messages the source's reading is held, so
+    the fused samples' power there is the hold's steps, not the terrain's; a band's power times 0 is
+    the floor, a constant feature that the training statistics make 0. The DC band is always kept."""
+    keep = np.ones((len(rates), bands + dc))
+    lowest = [group[0] * sample_rate_hz / window for group in np.array_split(np.arange(1, window // 2 + 1), bands)]
+    for c, rate in enumerate(rates):
+        if rate is not None and rate < sample_rate_hz:
+            keep[c, dc:] = [float(f < rate / 2) for f in lowest]
+    return keep
+
+
 def taper(window: int) -> np.ndarray:
     """The Hann taper, scaled so that the band powers do not depend on the window length."""
     w = np.hanning(window + 2)[1:-1]

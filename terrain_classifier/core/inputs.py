@@ -28,10 +28,16 @@ class Source:
     msg_type: str
     fields: tuple[str, ...]
     channels: tuple[str, ...]
+    # the rate the source publishes at, where it is slower than the fused sample rate (its readings are
+    # held between messages, so the fused samples' spectrum above rate_hz / 2 is the hold's steps);
+    # None: the fused rate
+    rate_hz: float | None = None
 
     def __post_init__(self) -> None:
         if len(self.fields) != len(self.channels):
             raise ValueError(f"source {self.name}: {len(self.fields)} fields but {len(self.channels)} channels")
+        if self.rate_hz is not None and not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise ValueError(f"source {self.name}: rate_hz must be a positive number, not {self.rate_hz!r}")
 
     def extractor(self) -> Callable[[Any], list[float]]:
         getters = [_field_getter(f) for f in self.fields]
@@ -103,7 +109,7 @@ class InputSpec:
         unknown = set(topics) - {s.name for s in self.sources}
         if unknown:
             raise ValueError(f"unknown sources {sorted(unknown)}; known: {[s.name for s in self.sources]}")
-        new = tuple(Source(s.name, topics.get(s.name, s.topic), s.msg_type, s.fields, s.channels) for s in self.sources)
+        new = tuple(replace(s, topic=topics.get(s.name, s.topic)) for s in self.sources)
         return replace(self, sources=new)
 
     def to_dict(self) -> dict[str, Any]:
@@ -115,6 +121,7 @@ class InputSpec:
                     "msg_type": s.msg_type,
                     "fields": list(s.fields),
                     "channels": list(s.channels),
+                    **({"rate_hz": s.rate_hz} if s.rate_hz is not None else {}),
                 }
                 for s in self.sources
             ],
@@ -129,7 +136,15 @@ class InputSpec:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> InputSpec:
         sources = tuple(
-            Source(s["name"], s["topic"], s["msg_type"], tuple(s["fields"]), tuple(s["channels"])) for s in d["sources"]
+            Source(
+                s["name"],
+                s["topic"],
+                s["msg_type"],
+                tuple(s["fields"]),
+                tuple(s["channels"]),
+                None if s.get("rate_hz") is None else float(s["rate_hz"]),
+            )
+            for s in d["sources"]
         )
         spec = cls(
             sources,
@@ -147,9 +162,12 @@ class InputSpec:
         if not spec.robot:  # written before the robot's name was kept: the shipped robot it equals, if any
             from .robots import known_robots, robot_spec
 
-            unnamed = {**spec.to_dict(), "clock_fallbacks": []}  # files before it was kept have none
+            def unnamed(d: dict[str, Any]) -> dict[str, Any]:  # files before the name was kept have neither
+                sources = [{k: v for k, v in s.items() if k != "rate_hz"} for s in d["sources"]]
+                return {**d, "sources": sources, "robot": "", "clock_fallbacks": []}
+
             for name in known_robots():
-                if {**robot_spec(name).to_dict(), "robot": "", "clock_fallbacks": []} == unnamed:
+                if unnamed(robot_spec(name).to_dict()) == unnamed(spec.to_dict()):
                     return replace(spec, robot=name)
         return spec
 

@@ -42,6 +42,8 @@ def expected_weights(config: NetConfig, n_inputs: int, n_classes: int) -> dict[s
     if config.frames:
         n_features = frontend.n_features(n_inputs, config.band_columns)
         shapes |= {"spectral.band": (config.window // 2 + 1, config.band_columns), "spectral.hann": (config.window,)}
+        if config.nyquist:
+            shapes["spectral.keep"] = (n_inputs, config.band_columns)
         shapes |= {"feat_mean": (n_features,), "feat_std": (n_features,)}
     else:
         n_features = (2 if config.deltas else 1) * n_inputs
@@ -263,6 +265,8 @@ def check_positive(path: Path, weights: dict[str, np.ndarray], config: NetConfig
     positive = ["std", "delta_std"] + ["feat_std"] * config.frames + ["proto_std"] * bool(config.prototypes)
     if not all((weights[k] > 0).all() for k in positive):
         raise ModelFileError(f"{path}: normalisation std must be positive")
+    if config.nyquist and not np.isin(weights["spectral.keep"], (0.0, 1.0)).all():
+        raise ModelFileError(f"{path}: weights spectral.keep must hold 0 (a band left out) or 1 only")
 
 
 def load_model_file(path: str | Path) -> ModelFile:

@@ -45,6 +45,10 @@ class NetConfig:
     # the step's statistics (each channel's mean, std, min, max, skewness, kurtosis: core/stepstats.py)
     # beside the pooled features, for the linear head and the kernel; learnt by fit.head_refit only
     stats: bool = False
+    # stft: each channel of a robot-file source that publishes slower than the fused rate (its rate_hz)
+    # reads no band at or above that source's Nyquist frequency (the held readings' steps; the band's
+    # power is set to the floor: core/frontend.band_keep, set at training and stored in the model)
+    nyquist: bool = False
 
     def __post_init__(self) -> None:
         if self.cell not in ("gru", "lstm"):
@@ -59,6 +63,10 @@ class NetConfig:
             raise ValueError(f"net.dc must be true or false, not {self.dc!r}")
         if not isinstance(self.stats, bool):
             raise ValueError(f"net.stats must be true or false, not {self.stats!r}")
+        if not isinstance(self.nyquist, bool):
+            raise ValueError(f"net.nyquist must be true or false, not {self.nyquist!r}")
+        if self.nyquist and self.frontend == "none":
+            raise ValueError("net.nyquist leaves out bands of the front-end's frames: it needs net.frontend stft")
         if self.stats and self.pool == "none":
             raise ValueError(
                 "net.stats are read beside the step's pooled frame features: it needs net.pool mean or logmean"

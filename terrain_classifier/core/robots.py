@@ -51,6 +51,7 @@ class SourceEntry:
     msg_type: Name
     fields: tuple[Name, ...]
     channels: tuple[Name, ...]
+    rate_hz: Annotated[float, Gt(0)] | None = None  # where slower than sample_rate_hz: held between messages
 
 
 @dataclass(frozen=True)
@@ -168,7 +169,12 @@ def _spec(entry: RobotEntry, where: str) -> InputSpec:
             if c in owner:
                 raise RobotFileError(f"{key}.channels: duplicate channel {c!r} (also in source {owner[c]})")
             owner[c] = s.name
-        sources.append(Source(s.name, s.topic, s.msg_type, tuple(s.fields), tuple(s.channels)))
+        if s.rate_hz is not None and s.rate_hz > entry.sample_rate_hz:
+            raise RobotFileError(
+                f"{key}.rate_hz: {s.rate_hz:g} Hz is above the fused sample_rate_hz ({entry.sample_rate_hz:g} Hz); "
+                "give it only for a source slower than the fused rate"
+            )
+        sources.append(Source(s.name, s.topic, s.msg_type, tuple(s.fields), tuple(s.channels), s.rate_hz))
     if entry.clock not in names:
         raise RobotFileError(f"{where}: clock {entry.clock!r} is not a source (sources: {', '.join(names)})")
     for fallback in entry.clock_fallbacks:

@@ -68,6 +68,7 @@ class StreamingRNN:
             self.window, self.hop = cfg.window, cfg.hop
             self.band = frontend.band_matrix(self.window, cfg.bands, cfg.dc)
             self.hann = frontend.taper(self.window)
+            self.keep = np.asarray(w["spectral.keep"], dtype=np.float64) if cfg.nyquist else None  # net.nyquist
             self.feat_mean, self.feat_std = f32("feat_mean"), f32("feat_std")
             self._order = np.arange(self.window)
             # the last window of normalised samples; a step's first frame is read only once the step has
@@ -134,6 +135,8 @@ class StreamingRNN:
         if self.count >= self.window and (self.count - self.window) % self.hop == 0:
             frame = self.ring[(self._order + self.count) % self.window]  # oldest first
             power, mean = frontend.frame_power(frame, self.hann, self.band)
+            if self.keep is not None:
+                power = power * self.keep
             if self.pool == "logmean":
                 self.power_sum += power
                 self.mean_sum += mean

@@ -141,6 +141,17 @@ class ExperimentConfig:
                 f"fit.novelty_inputs {self.fit.novelty_inputs} reads the front-end's frames: it needs net.frontend "
                 "stft, not none (allowed without one: auto, state)"
             )
+        if self.net.nyquist:
+            spec = robot_spec(self.data.robot)
+            slow = {
+                c for s in spec.sources if s.rate_hz is not None and s.rate_hz < spec.sample_rate_hz for c in s.channels
+            }
+            if not slow & set(spec.resolve_channels(self.data.sensors)):
+                raise ValueError(
+                    f"net.nyquist leaves out the bands of a source slower than the fused rate, and robot "
+                    f"{self.data.robot}'s file gives no rate_hz below {spec.sample_rate_hz:g} Hz for a source "
+                    f"of data.sensors {self.data.sensors}: set net.nyquist false"
+                )
         if self.net.frames:  # a front-end window must fit in the shortest step the segmenter passes
             rate = robot_spec(self.data.robot).sample_rate_hz
             window_s = self.net.window / rate

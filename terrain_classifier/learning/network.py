@@ -62,13 +62,19 @@ def normalise(
 class SpectralFrontend(nn.Module):
     """The causal spectral front-end in torch (core/frontend.py): normalised samples (T, C) -> each
     complete frame's band powers and channel means (:meth:`parts`; ``features_of`` makes them the
-    frame features)."""
+    frame features). With ``keep_channels`` (``net.nyquist``), a (channels, bands) buffer of 1 and 0
+    multiplies the band powers (frontend.band_keep; all 1 until training sets it from the robot file)."""
 
-    def __init__(self, window: int, hop: int, bands: int, dc: bool) -> None:
+    def __init__(self, window: int, hop: int, bands: int, dc: bool, keep_channels: int = 0) -> None:
         super().__init__()
         self.window, self.hop = window, hop
         self.register_buffer("band", torch.from_numpy(frontend.band_matrix(window, bands, dc)).float())
         self.register_buffer("hann", torch.from_numpy(frontend.taper(window)).float())
+        self.keep: torch.Tensor | None
+        if keep_channels:
+            self.register_buffer("keep", torch.ones(keep_channels, bands + dc))
+        else:
+            self.keep = None
 
     def parts(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Each complete frame's band powers (frames, C, bands) and channel means (frames, C, 1)."""
@@ -77,7 +83,8 @@ class SpectralFrontend(nn.Module):
         frames = z.unfold(0, self.window, self.hop)  # (K, C, window)
         m = frames.mean(dim=-1, keepdim=True)
         spec = torch.fft.rfft((frames - m) * self.hann, dim=-1)
-        return (spec.real**2 + spec.imag**2) @ self.band, m
+        power = (spec.real**2 + spec.imag**2) @ self.band
+        return (power if self.keep is None else power * self.keep), m
 
 
 def features_of(power: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
@@ -92,10 +99,12 @@ class StepInputs(nn.Module):
     alike: the training statistics (mean, std, delta_std buffers), and the front-end with the
     training statistics of its features (feat_mean, feat_std), all fixed after training (causal)."""
 
-    def __init__(self, n_inputs: int, deltas: bool, norm: str, frames: tuple[int, int, int, bool] | None) -> None:
+    def __init__(
+        self, n_inputs: int, deltas: bool, norm: str, frames: tuple[int, int, int, bool] | None, nyquist: bool = False
+    ) -> None:
         super().__init__()
         self.deltas, self.norm = deltas, norm
-        self.spectral = SpectralFrontend(*frames) if frames else None
+        self.spectral = SpectralFrontend(*frames, keep_channels=n_inputs if nyquist else 0) if frames else None
         columns = frames[2] + frames[3] if frames else 0  # the bands, and the DC band with dc
         self.n_features = frontend.n_features(n_inputs, columns) if frames else (2 if deltas else 1) * n_inputs
         if frames:
@@ -135,7 +144,7 @@ class TerrainRNN(StepInputs):
     (with a ``pool`` beside it, and with ``prototypes`` the kernel head's logits added)."""
 
     def __init__(self, n_inputs: int, n_classes: int, net: NetConfig) -> None:
-        super().__init__(n_inputs, net.deltas, net.norm, net.spectral)
+        super().__init__(n_inputs, net.deltas, net.norm, net.spectral, net.nyquist)
         self.net = net
         rnn_cls = nn.GRU if net.cell == "gru" else nn.LSTM
         n_features = self.n_features

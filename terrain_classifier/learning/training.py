@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..core import frontend
 from ..core.novelty import Novelty
 from ..data.datasets import Examples, grouped_split
 from .config import ExperimentConfig, FitConfig
@@ -61,6 +62,19 @@ def set_normalisation(net: nn.Module, steps: list[np.ndarray]) -> None:
         feat_mean, feat_std = channel_stats(frames)
         net.feat_mean.copy_(torch.from_numpy(feat_mean))
         net.feat_std.copy_(torch.from_numpy(feat_std))
+
+
+def set_band_keep(net: nn.Module, exp: ExperimentConfig) -> None:
+    """``net.nyquist``: the front-end's band mask from the robot file's source rates (before the
+    front-end's training statistics, which read the masked bands)."""
+    spectral = getattr(net, "spectral", None)
+    if spectral is None or spectral.keep is None:
+        return
+    rate_of = {c: s.rate_hz for s in exp.spec.sources for c in s.channels}
+    keep = frontend.band_keep(
+        exp.net.window, exp.net.bands, exp.net.dc, exp.spec.sample_rate_hz, [rate_of[c] for c in exp.channels]
+    )
+    spectral.keep.copy_(torch.from_numpy(keep).float())
 
 
 def set_prototypes(net: TerrainRNN, steps: list[np.ndarray], seed: int) -> np.ndarray:
@@ -137,6 +151,10 @@ def check_predictor(predictor: Predictor, exp: ExperimentConfig) -> None:
         raise ValueError(
             f"the predictor reads {len(predictor.channels)} channels ({', '.join(predictor.channels)}), "
             f"data.sensors gives {len(exp.channels)}: train with the predictor's sensors"
+        )
+    if exp.net.nyquist:
+        raise ValueError(
+            "net.nyquist is not available on a predictor (its front-end reads every band): set net.nyquist false"
         )
 
 
@@ -325,6 +343,7 @@ def fit(
         torch.manual_seed(member_cfg.seed)
         net = build_net(len(exp.channels), len(classes), exp_net, predictor)
         if predictor is None and not members:
+            set_band_keep(net, exp)
             set_normalisation(net, [xs_np[i] for i in split[0]])
         elif predictor is None:  # the same training steps: the first member's statistics
             net.load_state_dict({n: b for n, b in members[0][0].named_buffers()}, strict=False)
