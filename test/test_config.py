@@ -4,12 +4,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from test_importers import _write_wheeled  # noqa: I001
 
 from terrain_classifier.cli import main
+from terrain_classifier.core.modelfile import ModelFileError, load_model_file, write_tagged
+from terrain_classifier.core.streaming import StreamingRNN
 from terrain_classifier.data.importers.wheeled import import_wheeled
 from terrain_classifier.learning.config import ConfigError, ExperimentConfig, experiment_for, load_experiment
+from terrain_classifier.learning.crossval import load_protocol
+from terrain_classifier.learning.network import save_model
+from terrain_classifier.learning.training import fit
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -32,12 +38,29 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
         ("fit.lr", "not of the form section.key=value"),
         ("data.sensors=legs", "unknown sensor subset 'legs'"),
         ("data.robot=tank", "data.robot: unknown robot 'tank'; known: dyret, husky"),
+        ("net.nyquist=2", "net.nyquist = 2 is not allowed: input should be a valid boolean"),
+        ("net.nyquist=true", "robot dyret's file gives no rate_hz below 100 Hz for a source of data.sensors all"),
     ],
 )
 def test_bad_values_are_one_line_naming_the_key(override: str, message: str) -> None:
     with pytest.raises(ConfigError) as e:
         load_experiment(None, [override])
     assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_nyquist_needs_a_slow_source_and_the_front_end() -> None:
+    """net.nyquist reads the robot file's source rates: only a source slower than the fused rate has
+    bands to leave out (the Husky's wheels at 15 Hz on a 50 Hz clock; none among its IMU's)."""
+    vulpi = load_experiment(CONFIG / "vulpi.yaml", ["net.nyquist=true"])
+    assert vulpi.net.nyquist and vulpi.spec.source("wheels").rate_hz == 15.0
+    with pytest.raises(ConfigError, match="robot husky's file gives no rate_hz below 50 Hz .* data.sensors imu"):
+        load_experiment(CONFIG / "vulpi.yaml", ["net.nyquist=true", "data.sensors=imu"])
+    with pytest.raises(
+        ConfigError, match="net.nyquist leaves out bands of the front-end's frames: it needs net.frontend stft"
+    ):
+        load_experiment(CONFIG / "vulpi.yaml", ["net.nyquist=true", "net.frontend=none", "net.pool=none",
+                                                 "net.prototypes=0", "net.stats=false", "fit.refit_inputs=all",
+                                                 "fit.refit_shifts=0"])  # fmt: skip
 
 
 def test_bad_files_and_sections(tmp_path: Path) -> None:
@@ -104,6 +127,33 @@ def husky_bags(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = src.parent / "bags"
     import_wheeled(src, out)
     return out
+
+
+def test_nyquist_model_leaves_out_the_held_wheels_bands(husky_bags: Path, tmp_path: Path) -> None:
+    """Trained with net.nyquist, the model keeps which bands it reads (spectral.keep: the wheels' bands
+    from 7.8 Hz, above their 7.5 Hz Nyquist, left out), loads it back, and the node runs it as the
+    batch does; a file whose mask is not 0 or 1 is refused."""
+    exp = experiment_for([husky_bags], CONFIG / "vulpi.yaml", ["net.nyquist=true", "fit.max_epochs=2",
+                         "fit.ensemble=2", "fit.threads=1"])  # fmt: skip
+    examples = load_protocol([husky_bags], exp, "grouped", 2)
+    model = fit(examples, exp, progress=False).model
+    save_model(model, tmp_path / "m.safetensors")
+    runtime = load_model_file(tmp_path / "m.safetensors")
+    keep = runtime.weights["spectral.keep"]
+    wheels = [exp.channels.index(c) for c in exp.spec.source("wheels").channels]
+    assert keep.shape == (10, 17) and np.delete(keep, wheels, axis=0).all()  # 16 bands and DC, per channel
+    np.testing.assert_array_equal(keep[wheels], np.broadcast_to([1.0] * 5 + [0.0] * 12, (4, 17)))  # DC, 1.6-6.3 Hz
+    steps = examples.columns(exp.channels)[:6]
+    stream = StreamingRNN(runtime)
+    for step, expected in zip(steps, model.predict_proba(steps)):
+        for x in step:
+            stream.update(x)
+        np.testing.assert_allclose(stream.probabilities(), expected, atol=1e-5)
+        stream.reset()
+    half = {**runtime.weights, "spectral.keep": keep * 0.5}
+    write_tagged(tmp_path / "half.safetensors", runtime.metadata(), half)
+    with pytest.raises(ModelFileError, match="spectral.keep must hold 0 .* or 1 only"):
+        load_model_file(tmp_path / "half.safetensors")
 
 
 def test_the_robot_comes_with_the_data(husky_bags: Path, small_dataset: Path) -> None:

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from terrain_classifier.cli import main
-from terrain_classifier.core.inputs import MessageDecoder
+from terrain_classifier.core.inputs import InputSpec, MessageDecoder
 from terrain_classifier.core.robots import RobotFileError, load_robot, robot_path
 from terrain_classifier.data.bags import TYPESTORE, bag_topics, read_records, source_messages
 from terrain_classifier.data.importers import ImportFormatError
@@ -29,6 +29,11 @@ def test_shipped_robots() -> None:
     assert husky.spec.source("wheels").fields[2] == "effort[0]" and husky.segmentation["mode"] == "fixed"
     assert not MessageDecoder(husky.spec).reads_raw("/wheels")  # JointState: the message path
     assert MessageDecoder(dyret.spec).reads_raw("/dyret/sensor/imu")  # Imu: the CDR fast path
+    # the wheels publish at 15 Hz, held on the IMU's 50 Hz clock; DyRET's sources all at the fused rate
+    assert husky.spec.source("wheels").rate_hz == 15.0 and husky.spec.source("imu").rate_hz is None
+    assert all(s.rate_hz is None for s in dyret.spec.sources)
+    again = InputSpec.from_dict(husky.spec.to_dict())  # what a model file keeps
+    assert again == husky.spec and "rate_hz" not in dyret.spec.to_dict()["sources"][0]
 
 
 def _edit(path: str, value: object) -> dict:
@@ -70,6 +75,8 @@ def _edit(path: str, value: object) -> dict:
         ("colour", "red", "unknown key colour"),
         ("segmentation/channel", "knee_z", "segmentation.channel 'knee_z' is not a channel"),
         ("segmentation/off_threshold", 20.0, "segmentation: segmentation off_threshold must be below on_threshold"),
+        ("sources/0/rate_hz", 0, "sources[0].rate_hz = 0 is not allowed: input should be greater than 0"),
+        ("sources/0/rate_hz", 250.0, "sources[fl].rate_hz: 250 Hz is above the fused sample_rate_hz (100 Hz)"),
     ],
 )
 def test_bad_robot_files_are_one_line_naming_the_key(tmp_path: Path, path: str, value: object, message: str) -> None:

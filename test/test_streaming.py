@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from terrain_classifier.core.frontend import POWER_EPS, band_keep
 from terrain_classifier.core.netconfig import NetConfig
 from terrain_classifier.core.robots import robot_spec
 from terrain_classifier.core.segmentation import SegmentationConfig
@@ -82,10 +83,11 @@ def _frontend_model(
     prototypes: int = 0,
     dc: bool = False,
     stats: bool = False,
+    nyquist: bool = False,
 ) -> TerrainModel:
     net_cfg = NetConfig(
         cell=cell, hidden=16, layers=layers, fc=fc, frontend="stft", window=window, hop=hop, bands=bands, pool=pool,
-        prototypes=prototypes, dc=dc, stats=stats,
+        prototypes=prototypes, dc=dc, stats=stats, nyquist=nyquist,
     )  # fmt: skip
     return _lively(net_cfg, ["a", "b", "c"], seed=2)
 
@@ -125,7 +127,12 @@ def test_frontend_streaming_equals_batch(
     step length from one window up, including lengths that end between two frames (with a ``pool``
     the head's pooled frame features too, with ``prototypes`` the kernel head on them, and with
     ``stats`` the step statistics from running sums, a flat channel among them)."""
-    model = _frontend_model(cell, layers, window, hop, bands, fc, pool, prototypes, dc, stats)
+    _check_streams_as_batch(_frontend_model(cell, layers, window, hop, bands, fc, pool, prototypes, dc, stats))
+
+
+def _check_streams_as_batch(model: TerrainModel) -> None:
+    cfg = model.net.net
+    window, hop, prototypes = cfg.window, cfg.hop, cfg.prototypes
     rng = np.random.default_rng(1)
     lengths = [window, window + 1, window + hop - 1, window + hop, *rng.integers(window, 600, 20)]
     steps = [(rng.normal(size=(n, 10)) * 2 + np.sin(np.arange(n) / 3)[:, None]).astype(np.float32) for n in lengths]
@@ -149,6 +156,36 @@ def test_frontend_streaming_equals_batch(
     assert worst < 1e-5
     with pytest.raises(ValueError, match="shorter than one"):
         model.predict_proba([steps[0][: window - 1]])
+
+
+@pytest.mark.parametrize(
+    "cell,window,hop,bands,pool,prototypes,dc,stats",
+    [("gru", 16, 5, 8, "none", 0, False, False), ("lstm", 32, 16, 16, "logmean", 20, True, True)],
+)
+def test_nyquist_bands_are_left_out_and_stream(
+    cell: str, window: int, hop: int, bands: int, pool: str, prototypes: int, dc: bool, stats: bool
+) -> None:
+    """``net.nyquist``: the channels of a source slower than the fused rate read no band at or above
+    its Nyquist frequency, whatever they hold there, and the node's update gives what the batch does."""
+    model = _frontend_model(cell, 1, window, hop, bands, 0, pool, prototypes, dc, stats, nyquist=True)
+    rate = model.spec.sample_rate_hz
+    keep = band_keep(window, bands, dc, rate, [None] * 6 + [0.3 * rate] * 4)  # channels 6-9 at 30 Hz
+    assert keep[:6].all() and keep[6:, 0].all()  # the fused-rate channels, and every band's first
+    lowest = np.array([g[0] for g in np.array_split(np.arange(1, window // 2 + 1), bands)]) * rate / window
+    np.testing.assert_array_equal(keep[6:, dc:], np.broadcast_to(lowest < 0.15 * rate, (4, bands)))
+    assert not keep[6:].all()
+    model.net.spectral.keep.copy_(torch.from_numpy(keep).float())
+    rng = np.random.default_rng(3)
+    step = rng.normal(size=(200, 10)).astype(np.float32)
+    buzz = step.copy()
+    buzz[:, 7] += 5 * np.sin(np.arange(200) * 2 * np.pi * 0.4)  # at 40 Hz: above channel 7's Nyquist only
+    with torch.no_grad():
+        quiet, loud = (model.net.frame_features(torch.from_numpy(x)).numpy() for x in (step, buzz))
+    cols = np.flatnonzero(np.concatenate([keep.reshape(10, -1), np.ones((10, 1))], axis=1).ravel() == 0)
+    np.testing.assert_array_equal(quiet[:, cols], np.float32(np.log(POWER_EPS)))  # the floor, a constant
+    np.testing.assert_array_equal(loud[:, cols], quiet[:, cols])
+    assert np.abs(loud - quiet).max() > 0.1  # the buzz is read where it is kept (channel 7's first band)
+    _check_streams_as_batch(model)
 
 
 def test_step_statistics_are_the_baselines_and_stream() -> None:
