@@ -21,6 +21,7 @@ net:
   pool: logmean             # none | mean | logmean: the head also reads the log of the step's mean band powers (Welch's estimate; chosen on inner validation folds, README)
   prototypes: 0             # > 0: and scores them through an RBF kernel against that many training steps; 512 tied on inner folds (99.71 against 99.74 %), so not taken (README)
   stats: false              # true: the step's statistics beside the pool, learnt by fit.head_refit (which this config does not take)
+  nyquist: false            # true: no band above a slower source's Nyquist (a robot-file rate_hz); DyRET's sources all run at the fused 100 Hz
 fit:
   lr: 0.005
   batch_size: 64
