@@ -23,6 +23,7 @@ net:
   pool: logmean             # the head also reads the log of the window's mean band powers (Welch's estimate); with fc 0 and dropout 0.3, chosen on inner validation folds (README)
   prototypes: 512           # and scores them through an RBF kernel against 512 training windows (a learnt weight per window and class); with l2 0.0003, chosen on inner validation folds (README)
   stats: true               # the step's statistics (mean, std, min, max, skewness, kurtosis per channel) beside the pool, learnt by the refit; with fit.retrain_all, chosen on inner validation folds (README)
+  nyquist: true             # the wheels' bands above their 7.5 Hz Nyquist (15 Hz, held on the 50 Hz clock: husky.yaml's rate_hz) left out; with fit.refit_cv_prototypes training, chosen on inner validation folds (README)
 fit:
   lr: 0.005
   batch_size: 32
@@ -43,5 +44,6 @@ fit:
   head_refit: true          # the linear + kernel head fitted again to convergence (L2 logistic regression, C by a grouped 3-fold); chosen on inner validation folds (README)
   refit_inputs: kernel      # that refit as a kernel logistic regression (the raw similarities, the state at scale 0.01 beside them); chosen on inner validation folds (README)
   refit_shifts: 3           # and each fixed window read again at 1/4, 1/2 and 3/4 into the next one of its run, as more rows of that refit; chosen on inner validation folds (README)
+  refit_cv_prototypes: training  # the refit's C folds score each held-out step without its own prototype (a new recording has none); with net.nyquist, chosen on inner validation folds (README)
   retrain_all: true         # each network trained again on the training and validation steps, for the epochs early stopping chose; with net.stats, chosen on inner validation folds (README)
   frame_loss: 0.0           # weight of the loss after every RNN update of a step (each frame told its class); 0: the step's end only (README)
