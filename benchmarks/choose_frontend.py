@@ -27,6 +27,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from terrain_classifier.data.datasets import Examples
 from terrain_classifier.files import write_json
 from terrain_classifier.learning.config import ExperimentConfig, apply_overrides, experiment_for, validate
 from terrain_classifier.learning.crossval import fold_seed, load_protocol
@@ -50,12 +51,14 @@ def candidate(exp: ExperimentConfig, text: str) -> ExperimentConfig:
     return validate(apply_overrides(exp.to_dict(), settings + overrides), text)
 
 
-def inner_folds(part, inner: int, seed: int, k: int, r: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def inner_folds(part: Examples, inner: int, seed: int, k: int, r: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """Draw ``r`` of the inner folds of outer fold ``k``'s training part."""
     return make_folds(part, inner, seed + 100 + k + 1000 * r)
 
 
-def distinct_inner_splits(examples, folds, inner: int, repeats: int, seed: int) -> list[int]:
+def distinct_inner_splits(
+    examples: Examples, folds: list[tuple[np.ndarray, np.ndarray]], inner: int, repeats: int, seed: int
+) -> list[int]:
     """For each outer fold, how many of the ``repeats`` draws of its inner folds are different splits
     (a split: the set of held-out group sets)."""
     out = []
