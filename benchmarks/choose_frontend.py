@@ -12,7 +12,8 @@ of a point on one draw are told apart, or not, by the spread over the draws. The
 splitter (scikit-learn's StratifiedGroupKFold) shuffles only to break ties between recordings of
 equal size, so two draws can hold out the same recordings: the script prints how many of the
 draws' inner splits are distinct, for each outer fold (on Vulpi grouped, 9 of 15 at 3 draws; the
-draws then differ by their network seeds alone). Prints a table (mean
+draws then differ by their network seeds alone); ``--random-splits`` draws them instead from a
+shuffled StratifiedKFold over the groups, stratified by class. Prints a table (mean
 and SD over the outer folds, and over the repeats, training seconds) and writes JSON.
 
     python benchmarks/choose_frontend.py DATA [--config config/vulpi.yaml] [--protocol grouped|partition]
@@ -51,13 +52,35 @@ def candidate(exp: ExperimentConfig, text: str) -> ExperimentConfig:
     return validate(apply_overrides(exp.to_dict(), settings + overrides), text)
 
 
-def inner_folds(part: Examples, inner: int, seed: int, k: int, r: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Draw ``r`` of the inner folds of outer fold ``k``'s training part."""
-    return make_folds(part, inner, seed + 100 + k + 1000 * r)
+def inner_folds(
+    part: Examples, inner: int, seed: int, k: int, r: int, random_splits: bool = False
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Draw ``r`` of the inner folds of outer fold ``k``'s training part: the protocol's own splitter,
+    or (``random_splits``) a shuffled StratifiedKFold over the part's groups (recordings, or time
+    blocks), stratified by each group's class, whose draws differ where the protocol's may not."""
+    draw_seed = seed + 100 + k + 1000 * r
+    if not random_splits:
+        return make_folds(part, inner, draw_seed)
+    from sklearn.model_selection import StratifiedKFold
+
+    groups = np.asarray(part.groups)
+    names = sorted(set(part.groups))
+    label = dict(zip(part.groups, part.labels))
+    skf = StratifiedKFold(n_splits=inner, shuffle=True, random_state=draw_seed)
+    out = []
+    for _, held in skf.split(np.zeros(len(names)), [label[g] for g in names]):
+        mask = np.isin(groups, [names[i] for i in held])
+        out.append((np.flatnonzero(~mask), np.flatnonzero(mask)))
+    return out
 
 
 def distinct_inner_splits(
-    examples: Examples, folds: list[tuple[np.ndarray, np.ndarray]], inner: int, repeats: int, seed: int
+    examples: Examples,
+    folds: list[tuple[np.ndarray, np.ndarray]],
+    inner: int,
+    repeats: int,
+    seed: int,
+    random_splits: bool = False,
 ) -> list[int]:
     """For each outer fold, how many of the ``repeats`` draws of its inner folds are different splits
     (a split: the set of held-out group sets)."""
@@ -66,7 +89,9 @@ def distinct_inner_splits(
         part = examples.subset(train)
         groups = np.asarray(part.groups)
         splits = {
-            frozenset(frozenset(groups[ival].tolist()) for _, ival in inner_folds(part, inner, seed, k, r))
+            frozenset(
+                frozenset(groups[ival].tolist()) for _, ival in inner_folds(part, inner, seed, k, r, random_splits)
+            )
             for r in range(repeats)
         }
         out.append(len(splits))
@@ -84,6 +109,11 @@ def main() -> None:
     )
     p.add_argument("--repeats", type=int, default=1, help="with --inner: draws of the inner folds (and network seeds)")
     p.add_argument(
+        "--random-splits",
+        action="store_true",
+        help="with --inner: inner folds from a shuffled StratifiedKFold over the groups (every draw its own split)",
+    )
+    p.add_argument(
         "--candidates", default="none,stft:16:8:4,stft:32:8:8,stft:32:16:8,stft:64:16:16", help="comma-separated"
     )
     p.add_argument("--set", action="append", default=[], help="config overrides for every candidate")
@@ -91,12 +121,18 @@ def main() -> None:
     a = p.parse_args()
     if not a.inner and set(a.candidates.split(",")) & set(BASELINES):
         p.error("a baseline among --candidates is scored with --inner only")
+    if a.random_splits and not a.inner:
+        p.error("--random-splits draws inner folds: it needs --inner")
     if a.repeats < 1 or (a.repeats > 1 and not a.inner):
         p.error(f"--repeats must be 1 or more, and above 1 only with --inner, not {a.repeats}")
     exp = experiment_for(a.data, a.config, a.set)
     examples = load_protocol(a.data, exp, a.protocol, a.folds)
     folds = make_folds(examples, a.folds, fold_seed(a.protocol, None, exp))
-    distinct = distinct_inner_splits(examples, folds, a.inner, a.repeats, exp.fit.seed) if a.repeats > 1 else None
+    distinct = (
+        distinct_inner_splits(examples, folds, a.inner, a.repeats, exp.fit.seed, a.random_splits)
+        if a.repeats > 1
+        else None
+    )
     if distinct:
         print(f"distinct inner splits over {a.repeats} draws, per outer fold: {distinct} "
               f"({sum(distinct)} of {a.repeats * len(folds)})", flush=True)  # fmt: skip
@@ -113,7 +149,7 @@ def main() -> None:
                 if a.inner:
                     right = total = 0
                     model = BASELINES[text] if text in BASELINES else rnn_choice(seeded)
-                    for itrain, ival in inner_folds(part, a.inner, exp.fit.seed, k, r):
+                    for itrain, ival in inner_folds(part, a.inner, exp.fit.seed, k, r, a.random_splits):
                         held = part.subset(ival)
                         guess, _ = fit_predict(
                             model, part.subset(itrain), held, cand.channels, examples.classes, seeded.fit.seed
@@ -147,6 +183,7 @@ def main() -> None:
             "candidates": rows,
             "best": best,
             "distinct_inner_splits": distinct,
+            "random_splits": a.random_splits,
         },
     )
 
