@@ -32,7 +32,7 @@ from terrain_classifier.data.datasets import Examples
 from terrain_classifier.files import write_json
 from terrain_classifier.learning.config import ExperimentConfig, apply_overrides, experiment_for, validate
 from terrain_classifier.learning.crossval import fold_seed, load_protocol
-from terrain_classifier.learning.protocols import make_folds
+from terrain_classifier.learning.protocols import folds_over_groups, make_folds
 from terrain_classifier.learning.training import fit
 from terrain_classifier.learning.zoo import BASELINES, fit_predict, rnn_choice
 
@@ -59,19 +59,7 @@ def inner_folds(
     or (``random_splits``) a shuffled StratifiedKFold over the part's groups (recordings, or time
     blocks), stratified by each group's class, whose draws differ where the protocol's may not."""
     draw_seed = seed + 100 + k + 1000 * r
-    if not random_splits:
-        return make_folds(part, inner, draw_seed)
-    from sklearn.model_selection import StratifiedKFold
-
-    groups = np.asarray(part.groups)
-    names = sorted(set(part.groups))
-    label = dict(zip(part.groups, part.labels))
-    skf = StratifiedKFold(n_splits=inner, shuffle=True, random_state=draw_seed)
-    out = []
-    for _, held in skf.split(np.zeros(len(names)), [label[g] for g in names]):
-        mask = np.isin(groups, [names[i] for i in held])
-        out.append((np.flatnonzero(~mask), np.flatnonzero(mask)))
-    return out
+    return folds_over_groups(part, inner, draw_seed) if random_splits else make_folds(part, inner, draw_seed)
 
 
 def distinct_inner_splits(

@@ -116,23 +116,32 @@ def make_folds(examples: Examples, k: int, seed: int) -> list[tuple[np.ndarray, 
 
     The partition protocol folds its partitions with a stratified k-fold; every other protocol folds
     the examples with a stratified group k-fold."""
-    from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
+    from sklearn.model_selection import StratifiedGroupKFold
 
     groups = np.asarray(examples.groups)
     if examples.protocol == "partition":
-        uniq = sorted(set(examples.groups))
-        first = dict(zip(examples.groups, examples.labels))
-        skf = StratifiedKFold(n_splits=k, shuffle=True, random_state=seed)
-        out = []
-        for _, te in skf.split(np.zeros(len(uniq)), [first[g] for g in uniq]):
-            mask = np.isin(groups, [uniq[i] for i in te])
-            out.append((np.flatnonzero(~mask), np.flatnonzero(mask)))
-        return out
+        return folds_over_groups(examples, k, seed)
     n_groups = len(set(examples.groups))
     if n_groups < k:
         raise ValueError(f"{k} folds need at least {k} recordings (or time blocks); found {n_groups}")
     sgkf = StratifiedGroupKFold(n_splits=k, shuffle=True, random_state=seed)
     return [(np.asarray(a), np.asarray(b)) for a, b in sgkf.split(np.zeros(len(groups)), examples.labels, groups)]
+
+
+def folds_over_groups(examples: Examples, k: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(train, test) example indices of a shuffled stratified k-fold over the groups themselves (each
+    group's class its stratum): every seed its own split, where a group k-fold only breaks ties."""
+    from sklearn.model_selection import StratifiedKFold
+
+    groups = np.asarray(examples.groups)
+    uniq = sorted(set(examples.groups))
+    first = dict(zip(examples.groups, examples.labels))
+    skf = StratifiedKFold(n_splits=k, shuffle=True, random_state=seed)
+    out = []
+    for _, te in skf.split(np.zeros(len(uniq)), [first[g] for g in uniq]):
+        mask = np.isin(groups, [uniq[i] for i in te])
+        out.append((np.flatnonzero(~mask), np.flatnonzero(mask)))
+    return out
 
 
 def label_fraction_split(
