@@ -20,25 +20,30 @@ def band_matrix(window: int, bands: int, dc: bool = False) -> np.ndarray:
     bands; with ``dc``, the DC bin's own power first. The frame's mean is removed before the taper, so
     that bin holds no level: it is what changes slower than the frame (a bowl or a bump), which
     Welch's estimate keeps as its first bin."""
-    bins = np.arange(1, window // 2 + 1)
     m = np.zeros((window // 2 + 1, bands + dc))
     if dc:
         m[0, 0] = 1.0
-    for b, group in enumerate(np.array_split(bins, bands)):
+    for b, group in enumerate(band_bins(window, bands)):
         m[group, b + dc] = 1.0 / len(group)
     return m
 
 
+def band_bins(window: int, bands: int) -> list[np.ndarray]:
+    """The rFFT bins above DC of each of the ``bands`` equal-width bands."""
+    return np.array_split(np.arange(1, window // 2 + 1), bands)
+
+
 def band_keep(window: int, bands: int, dc: bool, sample_rate_hz: float, rates: list[float | None]) -> np.ndarray:
     """(channels, bands + dc) of 1.0 and 0.0 (``net.nyquist``): 0 for a band of a channel whose source
-    publishes at ``rates[c]`` Hz, slower than the fused ``sample_rate_hz``, and whose lowest bin lies at
-    or above that source's Nyquist frequency. Between its messages the source's reading is held, so
-    the fused samples' power there is the hold's steps, not the terrain's; a band's power times 0 is
-    the floor, a constant feature that the training statistics make 0. The DC band is always kept."""
+    publishes at ``rates[c]`` Hz (None: the fused ``sample_rate_hz``; InputSpec.channel_rates), and
+    whose lowest bin lies at or above that source's Nyquist frequency. Between its messages the
+    source's reading is held, so the fused samples' power there is the hold's steps, not the
+    terrain's; a band's power times 0 is the floor, a constant feature that the training statistics
+    make 0. The DC band is always kept."""
     keep = np.ones((len(rates), bands + dc))
-    lowest = [group[0] * sample_rate_hz / window for group in np.array_split(np.arange(1, window // 2 + 1), bands)]
+    lowest = [group[0] * sample_rate_hz / window for group in band_bins(window, bands)]
     for c, rate in enumerate(rates):
-        if rate is not None and rate < sample_rate_hz:
+        if rate is not None:
             keep[c, dc:] = [float(f < rate / 2) for f in lowest]
     return keep
 

@@ -85,6 +85,11 @@ class InputSpec:
     def topics(self) -> tuple[str, ...]:
         return tuple(s.topic for s in self.sources)
 
+    def channel_rates(self, channels: tuple[str, ...]) -> list[float | None]:
+        """Per channel, its source's ``rate_hz`` where that is slower than the fused rate, else None."""
+        rate_of = {c: s.rate_hz for s in self.sources for c in s.channels}
+        return [r if r is not None and r < self.sample_rate_hz else None for r in (rate_of[c] for c in channels)]
+
     def source(self, name: str) -> Source:
         for s in self.sources:
             if s.name == name:

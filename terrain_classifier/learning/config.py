@@ -142,11 +142,8 @@ class ExperimentConfig:
                 "stft, not none (allowed without one: auto, state)"
             )
         if self.net.nyquist:
-            spec = robot_spec(self.data.robot)
-            slow = {
-                c for s in spec.sources if s.rate_hz is not None and s.rate_hz < spec.sample_rate_hz for c in s.channels
-            }
-            if not slow & set(spec.resolve_channels(self.data.sensors)):
+            spec = self.spec
+            if all(r is None for r in spec.channel_rates(self.channels)):
                 raise ValueError(
                     f"net.nyquist leaves out the bands of a source slower than the fused rate, and robot "
                     f"{self.data.robot}'s file gives no rate_hz below {spec.sample_rate_hz:g} Hz for a source "

@@ -70,10 +70,9 @@ def set_band_keep(net: nn.Module, exp: ExperimentConfig) -> None:
     spectral = getattr(net, "spectral", None)
     if spectral is None or spectral.keep is None:
         return
-    rate_of = {c: s.rate_hz for s in exp.spec.sources for c in s.channels}
-    keep = frontend.band_keep(
-        exp.net.window, exp.net.bands, exp.net.dc, exp.spec.sample_rate_hz, [rate_of[c] for c in exp.channels]
-    )
+    spec = exp.spec
+    rates = spec.channel_rates(exp.channels)
+    keep = frontend.band_keep(exp.net.window, exp.net.bands, exp.net.dc, spec.sample_rate_hz, rates)
     spectral.keep.copy_(torch.from_numpy(keep).float())
 
 
