@@ -15,7 +15,8 @@ from terrain_classifier.data.importers.wheeled import import_wheeled
 from terrain_classifier.learning.config import ConfigError, ExperimentConfig, experiment_for, load_experiment
 from terrain_classifier.learning.crossval import load_protocol
 from terrain_classifier.learning.network import save_model
-from terrain_classifier.learning.training import fit
+from terrain_classifier.learning.semi import Predictor, PredictorConfig, PredictorRNN
+from terrain_classifier.learning.training import check_predictor, fit
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -61,6 +62,17 @@ def test_nyquist_needs_a_slow_source_and_the_front_end() -> None:
         load_experiment(CONFIG / "vulpi.yaml", ["net.nyquist=true", "net.frontend=none", "net.pool=none",
                                                  "net.prototypes=0", "net.stats=false", "fit.refit_inputs=all",
                                                  "fit.refit_shifts=0"])  # fmt: skip
+
+
+def test_nyquist_is_refused_on_a_predictor() -> None:
+    """A predictor's front-end reads every band, so a classifier on top of it cannot leave the held
+    wheels' bands out: the same predictor that a plain Husky config accepts is refused with nyquist."""
+    plain = load_experiment(CONFIG / "vulpi.yaml", ["net.nyquist=false"])
+    net = PredictorRNN(len(plain.channels), PredictorConfig.for_experiment(plain, 8))
+    predictor = Predictor(net, plain.spec, plain.channels, plain.segmentation)
+    check_predictor(predictor, plain)
+    with pytest.raises(ValueError, match="net.nyquist is not available on a predictor .*: set net.nyquist false"):
+        check_predictor(predictor, load_experiment(CONFIG / "vulpi.yaml", ["net.nyquist=true"]))
 
 
 def test_bad_files_and_sections(tmp_path: Path) -> None:
