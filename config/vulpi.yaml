@@ -47,3 +47,5 @@ fit:
   refit_cv_prototypes: training  # the refit's C folds score each held-out step without its own prototype (a new recording has none); with net.nyquist, chosen on inner validation folds (README)
   retrain_all: true         # each network trained again on the training and validation steps, for the epochs early stopping chose; with net.stats, chosen on inner validation folds (README)
   frame_loss: 0.0           # weight of the loss after every RNN update of a step (each frame told its class); 0: the step's end only (README)
+  novelty_quantile: 0.95    # with novelty_threshold crossfit: about 5 % of a new recording's known-terrain steps may be flagged unknown
+  novelty_threshold: crossfit  # the unknown threshold from every step's score under statistics fitted without its recording; validation (25 windows here) flagged 7.8 % of held-out runs' known windows, 23 % on one (inner folds, README)

@@ -34,17 +34,46 @@ def test_scores_separate_an_unseen_cluster() -> None:
         Novelty.from_dict(nov.to_dict(), 5)
 
 
+def test_crossfit_scores_each_step_without_its_recording() -> None:
+    """fit.novelty_threshold crossfit: every step is scored by statistics that never saw its recording,
+    so a recording unlike the others scores high (the validation split of a few steps may miss it)."""
+    from terrain_classifier.learning.training import crossfit_scores
+
+    rng = np.random.default_rng(1)
+    labels = np.tile(np.arange(2), 60)
+    groups = [f"run{i // 24}" for i in range(120)]  # five recordings of 24 steps: one a fold
+    states = np.eye(4)[labels] * 5 + rng.normal(size=(120, 4))
+    states[96:] += 3.0  # the last recording sits apart
+    scores = crossfit_scores(states, labels, groups, 0.95, "state")
+    assert scores is not None and scores.shape == (120,)
+    for run in ("run0", "run4"):  # each recording's scores: statistics fitted on the other four
+        held = np.array([g == run for g in groups])
+        alone = Novelty.fit(states[~held], labels[~held], states[held], 0.95).scores(states[held])
+        assert np.allclose(scores[held], alone)
+    assert scores[96:].mean() > 3 * scores[:96].mean()
+    assert crossfit_scores(states[:48], labels[:48], groups[:48], 0.95, "state") is None  # two recordings
+
+
 def test_trained_model_flags_novel_steps_and_refuses_bad_statistics(small_dataset: Path, tmp_path: Path) -> None:
     from terrain_classifier.core.netconfig import NetConfig
     from terrain_classifier.data.datasets import load_steps
     from terrain_classifier.learning.config import ExperimentConfig, FitConfig
-    from terrain_classifier.learning.training import fit
+    from terrain_classifier.learning.training import fit, fit_novelty
 
     net = NetConfig(hidden=8, fc=0, frontend="stft", window=64, hop=32, bands=8)
     exp = ExperimentConfig(net=net, fit=FitConfig(max_epochs=3, batch_size=16))
     data = load_steps([small_dataset], exp.spec, exp.segmentation)
     model = fit(data, exp, progress=False).model
     assert model.novelty is not None and np.isfinite(model.novelty.threshold)
+    both = model.info["training"]["stages"]["novelty_thresholds"]  # what each fit.novelty_threshold gives
+    assert both["validation"] == model.novelty.threshold and both["crossfit"] > 0
+    crossfit = replace(exp, fit=replace(exp.fit, novelty_threshold="crossfit"))
+    assert fit(data, crossfit, progress=False).model.novelty.threshold == pytest.approx(both["crossfit"])
+    xs = data.columns(model.channels)
+    two = [f"run{i % 2}" for i in range(len(xs))]
+    split = (np.arange(0, len(xs), 2), np.arange(1, len(xs), 2))
+    with pytest.raises(ValueError, match="crossfit needs labelled steps of 3 or more recordings, not 2"):
+        fit_novelty(model.net, xs, np.zeros(len(xs), int), two, split, crossfit.fit, "state+frames")
     path = tmp_path / "m.pt"
     save_model(model, path)
     loaded = load_model_file(path)  # the runtime's reader (no torch)

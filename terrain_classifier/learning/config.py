@@ -100,6 +100,10 @@ class FitConfig:
     # front-end, the state alone without one; frames: the mean frame features alone (nothing learnt: a
     # held-out threshold with retrain_all too; fewer known steps flagged, fewer novel ones, README)
     novelty_inputs: Literal["auto", NoveltyInputs] = "auto"
+    # where that quantile is taken: the validation split's scores (about 25 steps on Vulpi grouped, so
+    # the 0.99 quantile is about their largest), or crossfit: every labelled step's score under
+    # statistics fitted without its recording (a grouped 5-fold; needs 3 or more recordings)
+    novelty_threshold: Literal["validation", "crossfit"] = "validation"
 
 
 SECTIONS = {"data": DataConfig, "segmentation": SegmentationConfig, "net": NetConfig, "fit": FitConfig}

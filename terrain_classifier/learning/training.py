@@ -243,29 +243,65 @@ def _examples(
     return xs + val.columns(exp.channels), labels, examples.groups + val.groups, split, nexts
 
 
+def novelty_states(net: TerrainRNN, xs: list[np.ndarray], inputs: str) -> np.ndarray:
+    """What the novelty score reads of each step (``inputs``): the network's final state, the step's
+    mean frame features, or both."""
+    hs, frames = [], []
+    with torch.no_grad():
+        for batch in batches([torch.from_numpy(x) for x in xs]):
+            h, feats = net.encode_with_features(batch)
+            hs.append(h.numpy())
+            frames += [f.double().mean(0).numpy() for f in feats]
+    h, f = np.concatenate(hs), np.stack(frames)
+    return {"state": h, "state+frames": np.concatenate([h, f], axis=1), "frames": f}[inputs]
+
+
+def crossfit_scores(
+    states: np.ndarray, labels: np.ndarray, groups: list[str], quantile: float, inputs: str
+) -> np.ndarray | None:
+    """Each step's novelty score under class means and covariance fitted without its recording (a
+    grouped 5-fold, or one fold per recording below 5): as a step of a new recording meets the
+    statistics. None with fewer than 3 recordings."""
+    from sklearn.model_selection import GroupKFold
+
+    n_groups = len(set(groups))
+    if n_groups < 3:
+        return None
+    out = np.empty(len(states))
+    for a, b in GroupKFold(min(5, n_groups)).split(states, labels, groups):
+        out[b] = Novelty.fit(states[a], labels[a], states[b], quantile, inputs).scores(states[b])
+    return out
+
+
 def fit_novelty(
     net: TerrainRNN,
-    train: list[np.ndarray],
-    train_labels: np.ndarray,
-    val: list[np.ndarray],
-    quantile: float,
+    xs: list[np.ndarray],
+    labels: np.ndarray,
+    groups: list[str],
+    split: tuple[np.ndarray, np.ndarray],
+    cfg: FitConfig,
     inputs: str = "state",
-) -> Novelty:
+) -> tuple[Novelty, dict[str, float | None]]:
     """The novelty statistics of a trained network: class means and covariance of what it scores
-    (``inputs``: its final state, the step's mean frame features, or both) on the training examples,
-    the threshold a quantile of the validation examples' scores."""
-
-    def states(xs: list[np.ndarray]) -> np.ndarray:
-        hs, frames = [], []
-        with torch.no_grad():
-            for batch in batches([torch.from_numpy(x) for x in xs]):
-                h, feats = net.encode_with_features(batch)
-                hs.append(h.numpy())
-                frames += [f.double().mean(0).numpy() for f in feats]
-        h, f = np.concatenate(hs), np.stack(frames)
-        return {"state": h, "state+frames": np.concatenate([h, f], axis=1), "frames": f}[inputs]
-
-    return Novelty.fit(states(train), train_labels, states(val), quantile, inputs)
+    (``inputs``) on the training split, the threshold a quantile (``cfg.novelty_quantile``) of the
+    validation split's scores or, with ``cfg.novelty_threshold`` crossfit, of every step's
+    :func:`crossfit_scores`. Returns it, and the threshold each way would give (None: not available)."""
+    states = novelty_states(net, xs, inputs)
+    train, val = split
+    novelty = Novelty.fit(states[train], labels[train], states[val], cfg.novelty_quantile, inputs)
+    crossfit = crossfit_scores(states, labels, groups, cfg.novelty_quantile, inputs)
+    both = {
+        "validation": novelty.threshold,
+        "crossfit": None if crossfit is None else float(np.quantile(crossfit, cfg.novelty_quantile)),
+    }
+    if cfg.novelty_threshold == "crossfit":
+        if both["crossfit"] is None:
+            raise ValueError(
+                f"fit.novelty_threshold crossfit needs labelled steps of 3 or more recordings, not "
+                f"{len(set(groups))}: set fit.novelty_threshold validation"
+            )
+        novelty = replace(novelty, threshold=both["crossfit"])
+    return novelty, both
 
 
 def _fine_tune(
@@ -393,8 +429,8 @@ def fit(
     if held_out is not None:  # the split is in the training data now: its figure is the one before
         stages["retrain_all_val_accuracy_before"] = held_out
         best = Outcome(net.state_dict(), held_out, best.epoch, best.history)
-    train_x, val_x = [xs_np[i] for i in split[0]], [xs_np[i] for i in split[1]]
-    novelty = fit_novelty(net, train_x, y.cpu().numpy()[split[0]], val_x, cfg.novelty_quantile, exp.novelty_inputs)
+    novelty, thresholds = fit_novelty(net, xs_np, y.cpu().numpy(), groups, split, cfg, exp.novelty_inputs)
+    stages["novelty_thresholds"] = thresholds  # what each fit.novelty_threshold would give (terrain info)
     recordings = sorted(set(examples.recordings) | set(val.recordings if val is not None else []))
     training = {"device": str(device), "mode": mode, "stages": stages, "best_epoch": best.epoch}
     training |= {"epochs_run": len(best.history), "val_accuracy": best.monitor, "recordings": recordings}
