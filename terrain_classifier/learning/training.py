@@ -295,13 +295,18 @@ def fit_novelty(
         "crossfit": None if crossfit is None else float(np.quantile(crossfit, cfg.novelty_quantile)),
     }
     if cfg.novelty_threshold == "crossfit":
-        if both["crossfit"] is None:
-            raise ValueError(
-                f"fit.novelty_threshold crossfit needs labelled steps of 3 or more recordings, not "
-                f"{len(set(groups))}: set fit.novelty_threshold validation"
-            )
+        check_crossfit(cfg, groups)
         novelty = replace(novelty, threshold=both["crossfit"])
     return novelty, both
+
+
+def check_crossfit(cfg: FitConfig, groups: list[str]) -> None:
+    """``fit.novelty_threshold crossfit`` holds out recordings: it needs 3 or more (checked before training)."""
+    if cfg.novelty_threshold == "crossfit" and len(set(groups)) < 3:
+        raise ValueError(
+            f"fit.novelty_threshold crossfit needs labelled steps of 3 or more recordings, not "
+            f"{len(set(groups))}: set fit.novelty_threshold validation"
+        )
 
 
 def _fine_tune(
@@ -356,6 +361,7 @@ def fit(
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     xs_np, labels, groups, split, nexts = _examples(examples, val, exp)
+    check_crossfit(cfg, groups)
     train_nexts = None  # fit.augment_shift reads the training split's successors only
     if cfg.augment_shift:
         train_nexts = np.where(np.isin(np.arange(len(nexts)), split[0]), nexts, -1)
