@@ -34,7 +34,7 @@ import torch
 
 from .config import RefitCvPrototypes, RefitInputs
 from .network import TerrainRNN
-from .trainer import batches
+from .trainer import batches, read_into
 
 C_GRID = (0.1, 1.0, 10.0)  # inverse L2 weights tried (scikit-learn's C, on standardised inputs)
 KERNEL_C_GRID = (0.01, 0.1, 1.0, 10.0, 100.0)  # refit_inputs kernel: C tried (raw similarities)
@@ -65,11 +65,10 @@ def shifted_reads(steps: list[np.ndarray], successors: np.ndarray, n: int) -> tu
     for i, nxt in enumerate(successors):
         if nxt < 0 or n == 0:
             continue
-        both = np.concatenate([steps[i], steps[nxt]])
         room = min(len(steps[i]), len(steps[nxt]))
         for o in sorted({int(round(k * len(steps[i]) / (n + 1))) for k in range(1, n + 1)}):
             if 1 <= o <= room:
-                reads.append(both[o : o + len(steps[i])])
+                reads.append(read_into(steps[i], steps[nxt], o))
                 origin.append(i)
     return reads, np.asarray(origin, dtype=int)
 

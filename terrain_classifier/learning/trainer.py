@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import Literal, Protocol, TypeVar
 
 import numpy as np
 import torch
@@ -124,10 +124,19 @@ def _shifted(
     for x, nxt, d, u in zip(batch, nexts, draws.tolist(), offsets.tolist()):
         room = min(len(x) - 1, len(xs[nxt])) if nxt >= 0 else 0
         if d < p and room >= 1:
-            o = 1 + int(u * room)  # 1 .. room
-            x = torch.cat([x[o:], xs[nxt][:o]])
+            x = read_into(x, xs[nxt], 1 + int(u * room))  # offset 1 .. room
         out.append(x)
     return out
+
+
+Window = TypeVar("Window", torch.Tensor, np.ndarray)
+
+
+def read_into(x: Window, successor: Window, offset: int) -> Window:
+    """``x`` read from ``offset`` samples in, running on into ``successor`` (the next window of its
+    recording): the same length, samples the two windows were cut apart at. Tensors or arrays."""
+    cat = torch.cat if isinstance(x, torch.Tensor) else np.concatenate
+    return cat([x[offset:], successor[:offset]])
 
 
 def train(
