@@ -45,3 +45,6 @@ fit:
   refit_cv_prototypes: all  # training: the refit's C folds without the held-out steps' own prototypes (needs head_refit and net.prototypes)
   retrain_all: false        # true: each network trained again on the training and validation steps for the epochs early stopping chose; not tried on DyRET (README)
   frame_loss: 0.0           # weight of the loss after every RNN update of a step (each frame told its class); 0: the step's end only (README)
+  novelty_quantile: 0.99    # a step whose novelty score is above this quantile is published `unknown` (core/novelty.py)
+  novelty_inputs: auto      # what the score reads: the GRU's state and the step's mean frame features with the front-end
+  novelty_threshold: validation  # the quantile of the validation split's scores (about 170 steps here); crossfit: of every step's, under statistics fitted without its recording (config/vulpi.yaml takes it, README)
