@@ -44,14 +44,14 @@ def test_crossfit_scores_each_step_without_its_recording() -> None:
     groups = [f"run{i // 24}" for i in range(120)]  # five recordings of 24 steps: one a fold
     states = np.eye(4)[labels] * 5 + rng.normal(size=(120, 4))
     states[96:] += 3.0  # the last recording sits apart
-    scores = crossfit_scores(states, labels, groups, 0.95, "state")
+    scores = crossfit_scores(states, labels, groups)
     assert scores is not None and scores.shape == (120,)
     for run in ("run0", "run4"):  # each recording's scores: statistics fitted on the other four
         held = np.array([g == run for g in groups])
         alone = Novelty.fit(states[~held], labels[~held], states[held], 0.95).scores(states[held])
         assert np.allclose(scores[held], alone)
     assert scores[96:].mean() > 3 * scores[:96].mean()
-    assert crossfit_scores(states[:48], labels[:48], groups[:48], 0.95, "state") is None  # two recordings
+    assert crossfit_scores(states[:48], labels[:48], groups[:48]) is None  # two recordings
 
 
 def test_trained_model_flags_novel_steps_and_refuses_bad_statistics(small_dataset: Path, tmp_path: Path) -> None:

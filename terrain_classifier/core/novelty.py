@@ -51,13 +51,18 @@ class Novelty:
         cls, states: np.ndarray, labels: np.ndarray, val_states: np.ndarray, quantile: float, inputs: str = "state"
     ) -> Novelty:
         """Class means and pooled covariance from training states; the threshold from validation states."""
+        unthresholded = cls.statistics(states, labels, quantile, inputs)
+        return replace(unthresholded, threshold=float(np.quantile(unthresholded.scores(val_states), quantile)))
+
+    @classmethod
+    def statistics(cls, states: np.ndarray, labels: np.ndarray, quantile: float, inputs: str = "state") -> Novelty:
+        """Class means and pooled covariance from training states, no threshold yet (infinite)."""
         classes = np.unique(labels)
         means = np.stack([states[labels == c].mean(axis=0) for c in classes])
         centred = states - means[np.searchsorted(classes, labels)]
         cov = centred.T @ centred / max(len(states) - len(classes), 1)
         cov += np.eye(len(cov)) * (1e-3 * np.trace(cov) / len(cov) + 1e-9)  # a floor: states can be degenerate
-        unthresholded = cls(means, np.linalg.inv(cov), float("inf"), quantile, inputs)
-        return replace(unthresholded, threshold=float(np.quantile(unthresholded.scores(val_states), quantile)))
+        return cls(means, np.linalg.inv(cov), float("inf"), quantile, inputs)
 
     def scores(self, states: np.ndarray) -> np.ndarray:
         """The score of each state (rows)."""

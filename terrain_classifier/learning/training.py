@@ -256,9 +256,7 @@ def novelty_states(net: TerrainRNN, xs: list[np.ndarray], inputs: str) -> np.nda
     return {"state": h, "state+frames": np.concatenate([h, f], axis=1), "frames": f}[inputs]
 
 
-def crossfit_scores(
-    states: np.ndarray, labels: np.ndarray, groups: list[str], quantile: float, inputs: str
-) -> np.ndarray | None:
+def crossfit_scores(states: np.ndarray, labels: np.ndarray, groups: list[str]) -> np.ndarray | None:
     """Each step's novelty score under class means and covariance fitted without its recording (a
     grouped 5-fold, or one fold per recording below 5): as a step of a new recording meets the
     statistics. None with fewer than 3 recordings."""
@@ -269,7 +267,7 @@ def crossfit_scores(
         return None
     out = np.empty(len(states))
     for a, b in GroupKFold(min(5, n_groups)).split(states, labels, groups):
-        out[b] = Novelty.fit(states[a], labels[a], states[b], quantile, inputs).scores(states[b])
+        out[b] = Novelty.statistics(states[a], labels[a], quantile=1.0).scores(states[b])  # no threshold needed
     return out
 
 
@@ -289,7 +287,7 @@ def fit_novelty(
     states = novelty_states(net, xs, inputs)
     train, val = split
     novelty = Novelty.fit(states[train], labels[train], states[val], cfg.novelty_quantile, inputs)
-    crossfit = crossfit_scores(states, labels, groups, cfg.novelty_quantile, inputs)
+    crossfit = crossfit_scores(states, labels, groups)
     both = {
         "validation": novelty.threshold,
         "crossfit": None if crossfit is None else float(np.quantile(crossfit, cfg.novelty_quantile)),
