@@ -36,8 +36,8 @@ their sum over the run, ``major_faults``).
 
 ``--announce S``: the player (this process) and the listener announce their DDS participant every
 S seconds instead of Fast DDS's 3 s (ros/participant.announce_every); the node is left as it is. A
-restarted node that missed the player's first answer waits for its next announcement (README,
-"Soak", session 13).
+restarted node that missed the player's first answer waits for its next announcement (docs/soak.md,
+session 13).
 """
 
 from __future__ import annotations
