@@ -12,7 +12,7 @@ from typing import Any
 from . import __version__
 from .core.estimate import DEFAULT_SWITCH_PROBABILITY
 from .data.bags import GROUND_TRUTH_TOPIC
-from .files import finite_or_none, write_json
+from .files import finite_or_none, output_problem, write_json
 
 
 def _delays(figures: dict[str, Any]) -> str:
@@ -61,6 +61,19 @@ def _positive_float(text: str) -> float:
     if not value > 0:
         raise argparse.ArgumentTypeError(f"{value} is not > 0")
     return value
+
+
+def _out_file(text: str) -> str:
+    """A file path the command can write (checked before it works: :func:`output_problem`)."""
+    if problem := output_problem(text):
+        raise argparse.ArgumentTypeError(problem)
+    return text
+
+
+def _out_folder(text: str) -> str:
+    if problem := output_problem(text, folder=True):
+        raise argparse.ArgumentTypeError(problem)
+    return text
 
 
 def _scale_out(args: argparse.Namespace, exp) -> tuple[Any, Any]:
@@ -460,7 +473,7 @@ def _learning_parser(sub: Any, name: str, help: str, writes: str, **kwargs: Any)
     p = sub.add_parser(name, help=help, **kwargs)
     p.add_argument("data", nargs="+", help="bag folders, or folders holding bags and a labels.yaml")
     if writes:
-        p.add_argument("--out", required=True, help=f"{writes} file to write")
+        p.add_argument("--out", required=True, type=_out_file, help=f"{writes} file to write")
     return p
 
 
@@ -475,7 +488,7 @@ def _add_simulate(sub: Any) -> None:
     from .data.simulate import SPEEDS, TERRAINS
 
     s = sub.add_parser("simulate", help="write simulated DyRET rosbag2 recordings (one bag per trial)")
-    s.add_argument("--out", required=True, help="output folder (or, with --walk, the bag path)")
+    s.add_argument("--out", required=True, type=_out_folder, help="output folder (or, with --walk, the bag path)")
     s.add_argument("--terrains", type=_csv, help=f"comma-separated, default all: {','.join(TERRAINS)}")
     s.add_argument(
         "--speeds",
@@ -589,8 +602,10 @@ def _add_evaluate(sub: Any) -> None:
         "device",
         "seed",
     )
-    e.add_argument("--json", help="write every figure to this JSON file")
-    e.add_argument("--report", help="folder for PNG figures (confusion matrices, PCA of the GRU state)")
+    e.add_argument("--json", type=_out_file, help="write every figure to this JSON file")
+    e.add_argument(
+        "--report", type=_out_folder, help="folder for PNG figures (confusion matrices, PCA of the GRU state)"
+    )
     _add_scale_out(e)
     _runs(e, cmd_evaluate, quiet=True)
 
@@ -614,6 +629,7 @@ def _add_scale_out(e: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--cache",
         metavar="DIR",
+        type=_out_folder,
         help="keep each finished task's result here; a rerun runs only what is missing (keyed on the data, "
         "config, fold and seed, not the code: clear it after an upgrade)",
     )
@@ -635,7 +651,7 @@ def _add_import_replay_play_info(sub: Any) -> None:
         default=GROUND_TRUTH_TOPIC,
         help=f"csv: topic for labels that change (default {GROUND_TRUTH_TOPIC})",
     )
-    im.add_argument("--out", required=True, help="output folder")
+    im.add_argument("--out", required=True, type=_out_folder, help="output folder")
     im.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     im.set_defaults(func=cmd_import)
 
@@ -650,7 +666,7 @@ def _add_import_replay_play_info(sub: Any) -> None:
         help="the terrain filter's prior that the terrain changes from one step to the next "
         f"(default {DEFAULT_SWITCH_PROBABILITY})",
     )
-    r.add_argument("--json", help="also write the steps and accuracy to this JSON file")
+    r.add_argument("--json", type=_out_file, help="also write the steps and accuracy to this JSON file")
     r.set_defaults(func=cmd_replay)
 
     pl = sub.add_parser("play", help="publish a bag over DDS with its recorded timing (no ros2 bag needed)")
@@ -667,7 +683,7 @@ def _add_import_replay_play_info(sub: Any) -> None:
 
     c = sub.add_parser("convert", help="rewrite a model file as format 2 (safetensors, readable without torch)")
     c.add_argument("model", help="a model file of either format")
-    c.add_argument("out", help="the new file")
+    c.add_argument("out", type=_out_file, help="the new file")
     c.set_defaults(func=cmd_convert)
 
 
@@ -689,7 +705,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (BagError, ModelFileError, ValueError, FileNotFoundError, FileExistsError) as e:
+    except (BagError, ModelFileError, ValueError, OSError) as e:  # OSError: a full disk, a folder gone
         print(f"terrain {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -36,6 +36,32 @@ def write_atomic(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
     return path
 
 
+def output_problem(path: str | Path, folder: bool = False) -> str | None:
+    """Why ``path`` cannot be written as a file (or, with ``folder``, as a folder), or None.
+
+    Checked before a command does its work, so that a typo or a read-only folder costs a message,
+    not an hour of training: a file path must not be a folder (nor a folder a file), and the
+    nearest folder on the path that exists must take a new file (probed with a temporary one,
+    which also catches read-only and special file systems). Writes nothing that stays.
+    """
+    path = Path(path)
+    if not folder and path.is_dir():
+        return f"'{path}' is a folder; give a file path"
+    if folder and path.exists() and not path.is_dir():
+        return f"'{path}' is a file; give a folder"
+    base = path if folder and path.is_dir() else path.parent
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir():
+        return f"'{base}' on the path '{path}' is not a folder"
+    try:
+        with tempfile.TemporaryFile(dir=base):
+            pass
+    except OSError as e:
+        return f"cannot write in '{base}' ({e.strerror or e})"
+    return None
+
+
 def write_text_atomic(path: str | Path, text: str) -> Path:
     return write_atomic(path, lambda f: f.write(text.encode()))
 

@@ -93,3 +93,32 @@ def test_cli_refuses_bad_files(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert main(["train", str(tmp_path), "--out", str(tmp_path / "m.pt")]) == 2
     assert "no rosbag2 folders" in capsys.readouterr().err
     assert not (tmp_path / "m.pt").exists()
+
+
+def test_cli_refuses_unwritable_outputs_before_any_work(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """An output that cannot be written is refused when the arguments are read, with one line naming
+    it: the data is never read (it does not exist here), so no run is lost to a typo."""
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    nothing = str(tmp_path / "no_such_data")
+    cases = [
+        (["train", nothing, "--out", str(tmp_path)], "is a folder; give a file path"),
+        (["train", nothing, "--out", str(a_file / "m.pt")], "is not a folder"),
+        (["pretrain", nothing, "--out", str(tmp_path)], "is a folder; give a file path"),
+        (["evaluate", nothing, "--json", str(tmp_path)], "is a folder; give a file path"),
+        (["evaluate", nothing, "--report", str(a_file)], "is a file; give a folder"),
+        (["evaluate", nothing, "--cache", str(a_file)], "is a file; give a folder"),
+        (["simulate", "--out", str(a_file / "sim")], "is not a folder"),
+        (["import", "vulpi", nothing, "--out", str(a_file)], "is a file; give a folder"),
+        (["replay", nothing, "--json", str(tmp_path)], "is a folder; give a file path"),
+        (["convert", nothing, str(tmp_path)], "is a folder; give a file path"),
+    ]
+    if Path("/proc/self").is_dir():  # a folder that takes no new file, even for root
+        cases.append((["train", nothing, "--out", "/proc/m.pt"], "cannot write in '/proc'"))
+    for argv, message in cases:
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()[-1]
+        assert err.startswith(f"terrain {argv[0]}: error: argument ") and message in err, (argv, err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
