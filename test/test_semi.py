@@ -20,6 +20,7 @@ from terrain_classifier.learning.config import DataConfig, ExperimentConfig, Fit
 from terrain_classifier.learning.network import load_model, save_model
 from terrain_classifier.learning.protocols import label_fraction_split
 from terrain_classifier.learning.semi import PredictorConfig, load_predictor, pretrain, save_predictor
+from terrain_classifier.learning.tables import format_fraction_table
 from terrain_classifier.learning.trainer import Outcome
 from terrain_classifier.learning.training import _fine_tune, build_net, fit
 
@@ -133,16 +134,31 @@ def test_cli_pretrain_train_fe_and_label_fractions(small_dataset: Path, tmp_path
     assert load_model(out).net.pre is not None
     assert main(["train", str(small_dataset), "--out", str(out), "--mode", "fe", *base]) == 2  # no predictor
     js = tmp_path / "lf.json"
+    # with config/vulpi.yaml's supervised-only options (an ensemble, retraining on train + validation)
+    # set: every arm still runs, one network each, on the labelled training split alone
+    supervised_only = ["--set", "fit.ensemble=2", "--set", "fit.retrain_all=true"]
     rc = main(
         ["evaluate", str(small_dataset), "--label-fractions", "0.2", "--repeats", "1", "--json", str(js),
-         "--report", str(tmp_path / "rep"), *base]
+         "--report", str(tmp_path / "rep"), *base, *supervised_only]
     )  # fmt: skip
     assert rc == 0
     rows = json.loads(js.read_text())["label_fractions"]
     assert [r["fraction"] for r in rows] == [0.2]
     for k in ("supervised", "fe", "fe_ft"):
+        assert rows[0][k]["failed"] == [], rows[0][k]
         assert 0.0 <= rows[0][k]["mean"] <= 1.0 and rows[0][k]["sd"] >= 0.0
     assert (tmp_path / "rep" / "label_fractions.png").is_file()
+
+
+def test_fraction_table_names_failed_arms() -> None:
+    """An arm that failed on every repeat reads ``failed``, one that failed on some is starred; no nan."""
+    ok = {"mean": 0.9, "sd": 0.01, "runs": [0.9], "failed": []}
+    row = {"fraction": 0.1, "supervised": ok, "fe": {"mean": None, "sd": None, "runs": [], "failed": ["fe 0.1 #1"]},
+           "fe_ft": {**ok, "failed": ["fe_ft 0.1 #2"]}}  # fmt: skip
+    table = format_fraction_table([row])
+    assert "nan" not in table and "failed" in table.splitlines()[1] and "90.00 +/-  1.0*" in table
+    assert table.splitlines()[-1].startswith("* over the repeats that ran")
+    assert "*" not in format_fraction_table([{**row, "fe": ok, "fe_ft": ok}])
 
 
 def test_the_stack_runs_the_frontend_and_streams(small_dataset: Path) -> None:

@@ -293,9 +293,11 @@ def label_fraction_experiment(
     (fraction, repeat, arm) a task, FE and FE+FT after the split's pretraining (its own task).
 
     The groups are the recordings; a class with fewer than 5 recordings has them cut into 5 time blocks.
-    Every arm trains one network (``fit.ensemble`` 1): a predictor's stack is not merged, and the
-    arms are compared on equal terms."""
-    exp = replace(exp, fit=replace(exp.fit, ensemble=1))
+    Every arm trains one network (``fit.ensemble`` 1: a predictor's stack is not merged) and keeps the
+    network early stopping chose on the labelled validation split (``fit.retrain_all`` off: it would
+    train supervised-only on the validation labels too), so the arms are compared on equal terms. An
+    arm whose every repeat failed has mean and SD None (the table says ``failed``)."""
+    exp = replace(exp, fit=replace(exp.fit, ensemble=1, retrain_all=False))
     grouped = time_blocks(examples, 5)
     data = Shared(grouped)
     digest = fingerprint(grouped.x, grouped.labels, grouped.groups)
@@ -323,7 +325,7 @@ def label_fraction_experiment(
         for arm in ARMS:
             mine = [run.outcomes[f"{arm} {fraction:g} #{r + 1}"] for r in range(repeats)]
             values = [o.value for o in mine if o.ok]
-            row[arm] = (mean_sd(values) if values else {"mean": float("nan"), "sd": float("nan")}) | {"runs": values}
+            row[arm] = (mean_sd(values) if values else {"mean": None, "sd": None}) | {"runs": values}
             row[arm]["failed"] = [o.name for o in mine if not o.ok]
         n_train, n_val, n_test = (len(i) for i in _fraction_data(grouped, fraction, seed))
         row["steps"] = {"train": n_train, "val": n_val, "test": n_test}

@@ -111,8 +111,9 @@ def label_fraction_png(path: str | Path, rows: list[dict[str, Any]], title: str 
     for key, label in (("supervised", "supervised only"), ("fe", "FE"), ("fe_ft", "FE+FT")):
         if key not in rows[0]:
             continue
-        m = np.array([100 * r[key]["mean"] for r in rows])
-        sd = np.array([100 * r[key]["sd"] for r in rows])
+        # an arm that failed at a fraction (mean None) leaves a gap in its curve
+        m = np.array([np.nan if r[key]["mean"] is None else 100 * r[key]["mean"] for r in rows])
+        sd = np.array([np.nan if r[key]["sd"] is None else 100 * r[key]["sd"] for r in rows])
         ax.plot(x, m, marker="o", label=label)
         ax.fill_between(x, m - sd, m + sd, alpha=0.2)
     ax.set_xlabel("labelled data (%)")

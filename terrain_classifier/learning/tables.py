@@ -24,11 +24,21 @@ def format_table(figures: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _fraction_cell(arm: dict[str, Any]) -> str:
+    """Mean +/- SD over the repeats that ran (``*``: some failed), or ``failed`` when none did."""
+    if arm["mean"] is None:
+        return "failed"
+    return f"{100 * arm['mean']:6.2f} +/- {100 * arm['sd']:4.1f}" + ("*" if arm.get("failed") else "")
+
+
 def format_fraction_row(row: dict[str, Any]) -> str:
-    cells = [f"{100 * row[k]['mean']:6.2f} +/- {100 * row[k]['sd']:4.1f}" for k in ("supervised", "fe", "fe_ft")]
-    return f"{100 * row['fraction']:8.1f} " + " ".join(f"{c:>14}" for c in cells)
+    cells = [_fraction_cell(row[k]) for k in ("supervised", "fe", "fe_ft")]
+    return f"{100 * row['fraction']:8.1f} " + " ".join(f"{c:>15}" for c in cells)
 
 
 def format_fraction_table(rows: list[dict[str, Any]]) -> str:
-    header = f"{'labels %':>8} {'supervised %':>14} {'FE %':>14} {'FE+FT %':>14}"
-    return "\n".join([header, *map(format_fraction_row, rows)])
+    header = f"{'labels %':>8} {'supervised %':>15} {'FE %':>15} {'FE+FT %':>15}"
+    lines = [header, *map(format_fraction_row, rows)]
+    if any(row[k].get("failed") for row in rows for k in ("supervised", "fe", "fe_ft")):
+        lines.append("* over the repeats that ran; the failed tasks are named above and in the JSON")
+    return "\n".join(lines)
