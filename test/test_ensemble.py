@@ -126,5 +126,5 @@ def test_a_kernel_head_trains_on_every_training_window_and_streams(small_dataset
 def test_ensemble_is_refused_for_semi_supervised_modes() -> None:
     """A predictor's stack cannot be merged: the mode is refused before anything is read."""
     exp = ExperimentConfig(fit=FitConfig(ensemble=2))
-    with pytest.raises(ValueError, match="supervised training only"):
+    with pytest.raises(ValueError, match="set for it: --set fit.ensemble=1$"):
         fit(None, exp, predictor=object(), mode="fe")  # type: ignore[arg-type]

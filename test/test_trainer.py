@@ -13,7 +13,7 @@ from torch import nn
 
 from terrain_classifier.core.netconfig import NetConfig
 from terrain_classifier.data.datasets import grouped_split, load_steps
-from terrain_classifier.learning.config import ExperimentConfig, FitConfig
+from terrain_classifier.learning.config import ExperimentConfig, FitConfig, load_experiment
 from terrain_classifier.learning.network import TerrainRNN
 from terrain_classifier.learning.trainer import frame_loss, train, train_schedule
 from terrain_classifier.learning.training import fit, set_prototypes
@@ -241,5 +241,12 @@ def test_pooled_features_are_what_the_head_reads_without_the_rnn(pool: str) -> N
 def test_retrain_all_is_refused_for_semi_supervised_modes() -> None:
     """FE and FE+FT train on a predictor's stack in stages of their own: refused before anything is read."""
     exp = ExperimentConfig(fit=FitConfig(retrain_all=True))
-    with pytest.raises(ValueError, match="fit.retrain_all is for supervised training only, not mode fe"):
+    with pytest.raises(ValueError, match=r"mode fe trains .*: --set fit.retrain_all=false$"):
         fit(None, exp, predictor=object(), mode="fe")  # type: ignore[arg-type]
+    vulpi = load_experiment(
+        Path(__file__).resolve().parents[1] / "config" / "vulpi.yaml", []
+    )  # its three supervised-only options named at once
+    with pytest.raises(
+        ValueError, match=r": --set fit.ensemble=1 --set fit.retrain_all=false --set net.nyquist=false$"
+    ):
+        fit(None, vulpi, predictor=object(), mode="fe-ft")  # type: ignore[arg-type]

@@ -345,15 +345,14 @@ def fit(
     if (predictor is None) != (mode == "supervised"):
         raise ValueError("modes fe and fe-ft need a predictor; supervised takes none")
     started, cfg = time.perf_counter(), exp.fit
-    if cfg.ensemble > 1 and predictor is not None:
-        raise ValueError(
-            f"fit.ensemble {cfg.ensemble} is for supervised training only: mode {mode} trains one network "
-            "(--set fit.ensemble=1)"
-        )
-    if cfg.retrain_all and predictor is not None:
-        raise ValueError(
-            f"fit.retrain_all is for supervised training only, not mode {mode} (--set fit.retrain_all=false)"
-        )
+    supervised_only = {  # every one named at once (config/vulpi.yaml sets all three), not one per run
+        "fit.ensemble=1": cfg.ensemble > 1,  # a predictor's stack is not merged
+        "fit.retrain_all=false": cfg.retrain_all,  # FE and FE+FT train in stages of their own
+        "net.nyquist=false": exp.net.nyquist,  # the predictor's front-end reads every band
+    }
+    if predictor is not None and any(supervised_only.values()):
+        sets = " ".join(f"--set {k}" for k, on in supervised_only.items() if on)
+        raise ValueError(f"mode {mode} trains one network on a predictor's stack; set for it: {sets}")
     if predictor is not None:
         check_predictor(predictor, exp)
     if cfg.threads:
