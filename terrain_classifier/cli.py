@@ -285,10 +285,13 @@ def _kfold(args: argparse.Namespace, exp, choices, ray, cache) -> int:
 def _estimate_and_novelty(args: argparse.Namespace, exp) -> int:
     """--walks: the configured RNN trained on DATA, its filtered estimate on the walks; --novelty:
     one terrain held out of training in turn, the test bags replayed."""
+    from .data.bags import check_topics, find_bags
     from .data.datasets import load_steps
     from .learning.estimation import held_out_terrain_figures, walk_figures
     from .learning.training import fit
 
+    for bag, _ in find_bags([*(args.walks or []), *(args.novelty or [])]):  # before any training
+        check_topics(bag, exp.spec)
     data = load_steps(args.data, exp.spec, exp.segmentation, exp.data.label_topic)
     _report_load(data)
     out: dict[str, Any] = {"experiment": exp.to_dict()}

@@ -105,6 +105,7 @@ def test_cli_evaluate_walks_and_novelty(
     small_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from terrain_classifier.cli import main
+    from terrain_classifier.data.bags import copy_bag
 
     walk = simulate_walk(tmp_path / "walk", ["concrete", "grass", "sand"], 3, speed=5, seed=9)
     held = tmp_path / "held"
@@ -124,6 +125,15 @@ def test_cli_evaluate_walks_and_novelty(
     assert set(d["novelty"]["terrains"]) == {"concrete", "grass", "sand"}
     for r in d["novelty"]["terrains"].values():
         assert 0 <= r["held_out_flagged"] <= 1 and r["held_out_steps"] > 0 and r["known_steps"] > 0
+    # test bags that are not there, or lack the robot's topics, are refused before any training
+    out.unlink()
+    other_robot = tmp_path / "imu_only"
+    copy_bag(walk, other_robot, keep=lambda topic, _t: topic == "/dyret/sensor/imu")
+    for flag, bag, message in (("--walks", tmp_path / "nope", "neither a rosbag2 folder"),
+                               ("--novelty", other_robot, "missing topic /dyret/sensor/contact/fl")):  # fmt: skip
+        assert main(["evaluate", str(small_dataset), flag, str(bag), "--json", str(out), *fast]) == 2
+        captured = capsys.readouterr()
+        assert message in captured.err and "train" not in captured.out and not out.exists()
 
 
 @pytest.mark.parametrize("inputs", ["state", "state+frames", "frames"])
