@@ -374,3 +374,26 @@ def test_terrain_play_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=20)
     assert proc.returncode == 0 and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize(
+    "name, value", [("qos_depth", 0), ("qos_depth", -5), ("diagnostics_period", 0.0), ("min_confidence", 2.0)]
+)
+def test_out_of_range_parameters_are_refused_when_declared(name: str, value: float) -> None:
+    """A queue depth below 1 (rcl: 'invalid allocator', and the node hung) or a diagnostics period of
+    0 (a timer that never lets the executor rest) is refused by its descriptor's range, naming it."""
+    import rclpy
+    from rclpy.exceptions import InvalidParameterValueException
+    from rclpy.parameter import Parameter
+
+    from terrain_classifier.ros.live import use_local_dds
+    from terrain_classifier.ros.node import ClassifierNode
+
+    use_local_dds()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        with pytest.raises(InvalidParameterValueException, match=f"{name} out of range"):
+            ClassifierNode(context=context, parameter_overrides=[Parameter(name, value=value)])
+    finally:
+        rclpy.shutdown(context=context)

@@ -267,7 +267,15 @@ class ClassifierNode(LifecycleNode):
                 read_only=True,
             ),
         )
-        d("qos_depth", 100, ParameterDescriptor(description="subscription queue depth", read_only=True))
+        d(
+            "qos_depth",
+            100,
+            ParameterDescriptor(
+                description="subscription queue depth (messages kept per input while the node is busy)",
+                integer_range=[IntegerRange(from_value=1, to_value=100_000)],
+                read_only=True,
+            ),
+        )
         d(
             "reliable",
             False,
@@ -304,7 +312,7 @@ class ClassifierNode(LifecycleNode):
             "discovery_retry_s", 0.3, 0.05, 10.0,
             "autostart: s to wait for every input's publisher in the graph, per look",
         )  # fmt: skip
-        d("diagnostics_period", 1.0, ParameterDescriptor(description="seconds between /diagnostics", read_only=True))
+        ranged("diagnostics_period", 1.0, 0.05, 3600.0, "seconds between /diagnostics")
         ranged(
             "switch_probability", DEFAULT_SWITCH_PROBABILITY, 0.0, 0.99,
             "the terrain filter's prior that the terrain changes from one step to the next",
