@@ -199,6 +199,10 @@ def test_frontend_window_and_hop_are_checked_against_rate_and_step_length() -> N
         ConfigError, match=r"net.window of 256 samples is 2.56 s at 100 Hz, longer than .*min_duration_s \(1.5 s\)"
     ):
         load_experiment(None, [*stft, "net.window=256", "net.bands=8"])
+    # fixed windows (husky.yaml) are period_s long, whatever min_duration_s says (1.0 s there)
+    with pytest.raises(ConfigError, match=r"0.64 s at 50 Hz, longer than segmentation.period_s \(0.5 s\)"):
+        load_experiment(CONFIG / "vulpi.yaml", ["segmentation.period_s=0.5"])
+    assert load_experiment(CONFIG / "vulpi.yaml", ["segmentation.period_s=0.7"]).segmentation.period_s == 0.7
     with pytest.raises(ConfigError, match=r"net.hop \(40\) must not exceed net.window \(32\)"):
         load_experiment(None, [*stft, "net.window=32", "net.hop=40"])
     with pytest.raises(ConfigError, match=r"net.bands \(20\) exceeds the 16 frequency bins"):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import json
 from pathlib import Path
 
 import numpy as np
@@ -206,8 +207,12 @@ def test_a_new_robot_from_csv_logs_to_a_trained_model(tmp_path: Path, capsys: py
     # train on it with the robot file, then replay a walk logged with a label column
     model = tmp_path / "quad.safetensors"
     sets = ["--set", "fit.max_epochs=12", "--set", "net.hidden=12", "--set", "fit.val_fraction=0.25"]
-    argv = ["train", str(out), "--robot", str(robot), "--out", str(model), "--frontend", "stft", *sets]
+    argv = ["train", str(out), "--robot", str(robot), "--out", str(model), *sets]  # no --config: config/train.yaml's
     assert main([*argv, "--set", "net.window=32", "--set", "net.hop=16", "--set", "net.bands=8", "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["info", str(model)]) == 0
+    net = json.loads(capsys.readouterr().out)["experiment"]["net"]
+    assert (net["frontend"], net["pool"], net["cell"]) == ("stft", "logmean", "gru")  # the front-end, not per-sample
     walk_logs = tmp_path / "walklogs"
     _write_log(walk_logs / "walk.csv", ["concrete"] * 5 + ["sand"] * 5, 999, True)
     cols.write_text(yaml.safe_dump({**COLUMNS, "label": {"column": "terrain"}}))
@@ -216,8 +221,6 @@ def test_a_new_robot_from_csv_logs_to_a_trained_model(tmp_path: Path, capsys: py
     assert main(argv) == 0
     capsys.readouterr()
     assert main(["replay", str(walk), "--model", str(model), "--json", str(tmp_path / "r.json")]) == 0
-    import json
-
     report = json.loads((tmp_path / "r.json").read_text())
     truths = [s["truth"] for s in report["steps"]]
     assert len(report["steps"]) >= 7 and set(truths) == {"concrete", "sand"}

@@ -26,9 +26,10 @@ from ..core.segmentation import SegmentationConfig
 from ..data.bags import GROUND_TRUTH_TOPIC
 from ..resources import find_shared
 
-# the config each shipped robot's data is read with when neither --config nor --robot is given (other
-# robots: the built-in defaults, with the robot file's segmentation)
+# the config each shipped robot's data is read with when no --config is given; any other robot (a robot
+# FILE) gets DyRET's, the front-end GRU that trains in minutes, with its own robot file's segmentation
 ROBOT_CONFIGS = {"dyret": "config/train.yaml", "husky": "config/vulpi.yaml"}
+OTHER_ROBOTS_CONFIG = ROBOT_CONFIGS["dyret"]
 
 
 class ConfigError(ValueError):
@@ -154,12 +155,16 @@ class ExperimentConfig:
                     f"of data.sensors {self.data.sensors}: set net.nyquist false"
                 )
         if self.net.frames:  # a front-end window must fit in the shortest step the segmenter passes
-            rate = robot_spec(self.data.robot).sample_rate_hz
+            rate, seg = robot_spec(self.data.robot).sample_rate_hz, self.segmentation
             window_s = self.net.window / rate
-            if window_s > self.segmentation.min_duration_s:
+            # contact steps are at least min_duration_s long; fixed windows are period_s long
+            key, shortest = (
+                ("period_s", seg.period_s) if seg.mode == "fixed" else ("min_duration_s", seg.min_duration_s)
+            )
+            if window_s > shortest:
                 raise ValueError(
                     f"net.window of {self.net.window} samples is {window_s:g} s at {rate:g} Hz, longer than "
-                    f"segmentation.min_duration_s ({self.segmentation.min_duration_s:g} s): no step would fill a window"
+                    f"segmentation.{key} ({shortest:g} s): no step would fill a window"
                 )
 
     @property
@@ -267,9 +272,9 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
 
 
 def default_config_path(robot: str = "dyret") -> Path | None:
-    """The config shipped for a robot's data (config/train.yaml for DyRET, config/vulpi.yaml for Husky);
-    None for other robots (the built-in defaults)."""
-    return find_shared(ROBOT_CONFIGS[robot]) if robot in ROBOT_CONFIGS else None
+    """The config shipped for a robot's data (config/train.yaml for DyRET and any robot FILE,
+    config/vulpi.yaml for Husky); None when the package is installed without its config folder."""
+    return find_shared(ROBOT_CONFIGS.get(robot, OTHER_ROBOTS_CONFIG))
 
 
 def load_experiment(
