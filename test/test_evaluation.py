@@ -39,6 +39,9 @@ def test_grouped_folds_never_split_a_recording() -> None:
     assert (seen == 1).all()  # every example is tested exactly once
     with pytest.raises(ValueError, match="at least 5 recordings"):
         make_folds(time_blocks(_steps({"x": ("a", 3), "y": ("b", 3)}), 1), 5, 0)
+    # more folds than a class has steps, even cut into time blocks: named, with the most that would do
+    with pytest.raises(ValueError, match="12 folds need at least 12 steps of every class; d has 10: use --folds 10"):
+        make_folds(time_blocks(_steps(recs), folds=12), 12, 0)
 
 
 def test_partition_protocol(tmp_path: Path) -> None:

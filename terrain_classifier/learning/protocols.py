@@ -124,6 +124,10 @@ def make_folds(examples: Examples, k: int, seed: int) -> list[tuple[np.ndarray, 
     n_groups = len(set(examples.groups))
     if n_groups < k:
         raise ValueError(f"{k} folds need at least {k} recordings (or time blocks); found {n_groups}")
+    counts = Counter(map(str, examples.labels))
+    if min(counts.values()) < k:  # a stratified fold needs every class in every fold
+        cls, n = min(counts.items(), key=lambda kv: kv[1])
+        raise ValueError(f"{k} folds need at least {k} steps of every class; {cls} has {n}: use --folds {n} or fewer")
     sgkf = StratifiedGroupKFold(n_splits=k, shuffle=True, random_state=seed)
     return [(np.asarray(a), np.asarray(b)) for a, b in sgkf.split(np.zeros(len(groups)), examples.labels, groups)]
 
