@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +61,35 @@ def _positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not value > 0:
         raise argparse.ArgumentTypeError(f"{value} is not > 0")
+    return value
+
+
+def _one_of(what: str, known: list[Any], kind: Callable[[str], Any]) -> Callable[[str], list[Any]]:
+    """A comma-separated list, every item one of ``known``."""
+
+    def parse(text: str) -> list[Any]:
+        items = _csv(text)
+        try:
+            values = [kind(v) for v in items]
+        except ValueError:
+            values = []
+        bad = [v for v, item in zip(values, items) if v not in known] if values else items
+        if bad or not items:
+            raise argparse.ArgumentTypeError(
+                f"unknown {what} {', '.join(map(str, bad)) or repr(text)}; known: {', '.join(map(str, known))}"
+            )
+        return values
+
+    return parse
+
+
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"{value} is below 0")
     return value
 
 
@@ -492,14 +522,18 @@ def _add_simulate(sub: Any) -> None:
 
     s = sub.add_parser("simulate", help="write simulated DyRET rosbag2 recordings (one bag per trial)")
     s.add_argument("--out", required=True, type=_out_folder, help="output folder (or, with --walk, the bag path)")
-    s.add_argument("--terrains", type=_csv, help=f"comma-separated, default all: {','.join(TERRAINS)}")
+    s.add_argument(
+        "--terrains",
+        type=_one_of("terrain", list(TERRAINS), str),
+        help=f"comma-separated, default all: {','.join(TERRAINS)}",
+    )
     s.add_argument(
         "--speeds",
-        type=lambda t: [int(v) for v in _csv(t)],
+        type=_one_of("speed", list(SPEEDS), int),
         help=f"comma-separated speed numbers, default all: {','.join(map(str, SPEEDS))}",
     )
-    s.add_argument("--trials", type=int, default=10, help="trials per terrain and speed (default 10)")
-    s.add_argument("--steps", type=int, default=8, help="steps per trial, or per terrain with --walk (default 8)")
+    s.add_argument("--trials", type=_positive, default=10, help="trials per terrain and speed (default 10)")
+    s.add_argument("--steps", type=_positive, default=8, help="steps per trial, or per terrain with --walk (default 8)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     s.add_argument(
@@ -674,7 +708,7 @@ def _add_import_replay_play_info(sub: Any) -> None:
 
     pl = sub.add_parser("play", help="publish a bag over DDS with its recorded timing (no ros2 bag needed)")
     pl.add_argument("bag")
-    pl.add_argument("--rate", type=float, default=1.0, help="speed factor (0: as fast as possible)")
+    pl.add_argument("--rate", type=_non_negative_float, default=1.0, help="speed factor (0: as fast as possible)")
     pl.add_argument(
         "--clock", action="store_true", help="also publish /clock from the log times (100 times a second of wall time)"
     )

@@ -122,3 +122,23 @@ def test_cli_refuses_unwritable_outputs_before_any_work(tmp_path: Path, capsys: 
         err = capsys.readouterr().err.strip().splitlines()[-1]
         assert err.startswith(f"terrain {argv[0]}: error: argument ") and message in err, (argv, err)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["simulate", "--out", "OUT", "--trials", "0"], "argument --trials: 0 is below 1"),
+        (["simulate", "--out", "OUT", "--steps", "0"], "argument --steps: 0 is below 1"),  # was an IndexError
+        (["simulate", "--out", "OUT", "--terrains", "ice,sand"], "argument --terrains: unknown terrain ice; known:"),
+        (["simulate", "--out", "OUT", "--speeds", "9"], "argument --speeds: unknown speed 9; known: 1, 2"),
+        (["play", "BAG", "--rate", "-1"], "argument --rate: -1.0 is below 0"),
+    ],
+)
+def test_cli_refuses_bad_counts_and_names_when_parsing(
+    argv: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = [str(tmp_path / a) if a in ("OUT", "BAG") else a for a in argv]
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2 and message in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []  # nothing written
