@@ -397,3 +397,36 @@ def test_out_of_range_parameters_are_refused_when_declared(name: str, value: flo
             ClassifierNode(context=context, parameter_overrides=[Parameter(name, value=value)])
     finally:
         rclpy.shutdown(context=context)
+
+
+def test_a_wheeled_robot_over_dds_equals_replay(tmp_path: Path) -> None:
+    """The Husky (robot file husky.yaml): fixed 1.7 s windows, the IMU at 50 Hz as the clock and the
+    wheels' JointState at 15 Hz, deserialised (not the CDR fast path) and held between messages. A
+    model trained with config/vulpi.yaml's front-end and kernel head, in the node over Fast DDS, gives
+    every window that replay gives, with the same class and probabilities."""
+    from test_importers import _write_wheeled
+
+    from terrain_classifier.data.datasets import load_steps
+    from terrain_classifier.data.importers.wheeled import import_wheeled
+    from terrain_classifier.learning.config import experiment_for
+    from terrain_classifier.learning.network import save_model
+    from terrain_classifier.learning.training import fit
+
+    src = tmp_path / "src"
+    for cls, shift in (("CONCRETE", 0), ("SAND", 10)):
+        for run in (1, 2, 3, 4):
+            _write_wheeled(src, cls, run, 12.0, run + shift)
+    import_wheeled(src, tmp_path / "bags")
+    train = [tmp_path / "bags" / f"{c}_{r}" for c in ("concrete", "sand") for r in (1, 2, 3)]
+    exp = experiment_for(train, None, ["fit.ensemble=1", "fit.max_epochs=3", "fit.threads=1"])
+    assert exp.spec.robot == "husky" and exp.net.frontend == "stft" and exp.net.prototypes > 0
+    model = tmp_path / "husky.safetensors"
+    save_model(fit(load_steps(train, exp.spec, exp.segmentation), exp, progress=False).model, model)
+    bag = tmp_path / "bags" / "sand_4"
+    offline = replay_bag(load_model_file(model), bag).steps
+    live, log = run_live(bag, model, rate=8.0)
+    assert len(live) == len(offline) >= 5, log
+    for a, b in zip(live, offline):
+        assert (a["start"], a["end"], a["samples"], a["label"]) == (b["start"], b["end"], b["samples"], b["label"])
+        for c in a["probabilities"]:
+            assert abs(a["probabilities"][c] - b["probabilities"][c]) < 1e-5, (a, b, log[-4000:])
