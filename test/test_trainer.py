@@ -13,7 +13,7 @@ from torch import nn
 
 from terrain_classifier.core.netconfig import NetConfig
 from terrain_classifier.data.datasets import grouped_split, load_steps
-from terrain_classifier.learning.config import ExperimentConfig, FitConfig, load_experiment
+from terrain_classifier.learning.config import DataConfig, ExperimentConfig, FitConfig, load_experiment
 from terrain_classifier.learning.network import TerrainRNN
 from terrain_classifier.learning.trainer import frame_loss, train, train_schedule
 from terrain_classifier.learning.training import fit, set_prototypes
@@ -250,3 +250,16 @@ def test_retrain_all_is_refused_for_semi_supervised_modes() -> None:
         ValueError, match=r": --set fit.ensemble=1 --set fit.retrain_all=false --set net.nyquist=false$"
     ):
         fit(None, vulpi, predictor=object(), mode="fe-ft")  # type: ignore[arg-type]
+
+
+def test_one_terrain_is_refused() -> None:
+    """Steps of one terrain only (a wrong folder, a labels.yaml naming one class) make no classifier:
+    it would publish that terrain at probability 1 everywhere. Refused, naming what was found."""
+    from terrain_classifier.data.datasets import Examples
+
+    exp = ExperimentConfig(data=DataConfig(sensors="imu"), fit=FitConfig(max_epochs=1))
+    ex = Examples.empty(exp.channels)
+    for k in range(6):
+        ex.append(np.zeros((200, len(exp.channels)), np.float32), "sand", f"r{k}", (3.0 * k, 3.0 * k + 2))
+    with pytest.raises(ValueError, match=r"at least two terrains; found \['sand'\]"):
+        fit(ex, exp, progress=False)

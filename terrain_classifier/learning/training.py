@@ -363,6 +363,8 @@ def fit(
     if cfg.augment_shift:
         train_nexts = np.where(np.isin(np.arange(len(nexts)), split[0]), nexts, -1)
     classes = sorted(set(labels)) if classes is None else list(classes)
+    if len(classes) < 2:  # a one-class model would publish that class, probability 1, on any ground
+        raise ValueError(f"a terrain classifier needs labelled steps of at least two terrains; found {classes}")
     if set(labels) - set(classes):
         raise ValueError(f"labels {sorted(set(labels) - set(classes))} are not among the classes {classes}")
     device = torch_device(cfg)
