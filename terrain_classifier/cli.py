@@ -473,7 +473,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
             f"{_delays(e)}; "
             f"{e['false_changes_per_100_steps']:.1f} false changes per 100 steps"
         )
-    print(f"accuracy {report.accuracy:.3f} over {len(report.scored)} steps")
+    if report.scored:
+        print(f"accuracy {report.accuracy:.3f} over {len(report.scored)} steps")
+    else:  # a field recording: nothing to score against
+        print(f"{len(report.steps)} steps classified; no ground truth to score them (a label topic or labels.yaml)")
     return 0
 
 

@@ -87,3 +87,21 @@ def test_classifier_yaml_sets_the_node_parameters() -> None:
     finally:
         rclpy.try_shutdown(context=context)
     assert keys == declared, (sorted(keys - declared), sorted(declared - keys))
+
+
+def test_replay_of_a_field_recording_says_nothing_was_scored(tmp_path: Path, capsys) -> None:
+    """A bag without ground truth (no label topic, no labels.yaml): every step classified, and the
+    last line says there was nothing to score, not 'accuracy nan over 0 steps'; the JSON has null."""
+    from terrain_classifier.cli import main
+    from terrain_classifier.data.bags import GROUND_TRUTH_TOPIC, copy_bag
+
+    walk = simulate_walk(tmp_path / "walk", ["grass", "sand"], 3, speed=5, seed=5)
+    field = tmp_path / "field"
+    copy_bag(walk, field, keep=lambda topic, _t: topic != GROUND_TRUTH_TOPIC)
+    assert main(["replay", str(field), "--json", str(tmp_path / "r.json")]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert "nan" not in lines[-1] and lines[-1].endswith("steps classified; no ground truth to score them (a label "
+                                                         "topic or labels.yaml)")  # fmt: skip
+    n = int(lines[-1].split()[0])
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert n == len(report["steps"]) >= 4 and report["accuracy"] is None and report["scored_steps"] == 0
