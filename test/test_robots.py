@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -278,3 +279,17 @@ def test_the_nodes_message_layouts_equal_rosbags() -> None:
         assert rclpy_layout(msg_type) == layout(typestore(), msg_type), msg_type
     assert rclpy_layout("sensor_msgs/msg/JointState") is None and len(rclpy_layout("sensor_msgs/msg/Imu")) == 37
     assert rclpy_layout("foo_msgs/msg/Bar") is None
+
+
+def test_topic_overrides_refuse_malformed_items() -> None:
+    """The node's ``topics`` parameter: source=topic items (spaces allowed, empty items skipped); an
+    item without '=', an empty side or a source named twice is one line naming it."""
+    assert InputSpec.topic_overrides(["", "imu = /xsens/imu", "fl=/quad/fl"]) == {"imu": "/xsens/imu", "fl": "/quad/fl"}
+    for items, message in (
+        (["fl"], "topics item 'fl' is not source=topic"),
+        (["fl="], "topics item 'fl=' is not source=topic"),
+        (["=/x"], "topics item '=/x' is not source=topic"),
+        (["imu=/a", "imu=/b"], "topics names source 'imu' twice ('/a' and '/b')"),
+    ):
+        with pytest.raises(ValueError, match=re.escape(message)):
+            InputSpec.topic_overrides(items)

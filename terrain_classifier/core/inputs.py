@@ -109,6 +109,25 @@ class InputSpec:
             raise ValueError(f"channels {missing} are not in the input spec ({list(self.channels)})")
         return tuple(sensors)
 
+    @staticmethod
+    def topic_overrides(items: list[str]) -> dict[str, str]:
+        """The node's ``topics`` parameter (``source=topic`` items; empty items ignored) as a dict.
+
+        An item without ``=``, with an empty source or topic, or a source given twice is refused,
+        naming it: a typo must not leave the node listening on the model's default topic."""
+        out: dict[str, str] = {}
+        for item in items:
+            if not item:
+                continue
+            source, sep, topic = item.partition("=")
+            source, topic = source.strip(), topic.strip()
+            if not sep or not source or not topic:
+                raise ValueError(f"topics item {item!r} is not source=topic (e.g. imu=/xsens/imu)")
+            if source in out:
+                raise ValueError(f"topics names source {source!r} twice ({out[source]!r} and {topic!r})")
+            out[source] = topic
+        return out
+
     def with_topics(self, topics: dict[str, str]) -> InputSpec:
         """The same spec with some sources moved to other topic names (keyed by source name)."""
         unknown = set(topics) - {s.name for s in self.sources}

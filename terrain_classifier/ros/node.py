@@ -194,7 +194,7 @@ class ClassifierNode(LifecycleNode):
             raise RuntimeError("no model_path given and no shipped model found")
         self.model = load_model_file(path)  # ModelFileError says why a file is refused
         self.model_path = str(path)
-        overrides = dict(item.split("=", 1) for item in self.get_parameter("topics").value if item and "=" in item)
+        overrides = InputSpec.topic_overrides(list(self.get_parameter("topics").value))
         spec = self.model.spec.with_topics(overrides)
         self._classes = {s.msg_type: message_class(s.msg_type) for s in spec.sources}
         return StepClassifier(
