@@ -43,25 +43,24 @@ def _int_at_least(low: int):
 _positive, _at_least_2 = _int_at_least(1), _int_at_least(2)
 
 
-def _unit(text: str) -> float:
-    """A probability in [0, 1)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"{value} is not in [0, 1)")
-    return value
+def _float_in(ok: Callable[[float], bool], allowed: str) -> Callable[[str], float]:
+    """A number that ``ok`` accepts; the refusal says what is ``allowed``."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not ok(value):  # NaN fails every comparison, so it is refused too
+            raise argparse.ArgumentTypeError(f"{value} is not {allowed}")
+        return value
+
+    return parse
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{value} is not > 0")
-    return value
+_unit = _float_in(lambda v: 0.0 <= v < 1.0, "in [0, 1)")  # a probability
+_positive_float = _float_in(lambda v: v > 0, "> 0")
+_non_negative_float = _float_in(lambda v: v >= 0, ">= 0")
 
 
 def _one_of(what: str, known: list[Any], kind: Callable[[str], Any]) -> Callable[[str], list[Any]]:
@@ -81,16 +80,6 @@ def _one_of(what: str, known: list[Any], kind: Callable[[str], Any]) -> Callable
         return values
 
     return parse
-
-
-def _non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"{value} is below 0")
-    return value
 
 
 def _out_file(text: str) -> str:
