@@ -123,3 +123,17 @@ def test_bad_fallback_names_are_refused(small_dataset: Path, tmp_path: Path) -> 
     out = tmp_path / "m.safetensors"
     assert main(["train", str(small_dataset), "--out", str(out), "--fallbacks", "imu,legs", "--quiet"]) == 2
     assert not out.exists()
+
+
+def test_fallbacks_are_refused_when_unknown_repeated_or_the_primarys_own() -> None:
+    from terrain_classifier.learning.config import DataConfig, ExperimentConfig
+    from terrain_classifier.learning.training import check_fallbacks
+
+    check_fallbacks(ExperimentConfig(), ["imu", "force4"])
+    for exp, subsets, message in (
+        (ExperimentConfig(), ["legs"], "--fallbacks 'legs' is not a sensor subset of robot dyret"),
+        (ExperimentConfig(), ["imu", "force4", "imu"], "--fallbacks names 'imu' twice"),
+        (ExperimentConfig(data=DataConfig(sensors="imu")), ["imu"], "'imu' reads the primary model's own channels"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            check_fallbacks(exp, subsets)

@@ -446,11 +446,21 @@ def fit(
 
 
 def check_fallbacks(exp: ExperimentConfig, subsets: list[str]) -> None:
-    """Fallbacks are named sensor subsets of the robot (ValueError naming the bad one)."""
+    """Fallbacks are named sensor subsets of the robot, each once, each reading other channels than the
+    primary model (one that reads the same would never be chosen: ValueError naming the bad one)."""
     known = sorted(exp.spec.subsets)
     bad = [s for s in subsets if s not in known]
     if bad:
         raise ValueError(f"--fallbacks {bad[0]!r} is not a sensor subset of robot {exp.spec.robot}; known: {known}")
+    twice = sorted({s for s in subsets if subsets.count(s) > 1})
+    if twice:
+        raise ValueError(f"--fallbacks names {twice[0]!r} twice")
+    same = [s for s in subsets if exp.spec.subsets[s] == exp.channels]
+    if same:
+        raise ValueError(
+            f"--fallbacks {same[0]!r} reads the primary model's own channels (data.sensors "
+            f"{exp.data.sensors}): a fallback is for when one of them is silent"
+        )
 
 
 def fit_fallbacks(
