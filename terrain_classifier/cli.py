@@ -660,7 +660,7 @@ def _add_scale_out(e: argparse.ArgumentParser) -> None:
         metavar="DIR",
         type=_out_folder,
         help="keep each finished task's result here; a rerun runs only what is missing (keyed on the data, "
-        "config, fold and seed, not the code: clear it after an upgrade)",
+        "config, fold, seed and the code's fingerprint: after an upgrade or an edit every task runs again)",
     )
 
 
