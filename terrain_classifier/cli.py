@@ -208,7 +208,7 @@ def _add_config_options(p: argparse.ArgumentParser, *flags: str) -> None:
     p.add_argument(
         "--config",
         help="experiment YAML, or a model file to retrain its experiment (default: the config of the robot "
-        "recorded with the data: config/train.yaml for dyret, config/vulpi.yaml for husky)",
+        "recorded with the data: config/vulpi.yaml for husky, config/train.yaml for dyret and any robot FILE)",
     )
     p.add_argument(
         "--robot",
