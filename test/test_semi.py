@@ -86,6 +86,59 @@ def test_fe_keeps_the_predictor_frozen_and_the_stack_streams(predictor_and_data,
         fit(data, ExperimentConfig(), progress=False, predictor=pred, mode="fe")
 
 
+def test_retrain_all_repeats_fe_and_fe_ft_on_every_labelled_step(predictor_and_data) -> None:
+    """fit.retrain_all on a predictor's stack: FE trained again on the training and validation steps
+    for the epochs its run chose, the predictor still frozen; FE+FT (fine-tuning kept) the same FE
+    epochs, then its fine-tuning epochs with the predictor trainable (so the predictor moves)."""
+    res, data = predictor_and_data
+    pred = res.predictor
+    base = replace(IMU, net=NetConfig(hidden=12, fc=8), fit=FitConfig(max_epochs=3, patience=3, batch_size=16))
+    exp = replace(base, fit=replace(base.fit, retrain_all=True))
+    fe = fit(data, exp, progress=False, predictor=pred, mode="fe").model
+    stages = fe.info["training"]["stages"]
+    assert stages["retrain_all"]["epochs"] == stages["first"]["best_epoch"]
+    assert stages["retrain_all"]["steps"] == len(data) and "fine_tune_epochs" not in stages["retrain_all"]
+    for k, v in pred.net.rnn.state_dict().items():
+        assert torch.equal(fe.net.pre.state_dict()[k], v)  # frozen through the retraining too
+    alone = fit(data, base, progress=False, predictor=pred, mode="fe").model
+    assert not torch.equal(fe.net.out.weight, alone.net.out.weight)  # it did train again, on more steps
+    ft_exp = replace(exp, fit=replace(exp.fit, lr=0.05, ft_lr_factor=1.0))
+    ft = fit(data, ft_exp, progress=False, predictor=pred, mode="fe-ft").model
+    st = ft.info["training"]["stages"]
+    kept = st["fine_tune"]["val_accuracy"] >= st["first"]["val_accuracy"]
+    fine = st["retrain_all"].get("fine_tune_epochs", 0)
+    assert fine == (st["fine_tune"]["best_epoch"] if kept else 0)
+    assert st["retrain_all"]["epochs"] == st["first"]["best_epoch"] + fine
+    moved = any(not torch.equal(ft.net.pre.state_dict()[k], v) for k, v in pred.net.rnn.state_dict().items())
+    assert moved == kept
+    assert all(not p.requires_grad for p in ft.net.pre.parameters())
+
+
+def test_retrain_phases_repeat_what_fe_and_fine_tuning_chose(predictor_and_data) -> None:
+    """The schedule fit.retrain_all repeats: FE's epochs up to its best at the rates its run used,
+    then (fine-tuning kept) the fine-tuning run's epochs up to its best, the predictor trainable in
+    them only; retrained on those phases, the stack's predictor moves, and is frozen after."""
+    from terrain_classifier.learning.training import _phases, _retrained
+
+    cfg = FitConfig(lr=0.01)
+    first = Outcome({}, 0.8, 3, [{"lr": 0.01}, {"lr": 0.002}, {"lr": 0.002}, {"lr": 0.0004}])
+    assert _phases(cfg, first, first, 0.001) == [([0.01, 0.01, 0.002], False)]  # FE, or FE+FT keeping FE
+    ft = Outcome({}, 0.9, 4 + 2, first.history + [{"lr": 0.001}, {"lr": 0.0002}, {"lr": 0.0002}])
+    assert _phases(cfg, first, ft, 0.001) == [([0.01, 0.01, 0.002], False), ([0.001, 0.001], True)]
+    res, data = predictor_and_data
+    exp = replace(IMU, net=NetConfig(hidden=6, fc=0), fit=FitConfig(batch_size=16))
+    xs = [torch.from_numpy(x) for x in data.columns(CHANNELS)]
+    y = torch.tensor([data.classes.index(c) for c in data.labels])
+    split = (np.arange(0, len(xs), 2), np.arange(1, len(xs), 2))
+    net = build_net(len(CHANNELS), len(data.classes), exp, res.predictor)
+    pre = {k: v.clone() for k, v in res.predictor.net.rnn.state_dict().items()}
+    for phases, moves in (([([0.01], False)], False), ([([0.01], False), ([0.01], True)], True)):
+        again = _retrained(net, len(CHANNELS), len(data.classes), exp, exp.fit, phases, xs, y, split, None,
+                           res.predictor)  # fmt: skip
+        assert any(not torch.equal(again.pre.state_dict()[k], v) for k, v in pre.items()) == moves
+        assert not any(p.requires_grad for p in again.pre.parameters())
+
+
 def test_fe_ft_keeps_fe_weights_unless_fine_tuning_matches_them(predictor_and_data) -> None:
     res, _ = predictor_and_data
     exp = replace(IMU, net=NetConfig(hidden=6, fc=0))

@@ -238,17 +238,11 @@ def test_pooled_features_are_what_the_head_reads_without_the_rnn(pool: str) -> N
         assert torch.equal(net.pooled(steps), net.head_input(steps)[:, 5:])
 
 
-def test_retrain_all_is_refused_for_semi_supervised_modes() -> None:
-    """FE and FE+FT train on a predictor's stack in stages of their own: refused before anything is read."""
-    exp = ExperimentConfig(fit=FitConfig(retrain_all=True))
-    with pytest.raises(ValueError, match=r"mode fe trains .*: --set fit.retrain_all=false$"):
-        fit(None, exp, predictor=object(), mode="fe")  # type: ignore[arg-type]
-    vulpi = load_experiment(
-        Path(__file__).resolve().parents[1] / "config" / "vulpi.yaml", []
-    )  # its three supervised-only options named at once
-    with pytest.raises(
-        ValueError, match=r": --set fit.ensemble=1 --set fit.retrain_all=false --set net.nyquist=false$"
-    ):
+def test_supervised_only_options_are_refused_for_semi_supervised_modes() -> None:
+    """FE and FE+FT train one network on a predictor's stack: an ensemble or net.nyquist is refused
+    before anything is read, every one named at once with its --set (config/vulpi.yaml has both)."""
+    vulpi = load_experiment(Path(__file__).resolve().parents[1] / "config" / "vulpi.yaml", [])
+    with pytest.raises(ValueError, match=r"mode fe-ft trains .*: --set fit.ensemble=1 --set net.nyquist=false$"):
         fit(None, vulpi, predictor=object(), mode="fe-ft")  # type: ignore[arg-type]
 
 

@@ -293,12 +293,12 @@ def label_fraction_experiment(
     (fraction, repeat, arm) a task, FE and FE+FT after the split's pretraining (its own task).
 
     The groups are the recordings; a class with fewer than 5 recordings has them cut into 5 time blocks.
-    Every arm trains one network (``fit.ensemble`` 1: a predictor's stack is not merged), keeps the
-    network early stopping chose on the labelled validation split (``fit.retrain_all`` off: it would
-    train supervised-only on the validation labels too) and reads every band (``net.nyquist`` off:
-    the predictor's front-end does), so the arms are compared on equal terms. An arm whose every
-    repeat failed has mean and SD None (the table says ``failed``)."""
-    exp = replace(exp, net=replace(exp.net, nyquist=False), fit=replace(exp.fit, ensemble=1, retrain_all=False))
+    Every arm trains one network (``fit.ensemble`` 1: a predictor's stack is not merged) and reads
+    every band (``net.nyquist`` off: the predictor's front-end does); with ``fit.retrain_all`` every
+    arm trains again on the labelled training and validation steps for the epochs its runs chose. So
+    the arms are compared on equal terms. An arm whose every repeat failed has mean and SD None (the
+    table says ``failed``)."""
+    exp = replace(exp, net=replace(exp.net, nyquist=False), fit=replace(exp.fit, ensemble=1))
     grouped = time_blocks(examples, 5)
     data = Shared(grouped)
     digest = fingerprint(grouped.x, grouped.labels, grouped.groups)

@@ -97,26 +97,45 @@ def _objective(cfg: FitConfig) -> Classify:
     return Classify(cfg.l2, frame_loss=cfg.frame_loss)
 
 
+def _phases(cfg: FitConfig, first: Outcome, best: Outcome, ft_lr: float) -> list[tuple[list[float], bool]]:
+    """The epochs a member's runs chose, as ``fit.retrain_all`` repeats them: (learning rate per
+    epoch, predictor trainable) per phase. One phase for supervised and FE (``first.epoch`` epochs at
+    the rates that run used); FE+FT, when fine-tuning was kept, a second from FE's best epoch on,
+    the predictor trainable, at the fine-tuning run's rates."""
+    fe = [cfg.lr] + [h["lr"] for h in first.history[: first.epoch - 1]]
+    ft_epochs = best.epoch - len(first.history)  # > 0 only when FE+FT kept its fine-tuning
+    if ft_epochs <= 0:
+        return [(fe, False)]
+    ft_history = best.history[len(first.history) :]
+    return [(fe, False), ([ft_lr] + [h["lr"] for h in ft_history[: ft_epochs - 1]], True)]
+
+
 def _retrained(
     net: TerrainRNN,
     n_inputs: int,
     n_classes: int,
     exp: ExperimentConfig,
     cfg: FitConfig,
-    best: Outcome,
+    phases: list[tuple[list[float], bool]],
     xs: list[torch.Tensor],
     y: torch.Tensor,
     split: tuple[np.ndarray, np.ndarray],
     nexts: np.ndarray | None,
+    predictor: Predictor | None,
 ) -> TerrainRNN:
-    """``fit.retrain_all``: a network of ``net``'s seed and buffers (normalisation, prototypes) trained
-    on the training and validation steps for ``best.epoch`` epochs, at the rates ``net``'s run used."""
+    """``fit.retrain_all``: a network of ``net``'s seed and buffers (normalisation, prototypes; on a
+    predictor, its stack as FE began) trained on the training and validation steps for the epochs
+    and at the rates ``net``'s runs chose (:func:`_phases`)."""
     torch.manual_seed(cfg.seed)
-    again = build_net(n_inputs, n_classes, exp, None)
+    again = build_net(n_inputs, n_classes, exp, predictor)
     again.load_state_dict({n: b for n, b in net.named_buffers()}, strict=False)
     again.to(xs[0].device)
-    lrs = [cfg.lr] + [h["lr"] for h in best.history[: best.epoch - 1]]
-    train_schedule(again, _objective(cfg), xs, y, np.concatenate(split), cfg, lrs, nexts)
+    for lrs, predictor_trainable in phases:
+        if again.pre is not None:
+            again.pre.requires_grad_(predictor_trainable)
+        train_schedule(again, _objective(cfg), xs, y, np.concatenate(split), cfg, lrs, nexts)
+    if again.pre is not None:
+        again.pre.requires_grad_(False)
     return again.to("cpu").eval()
 
 
@@ -345,9 +364,8 @@ def fit(
     if (predictor is None) != (mode == "supervised"):
         raise ValueError("modes fe and fe-ft need a predictor; supervised takes none")
     started, cfg = time.perf_counter(), exp.fit
-    supervised_only = {  # every one named at once (config/vulpi.yaml sets all three), not one per run
+    supervised_only = {  # every one named at once (config/vulpi.yaml sets both), not one per run
         "fit.ensemble=1": cfg.ensemble > 1,  # a predictor's stack is not merged
-        "fit.retrain_all=false": cfg.retrain_all,  # FE and FE+FT train in stages of their own
         "net.nyquist=false": exp.net.nyquist,  # the predictor's front-end reads every band
     }
     if predictor is not None and any(supervised_only.values()):
@@ -402,8 +420,15 @@ def fit(
         net.load_state_dict(best.state)
         if cfg.retrain_all:  # again from the same start, on every labelled step
             chosen.append(net.to("cpu").eval())
-            net = _retrained(net, len(exp.channels), len(classes), exp_net, member_cfg, best, xs, y, split, train_nexts)
-            stages["retrain_all"] = {"epochs": best.epoch, "steps": len(split[0]) + len(split[1])}
+            phases = _phases(member_cfg, first, best, cfg.lr * exp.fit.ft_lr_factor)
+            net = _retrained(net, len(exp.channels), len(classes), exp_net, member_cfg, phases, xs, y, split,
+                             train_nexts, predictor)  # fmt: skip
+            stages["retrain_all"] = {
+                "epochs": sum(len(lrs) for lrs, _ in phases),
+                "steps": len(split[0]) + len(split[1]),
+            }
+            if len(phases) > 1:  # FE+FT: of which the predictor trainable
+                stages["retrain_all"]["fine_tune_epochs"] = len(phases[1][0])
         members.append((net.to("cpu").eval(), best, stages))
     net, best, stages = members[0]
     val_x, val_y = [xs[i].cpu() for i in split[1]], y.cpu()[split[1]]
