@@ -43,7 +43,7 @@ fit:
   refit_inputs: all         # kernel: the refit as a kernel logistic regression (needs head_refit and net.prototypes, which this config does not take)
   refit_shifts: 0           # n more refit rows per step read into its back-to-back successor (needs head_refit; config/vulpi.yaml takes 3)
   refit_cv_prototypes: all  # training: the refit's C folds without the held-out steps' own prototypes (needs head_refit and net.prototypes)
-  retrain_all: false        # true: each network trained again on the training and validation steps for the epochs early stopping chose; not tried on DyRET (README)
+  retrain_all: false        # true: each network trained again on the training and validation steps for the epochs early stopping chose; a tie on inner folds, 99.74 both (docs/choosing.md)
   frame_loss: 0.0           # weight of the loss after every RNN update of a step (each frame told its class); 0: the step's end only (README)
   novelty_quantile: 0.99    # a step whose novelty score is above this quantile is published `unknown` (core/novelty.py)
   novelty_inputs: auto      # what the score reads: the GRU's state and the step's mean frame features with the front-end
