@@ -139,3 +139,14 @@ def test_paper_grid_and_configs() -> None:
     assert vulpi.data.robot == "husky" and vulpi.segmentation.mode == "fixed" and vulpi.spec.sample_rate_hz == 50.0
     with pytest.raises(ConfigError, match="data.robot: unknown robot 'tank'"):
         load_experiment(None, ["data.robot=tank"])
+
+
+def test_partition_protocol_is_refused_for_contact_steps(
+    small_dataset: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """DyRET's steps are cut at foot contacts; the partition protocol's fixed windows are not what its
+    node classifies, so an evaluation under it would score a model the node never runs."""
+    assert main(["evaluate", str(small_dataset), "--protocol", "partition", "--models", "psd_svm", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "robot dyret cuts its steps at foot contacts" in err and "use --protocol grouped" in err
+    assert "\n" not in err

@@ -44,6 +44,12 @@ def load_protocol(
     """The examples of a protocol: the node's steps (grouped by recording or time block), or
     partitions. With ``ray`` or ``cache`` each bag of the grouped protocol is a task of its own."""
     if protocol == "partition":
+        if exp.segmentation.mode != "fixed":  # its windows are not the steps the node cuts
+            raise ValueError(
+                f"--protocol partition cuts fixed 1.7 s windows (the published protocol of wheeled robots' "
+                f"data), but robot {exp.spec.robot} cuts its steps at foot contacts (segmentation.mode "
+                f"{exp.segmentation.mode}), so its node never sees such windows: use --protocol grouped"
+            )
         return partition_examples(paths, exp.spec, label_topic=exp.data.label_topic)
     if protocol != "grouped":
         raise ValueError(f"unknown protocol {protocol!r}; known: grouped, partition")
