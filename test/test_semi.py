@@ -186,6 +186,11 @@ def test_cli_pretrain_train_fe_and_label_fractions(small_dataset: Path, tmp_path
     assert main(["train", str(small_dataset), "--out", str(out), "--predictor", str(pred), "--mode", "fe", *base]) == 0
     assert load_model(out).net.pre is not None
     assert main(["train", str(small_dataset), "--out", str(out), "--mode", "fe", *base]) == 2  # no predictor
+    # a predictor where a model goes, and a model where a predictor goes: the refusal says which it is
+    with pytest.raises(ModelFileError, match="it is a predictor file \\(from terrain pretrain: --predictor\\)"):
+        load_model(pred)
+    with pytest.raises(ModelFileError, match="it is a model file \\(from terrain train"):
+        load_predictor(out)
     js = tmp_path / "lf.json"
     # with config/vulpi.yaml's supervised-only options (an ensemble, retraining on train + validation)
     # set: every arm still runs, one network each, on the labelled training split alone

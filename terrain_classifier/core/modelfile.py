@@ -26,6 +26,12 @@ from .novelty import Novelty
 from .segmentation import SegmentationConfig
 
 FORMAT = "terrain_classifier.model"
+PREDICTOR_FORMAT = "terrain_classifier.predictor"  # learning/semi.py writes and reads these
+# the package's tagged files, for a refusal that names what a file given in the wrong place is
+KNOWN_FILES = {
+    FORMAT: "model file (from terrain train: --model, --config)",
+    PREDICTOR_FORMAT: "predictor file (from terrain pretrain: --predictor)",
+}
 FORMAT_VERSION = 2  # 1: torch.save archive (read with torch); 2: safetensors
 PRIMARY = "primary"  # the model's own name among its fallbacks
 _ZIP = b"PK\x03\x04"  # what a torch.save archive (format 1) starts with
@@ -169,7 +175,9 @@ def read_tagged(path: Path, what: str, tag: str) -> tuple[dict[str, Any], dict[s
     else:
         header, tensors = _read_torch_archive(path, what)
     if header.get("format") != tag:
-        raise ModelFileError(f"{path}: not a terrain_classifier {what} file (no '{tag}' format tag)")
+        found = KNOWN_FILES.get(str(header.get("format")))  # the other kind of this package's files
+        hint = f": it is a {found}" if found else ""
+        raise ModelFileError(f"{path}: not a terrain_classifier {what} file (no '{tag}' format tag){hint}")
     if str(header.get("format_version")) != str(version):
         raise ModelFileError(
             f"{path}: {what} format version {header.get('format_version')}, this version reads 1 and 2"

@@ -21,7 +21,7 @@ from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence, pad_sequence
 
 from ..core.inputs import InputSpec
-from ..core.modelfile import ModelFileError, read_tagged, tagged_parts, write_tagged
+from ..core.modelfile import PREDICTOR_FORMAT, ModelFileError, read_tagged, tagged_parts, write_tagged
 from ..core.segmentation import SegmentationConfig
 from ..data.datasets import Examples, grouped_split
 from .config import ExperimentConfig
@@ -29,7 +29,6 @@ from .network import StepInputs
 from .trainer import batches, torch_device, train
 from .training import set_normalisation
 
-PREDICTOR_FORMAT = "terrain_classifier.predictor"
 PREDICTOR_VERSION = 2  # 1: torch archive (still read, with torch); 2: safetensors
 
 
