@@ -98,6 +98,17 @@ def test_wheeled_missing_pair_and_bad_layout(tmp_path: Path) -> None:
         import_wheeled(src, tmp_path / "bags")
     with pytest.raises(ImportFormatError, match="no CLASS/imu_N.csv"):
         import_wheeled(tmp_path / "vulpi" / "CONCRETE", tmp_path / "bags")
+    # a row cut short (a log truncated mid-write) and a cell that is no number: file, line, what
+    _write_wheeled(src, "CONCRETE", 1, 3.0, 0)
+    imu = src / "CONCRETE" / "imu_1.csv"
+    lines = imu.read_text().splitlines()
+    imu.write_text("\n".join([*lines[:5], "0.1,1,2,3", *lines[6:]]) + "\n")
+    with pytest.raises(ImportFormatError, match=r"imu_1.csv:6: 4 cells where the header has 7 columns"):
+        import_wheeled(src, tmp_path / "bags")
+    imu.write_text("\n".join([*lines[:5], "0.1,1,2,3,4,5,x", *lines[6:]]) + "\n")
+    with pytest.raises(ImportFormatError, match=r"imu_1.csv:6: cannot read a number"):
+        import_wheeled(src, tmp_path / "bags")
+    assert not (tmp_path / "bags").exists()  # nothing written
 
 
 @pytest.mark.skipif(not (SHARED / "datasets" / "vulpi").is_dir(), reason="needs ../shared/datasets/vulpi")

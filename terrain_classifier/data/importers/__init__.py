@@ -39,9 +39,13 @@ def read_columns(path: Path, expected: list[str]) -> dict[str, np.ndarray]:
             for line_no, row in enumerate(reader, start=2):
                 if not row or all(not v.strip() for v in row):
                     continue
+                if len(row) <= max(idx):  # a truncated row (a log cut off mid-write)
+                    raise ImportFormatError(
+                        f"{path}:{line_no}: {len(row)} cells where the header has {len(head)} columns"
+                    )
                 try:
                     rows.append([float(row[i]) for i in idx])
-                except (ValueError, IndexError) as e:
+                except ValueError as e:
                     raise ImportFormatError(f"{path}:{line_no}: cannot read a number ({e})") from e
     except UnicodeDecodeError as e:
         raise ImportFormatError(f"{path}: not a text CSV file ({e})") from e
