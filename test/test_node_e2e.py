@@ -101,7 +101,6 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
     """classifier_node --no-autostart: configure, activate, deactivate, cleanup through its lifecycle
     services; it publishes only while active, every step of a bag played then, and /diagnostics says
     which state it is in."""
-    import threading
     import time
 
     import rclpy
@@ -110,7 +109,7 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
     from lifecycle_msgs.srv import ChangeState, GetState
     from rclpy.executors import SingleThreadedExecutor
 
-    from terrain_classifier.ros.live import NodeProcess, use_local_dds
+    from terrain_classifier.ros.live import NodeProcess, Spinner, use_local_dds
     from terrain_classifier.ros.node import parse_step_status
     from terrain_classifier.ros.player import play
 
@@ -121,7 +120,7 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
     proc = NodeProcess(env, {"model_path": str(MODEL), "reliable": True, "qos_depth": 10000}, ("--no-autostart",))
     context = rclpy.Context()
     rclpy.init(context=context)
-    executor: SingleThreadedExecutor | None = None
+    spinner: Spinner | None = None
     try:
         node = rclpy.create_node("lifecycle_test", context=context)
         steps: list[DiagnosticStatus] = []
@@ -135,7 +134,7 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
         )
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        threading.Thread(target=executor.spin, daemon=True).start()
+        spinner = Spinner(executor)
         change = node.create_client(ChangeState, "/terrain_classifier/change_state")
         get = node.create_client(GetState, "/terrain_classifier/get_state")
         assert change.wait_for_service(timeout_sec=30) and get.wait_for_service(timeout_sec=30), proc.output
@@ -164,8 +163,8 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
         time.sleep(1.5)  # one more /diagnostics
         assert {"inactive", "active", "unconfigured"} <= set(states), states
     finally:
-        if executor is not None:  # before the context, as run_live: a failed assert reports, not hangs
-            executor.shutdown()
+        if spinner is not None:  # before the context, as run_live: a failed assert reports, not hangs
+            spinner.stop()
         rclpy.try_shutdown(context=context)
         proc.stop()
 

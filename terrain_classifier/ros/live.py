@@ -76,6 +76,36 @@ class NodeProcess:
         return code
 
 
+class Spinner:
+    """An executor spun in a daemon thread until :meth:`stop`, which ends the thread by its own check
+    (spin_once with a short timeout) and joins it before the executor is shut down, so the caller
+    can destroy its node and shut its context down after. rclpy's ``Executor.spin`` in a thread,
+    stopped by ``executor.shutdown()`` and the context's shutdown, raced them: once (a fresh-clone
+    test run, session 25) the spinning thread kept the GIL in its wait loop and the test hung."""
+
+    def __init__(self, executor: Any, period_s: float = 0.05) -> None:
+        self.executor, self._period = executor, period_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.executor.spin_once(timeout_sec=self._period)
+            except Exception:
+                if self._stop.is_set():  # the context went down as it stopped: nothing lost
+                    return
+                raise  # a callback's error: the thread's excepthook prints it, as Executor.spin's would
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Idempotent: the thread ended (or given up on after ``timeout_s``), then the executor shut down."""
+        self._stop.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout_s)
+        self.executor.shutdown()
+
+
 def wait_active(node: Any, node_proc: NodeProcess, timeout_s: float = 60.0) -> None:
     """Until the managed node says (its get_state service) that it is active: subscribed, publishing."""
     from lifecycle_msgs.srv import GetState
@@ -255,7 +285,7 @@ def run_live(
     results: list[dict[str, Any]] = []
     diagnostics: dict[str, str] = {}  # the node's last word, in the log: what it received and dropped
     last = [time.monotonic()]
-    executor: SingleThreadedExecutor | None = None
+    spinner: Spinner | None = None
     try:
         node = rclpy.create_node("terrain_live_driver", context=context)
 
@@ -276,8 +306,7 @@ def run_live(
         ready = node_sees_publishers(node, topics, diagnostics)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
+        spinner = Spinner(executor)
         wait_active(node, node_proc)
         if on_active is not None:
             on_active(node_proc.proc)
@@ -294,13 +323,13 @@ def run_live(
         )
         last[0] = time.monotonic()
         _until_quiet(last, settle_s, timeout_s)
-        executor.shutdown()
+        spinner.stop()
         node.destroy_node()
         for res in results:  # each step's filtered estimate, published beside it
             res.update(estimates.get((res["start"], res["end"]), {}))
     finally:
-        if executor is not None:  # before the context: spinning on a shut-down context takes the GIL for good
-            executor.shutdown()
+        if spinner is not None:  # before the context: spinning on a shut-down context takes the GIL for good
+            spinner.stop()
         rclpy.try_shutdown(context=context)
         node_proc.stop()
     return results, [*node_proc.output, f"last /diagnostics: {diagnostics}"]
@@ -410,7 +439,7 @@ def restart_trials(
     )
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
+    spinner = Spinner(executor)
     now = [1000.0]
     running = [True]
 
@@ -486,7 +515,7 @@ def restart_trials(
             proc.proc.kill()
             proc.proc.wait()
         running[0] = False
-        executor.shutdown()
+        spinner.stop()
         rclpy.try_shutdown(context=context)
         profiles.cleanup()
         if announce is not None:
