@@ -380,7 +380,7 @@ def test_terrain_play_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
 )
 def test_out_of_range_parameters_are_refused_when_declared(name: str, value: float) -> None:
     """A queue depth below 1 (rcl: 'invalid allocator', and the node hung) or a diagnostics period of
-    0 (a timer that never lets the executor rest) is refused by its descriptor's range, naming it."""
+    0 (the node ran on with 'rcl node's context is invalid' errors) is refused by its range, naming it."""
     import rclpy
     from rclpy.exceptions import InvalidParameterValueException
     from rclpy.parameter import Parameter
