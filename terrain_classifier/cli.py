@@ -66,33 +66,37 @@ _non_negative_float = _float_in(lambda v: v >= 0, ">= 0")
 def _one_of(what: str, known: list[Any], kind: Callable[[str], Any]) -> Callable[[str], list[Any]]:
     """A comma-separated list, every item one of ``known``."""
 
+    def value(item: str) -> Any:
+        try:
+            return kind(item)
+        except ValueError:
+            return None  # not even of the right kind: unknown too
+
     def parse(text: str) -> list[Any]:
         items = _csv(text)
-        try:
-            values = [kind(v) for v in items]
-        except ValueError:
-            values = []
-        bad = [v for v, item in zip(values, items) if v not in known] if values else items
+        values = [value(item) for item in items]
+        bad = [item for item, v in zip(items, values) if v not in known]
         if bad or not items:
             raise argparse.ArgumentTypeError(
-                f"unknown {what} {', '.join(map(str, bad)) or repr(text)}; known: {', '.join(map(str, known))}"
+                f"unknown {what} {', '.join(bad) or repr(text)}; known: {', '.join(map(str, known))}"
             )
         return values
 
     return parse
 
 
-def _out_file(text: str) -> str:
-    """A file path the command can write (checked before it works: :func:`output_problem`)."""
-    if problem := output_problem(text):
-        raise argparse.ArgumentTypeError(problem)
-    return text
+def _writable(folder: bool) -> Callable[[str], str]:
+    """A file (or folder) path the command can write, checked before it works (:func:`output_problem`)."""
+
+    def parse(text: str) -> str:
+        if problem := output_problem(text, folder=folder):
+            raise argparse.ArgumentTypeError(problem)
+        return text
+
+    return parse
 
 
-def _out_folder(text: str) -> str:
-    if problem := output_problem(text, folder=True):
-        raise argparse.ArgumentTypeError(problem)
-    return text
+_out_file, _out_folder = _writable(False), _writable(True)
 
 
 def _scale_out(args: argparse.Namespace, exp) -> tuple[Any, Any]:
