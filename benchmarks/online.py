@@ -33,7 +33,6 @@ import json
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -53,7 +52,7 @@ from terrain_classifier.files import write_json
 from terrain_classifier.learning.network import TerrainModel, TerrainRNN
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
-from terrain_classifier.ros.live import NodeProcess, ResultListener, interrupt, local_dds_env, use_local_dds
+from terrain_classifier.ros.live import NodeProcess, ResultListener, Spinner, interrupt, local_dds_env, use_local_dds
 
 DEPTH = 5000  # queue depth of every publisher and subscriber in the DDS runs
 
@@ -211,8 +210,7 @@ class Driver:
         self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self._spinner = threading.Thread(target=self.executor.spin, daemon=True)
-        self._spinner.start()
+        self._spinner = Spinner(self.executor)
 
     def wait_subscribed(self, timeout: float = 30.0) -> None:
         deadline = time.monotonic() + timeout
@@ -239,7 +237,7 @@ class Driver:
     def close(self) -> None:
         import rclpy
 
-        self.executor.shutdown()
+        self._spinner.stop()  # the thread joined, then the executor shut down: before node and context
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 

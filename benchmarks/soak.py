@@ -60,7 +60,7 @@ from terrain_classifier.data.bags import open_bag
 from terrain_classifier.data.simulate import TERRAINS, simulate, write_bag
 from terrain_classifier.files import write_json
 from terrain_classifier.resources import default_model_path
-from terrain_classifier.ros.live import QUEUE_DEPTH, NodeProcess, ResultListener, use_local_dds
+from terrain_classifier.ros.live import QUEUE_DEPTH, NodeProcess, ResultListener, Spinner, use_local_dds
 from terrain_classifier.ros.participant import PROFILE_VARS, announce_every
 
 FEET = ("fl", "fr", "br", "bl")
@@ -149,7 +149,7 @@ class Player:
         self.pubs = {t: self.node.create_publisher(message_class(types[t]), t, qos) for t in topics}
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        threading.Thread(target=self.executor.spin, daemon=True).start()
+        self.spinner = Spinner(self.executor)
 
     def wait_subscribed(self, timeout: float = 60.0) -> None:
         deadline = time.monotonic() + timeout
@@ -341,7 +341,7 @@ def main() -> None:
     rss[-1]["end_mb"] = rss_mb(nodes[-1].proc.pid)
     for node in nodes[1:]:
         node.stop()
-    player.executor.shutdown()
+    player.spinner.stop()
     listener.stop()
     out = figures(a, segments, played, listener.steps, restart, rss, time.monotonic() - start, listener.diagnostics)
     out["publish_stalls"] = stalls
