@@ -250,8 +250,9 @@ def test_result_listener_reads_steps_and_diagnostics_in_its_own_process() -> Non
     assert sent < t < back and values == {"state": "active"}  # only classifier_node's own status
 
 
-def _in_process_node(**params):
-    """classifier_node (the shipped model) configured and active in a context of its own."""
+def _in_process_node(ros_args: tuple[str, ...] = (), **params):
+    """classifier_node (the shipped model) configured and active in a context of its own, with
+    ``ros_args`` (remapping rules) given to that context as on the command line."""
     import rclpy
     from rclpy.parameter import Parameter
 
@@ -260,7 +261,7 @@ def _in_process_node(**params):
 
     use_local_dds()
     context = rclpy.Context()
-    rclpy.init(context=context)
+    rclpy.init(args=["classifier_node", "--ros-args", *ros_args] if ros_args else None, context=context)
     node = ClassifierNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
     node.trigger_configure()
     node.trigger_activate()
@@ -355,6 +356,56 @@ def test_a_publisher_of_another_type_is_named_on_diagnostics(capfd: pytest.Captu
     assert "a publisher on /dyret/sensor/contact/fr offers QoS this reliable subscription does not accept" in err
 
 
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+def test_a_remapped_input_is_looked_up_and_reported_by_its_new_name() -> None:
+    """With a ROS remapping rule (``-r /dyret/sensor/imu:=/xsens/imu``) the node subscribes the new
+    name, and its graph queries (the discovery look, the wrong-type check) and /diagnostics use it
+    too: rcl's graph queries do not remap, so the node used to look for publishers on the old name,
+    make every throwaway participant while the IMU's publisher was up, and report the old name."""
+    import time
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import String
+
+    from terrain_classifier.ros.participant import topics_without_publisher
+
+    context, node = _in_process_node(ros_args=("-r", "/dyret/sensor/imu:=/xsens/imu"))
+    other = rclpy.Context()
+    rclpy.init(context=other)
+    try:
+        assert node.resolved["/dyret/sensor/imu"] == "/xsens/imu"
+        assert node.resolved["/dyret/sensor/contact/fl"] == "/dyret/sensor/contact/fl"
+        assert "/xsens/imu" in {sub.topic_name for sub in node.subscriptions}  # rclpy's own remapping
+        driver = rclpy.create_node("remap_driver", context=other)
+        driver.create_publisher(String, "/xsens/imu", 10)  # a wrong type: DDS never matches it
+        values: list[dict[str, str]] = []
+        messages: list[str] = []
+
+        def on_diag(m: DiagnosticArray) -> None:
+            messages.append(m.status[0].message)
+            values.append({kv.key: kv.value for kv in m.status[0].values})
+
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        expected = "/xsens/imu has a publisher of std_msgs/msg/String, not sensor_msgs/msg/Imu"
+        deadline = time.monotonic() + 20
+        while not any(expected in m for m in messages) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        assert any(expected in m for m in messages), messages
+        assert "received /xsens/imu" in values[-1] and "received /dyret/sensor/imu" not in values[-1]
+        # the discovery look sees the new name's publisher (the feet have none here)
+        missing = topics_without_publisher(node, list(node.resolved.values()), 0.5)
+        assert "/xsens/imu" not in missing and "/dyret/sensor/contact/fl" in missing
+        executor.shutdown()
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        rclpy.try_shutdown(context=other)
+
+
 def test_terrain_play_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
     """`terrain play` killed with SIGTERM (as a launch file or a supervisor stops it) exits 0
     without a traceback; it used to die in publish() on the context rclpy's handler had shut down."""
@@ -394,6 +445,30 @@ def test_out_of_range_parameters_are_refused_when_declared(name: str, value: flo
     try:
         with pytest.raises(InvalidParameterValueException, match=f"{name} out of range"):
             ClassifierNode(context=context, parameter_overrides=[Parameter(name, value=value)])
+    finally:
+        rclpy.shutdown(context=context)
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+def test_an_invalid_topic_name_fails_configure_naming_it() -> None:
+    """A ``topics`` override that is no ROS topic name fails configure with the reason in one line
+    (rcl's, without its C source location), not at activate with a bare 'configure failed'."""
+    import rclpy
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter import Parameter
+
+    from terrain_classifier.ros.live import use_local_dds
+    from terrain_classifier.ros.node import ClassifierNode
+
+    use_local_dds()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = ClassifierNode(context=context, parameter_overrides=[Parameter("topics", value=["imu=bad name"])])
+        assert node.trigger_configure() == TransitionCallbackReturn.FAILURE
+        assert node.error.startswith("input topic 'bad name' is not a valid ROS topic name: topic name must not")
+        assert ".c:" not in node.error
+        node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
 

@@ -20,6 +20,7 @@ import os
 import sys
 import time
 from collections import Counter
+from collections.abc import Iterable
 from typing import Any
 
 import rclpy
@@ -156,6 +157,7 @@ class ClassifierNode(LifecycleNode):
         self._pubs: list[Any] = []
         self.received: Counter[str] = Counter()
         self.matched: Counter[str] = Counter()  # publishers matched per input topic (reader side)
+        self.resolved: dict[str, str] = {}  # each input topic as this node's ROS remapping rules name it
         self._last_received: Counter[str] = Counter()
         self._latency_max = 0.0
         self.discovery_retried = 0  # throwaway participants made at start (discovery_retries)
@@ -173,6 +175,7 @@ class ClassifierNode(LifecycleNode):
     def on_configure(self, state: State) -> TransitionCallbackReturn:
         try:
             self.pipeline = self._pipeline()
+            self.resolved = self._resolved(self.pipeline.topics)
         except Exception as e:  # a refused model, a type not installed: the reason, in one line
             self.error = str(e)
             self.get_logger().error(f"configure failed: {e}")
@@ -208,13 +211,26 @@ class ClassifierNode(LifecycleNode):
             wait_s=self.get_parameter("fusion_wait_s").value,
         )
 
+    def _resolved(self, topics: Iterable[str]) -> dict[str, str]:
+        """Each input topic as its subscription will be named: expanded (a relative name, ~) and
+        remapped (``--ros-args -r /dyret/sensor/imu:=/xsens/imu``). rcl's graph queries apply no
+        remapping, so the discovery look, the wrong-type check and /diagnostics use these names."""
+        out = {}
+        for topic in topics:
+            try:
+                out[topic] = self.resolve_topic_name(topic)
+            except RuntimeError as e:  # rclpy's RCLError: "failed to resolve name: <why>, at <C source>"
+                why = str(e).removeprefix("failed to resolve name: ").split(", at /")[0]
+                raise ValueError(f"input topic {topic!r} is not a valid ROS topic name: {why}") from None
+        return out
+
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         assert self.pipeline is not None and self.model is not None
         result = super().on_activate(state)  # the lifecycle publishers publish from now on
         self._subs = self._subscribe(self.pipeline.spec)
         self.get_logger().info(
             f"model {self.model_path}: classes {self.model.classes}, inputs {list(self.model.channels)}, "
-            f"topics {list(self.pipeline.spec.topics)}"
+            f"topics {list(self.resolved.values())}"
         )
         return result
 
@@ -232,6 +248,7 @@ class ClassifierNode(LifecycleNode):
             self.destroy_publisher(pub)
         self._pubs = []
         self.model = self.pipeline = None
+        self.resolved = {}
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: State) -> TransitionCallbackReturn:
@@ -355,8 +372,8 @@ class ClassifierNode(LifecycleNode):
         def incompatible_qos(info: Any) -> None:
             policy = qos_policy_name_from_kind(info.last_policy_kind)
             log.warn(
-                f"a publisher on {topic} offers QoS this reliable subscription does not accept ({policy}): "
-                "nothing is received from it (reliable:=false takes any publisher)"
+                f"a publisher on {self.resolved[topic]} offers QoS this reliable subscription does not accept "
+                f"({policy}): nothing is received from it (reliable:=false takes any publisher)"
             )
 
         return SubscriptionEventCallbacks(
@@ -437,9 +454,10 @@ class ClassifierNode(LifecycleNode):
         silent = []
         for topic in p.topics:
             rate = (self.received[topic] - self._last_received[topic]) / dt
-            kv.append(KeyValue(key=f"rate {topic}", value=f"{rate:.1f}"))
-            kv.append(KeyValue(key=f"received {topic}", value=str(self.received[topic])))
-            kv.append(KeyValue(key=f"publishers {topic}", value=str(self.matched[topic])))
+            name = self.resolved[topic]
+            kv.append(KeyValue(key=f"rate {name}", value=f"{rate:.1f}"))
+            kv.append(KeyValue(key=f"received {name}", value=str(self.received[topic])))
+            kv.append(KeyValue(key=f"publishers {name}", value=str(self.matched[topic])))
             if rate == 0:
                 silent.append(topic)
         self._last_received = Counter(self.received)
@@ -465,12 +483,13 @@ class ClassifierNode(LifecycleNode):
             gone = ", ".join(p.last_missing) or "an input"
             level, message = DiagnosticStatus.WARN, f"degraded: {gone} silent, classifying with model {p.last_model}"
         elif silent:
-            level, message = DiagnosticStatus.WARN, f"silent: {', '.join(silent)}"
+            level, message = DiagnosticStatus.WARN, f"silent: {', '.join(self.resolved[t] for t in silent)}"
         else:
             level, message = DiagnosticStatus.OK, "ok" if not stale else f"ok (stale seen: {', '.join(stale)})"
         for topic, (offered, expected) in self._wrong_types(silent).items():
-            kv.append(KeyValue(key=f"wrong type {topic}", value=f"{offered} (expects {expected})"))
-            message += f"; {topic} has a publisher of {offered}, not {expected}"
+            name = self.resolved[topic]
+            kv.append(KeyValue(key=f"wrong type {name}", value=f"{offered} (expects {expected})"))
+            message += f"; {name} has a publisher of {offered}, not {expected}"
         self._send_status(level, message, kv)
 
     def _wrong_types(self, topics: list[str]) -> dict[str, tuple[str, str]]:
@@ -481,7 +500,8 @@ class ClassifierNode(LifecycleNode):
         expected = {s.topic: s.msg_type for s in self.pipeline.spec.sources}
         out = {}
         for topic in topics:
-            offered = {i.topic_type for i in self.get_publishers_info_by_topic(topic)} - {expected[topic]}
+            publishers = self.get_publishers_info_by_topic(self.resolved[topic])
+            offered = {i.topic_type for i in publishers} - {expected[topic]}
             if offered:
                 out[topic] = (", ".join(sorted(offered)), expected[topic])
         return out
@@ -528,7 +548,7 @@ def _configure_and_activate(node: ClassifierNode, nudge_reaches_node: bool) -> N
     (``nudge_reaches_node``): otherwise an answer would not reach the node, so none is made."""
     _configure(node)
     assert node.pipeline is not None
-    topics, retries = node.pipeline.spec.topics, int(node.get_parameter("discovery_retries").value)
+    topics, retries = list(node.resolved.values()), int(node.get_parameter("discovery_retries").value)
     retries = retries if nudge_reaches_node else 0
     wait_s = float(node.get_parameter("discovery_retry_s").value)
     missing = topics_without_publisher(node, topics, wait_s) if retries else []  # no look without a throwaway
