@@ -5,7 +5,7 @@ terrain_classifier:
     model_path: ""              # empty: the model shipped in models/
     min_confidence: 0.0         # below this probability the class is published as "unknown"
     switch_probability: 0.02    # terrain filter: prior that the terrain changes from one step to the next
-    topics: [""]                # source=topic overrides, e.g. ["imu=/xsens/imu"]; empty: DyRET's topics
+    topics: [""]                # source=topic overrides, e.g. ["imu=/xsens/imu"]; empty: the model robot's topics (DyRET: /dyret/sensor/...)
     qos_depth: 100              # sensor-data QoS (best effort) with this queue depth
     reliable: false             # true: reliable subscriptions (lossless replay tests)
     degraded: true              # a silent source: the model file's fallbacks classify, else "unknown" steps

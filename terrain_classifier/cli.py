@@ -456,6 +456,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(format_step(s))
     if report.skipped:
         print(f"skipped steps: {report.skipped}", file=sys.stderr)
+    if report.dropped:
+        print(f"dropped samples: {report.dropped}", file=sys.stderr)
+    if report.missing and not report.steps:  # else the degraded steps say it (and one at a bag's start is usual)
+        print(f"samples without a source (degraded mode): {report.missing}", file=sys.stderr)
+    for line in report.stamp_problems():
+        print(line, file=sys.stderr)
     if args.json:
         write_json(args.json, report.to_dict())
     if report.scored:
@@ -468,8 +474,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
         )
     if report.scored:
         print(f"accuracy {report.accuracy:.3f} over {len(report.scored)} steps")
-    else:  # a field recording: nothing to score against
+    elif report.steps:  # a field recording: nothing to score against
         print(f"{len(report.steps)} steps classified; no ground truth to score them (a label topic or labels.yaml)")
+    elif report.skipped or report.dropped or report.missing or report.off_clock:
+        print("no step classified: see the skipped steps and samples above")
+    else:
+        print("no step classified: the segmenter cut no step from these bags")
     return 0
 
 

@@ -19,6 +19,11 @@ class ReplayReport:
     skipped: dict[str, int] = field(default_factory=dict)
     dropped: dict[str, int] = field(default_factory=dict)
     held: dict[str, int] = field(default_factory=dict)  # clock ticks filled in with held values (core/fusion.py)
+    missing: dict[str, int] = field(default_factory=dict)  # samples given without a source (degraded mode)
+    # per input topic: messages stamped more than the fusion's wait from the clock's stamps, the last offset
+    off_clock: dict[str, dict[str, float]] = field(default_factory=dict)
+    clock_topic: str = ""  # the model's clock source, and the fusion's wait (what off_clock is measured by)
+    wait_s: float = 0.0
 
     @property
     def scored(self) -> list[dict[str, Any]]:
@@ -58,7 +63,24 @@ class ReplayReport:
             "skipped": self.skipped,
             "dropped": self.dropped,
             "held": self.held,
+            "missing": self.missing,
+            "off_clock": self.off_clock,
         }
+
+    def stamp_problems(self) -> list[str]:
+        """One line per input topic stamped off the clock source's stamps: what a bag of sensors on
+        different clocks (or a driver that leaves header.stamp 0) gives, seen otherwise only as samples
+        dropped or without that source."""
+        lines = []
+        for topic, e in sorted(self.off_clock.items()):
+            off = e["offset_s"]
+            side = "behind" if off < 0 else "ahead of"
+            lines.append(
+                f"{topic}: {int(e['messages'])} messages stamped more than {self.wait_s:g} s from {self.clock_topic}'s "
+                f"newest stamp (the last {abs(off):.3f} s {side} it): every input must stamp header.stamp "
+                "from one clock"
+            )
+        return lines
 
 
 def replay_bag(
@@ -89,8 +111,17 @@ def replay_bag(
             report.skipped[k[8:]] = report.skipped.get(k[8:], 0) + v
     for k, v in pipeline.cutter.dropped.items():
         report.dropped[k] = report.dropped.get(k, 0) + v
-    for k, v in pipeline.cutter.fuser.held.items():
+    fuser = pipeline.cutter.fuser
+    for k, v in fuser.held.items():
         report.held[k] = report.held.get(k, 0) + v
+    for k, v in fuser.missing.items():
+        report.missing[k] = report.missing.get(k, 0) + v
+    topics = {s.name: s.topic for s in pipeline.spec.sources}
+    for k, v in fuser.off_clock.items():
+        entry = report.off_clock.setdefault(topics[k], {"messages": 0, "offset_s": 0.0})
+        entry["messages"] += v
+        entry["offset_s"] = fuser.off_clock_s[k]
+    report.clock_topic, report.wait_s = topics[pipeline.spec.clock], fuser.wait_s
     return report
 
 

@@ -450,6 +450,60 @@ def test_out_of_range_parameters_are_refused_when_declared(name: str, value: flo
 
 
 @pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+def test_an_input_on_another_clock_is_named_on_diagnostics() -> None:
+    """An IMU stamping from another clock than the feet (1000 s ahead) is a WARN on /diagnostics
+    naming each foot topic and its offset, with a 'stamped off the clock' count per source: the
+    node said only 'degraded: fl, fr, br, bl silent' while the feet published at full rate."""
+    import time
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import Imu
+
+    from terrain_classifier.data.bags import stamp_of
+
+    context, node = _in_process_node(diagnostics_period=0.2)
+    other = rclpy.Context()
+    rclpy.init(context=other)
+    try:
+        driver = rclpy.create_node("clock_driver", context=other)
+        feet = {
+            f: driver.create_publisher(WrenchStamped, f"/dyret/sensor/contact/{f}", 100)
+            for f in ("fl", "fr", "br", "bl")
+        }
+        imu = driver.create_publisher(Imu, "/dyret/sensor/imu", 100)
+        statuses: list[DiagnosticStatus] = []
+        node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.append(m.status[0]), 10)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        expected = "; /dyret/sensor/contact/fl stamped -1000.0"
+        t, deadline = 100.0, time.monotonic() + 30
+        while not any(expected in st.message for st in statuses) and time.monotonic() < deadline:
+            for pub in feet.values():
+                msg = WrenchStamped()
+                msg.header.stamp = stamp_of(t)
+                pub.publish(msg)
+            msg = Imu()
+            msg.header.stamp = stamp_of(t + 1000.0)
+            imu.publish(msg)
+            t += 0.01
+            executor.spin_once(timeout_sec=0.005)
+        hit = next((st for st in statuses if expected in st.message), None)
+        assert hit is not None, [st.message for st in statuses[-3:]]
+        assert hit.level == DiagnosticStatus.WARN and "s from /dyret/sensor/imu's stamps" in hit.message
+        values = {kv.key: kv.value for kv in hit.values}
+        count, offset = values["stamped off the clock: fl"].split(" (")
+        assert int(count) >= 1 and abs(float(offset.removesuffix(" s)")) + 1000.0) < 0.1  # DDS orders topics loosely
+        executor.shutdown()
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        rclpy.try_shutdown(context=other)
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
 def test_an_invalid_topic_name_fails_configure_naming_it() -> None:
     """A ``topics`` override that is no ROS topic name fails configure with the reason in one line
     (rcl's, without its C source location), not at activate with a bare 'configure failed'."""

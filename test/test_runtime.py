@@ -105,3 +105,32 @@ def test_replay_of_a_field_recording_says_nothing_was_scored(tmp_path: Path, cap
     n = int(lines[-1].split()[0])
     report = json.loads((tmp_path / "r.json").read_text())
     assert n == len(report["steps"]) >= 4 and report["accuracy"] is None and report["scored_steps"] == 0
+
+
+def test_replay_of_sensors_on_two_clocks_says_which_and_by_how_much(tmp_path: Path, capsys) -> None:
+    """A bag whose IMU stamps header.stamp from another clock (1000 s ahead of the feet) gives no
+    step; replay names each foot topic, the offset and the clock it is measured against, and its
+    last line says no step was classified (it said 'no ground truth', with labels.yaml there)."""
+    from terrain_classifier.cli import main
+    from terrain_classifier.data.bags import TYPESTORE, BagWriter, open_bag, stamp_of, to_seconds, write_labels_file
+
+    walk = simulate_walk(tmp_path / "walk", ["grass"], 3, speed=5, seed=5)
+    data = tmp_path / "data"
+    data.mkdir()
+    with open_bag(walk) as reader, BagWriter(data / "bag") as out:
+        for conn, ts, raw in reader.messages():
+            msg = TYPESTORE.deserialize_cdr(bytes(raw), conn.msgtype)
+            if conn.topic == "/dyret/sensor/imu":
+                msg.header.stamp = stamp_of(to_seconds(msg.header.stamp) + 1000.0)
+            out.add(conn.topic, ts * 1e-9, msg)
+    write_labels_file(data, {"bag": "grass"}, "dyret")
+    assert main(["replay", str(data), "--json", str(tmp_path / "r.json")]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.strip().splitlines()[-1] == "no step classified: see the skipped steps and samples above"
+    feet = [f"/dyret/sensor/contact/{f}" for f in ("fl", "fr", "br", "bl")]
+    for topic in feet:
+        line = next(ln for ln in captured.err.splitlines() if ln.startswith(f"{topic}: "))
+        assert "from /dyret/sensor/imu's newest stamp (the last 999.9" in line and "s behind it)" in line
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert sorted(report["off_clock"]) == sorted(feet) and report["steps"] == []
+    assert all(abs(e["offset_s"] + 1000.0) < 0.02 for e in report["off_clock"].values())

@@ -214,6 +214,7 @@ def test_degraded_fusion_does_not_depend_on_arrival_order(delay: list[float], de
     ticks_a, ticks_b = [t for t, _ in out_a], [t for t, _ in out_b]
     steps_a, steps_b = _cut(msgs)[0], _cut(shuffled)[0]
     assert len(steps_a) >= 3 and a.events == b.events  # steps; the same clock switches
+    assert not a.off_clock and not b.off_clock  # a lag inside wait_s, or a dead clock, is no other clock
     if dead == 4:
         assert a.events["clock_fl"] == 1 and a.events["clock_imu"] == 1
     assert max(np.diff(ticks_b)) < 0.015  # no gap in the samples (100 Hz), whatever the order
@@ -228,6 +229,25 @@ def test_degraded_fusion_does_not_depend_on_arrival_order(delay: list[float], de
         assert len(steps_a) == len(steps_b)
         for x, y in zip(steps_a, steps_b):
             assert abs(x.start - y.start) <= delay[dead] and abs(x.end - y.end) <= delay[dead]
+
+
+@pytest.mark.parametrize("offset", [1000.0, -2.0])
+def test_a_source_on_another_clock_is_counted_with_its_offset(offset: float) -> None:
+    """An IMU stamping from another clock than the feet (a driver on device time, or one that
+    leaves header.stamp 0) fuses nothing useful and otherwise shows only as samples without the
+    feet: every foot message is counted in off_clock, with the offset from the IMU's stamps."""
+    rec = simulate(["grass"] * 2, speed=5, seed=8)
+    msgs = [(t + offset if i == 4 else t, i, v) for t, i, v in _messages(rec)]
+    msgs.sort(key=lambda m: m[0] - (offset if m[1] == 4 else 0.0))  # arrival order: as recorded
+    f = Fuser(robot_spec("dyret"), fill_missing=True)
+    for t, i, v in msgs:
+        f.push(i, t, v)
+    feet = {name: sum(1 for _, i, _ in msgs if i == k) for k, name in enumerate(("fl", "fr", "br", "bl"))}
+    assert set(f.off_clock) == set(feet)
+    for name, n in feet.items():
+        assert 0.6 * n <= f.off_clock[name] <= n  # those after an IMU tick (the IMU at 100 Hz, the feet faster)
+        assert abs(f.off_clock_s[name] + offset) < 0.02
+    assert sum(f.missing.values()) > 0.9 * len(rec.imu_t)  # what it showed as before: the feet or the IMU missing
 
 
 def test_time_jump_back_resets() -> None:

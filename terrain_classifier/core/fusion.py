@@ -14,6 +14,10 @@ values (counted per source in ``held``), so the other sources' readings of that 
 samples and the step has no gap. A source whose stamps jump back by more than
 ``jump_back_s`` (a bag looping, a driver restart, one wild stamp before) starts its history afresh,
 so one bad stamp cannot block a sensor for good.
+A message stamped more than ``wait_s`` from the clock source's newest stamp, while it ticks on, is
+counted per source in ``off_clock`` (with the last such offset): every source must stamp from one
+clock, and a sensor on another clock (or a driver that leaves header.stamp 0) otherwise only shows
+as samples dropped or without it.
 A source's history keeps every reading a waiting or future clock message may still need (those
 since the newest one at or before the first waiting clock stamp, less ``jump_back_s``), however
 fast the source or long the wait; only a source that floods while the clock is silent is capped (``MAX_HISTORY``), and a
@@ -70,6 +74,10 @@ class Fuser:
         self.dropped: Counter[str] = Counter()
         self.missing: Counter[str] = Counter()  # samples given with a source's channels NaN (degraded mode)
         self.held: Counter[str] = Counter()  # ticks filled in with the clock's last values (lost clock messages)
+        # messages stamped more than wait_s from the clock source's newest stamp while it ticks on: a
+        # sensor on another clock, or one whose driver leaves header.stamp 0; and that offset, the last one
+        self.off_clock: Counter[str] = Counter()
+        self.off_clock_s: dict[str, float] = {}
         self._period = 1.0 / spec.sample_rate_hz
         self.events: Counter[str] = Counter()
         self.reset()
@@ -84,6 +92,8 @@ class Fuser:
         self._first_clock = math.inf
         self._latest = [-math.inf] * len(self._names)  # newest stamp of each source
         self._last_tick: tuple[float, Sequence[float]] | None = None
+        self._primary_stamp = -math.inf  # the clock source's last stamp, and that at each source's last message
+        self._clock_at = [-math.inf] * len(self._names)
 
     @property
     def pending(self) -> int:
@@ -164,6 +174,7 @@ class Fuser:
         if len(values) != self._sizes[source]:
             self.dropped[f"malformed_{self._names[source]}"] += 1
             return []
+        self._check_clock(source, stamp)
         released = self._switch_clock(source, stamp) if len(self._clocks) > 1 else []
         if source == self._clock:
             if self.fill_missing and stamp <= self._newest_clock:  # a clock back behind the ticks a fallback gave
@@ -191,6 +202,20 @@ class Fuser:
             self._latest[source] = max(self._latest[source], stamp)
             self._prune(source)
         return released + self._drain()
+
+    def _check_clock(self, source: int, stamp: float) -> None:
+        """Count a message of another source stamped more than wait_s from the clock source's newest
+        stamp (the spec's clock, not a fallback standing in for it), when that clock has ticked since
+        the source's last message: a silent clock says nothing of the others' stamps."""
+        if source == self._primary:
+            self._primary_stamp = stamp
+            return
+        newest = self._primary_stamp
+        if newest != self._clock_at[source]:
+            self._clock_at[source] = newest
+            if abs(stamp - newest) > self.wait_s and newest > -math.inf:
+                self.off_clock[self._names[source]] += 1
+                self.off_clock_s[self._names[source]] = stamp - newest
 
     def holds(self, gap: float) -> bool:
         """Whether the clock's ticks missed over ``gap`` seconds between two of its messages are

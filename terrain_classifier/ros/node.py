@@ -159,6 +159,7 @@ class ClassifierNode(LifecycleNode):
         self.matched: Counter[str] = Counter()  # publishers matched per input topic (reader side)
         self.resolved: dict[str, str] = {}  # each input topic as this node's ROS remapping rules name it
         self._last_received: Counter[str] = Counter()
+        self._last_off_clock: Counter[str] = Counter()
         self._latency_max = 0.0
         self.discovery_retried = 0  # throwaway participants made at start (discovery_retries)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10, event_callbacks=_NO_EVENTS)
@@ -473,8 +474,14 @@ class ClassifierNode(LifecycleNode):
         self._latency_max = 0.0
         for source, n in sorted(p.cutter.fuser.missing.items()):
             kv.append(KeyValue(key=f"samples without {source}", value=str(n)))
-        for source, n in sorted(p.cutter.fuser.held.items()):
+        fuser = p.cutter.fuser
+        for source, n in sorted(fuser.held.items()):
             kv.append(KeyValue(key=f"samples held: {source}", value=str(n)))
+        for source, n in sorted(fuser.off_clock.items()):
+            offset = fuser.off_clock_s[source]
+            kv.append(KeyValue(key=f"stamped off the clock: {source}", value=f"{n} ({offset:+.3f} s)"))
+        off_clock = [s for s, n in fuser.off_clock.items() if n > self._last_off_clock[s]]  # in this period
+        self._last_off_clock = Counter(fuser.off_clock)
         kv.append(KeyValue(key="model (last step)", value=p.last_model))
         stale = [k for k in p.cutter.dropped if k.startswith("stale_")]
         if silent and len(silent) == len(p.topics):
@@ -486,6 +493,14 @@ class ClassifierNode(LifecycleNode):
             level, message = DiagnosticStatus.WARN, f"silent: {', '.join(self.resolved[t] for t in silent)}"
         else:
             level, message = DiagnosticStatus.OK, "ok" if not stale else f"ok (stale seen: {', '.join(stale)})"
+        if off_clock:
+            names = {src.name: self.resolved[src.topic] for src in p.spec.sources}
+            clock = names[p.spec.clock]
+            level = DiagnosticStatus.WARN
+            message += "".join(
+                f"; {names[s]} stamped {fuser.off_clock_s[s]:+.3f} s from {clock}'s stamps (one clock for all inputs)"
+                for s in sorted(off_clock)
+            )
         for topic, (offered, expected) in self._wrong_types(silent).items():
             name = self.resolved[topic]
             kv.append(KeyValue(key=f"wrong type {name}", value=f"{offered} (expects {expected})"))
