@@ -16,7 +16,7 @@ import yaml
 from terrain_classifier.cli import main
 from terrain_classifier.core.inputs import InputSpec, MessageDecoder
 from terrain_classifier.core.robots import RobotFileError, load_robot, robot_path
-from terrain_classifier.data.bags import TYPESTORE, bag_topics, read_records, source_messages
+from terrain_classifier.data.bags import TYPESTORE, bag_topics, read_labels_file, read_records, source_messages
 from terrain_classifier.data.importers import ImportFormatError
 from terrain_classifier.data.importers.csvlogs import import_csv
 from terrain_classifier.data.simulate import simulate
@@ -256,6 +256,33 @@ def test_csv_import_refusals(tmp_path: Path) -> None:
     cells[7] = "abc" if not cells[1] else cells[7]
     (logs / "grass" / "a.csv").write_text("\n".join([*text[:5], ",".join(cells), *text[6:]]) + "\n")
     refused({**COLUMNS, "label": {"folder": True}}, r"a.csv:6: column .*: '(n/a|abc)' is not a number")
+    # a 'nan' cell (numpy's savetxt writes them) beside filled ones: the row's columns named
+    rows = [ln.split(",") for ln in text]
+    k = next(i for i, r in enumerate(rows[1:], 1) if r[9])  # an IMU row (gyro_x is column 9)
+    rows[k][9] = "nan"
+    (logs / "grass" / "a.csv").write_text("\n".join(",".join(r) for r in rows) + "\n")
+    refused(
+        {**COLUMNS, "label": {"folder": True}},
+        rf"a.csv:{k + 1}: source imu has cells \['gyro_y', 'gyro_z', 'acc_z'\] filled and \['gyro_x'\] empty \(or nan",
+    )
+    (logs / "grass" / "a.csv").write_text("\n".join(ln.replace(",", ";") for ln in text) + "\n")
+    refused(
+        {**COLUMNS, "label": {"folder": True}}, "the header is one column holding ';': columns must be separated by ','"
+    )
+
+
+def test_a_csv_log_with_a_byte_order_mark_imports(tmp_path: Path) -> None:
+    """A CSV saved by a spreadsheet starts with a UTF-8 byte-order mark: its first column is
+    still found (it was 'missing columns ['t_ms'] (found ['\\ufefft_ms', ...])')."""
+    robot = tmp_path / "quad.yaml"
+    robot.write_text(yaml.safe_dump(QUAD, sort_keys=False))
+    log = tmp_path / "logs" / "grass" / "a.csv"
+    _write_log(log, ["grass"] * 2, 1, False)
+    log.write_bytes(b"\xef\xbb\xbf" + log.read_bytes())
+    cols = tmp_path / "columns.yaml"
+    cols.write_text(yaml.safe_dump({**COLUMNS, "label": {"folder": True}}))
+    import_csv(tmp_path / "logs", robot, cols, tmp_path / "out")
+    assert read_labels_file(tmp_path / "out") == {"grass_a": "grass"}
 
 
 def test_the_node_subscribes_every_tested_message_type() -> None:

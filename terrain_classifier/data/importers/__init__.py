@@ -21,10 +21,16 @@ def _key(name: str) -> str:
     return "".join(name.split())  # column names match with all spaces removed
 
 
+def separator_hint(head: list[str]) -> str:
+    """A hint for a header read as one column: a file separated by ';' or tabs, not commas."""
+    seps = [sep for sep in (";", "\t", "|") if len(head) == 1 and sep in head[0]]
+    return f" (the header is one column holding {seps[0]!r}: columns must be separated by ',')" if seps else ""
+
+
 def read_columns(path: Path, expected: list[str]) -> dict[str, np.ndarray]:
     """The named columns of a CSV file as float arrays (names matched with spaces removed)."""
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:  # -sig: a spreadsheet's byte-order mark
             reader = csv.reader(f)
             head = next(reader, None)
             if head is None:
@@ -33,7 +39,9 @@ def read_columns(path: Path, expected: list[str]) -> dict[str, np.ndarray]:
             keys = [_key(h) for h in head]
             missing = [c for c in expected if _key(c) not in keys]
             if missing:
-                raise ImportFormatError(f"{path}: missing columns {missing}; expected {expected}, found {names}")
+                raise ImportFormatError(
+                    f"{path}: missing columns {missing}; expected {expected}, found {names}{separator_hint(names)}"
+                )
             idx = [keys.index(_key(c)) for c in expected]
             rows = []
             for line_no, row in enumerate(reader, start=2):

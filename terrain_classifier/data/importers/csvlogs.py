@@ -31,7 +31,7 @@ from annotated_types import MinLen
 
 from ...core.robots import Robot, load_robot, validation_line
 from ..bags import GROUND_TRUTH_TOPIC, BagWriter, build_message, header, write_labels_file
-from . import ImportFormatError
+from . import ImportFormatError, separator_hint
 
 UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 
@@ -94,7 +94,7 @@ def read_columns_map(path: str | Path, robot: Robot) -> ColumnsMap:
 
 def _read_log(path: Path, cmap: ColumnsMap) -> Log:
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:  # -sig: a spreadsheet's byte-order mark
             rows = list(csv.reader(f))
     except UnicodeDecodeError as e:
         raise ImportFormatError(f"{path}: not a text CSV file ({e})") from None
@@ -104,7 +104,7 @@ def _read_log(path: Path, cmap: ColumnsMap) -> Log:
     wanted = {"time": cmap.time, **cmap.channels, **({"label": cmap.label.column} if cmap.label.column else {})}
     missing = sorted({col for col in wanted.values() if col not in head})
     if missing:
-        raise ImportFormatError(f"{path}: missing columns {missing} (found {head})")
+        raise ImportFormatError(f"{path}: missing columns {missing} (found {head}){separator_hint(head)}")
     index = {key: head.index(col) for key, col in wanted.items()}
     body = [(n, r) for n, r in enumerate(rows[1:], start=2) if any(v.strip() for v in r)]
     if not body:
@@ -134,14 +134,18 @@ def _read_log(path: Path, cmap: ColumnsMap) -> Log:
     return Log(path, times, values, [line for line, _ in body], labels)
 
 
-def _check_sources(log: Log, robot: Robot) -> None:
+def _check_sources(log: Log, robot: Robot, columns: dict[str, str]) -> None:
     """A row must give all of a source's channels or none."""
     for s in robot.spec.sources:
         present = np.stack([np.isfinite(log.values[c]) for c in s.channels])
         partial = np.flatnonzero(present.any(axis=0) & ~present.all(axis=0))
         if len(partial):
+            k = partial[0]
+            filled = [columns[c] for c, ok in zip(s.channels, present[:, k]) if ok]
+            empty = [columns[c] for c, ok in zip(s.channels, present[:, k]) if not ok]
             raise ImportFormatError(
-                f"{log.path}:{log.lines[partial[0]]}: source {s.name} has some of its channels' cells filled, not all"
+                f"{log.path}:{log.lines[k]}: source {s.name} has cells {filled} filled and {empty} empty "
+                "(or nan, inf): a row gives all of a source's cells, or none"
             )
 
 
@@ -149,7 +153,7 @@ def _file_labels(src: Path, name: str) -> dict[str, str]:
     p = src / name
     if not p.is_file():
         raise ImportFormatError(f"{p}: no such labels file")
-    with open(p, newline="") as f:
+    with open(p, newline="", encoding="utf-8-sig") as f:
         rows = [r for r in csv.reader(f) if r and any(v.strip() for v in r)]
     bad = [r for r in rows if len(r) != 2 or not r[1].strip()]
     if bad:
@@ -178,7 +182,7 @@ def import_csv(
     logs = []
     for path in files:
         log = _read_log(path, cmap)
-        _check_sources(log, robot)
+        _check_sources(log, robot, cmap.channels)
         rel = str(path.relative_to(src))
         if cmap.label.folder:
             log.labels = [path.parent.name] * len(log.times)
