@@ -1,6 +1,8 @@
 from __future__ import annotations
 
 import math
+import re
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -13,12 +15,14 @@ from terrain_classifier.data.bags import (
     BagError,
     BagWriter,
     bag_topics,
+    copy_bag,
     find_bags,
     read_label_track,
     read_labels_file,
     read_messages,
     to_seconds,
     wrench_msg,
+    write_labels_file,
 )
 from terrain_classifier.data.datasets import cut_steps, load_steps
 from terrain_classifier.data.simulate import simulate, simulate_walk, write_bag
@@ -147,3 +151,34 @@ def test_cdr_fast_path_equals_deserialising(tmp_path: Path) -> None:
             assert math.isnan(decode.decode_raw(topic, bytes(raw)[:20])[1])  # truncated
     assert n > 1000
     assert not MessageDecoder(robot_spec("husky")).reads_raw("/wheels")  # JointState: deserialised
+
+
+def test_labels_naming_an_absent_bag_are_refused(small_dataset: Path, tmp_path: Path) -> None:
+    """labels.yaml naming a bag the folder does not hold (a typo) is refused, naming it: that bag's
+    terrain was left out of training without a word."""
+    data = tmp_path / "data"
+    shutil.copytree(small_dataset, data)
+    labels = read_labels_file(data)
+    write_labels_file(data, {**labels, "sand_run_9": "sand"}, "dyret")
+    with pytest.raises(BagError, match=r"labels.yaml: labels bags that are not in .*data: sand_run_9 \(a typo"):
+        find_bags([data])
+
+
+def test_a_bag_on_two_clocks_is_a_skipped_bag_saying_why(tmp_path: Path) -> None:
+    """A bag whose IMU stamps from another clock gives no step: it is a skipped bag whose reason
+    names each input off the clock and the offset (it was left out silently, 'N examples from the
+    other bags')."""
+    walk = simulate_walk(tmp_path / "walk", ["grass"], 3, speed=5, seed=5)
+    data = tmp_path / "data"
+    data.mkdir()
+    copy_bag(walk, data / "good")
+    copy_bag(walk, data / "off", shift_stamps={"/dyret/sensor/imu": 1000.0})
+    write_labels_file(data, {"good": "grass", "off": "grass"}, "dyret")
+    spec = robot_spec("dyret")
+    ex = load_steps([data], spec, SegmentationConfig())
+    assert set(ex.recordings) == {str(data / "good")} and len(ex.labels) >= 2
+    why = ex.report.skipped_bags[str(data / "off")]
+    assert why.startswith(f"{data / 'off'}: no step cut (/dyret/sensor/contact/")
+    assert re.search(r"stamped -(999\.9|1000\.0)\d* s from /dyret/sensor/imu.s stamps", why) and why.endswith(
+        "every input must stamp header.stamp from one clock)"
+    )

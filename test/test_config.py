@@ -25,6 +25,7 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
     ("override", "message"),
     [
         ("fit.lr=abc", "fit.lr = 'abc' is not allowed: input should be a valid number"),
+        ("fit.lr=2", "fit.lr = 2 is not allowed: input should be less than or equal to 1"),
         ("fit.val_fraction=0", "fit.val_fraction = 0 is not allowed: input should be greater than 0"),
         ("fit.val_fraction=0.9", "fit.val_fraction = 0.9 is not allowed: input should be less than or equal to 0.5"),
         ("fit.max_epochs=2.5", "fit.max_epochs = 2.5 is not allowed: input should be a valid integer"),
@@ -82,6 +83,7 @@ def test_bad_files_and_sections(tmp_path: Path) -> None:
         ("- 1\n- 2", "expected a mapping of sections"),
         ("fit: {lr: 0.1\n", "not valid YAML"),
         ("net: {hidden: -3}", "net.hidden = -3 is not allowed"),
+        ("net:\n  hidden: 64\n  hidden: 32\n", r"not valid YAML \(key 'hidden' given twice \(line 3\)\)"),
     ):
         bad.write_text(text)
         with pytest.raises(ConfigError, match=message):
@@ -91,6 +93,35 @@ def test_bad_files_and_sections(tmp_path: Path) -> None:
     (tmp_path / "m.pt").write_bytes(b"not a model")
     with pytest.raises(ValueError, match="not a loadable model file"):
         load_experiment(tmp_path / "m.pt")
+
+
+def test_a_config_file_that_is_a_list_is_one_line_from_the_cli(small_dataset: Path, tmp_path: Path, capsys) -> None:
+    """`terrain train --config` with a YAML list: exit 2 and one line (it was an AttributeError
+    traceback: the overrides were applied to the file's contents before they were checked)."""
+    bad = tmp_path / "list.yaml"
+    bad.write_text("- a\n- b\n")
+    assert main(["train", str(small_dataset), "--out", str(tmp_path / "m.safetensors"), "--config", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].endswith(
+        "list.yaml: expected a mapping of sections ['data', 'segmentation', 'net', 'fit'], found list"
+    )
+
+
+def test_a_key_given_twice_is_refused_in_every_file_the_package_reads(tmp_path: Path) -> None:
+    """Robot files, columns maps and labels.yaml refuse a key given twice, naming it and its line
+    (PyYAML keeps the last one: a terrain label or a topic edited in one copy and overridden)."""
+    from terrain_classifier.core.robots import RobotFileError, load_robot
+    from terrain_classifier.data.bags import BagError, read_labels_file
+
+    robot = tmp_path / "quad.yaml"
+    robot.write_text(
+        Path("config/robots/husky.yaml").read_text().replace("clock: imu\n", "clock: imu\nclock: wheels\n")
+    )
+    with pytest.raises(RobotFileError, match=r"quad.yaml: not valid YAML \(key 'clock' given twice \(line \d+\)\)"):
+        load_robot(robot)
+    (tmp_path / "labels.yaml").write_text("robot: dyret\nlabels:\n  run1: grass\n  run1: sand\n")
+    with pytest.raises(BagError, match=r"key 'run1' given twice \(line 4\)"):
+        read_labels_file(tmp_path)
 
 
 def test_shipped_configs_read_and_round_trip() -> None:

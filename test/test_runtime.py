@@ -112,17 +112,12 @@ def test_replay_of_sensors_on_two_clocks_says_which_and_by_how_much(tmp_path: Pa
     step; replay names each foot topic, the offset and the clock it is measured against, and its
     last line says no step was classified (it said 'no ground truth', with labels.yaml there)."""
     from terrain_classifier.cli import main
-    from terrain_classifier.data.bags import TYPESTORE, BagWriter, open_bag, stamp_of, to_seconds, write_labels_file
+    from terrain_classifier.data.bags import copy_bag, write_labels_file
 
     walk = simulate_walk(tmp_path / "walk", ["grass"], 3, speed=5, seed=5)
     data = tmp_path / "data"
     data.mkdir()
-    with open_bag(walk) as reader, BagWriter(data / "bag") as out:
-        for conn, ts, raw in reader.messages():
-            msg = TYPESTORE.deserialize_cdr(bytes(raw), conn.msgtype)
-            if conn.topic == "/dyret/sensor/imu":
-                msg.header.stamp = stamp_of(to_seconds(msg.header.stamp) + 1000.0)
-            out.add(conn.topic, ts * 1e-9, msg)
+    copy_bag(walk, data / "bag", shift_stamps={"/dyret/sensor/imu": 1000.0})
     write_labels_file(data, {"bag": "grass"}, "dyret")
     assert main(["replay", str(data), "--json", str(tmp_path / "r.json")]) == 0
     captured = capsys.readouterr()

@@ -23,6 +23,7 @@ from ..resources import find_shared
 from .cdr import TYPESTORE
 from .inputs import InputSpec, Source
 from .segmentation import SegmentationConfig
+from .yamlfile import load_yaml
 
 ROBOTS_DIR = "config/robots"
 HEADER = "std_msgs/msg/Header"
@@ -106,7 +107,7 @@ def load_robot(name_or_file: str | Path) -> Robot:
 def _load(path: str) -> Robot:
     where = Path(path).name
     try:
-        raw = yaml.safe_load(Path(path).read_text())
+        raw = load_yaml(Path(path).read_text())
     except yaml.YAMLError as e:
         raise RobotFileError(f"{where}: not valid YAML ({str(e).splitlines()[0]})") from None
     entry = _typed(raw, where)

@@ -21,6 +21,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from ..core.cdr import TYPESTORE
 from ..core.inputs import IMU, JOINT_STATE, WRENCH, InputSpec, MessageDecoder
+from ..core.yamlfile import load_yaml
 from ..files import write_text_atomic
 
 LABELS_FILE = "labels.yaml"
@@ -283,18 +284,28 @@ def source_messages(path: str | Path, spec: InputSpec) -> Iterator[tuple[int, fl
 
 
 def copy_bag(
-    src: str | Path, dst: str | Path, keep: Callable[[str, float], bool], storage: str = "mcap"
+    src: str | Path,
+    dst: str | Path,
+    keep: Callable[[str, float], bool] = lambda _topic, _t: True,
+    storage: str = "mcap",
+    shift_stamps: dict[str, float] | None = None,
 ) -> tuple[int, int]:
-    """A copy of a bag with only the messages ``keep(topic, log_time)`` accepts (a sensor that dies,
-    for tests and benchmarks); returns (kept, left out)."""
+    """A copy of a bag with only the messages ``keep(topic, log_time)`` accepts (a sensor that dies)
+    and the header stamps of the topics in ``shift_stamps`` moved by that many seconds (a sensor on
+    another clock), for tests and benchmarks; returns (kept, left out)."""
     kept = left = 0
     with open_bag(src) as reader, BagWriter(dst, storage) as out:
         for conn, ts, raw in reader.messages():
-            if keep(conn.topic, ts * 1e-9):
-                out.add_raw(conn.topic, conn.msgtype, ts * 1e-9, bytes(raw))
-                kept += 1
-            else:
+            if not keep(conn.topic, ts * 1e-9):
                 left += 1
+                continue
+            if shift_stamps and conn.topic in shift_stamps:
+                msg = TYPESTORE.deserialize_cdr(bytes(raw), conn.msgtype)
+                msg.header.stamp = stamp_of(to_seconds(msg.header.stamp) + shift_stamps[conn.topic])
+                out.add(conn.topic, ts * 1e-9, msg)
+            else:
+                out.add_raw(conn.topic, conn.msgtype, ts * 1e-9, bytes(raw))
+            kept += 1
     return kept, left
 
 
@@ -355,9 +366,9 @@ def _labels_yaml(folder: str | Path) -> dict[str, Any]:
     if not p.is_file():
         return {}
     try:
-        data = yaml.safe_load(p.read_text()) or {}
+        data = load_yaml(p.read_text()) or {}
     except yaml.YAMLError as e:
-        raise BagError(f"{p}: not valid YAML ({e})") from e
+        raise BagError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
     labels = data.get("labels") if isinstance(data, dict) else None
     if not isinstance(labels, dict) or not all(isinstance(v, str) for v in labels.values()):
         raise BagError(f"{p}: expected a mapping 'labels: {{bag_name: terrain}}'")
@@ -401,6 +412,13 @@ def find_bags(paths: list[str | Path]) -> list[tuple[Path, str | None]]:
             bags = sorted(c for c in p.iterdir() if is_bag(c))
             if not bags:
                 raise BagError(f"{p}: no rosbag2 folders (with metadata.yaml) inside")
+            absent = sorted(set(labels) - {b.name for b in bags})
+            if absent:  # a typo would leave that bag's terrain out of training without a word
+                shown = ", ".join(absent[:5]) + (f" and {len(absent) - 5} more" if len(absent) > 5 else "")
+                raise BagError(
+                    f"{p / LABELS_FILE}: labels bags that are not in {p}: {shown} "
+                    "(a typo, or a bag removed: take its line out of labels.yaml)"
+                )
             out.extend((b, labels.get(b.name)) for b in bags)
         else:
             raise BagError(f"{p}: neither a rosbag2 folder nor a folder of bags")

@@ -159,6 +159,9 @@ def bag_steps(
         return out
     out.report.skipped_steps.update(cutter.skipped)
     out.report.dropped_samples.update(cutter.dropped)
+    if not steps:  # a bag that gives nothing is reported as skipped, with what its samples met
+        out.report.skipped_bags[name] = f"{bag}: no step cut{_why_no_step(cutter, spec)}"
+        return out
     for end, data in steps:
         label = file_label if file_label is not None else (track.for_step(end.start, end.end) if track else None)
         if require_labels and label is None:
@@ -166,6 +169,21 @@ def bag_steps(
             continue
         out.append(data, label, name, (end.start, end.end))
     return out
+
+
+def _why_no_step(cutter: StepCutter, spec: InputSpec) -> str:
+    """What a bag's samples met, for the bag that gave no step: sources stamped off the clock's
+    stamps (core/fusion.py), else the samples dropped and steps skipped by reason."""
+    fuser = cutter.fuser
+    topics = {s.name: s.topic for s in spec.sources}
+    off = [
+        f"{topics[n]} stamped {fuser.off_clock_s[n]:+.3f} s from {topics[spec.clock]}'s stamps" for n in fuser.off_clock
+    ]
+    if off:
+        return f" ({'; '.join(off)}: every input must stamp header.stamp from one clock)"
+    parts = [f"samples dropped: {dict(cutter.dropped)}"] if cutter.dropped else []
+    parts += [f"steps skipped: {dict(cutter.skipped)}"] if cutter.skipped else []
+    return f" ({'; '.join(parts)})" if parts else ""
 
 
 def bags_steps(

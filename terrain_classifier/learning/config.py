@@ -23,6 +23,7 @@ from ..core.netconfig import NetConfig
 from ..core.novelty import NoveltyInputs
 from ..core.robots import RobotFileError, load_robot, robot_spec
 from ..core.segmentation import SegmentationConfig
+from ..core.yamlfile import load_yaml
 from ..data.bags import GROUND_TRUTH_TOPIC
 from ..resources import find_shared
 
@@ -54,7 +55,7 @@ class DataConfig:
 class FitConfig:
     __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
 
-    lr: Annotated[float, Gt(0)] = 5e-3
+    lr: Annotated[float, Gt(0), Le(1)] = 5e-3
     batch_size: Annotated[int, Ge(1)] = 64
     l2: Annotated[float, Ge(0)] = 1e-4  # on weights (not biases), as in the paper
     max_epochs: Annotated[int, Ge(1)] = 40
@@ -265,9 +266,11 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
             raise ConfigError(f"{p}: this model file holds no experiment config (written before configs were kept)")
         return stored
     try:
-        raw = yaml.safe_load(p.read_text()) or {}
+        raw = load_yaml(p.read_text()) or {}
     except yaml.YAMLError as e:
         raise ConfigError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{p}: expected a mapping of sections {list(SECTIONS)}, found {type(raw).__name__}")
     return raw
 
 

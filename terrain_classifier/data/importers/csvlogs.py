@@ -30,6 +30,7 @@ import yaml
 from annotated_types import MinLen
 
 from ...core.robots import Robot, load_robot, validation_line
+from ...core.yamlfile import load_yaml
 from ..bags import GROUND_TRUTH_TOPIC, BagWriter, build_message, header, write_labels_file
 from . import ImportFormatError, separator_hint
 
@@ -74,7 +75,7 @@ def read_columns_map(path: str | Path, robot: Robot) -> ColumnsMap:
     if not p.is_file():
         raise ImportFormatError(f"{p}: no such columns file")
     try:
-        raw = yaml.safe_load(p.read_text())
+        raw = load_yaml(p.read_text())
         cmap = TypeAdapter(ColumnsMap).validate_python(raw)
     except yaml.YAMLError as e:
         raise ImportFormatError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
