@@ -27,6 +27,20 @@ def _csv(text: str) -> list[str]:
     return [t.strip() for t in text.split(",") if t.strip()]
 
 
+def _distinct(items: list[Any], text: str) -> list[Any]:
+    """``items`` parsed from ``text``, refused when empty or when one is given twice."""
+    if not items:
+        raise argparse.ArgumentTypeError(f"{text!r} names nothing")
+    twice = sorted({str(i) for i in items if items.count(i) > 1})
+    if twice:
+        raise argparse.ArgumentTypeError(f"{text!r}: {', '.join(twice)} given twice")
+    return items
+
+
+def _names(text: str) -> list[str]:
+    return _distinct(_csv(text), text)
+
+
 def _int_at_least(low: int):
     def parse(text: str) -> int:
         try:
@@ -80,7 +94,7 @@ def _one_of(what: str, known: list[Any], kind: Callable[[str], Any]) -> Callable
             raise argparse.ArgumentTypeError(
                 f"unknown {what} {', '.join(bad) or repr(text)}; known: {', '.join(map(str, known))}"
             )
-        return values
+        return _distinct(values, text)
 
     return parse
 
@@ -346,7 +360,7 @@ def _fractions(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of fractions") from None
     if not fractions or not all(0 < f < 0.5 for f in fractions):
         raise argparse.ArgumentTypeError(f"{text!r}: every label fraction must lie in (0, 0.5)")
-    return fractions
+    return _distinct(fractions, text)
 
 
 def _label_fractions(args: argparse.Namespace, exp) -> int:
@@ -611,7 +625,7 @@ def _add_evaluate(sub: Any) -> None:
         "evaluate",
         "k-fold cross-validation of RNNs and baselines (the paper's tables)",
         "",
-        description="k-fold cross-validation; prints Mean/SD/Min/Max %% of accuracy over the folds and macro-F1.",
+        description="k-fold cross-validation; prints Mean/SD/Min/Max % of accuracy over the folds and macro-F1.",
     )
     e.add_argument("--folds", type=_at_least_2, default=5, help="number of folds (default 5; the paper uses 10)")
     e.add_argument(
@@ -623,7 +637,7 @@ def _add_evaluate(sub: Any) -> None:
     )
     e.add_argument(
         "--models",
-        type=_csv,
+        type=_names,
         default=["rnn"],
         help="comma-separated: rnn (the configured RNN), fft_svm, fft_mlp, stats_svm, psd_svm (default rnn)",
     )

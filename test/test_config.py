@@ -161,6 +161,81 @@ def test_cli_bad_values_exit_2_with_one_line(small_dataset: Path, tmp_path: Path
         assert "Traceback" not in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["evaluate", "DATA", "--models", ","], "argument --models: ',' names nothing"),
+        (["evaluate", "DATA", "--models", "rnn,psd_svm,rnn"], "argument --models: 'rnn,psd_svm,rnn': rnn given twice"),
+        (["evaluate", "DATA", "--label-fractions", "0.1,0.10"], "'0.1,0.10': 0.1 given twice"),
+        (
+            ["simulate", "--out", "OUT", "--terrains", "grass,grass"],
+            "argument --terrains: 'grass,grass': grass given twice",
+        ),
+        (["simulate", "--out", "OUT", "--speeds", "5,05"], "argument --speeds: '5,05': 5 given twice"),
+    ],
+)
+def test_a_list_option_naming_nothing_or_an_item_twice_is_refused(
+    args: list[str], message: str, small_dataset: Path, tmp_path: Path, capsys
+) -> None:
+    """`--models ,` ran no model and printed an empty table; a label fraction given twice was 'the tasks
+    of a run need names of their own'; a terrain or speed given twice made simulate stop half-way on
+    'exists; refusing to overwrite a bag'. Each is now refused when the arguments are read."""
+    argv = [str(small_dataset) if a == "DATA" else str(tmp_path / "out") if a == "OUT" else a for a in args]
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1].endswith(message)
+    assert not (tmp_path / "out").exists()
+
+
+def test_simulate_into_a_folder_holding_one_of_its_bags_writes_nothing(tmp_path: Path, capsys) -> None:
+    """One of the bags to write is there already: refused before any is written (the run stopped
+    at it and left the bags before it, without labels.yaml)."""
+    out = tmp_path / "sim"
+    assert (
+        main(
+            [
+                "simulate",
+                "--out",
+                str(out),
+                "--terrains",
+                "grass",
+                "--speeds",
+                "5",
+                "--trials",
+                "1",
+                "--steps",
+                "2",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    before = sorted(p.name for p in out.iterdir())
+    code = main(
+        [
+            "simulate",
+            "--out",
+            str(out),
+            "--terrains",
+            "grass",
+            "--speeds",
+            "5",
+            "--trials",
+            "3",
+            "--steps",
+            "2",
+            "--quiet",
+        ]
+    )
+    assert code == 2 and sorted(p.name for p in out.iterdir()) == before
+    assert (
+        capsys.readouterr()
+        .err.strip()
+        .endswith("grass_s5_t00 exists; refusing to overwrite bags (write to another --out)")
+    )
+
+
 @pytest.fixture(scope="module")
 def husky_bags(tmp_path_factory: pytest.TempPathFactory) -> Path:
     src = tmp_path_factory.mktemp("vulpi") / "src"
