@@ -267,12 +267,12 @@ class ClassifierNode(LifecycleNode):
         d = self.declare_parameter
 
         def ranged(name: str, default: float, lo: float, hi: float, description: str, read_only: bool = True) -> None:
-            span = [FloatingPointRange(from_value=lo, to_value=hi)]
-            d(
-                name,
-                default,
-                ParameterDescriptor(description=description, floating_point_range=span, read_only=read_only),
-            )
+            """A float parameter within [lo, hi], or an integer one when ``default`` is an int."""
+            if isinstance(default, int):
+                span: dict[str, Any] = {"integer_range": [IntegerRange(from_value=int(lo), to_value=int(hi))]}
+            else:
+                span = {"floating_point_range": [FloatingPointRange(from_value=lo, to_value=hi)]}
+            d(name, default, ParameterDescriptor(description=description, read_only=read_only, **span))
 
         d("model_path", "", ParameterDescriptor(description="model file; empty: the shipped model", read_only=True))
         ranged("min_confidence", 0.0, 0.0, 1.0, "publish 'unknown' when the best probability is below this", False)
@@ -285,15 +285,10 @@ class ClassifierNode(LifecycleNode):
                 read_only=True,
             ),
         )
-        d(
-            "qos_depth",
-            100,
-            ParameterDescriptor(
-                description="subscription queue depth (messages kept per input while the node is busy)",
-                integer_range=[IntegerRange(from_value=1, to_value=100_000)],
-                read_only=True,
-            ),
-        )
+        ranged(
+            "qos_depth", 100, 1, 100_000,
+            "subscription queue depth (messages kept per input while the node is busy)",
+        )  # fmt: skip
         d(
             "reliable",
             False,
@@ -316,16 +311,11 @@ class ClassifierNode(LifecycleNode):
             "s of stamps a sample waits for a topic that arrives late (a silent one is seen after this long); "
             "raise it where topics lag more (a loaded machine, a bag played fast)",
         )  # fmt: skip
-        d(
-            "discovery_retries",
-            3,
-            ParameterDescriptor(
-                description="autostart: throwaway DDS participants, one at a time, "
-                "while an input has no publisher (Fast DDS can miss a publisher's first answer); 0: none",
-                integer_range=[IntegerRange(from_value=0, to_value=10)],
-                read_only=True,
-            ),
-        )
+        ranged(
+            "discovery_retries", 3, 0, 10,
+            "autostart: throwaway DDS participants, one at a time, "
+            "while an input has no publisher (Fast DDS can miss a publisher's first answer); 0: none",
+        )  # fmt: skip
         ranged(
             "discovery_retry_s", 0.3, 0.05, 10.0,
             "autostart: s to wait for every input's publisher in the graph, per look",
