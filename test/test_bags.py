@@ -182,3 +182,34 @@ def test_a_bag_on_two_clocks_is_a_skipped_bag_saying_why(tmp_path: Path) -> None
     assert re.search(r"stamped -(999\.9|1000\.0)\d* s from /dyret/sensor/imu.s stamps", why) and why.endswith(
         "every input must stamp header.stamp from one clock)"
     )
+
+
+@pytest.mark.parametrize(
+    ("storage", "mode"), [("mcap", "storage"), ("mcap", "file"), ("sqlite3", "file"), ("sqlite3", "message")]
+)
+def test_compressed_bags_read_as_plain_ones(tmp_path: Path, storage: str, mode: str) -> None:
+    """zstd compression as `ros2 bag record` writes it (MCAP chunk compression, rosbag2 file or
+    message compression): the same messages and the same steps as the plain bag."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+    from terrain_classifier.data.bags import TYPESTORE, open_bag
+
+    walk = simulate_walk(tmp_path / "walk", ["grass", "sand"], 2, speed=5, seed=5)
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    writer = Writer(tmp_path / "zstd", version=9, storage_plugin=plugin)
+    writer.set_compression(CompressionMode[mode.upper()], CompressionFormat.ZSTD)
+    writer.open()
+    conns: dict[str, object] = {}
+    with open_bag(walk) as reader:
+        for conn, ts, raw in reader.messages():
+            if conn.topic not in conns:
+                conns[conn.topic] = writer.add_connection(conn.topic, conn.msgtype, typestore=TYPESTORE)
+            writer.write(conns[conn.topic], ts, bytes(raw))
+    writer.close()
+    assert any(p.suffix == ".zstd" for p in (tmp_path / "zstd").iterdir()) == (mode == "file")
+    plain = [(m.topic, m.log_time, m.raw) for m in read_messages(walk, raw=True)]
+    assert [(m.topic, m.log_time, m.raw) for m in read_messages(tmp_path / "zstd", raw=True)] == plain
+    spec = robot_spec("dyret")
+    steps = [(e.start, e.end) for e, _ in cut_steps(walk, spec, SegmentationConfig())[0]]
+    assert [(e.start, e.end) for e, _ in cut_steps(tmp_path / "zstd", spec, SegmentationConfig())[0]] == steps
