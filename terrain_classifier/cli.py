@@ -434,11 +434,20 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from .core.modelfile import load_model_file
+    from .core.modelfile import PREDICTOR_FORMAT, ModelFileError, load_model_file, read_tagged
 
-    model = load_model_file(args.model)
-    kind = {1: "1 (torch archive; terrain convert rewrites it)", 2: "2 (safetensors)"}[model.format_version]
-    print(json.dumps(finite_or_none({"file_format": kind, **model.metadata()}), indent=2, allow_nan=False))
+    formats = {1: "1 (torch archive; terrain convert rewrites it)", 2: "2 (safetensors)"}
+    try:
+        model = load_model_file(args.model)
+        info = {"file_format": formats[model.format_version], **model.metadata()}
+    except ModelFileError as refused:  # a predictor file (terrain pretrain) has metadata to show too
+        try:
+            meta, tensors, version = read_tagged(Path(args.model), "predictor", PREDICTOR_FORMAT)
+        except ModelFileError:
+            raise refused from None
+        weights = sum(int(t.size) for t in tensors.values())
+        info = {"file_format": f"predictor, {formats[version]}", "weights": weights, **meta}
+    print(json.dumps(finite_or_none(info), indent=2, allow_nan=False))
     return 0
 
 
@@ -734,7 +743,7 @@ def _add_import_replay_play_info(sub: Any) -> None:
     )
     pl.set_defaults(func=cmd_play)
 
-    i = sub.add_parser("info", help="print a model file's metadata as JSON")
+    i = sub.add_parser("info", help="print a model or predictor file's metadata as JSON")
     i.add_argument("model")
     i.set_defaults(func=cmd_info)
 

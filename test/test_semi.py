@@ -178,7 +178,7 @@ def test_label_fraction_split_sizes() -> None:
         label_fraction_split(["a0", "a1", "b0", "b1", "b2"], ["a", "a", "b", "b", "b"], 0.1, 0)
 
 
-def test_cli_pretrain_train_fe_and_label_fractions(small_dataset: Path, tmp_path: Path) -> None:
+def test_cli_pretrain_train_fe_and_label_fractions(small_dataset: Path, tmp_path: Path, capsys) -> None:
     pred = tmp_path / "pred.pt"
     base = ["--set", "fit.max_epochs=2", "--set", "net.hidden=8", "--sensors", "imu", "--quiet"]
     assert main(["pretrain", str(small_dataset), "--out", str(pred), *base]) == 0
@@ -191,6 +191,11 @@ def test_cli_pretrain_train_fe_and_label_fractions(small_dataset: Path, tmp_path
         load_model(pred)
     with pytest.raises(ModelFileError, match="it is a model file \\(from terrain train"):
         load_predictor(out)
+    capsys.readouterr()
+    assert main(["info", str(pred)]) == 0  # `terrain info` shows a predictor's metadata too
+    info = json.loads(capsys.readouterr().out)
+    assert info["file_format"] == "predictor, 2 (safetensors)" and info["format"] == "terrain_classifier.predictor"
+    assert info["predictor"]["hidden"] == 8 and info["weights"] > 0 and len(info["channels"]) == 10
     js = tmp_path / "lf.json"
     # with config/vulpi.yaml's supervised-only options (an ensemble, retraining on train + validation)
     # set: every arm still runs, one network each, on the labelled training split alone

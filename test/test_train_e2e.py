@@ -16,6 +16,7 @@ from terrain_classifier.data.simulate import simulate_dataset
 from terrain_classifier.learning.config import ExperimentConfig, FitConfig
 from terrain_classifier.learning.network import load_model
 from terrain_classifier.learning.training import fit
+from terrain_classifier.resources import default_model_path
 
 
 @pytest.mark.parametrize(
@@ -89,7 +90,11 @@ def test_cli_refuses_bad_files(tmp_path: Path, capsys: pytest.CaptureFixture[str
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a model")
     assert main(["info", str(bad)]) == 2
-    assert "not a loadable model file" in capsys.readouterr().err
+    assert "not a loadable model file: neither safetensors (format 2) nor a torch archive" in capsys.readouterr().err
+    cut = tmp_path / "cut.safetensors"  # a copy or download cut short
+    cut.write_bytes(default_model_path().read_bytes()[:100])
+    assert main(["info", str(cut)]) == 2
+    assert "a safetensors header longer than the file: cut short" in capsys.readouterr().err
     assert main(["train", str(tmp_path), "--out", str(tmp_path / "m.pt")]) == 2
     assert "no rosbag2 folders" in capsys.readouterr().err
     assert not (tmp_path / "m.pt").exists()

@@ -170,6 +170,17 @@ def read_tagged(path: Path, what: str, tag: str) -> tuple[dict[str, Any], dict[s
     if not path.is_file():
         raise ModelFileError(f"{path}: no such {what} file")
     version = file_format(path)
+    if version == 0:  # a text file, a raw pickle, a truncated download: never handed to a loader
+        with open(path, "rb") as f:
+            head = f.read(9)
+        cut = (
+            " (a safetensors header longer than the file: cut short in a copy or download?)"
+            if head[8:9] == b"{"
+            else ""
+        )
+        raise ModelFileError(
+            f"{path}: not a loadable {what} file: neither safetensors (format 2) nor a torch archive (format 1){cut}"
+        )
     if version == 2:
         header, tensors = _read_safetensors(path, what)
     else:
