@@ -331,6 +331,19 @@ def _estimate_and_novelty(args: argparse.Namespace, exp) -> int:
         check_topics(bag, exp.spec)
     data = load_steps(args.data, exp.spec, exp.segmentation, exp.data.label_topic)
     _report_load(data)
+    for option, bags in (("--walks", args.walks), ("--novelty", args.novelty)):
+        if bags:  # their labelled steps, cut as replay will: a run that cannot score is refused before training
+            test = load_steps(bags, exp.spec, exp.segmentation, exp.data.label_topic, degraded=True)
+            for why in test.report.skipped_bags.values():
+                print(f"skipped {option} bag: {why}", file=sys.stderr)
+            lacking = sorted(set(data.classes) - set(test.labels)) if option == "--novelty" else []
+            if not test.labels:
+                raise ValueError(f"{option}: the bags give no step with ground truth (a label topic or labels.yaml)")
+            if lacking:
+                raise ValueError(
+                    f"--novelty: the bags give no step of {', '.join(lacking)} (each terrain of DATA is held out "
+                    "in turn and needs test steps of its own)"
+                )
     out: dict[str, Any] = {"experiment": exp.to_dict()}
     if args.walks:
         out["walks"] = w = walk_figures(fit(data, exp, progress=not args.quiet).model, args.walks)

@@ -7,6 +7,7 @@ with a step (too short, too long, a gap, NaN samples) skip the step and are coun
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -16,6 +17,7 @@ import numpy as np
 from ..core.fusion import Fuser
 from ..core.inputs import InputSpec
 from ..core.segmentation import SegmentationConfig, StepCutter, StepEnd
+from ..core.streaming import DEFAULT_SILENT_AFTER_S
 from .bags import GROUND_TRUTH_TOPIC, BagError, check_topics, find_bags, read_label_track, source_messages
 
 
@@ -108,11 +110,14 @@ class Examples:
 
 
 def cut_steps(
-    path: str | Path, spec: InputSpec, seg: SegmentationConfig
+    path: str | Path, spec: InputSpec, seg: SegmentationConfig, degraded: bool = False
 ) -> tuple[list[tuple[StepEnd, np.ndarray]], StepCutter]:
-    """All usable steps of one bag, with their samples, as the node would cut them."""
+    """All usable steps of one bag, with their samples, as the node would cut them (``degraded``: in
+    its degraded mode, as the node and replay run by default, a silent source's channels NaN)."""
     check_topics(path, spec)
-    cutter = StepCutter(spec, seg)
+    cutter = StepCutter(
+        spec, seg, fill_missing=degraded, silent_after_s=DEFAULT_SILENT_AFTER_S if degraded else math.inf
+    )
     steps: list[tuple[StepEnd, np.ndarray]] = []
     buf: list[np.ndarray] = []
     for source, stamp, values in source_messages(path, spec):
@@ -132,10 +137,12 @@ def load_steps(
     seg: SegmentationConfig,
     label_topic: str = GROUND_TRUTH_TOPIC,
     require_labels: bool = True,
+    degraded: bool = False,
 ) -> Examples:
     """Steps of every bag under ``paths``; labels from labels.yaml, else from the label topic."""
     bags = find_bags(list(paths))
-    return merge_examples(spec.channels, [bag_steps(b, lab, spec, seg, label_topic, require_labels) for b, lab in bags])
+    parts = [bag_steps(b, lab, spec, seg, label_topic, require_labels, degraded) for b, lab in bags]
+    return merge_examples(spec.channels, parts)
 
 
 def bag_steps(
@@ -145,6 +152,7 @@ def bag_steps(
     seg: SegmentationConfig,
     label_topic: str = GROUND_TRUTH_TOPIC,
     require_labels: bool = True,
+    degraded: bool = False,
 ) -> Examples:
     """The steps of one bag (a bag that cannot be used: none, and the reason in the report)."""
     out = Examples.empty(spec.channels)
@@ -153,7 +161,7 @@ def bag_steps(
         track = None if file_label is not None else read_label_track(bag, label_topic)
         if require_labels and file_label is None and track is None:
             raise BagError(f"{bag}: no label (not in labels.yaml, no {label_topic} topic)")
-        steps, cutter = cut_steps(bag, spec, seg)
+        steps, cutter = cut_steps(bag, spec, seg, degraded)
     except BagError as e:
         out.report.skipped_bags[name] = str(e)
         return out
