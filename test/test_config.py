@@ -192,42 +192,14 @@ def test_simulate_into_a_folder_holding_one_of_its_bags_writes_nothing(tmp_path:
     """One of the bags to write is there already: refused before any is written (the run stopped
     at it and left the bags before it, without labels.yaml)."""
     out = tmp_path / "sim"
-    assert (
-        main(
-            [
-                "simulate",
-                "--out",
-                str(out),
-                "--terrains",
-                "grass",
-                "--speeds",
-                "5",
-                "--trials",
-                "1",
-                "--steps",
-                "2",
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+
+    def simulate(trials: int) -> int:
+        args = ["--terrains", "grass", "--speeds", "5", "--trials", str(trials), "--steps", "2", "--quiet"]
+        return main(["simulate", "--out", str(out), *args])
+
+    assert simulate(1) == 0
     before = sorted(p.name for p in out.iterdir())
-    code = main(
-        [
-            "simulate",
-            "--out",
-            str(out),
-            "--terrains",
-            "grass",
-            "--speeds",
-            "5",
-            "--trials",
-            "3",
-            "--steps",
-            "2",
-            "--quiet",
-        ]
-    )
+    code = simulate(3)
     assert code == 2 and sorted(p.name for p in out.iterdir()) == before
     assert (
         capsys.readouterr()

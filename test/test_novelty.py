@@ -133,10 +133,13 @@ def test_cli_evaluate_walks_and_novelty(
     copy_bag(walk, off_clock, shift_stamps={"/dyret/sensor/imu": 1000.0})
     grass_only = tmp_path / "grass_only"
     simulate_dataset(grass_only, ["grass"], [5], trials=1, steps=3, seed=31, progress=False)
-    for flag, bag, message in (("--walks", tmp_path / "nope", "neither a rosbag2 folder"),
-                               ("--novelty", other_robot, "missing topic /dyret/sensor/contact/fl"),
-                               ("--walks", off_clock, "--walks: the bags give no step with ground truth"),
-                               ("--novelty", grass_only, "--novelty: the bags give no step of concrete, sand (each")):  # fmt: skip
+    refusals = [
+        ("--walks", tmp_path / "nope", "neither a rosbag2 folder"),
+        ("--novelty", other_robot, "missing topic /dyret/sensor/contact/fl"),
+        ("--walks", off_clock, "--walks: the bags give no step with ground truth"),
+        ("--novelty", grass_only, "--novelty: the bags give no step of concrete, sand (each"),
+    ]
+    for flag, bag, message in refusals:
         assert main(["evaluate", str(small_dataset), flag, str(bag), "--json", str(out), *fast]) == 2
         captured = capsys.readouterr()
         assert message in captured.err and "train" not in captured.out and not out.exists()
