@@ -79,6 +79,17 @@ def _edit(path: str, value: object) -> dict:
         ("segmentation/off_threshold", 20.0, "segmentation: segmentation off_threshold must be below on_threshold"),
         ("sources/0/rate_hz", 0, "sources[0].rate_hz = 0 is not allowed: input should be greater than 0"),
         ("sources/0/rate_hz", 250.0, "sources[fl].rate_hz: 250 Hz is above the fused sample_rate_hz (100 Hz)"),
+        # accepted before: a topic no bag can hold or no ROS node can subscribe, two sources on one topic
+        # (the pipeline keys its inputs by topic: one was lost), an empty subset (a model of no channel)
+        ("sources/1/topic", "dyret/sensor/contact/fr", "sources[fr].topic: 'dyret/sensor/contact/fr' is not absolute"),
+        ("sources/1/topic", "/dyret/sensor/contact fr", "sources[fr].topic: '/dyret/sensor/contact fr' is not a ROS"),
+        ("sources/1/topic", "/dyret//fr", "an empty token ('//' or a trailing '/')"),
+        (
+            "sources/1/topic",
+            "/dyret/sensor/contact/fl",
+            "sources: /dyret/sensor/contact/fl is the topic of sources fl and fr",
+        ),
+        ("subsets/force4", [], "subsets.force4: no channels"),
     ],
 )
 def test_bad_robot_files_are_one_line_naming_the_key(tmp_path: Path, path: str, value: object, message: str) -> None:
@@ -306,6 +317,14 @@ def test_the_nodes_message_layouts_equal_rosbags() -> None:
         assert rclpy_layout(msg_type) == layout(typestore(), msg_type), msg_type
     assert rclpy_layout("sensor_msgs/msg/JointState") is None and len(rclpy_layout("sensor_msgs/msg/Imu")) == 37
     assert rclpy_layout("foo_msgs/msg/Bar") is None
+
+
+def test_topic_overrides_that_give_two_sources_one_topic_are_refused() -> None:
+    """The node's `topics` parameter cannot put two sources on one topic either."""
+    spec = load_robot("dyret").spec
+    with pytest.raises(ValueError, match="topics: /x is the topic of sources fl and imu"):
+        spec.with_topics({"fl": "/x", "imu": "/x"})
+    assert spec.with_topics({"imu": "/xsens/imu"}).topics[-1] == "/xsens/imu"
 
 
 def test_topic_overrides_refuse_malformed_items() -> None:

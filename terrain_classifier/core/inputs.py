@@ -9,6 +9,7 @@ spec's. Models name the channels they use, so a subset (``imu``, ``force4``,
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -17,6 +18,37 @@ WRENCH = "geometry_msgs/msg/WrenchStamped"
 IMU = "sensor_msgs/msg/Imu"
 JOINT_STATE = "sensor_msgs/msg/JointState"
 VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
+
+
+_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def topic_problem(topic: str) -> str | None:
+    """Why ``topic`` is not an absolute ROS 2 topic name (None when it is): '/' and tokens of letters,
+    digits and '_' that do not start with a digit. Bags store topics fully qualified, so a relative
+    name would match no bag; the node's remapping moves an input to another name."""
+    if not topic.startswith("/"):
+        return f"{topic!r} is not absolute (bags hold fully qualified names: '/{topic.lstrip('~/')}')"
+    tokens = topic[1:].split("/")
+    bad = next((t for t in tokens if not _TOKEN.fullmatch(t)), None)
+    if bad is not None:
+        why = "an empty token ('//' or a trailing '/')" if not bad else f"the token {bad!r}"
+        return (
+            f"{topic!r} is not a ROS topic name: {why} (tokens are letters, digits and '_', not starting with a digit)"
+        )
+    return None
+
+
+def shared_topic(sources: tuple[Source, ...] | list[Source]) -> str | None:
+    """The first topic that two sources share, said as a problem (each input topic feeds one source)."""
+    seen: dict[str, str] = {}
+    for s in sources:
+        if s.topic in seen:
+            return (
+                f"{s.topic} is the topic of sources {seen[s.topic]} and {s.name}; give each source a topic of its own"
+            )
+        seen[s.topic] = s.name
+    return None
 
 
 @dataclass(frozen=True)
@@ -134,6 +166,9 @@ class InputSpec:
         if unknown:
             raise ValueError(f"unknown sources {sorted(unknown)}; known: {[s.name for s in self.sources]}")
         new = tuple(replace(s, topic=topics.get(s.name, s.topic)) for s in self.sources)
+        shared = shared_topic(new)
+        if shared:
+            raise ValueError(f"topics: {shared}")
         return replace(self, sources=new)
 
     def to_dict(self) -> dict[str, Any]:

@@ -21,7 +21,7 @@ from rosbags.interfaces import Nodetype
 
 from ..resources import find_shared
 from .cdr import TYPESTORE
-from .inputs import InputSpec, Source
+from .inputs import InputSpec, Source, shared_topic, topic_problem
 from .segmentation import SegmentationConfig
 from .yamlfile import load_yaml
 
@@ -160,6 +160,9 @@ def _spec(entry: RobotEntry, where: str) -> InputSpec:
         problem = _type_problem(s.msg_type)
         if problem:
             raise RobotFileError(f"{key}.msg_type: {problem}")
+        problem = topic_problem(s.topic)
+        if problem:
+            raise RobotFileError(f"{key}.topic: {problem}")
         if len(s.fields) != len(s.channels):
             raise RobotFileError(f"{key}: {len(s.fields)} fields but {len(s.channels)} channels (one per field)")
         for f in s.fields:
@@ -176,6 +179,9 @@ def _spec(entry: RobotEntry, where: str) -> InputSpec:
                 "give it only for a source slower than the fused rate"
             )
         sources.append(Source(s.name, s.topic, s.msg_type, tuple(s.fields), tuple(s.channels), s.rate_hz))
+    shared = shared_topic(sources)
+    if shared:
+        raise RobotFileError(f"{where}: sources: {shared}")
     if entry.clock not in names:
         raise RobotFileError(f"{where}: clock {entry.clock!r} is not a source (sources: {', '.join(names)})")
     for fallback in entry.clock_fallbacks:
@@ -184,6 +190,8 @@ def _spec(entry: RobotEntry, where: str) -> InputSpec:
     for subset, chans in entry.subsets.items():
         if subset == "all":
             raise RobotFileError(f"{where}: subsets.all: 'all' is every channel already; name the subset otherwise")
+        if not chans:
+            raise RobotFileError(f"{where}: subsets.{subset}: no channels (a subset names the channels a model reads)")
         missing = [c for c in chans if c not in owner]
         if missing:
             raise RobotFileError(f"{where}: subsets.{subset}: {missing[0]!r} is not a channel of this robot")
