@@ -151,9 +151,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _report_load(examples) -> None:
-    for why in examples.report.skipped_bags.values():
+def _report_skips(report) -> None:
+    """The bags a load left out, and those whose clock ticks at another rate, one line each (stderr)."""
+    for why in report.skipped_bags.values():
         print(f"skipped bag: {why}", file=sys.stderr)
+    for why in report.off_rate_bags.values():
+        print(f"another rate: {why}", file=sys.stderr)
+
+
+def _report_load(examples) -> None:
+    _report_skips(examples.report)
     print(f"data: {examples.summary()}", file=sys.stderr)
 
 
@@ -277,8 +284,7 @@ def _kfold(args: argparse.Namespace, exp, choices, ray, cache) -> int:
     from .learning.tables import format_table
 
     examples = load_protocol(args.data, exp, args.protocol, args.folds, ray, cache)
-    for why in examples.report.skipped_bags.values():
-        print(f"skipped bag: {why}", file=sys.stderr)
+    _report_skips(examples.report)
     if len(examples.classes) < 2:
         raise ValueError(f"need at least two classes to evaluate, found {examples.classes}")
     seed = exp.fit.seed  # --seed: the training seed, and with --protocol partition the fold seed too
@@ -496,7 +502,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f"dropped samples: {report.dropped}", file=sys.stderr)
     if report.missing and not report.steps:  # else the degraded steps say it (and one at a bag's start is usual)
         print(f"samples without a source (degraded mode): {report.missing}", file=sys.stderr)
-    for line in report.stamp_problems():
+    for line in [*report.stamp_problems(), *report.rate_problems]:
         print(line, file=sys.stderr)
     if args.json:
         write_json(args.json, report.to_dict())

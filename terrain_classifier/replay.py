@@ -24,6 +24,7 @@ class ReplayReport:
     off_clock: dict[str, dict[str, float]] = field(default_factory=dict)
     clock_topic: str = ""  # the model's clock source, and the fusion's wait (what off_clock is measured by)
     wait_s: float = 0.0
+    rate_problems: list[str] = field(default_factory=list)  # bags whose clock ticks at another rate than the model's
 
     @property
     def scored(self) -> list[dict[str, Any]]:
@@ -65,6 +66,7 @@ class ReplayReport:
             "held": self.held,
             "missing": self.missing,
             "off_clock": self.off_clock,
+            "rate_problems": self.rate_problems,
         }
 
     def stamp_problems(self) -> list[str]:
@@ -122,6 +124,11 @@ def replay_bag(
         entry["messages"] += v
         entry["offset_s"] = fuser.off_clock_s[k]
     report.clock_topic, report.wait_s = topics[pipeline.spec.clock], fuser.wait_s
+    problem = fuser.rate_problem(report.clock_topic)
+    if problem:
+        report.rate_problems.append(
+            f"{bag}: {problem}: set the sensor to that rate, or use a model trained at this one"
+        )
     return report
 
 

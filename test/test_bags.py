@@ -177,6 +177,7 @@ def test_a_bag_on_two_clocks_is_a_skipped_bag_saying_why(tmp_path: Path) -> None
     spec = robot_spec("dyret")
     ex = load_steps([data], spec, SegmentationConfig())
     assert set(ex.recordings) == {str(data / "good")} and len(ex.labels) >= 2
+    assert not ex.report.off_rate_bags
     why = ex.report.skipped_bags[str(data / "off")]
     assert why.startswith(f"{data / 'off'}: no step cut (/dyret/sensor/contact/")
     assert re.search(r"stamped -(999\.9|1000\.0)\d* s from /dyret/sensor/imu.s stamps", why) and why.endswith(
@@ -213,3 +214,25 @@ def test_compressed_bags_read_as_plain_ones(tmp_path: Path, storage: str, mode: 
     spec = robot_spec("dyret")
     steps = [(e.start, e.end) for e, _ in cut_steps(walk, spec, SegmentationConfig())[0]]
     assert [(e.start, e.end) for e, _ in cut_steps(tmp_path / "zstd", spec, SegmentationConfig())[0]] == steps
+
+
+def test_a_training_bag_at_another_rate_is_kept_and_said(tmp_path: Path) -> None:
+    """A bag whose IMU ticks at 50 Hz for the robot file's 100 Hz: its steps are kept (they are what
+    they are) and the load report names it with the rate; the examples survive the task cache."""
+    from terrain_classifier.data.datasets import examples_from_json, examples_to_json
+
+    walk = simulate_walk(tmp_path / "walk", ["grass"], 3, speed=5, seed=5)
+    data = tmp_path / "data"
+    data.mkdir()
+    seen = [0]
+
+    def every_other_imu(topic: str, _t: float) -> bool:
+        seen[0] += topic == "/dyret/sensor/imu"
+        return topic != "/dyret/sensor/imu" or seen[0] % 2 == 0
+
+    copy_bag(walk, data / "half", keep=every_other_imu)
+    write_labels_file(data, {"half": "grass"}, "dyret")
+    ex = load_steps([data], robot_spec("dyret"), SegmentationConfig())
+    assert len(ex.labels) >= 2 and "bags at another rate than the robot file's: 1" in ex.report.summary()
+    assert re.search(r"/dyret/sensor/imu ticks at (49\.9|50\.0) Hz", ex.report.off_rate_bags[str(data / "half")])
+    assert examples_from_json(examples_to_json(ex)).report.off_rate_bags == ex.report.off_rate_bags

@@ -450,10 +450,12 @@ def test_out_of_range_parameters_are_refused_when_declared(name: str, value: flo
 
 
 @pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
-def test_an_input_on_another_clock_is_named_on_diagnostics() -> None:
+@pytest.mark.parametrize("case", ["imu-1000s-ahead", "imu-at-50hz"])
+def test_an_input_on_another_clock_or_rate_is_named_on_diagnostics(case: str) -> None:
     """An IMU stamping from another clock than the feet (1000 s ahead) is a WARN on /diagnostics
-    naming each foot topic and its offset, with a 'stamped off the clock' count per source: the
-    node said only 'degraded: fl, fr, br, bl silent' while the feet published at full rate."""
+    naming each foot topic and its offset, with a 'stamped off the clock' count per source (the
+    node said 'ok' and classified nothing); an IMU at 50 Hz to a 100 Hz model is a WARN naming its
+    rate (the fusion filled its gaps with held ticks: nothing showed it)."""
     import time
 
     import rclpy
@@ -478,24 +480,32 @@ def test_an_input_on_another_clock_is_named_on_diagnostics() -> None:
         node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.append(m.status[0]), 10)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        expected = "; /dyret/sensor/contact/fl stamped -1000.0"
-        t, deadline = 100.0, time.monotonic() + 30
+        ahead = case == "imu-1000s-ahead"
+        expected = "; /dyret/sensor/contact/fl stamped -1000.0" if ahead else "; /dyret/sensor/imu ticks at 50.0 Hz"
+        t, k, deadline = 100.0, 0, time.monotonic() + 30
         while not any(expected in st.message for st in statuses) and time.monotonic() < deadline:
             for pub in feet.values():
                 msg = WrenchStamped()
                 msg.header.stamp = stamp_of(t)
                 pub.publish(msg)
-            msg = Imu()
-            msg.header.stamp = stamp_of(t + 1000.0)
-            imu.publish(msg)
-            t += 0.01
+            if ahead or k % 2 == 0:
+                msg = Imu()
+                msg.header.stamp = stamp_of(t + (1000.0 if ahead else 0.0))
+                imu.publish(msg)
+            t, k = t + 0.01, k + 1
             executor.spin_once(timeout_sec=0.005)
         hit = next((st for st in statuses if expected in st.message), None)
         assert hit is not None, [st.message for st in statuses[-3:]]
-        assert hit.level == DiagnosticStatus.WARN and "s from /dyret/sensor/imu's stamps" in hit.message
+        assert hit.level == DiagnosticStatus.WARN
         values = {kv.key: kv.value for kv in hit.values}
-        count, offset = values["stamped off the clock: fl"].split(" (")
-        assert int(count) >= 1 and abs(float(offset.removesuffix(" s)")) + 1000.0) < 0.1  # DDS orders topics loosely
+        if ahead:
+            assert "s from /dyret/sensor/imu's stamps" in hit.message
+            count, offset = values["stamped off the clock: fl"].split(" (")
+            assert int(count) >= 1 and abs(float(offset.removesuffix(" s)")) + 1000.0) < 0.1  # DDS orders loosely
+            assert values["clock rate /dyret/sensor/imu (stamps)"] == "100.0 Hz"
+        else:
+            assert "not at the 100 Hz of the robot file's sample_rate_hz" in hit.message
+            assert values["clock rate /dyret/sensor/imu (stamps)"] == "50.0 Hz"
         executor.shutdown()
     finally:
         node.destroy_node()

@@ -4,6 +4,7 @@ torch (and every other offline-only package) made unimportable."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -129,3 +130,25 @@ def test_replay_of_sensors_on_two_clocks_says_which_and_by_how_much(tmp_path: Pa
     report = json.loads((tmp_path / "r.json").read_text())
     assert sorted(report["off_clock"]) == sorted(feet) and report["steps"] == []
     assert all(abs(e["offset_s"] + 1000.0) < 0.02 for e in report["off_clock"].values())
+
+
+def test_replay_says_when_the_clock_ticks_at_another_rate(tmp_path: Path, capsys) -> None:
+    """A bag whose IMU (the clock) publishes at 50 Hz to a 100 Hz model: the novelty check flags its
+    steps unknown, and replay says why, naming the rate (it said nothing; the fusion had filled
+    the gaps with held ticks)."""
+    from terrain_classifier.cli import main
+    from terrain_classifier.data.bags import copy_bag
+
+    walk = simulate_walk(tmp_path / "walk", ["grass"], 3, speed=5, seed=5)
+    seen = [0]
+
+    def every_other_imu(topic: str, _t: float) -> bool:
+        seen[0] += topic == "/dyret/sensor/imu"
+        return topic != "/dyret/sensor/imu" or seen[0] % 2 == 0
+
+    copy_bag(walk, tmp_path / "half", keep=every_other_imu)
+    assert main(["replay", str(tmp_path / "half"), "--json", str(tmp_path / "r.json")]) == 0
+    err = capsys.readouterr().err
+    assert re.search(r"/dyret/sensor/imu ticks at (49\.9|50\.0) Hz by its header stamps, not at the 100 Hz", err)
+    assert len(json.loads((tmp_path / "r.json").read_text())["rate_problems"]) == 1
+    assert main(["replay", str(walk)]) == 0 and "ticks at" not in capsys.readouterr().err

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -248,6 +249,28 @@ def test_a_source_on_another_clock_is_counted_with_its_offset(offset: float) -> 
         assert 0.6 * n <= f.off_clock[name] <= n  # those after an IMU tick (the IMU at 100 Hz, the feet faster)
         assert abs(f.off_clock_s[name] + offset) < 0.02
     assert sum(f.missing.values()) > 0.9 * len(rec.imu_t)  # what it showed as before: the feet or the IMU missing
+
+
+@pytest.mark.parametrize(("keep_every", "lost", "expected"), [(1, 0.0, None), (1, 0.3, None), (2, 0.0, 50.0)])
+def test_a_clock_at_another_rate_than_the_spec_is_named(keep_every: int, lost: float, expected: float | None) -> None:
+    """The IMU at half the robot file's 100 Hz is said (the fusion fills its gaps with held ticks, so
+    nothing else showed it, and the front-end's features assume 100 Hz); 30 % of its messages lost
+    at random is not (the rate is the median interval's)."""
+    rec = simulate(["grass"] * 2, speed=5, seed=8)
+    rng = np.random.default_rng(0)
+    imu = [m for m in _messages(rec) if m[1] == 4][::keep_every]
+    msgs = sorted([m for m in _messages(rec) if m[1] != 4] + [m for m in imu if rng.random() >= lost])
+    f = Fuser(robot_spec("dyret"), fill_missing=True)
+    for t, i, v in msgs:
+        f.push(i, t, v)
+    assert abs(f.clock_rate_hz() / (100.0 / keep_every) - 1.0) < 0.05  # the simulated IMU's stamps jitter
+    if expected is None:
+        assert f.rate_mismatch() is None and f.rate_problem("/imu") is None
+    else:
+        assert abs(f.rate_mismatch() - expected) < 1.0
+        assert re.match(
+            r"/imu ticks at (49\.9|50\.0) Hz by its header stamps, not at the 100 Hz", f.rate_problem("/imu")
+        )
 
 
 def test_time_jump_back_resets() -> None:

@@ -47,6 +47,7 @@ import numpy as np
 from .inputs import InputSpec
 
 DEFAULT_WAIT_S = 0.5  # s of stamps a sample waits for a late topic (and a silent one takes to be seen)
+RATE_TOLERANCE = 0.2  # the clock's rate by its stamps may differ this much (relative) from sample_rate_hz
 MAX_HISTORY = 20000  # readings per source at most (20 s at 1 kHz), for a clock that has gone silent
 _F32_MAX = float(np.finfo(np.float32).max)  # the RNN runs in float32: larger values would be inf
 
@@ -78,6 +79,7 @@ class Fuser:
         # sensor on another clock, or one whose driver leaves header.stamp 0; and that offset, the last one
         self.off_clock: Counter[str] = Counter()
         self.off_clock_s: dict[str, float] = {}
+        self._intervals: deque[float] = deque(maxlen=256)  # the clock source's last stamp intervals
         self._period = 1.0 / spec.sample_rate_hz
         self.events: Counter[str] = Counter()
         self.reset()
@@ -208,6 +210,8 @@ class Fuser:
         stamp (the spec's clock, not a fallback standing in for it), when that clock has ticked since
         the source's last message: a silent clock says nothing of the others' stamps."""
         if source == self._primary:
+            if 0.0 < stamp - self._primary_stamp < 1.0:  # a gap of a second or more says nothing of the rate
+                self._intervals.append(stamp - self._primary_stamp)
             self._primary_stamp = stamp
             return
         newest = self._primary_stamp
@@ -216,6 +220,33 @@ class Fuser:
             if abs(stamp - newest) > self.wait_s and newest > -math.inf:
                 self.off_clock[self._names[source]] += 1
                 self.off_clock_s[self._names[source]] = stamp - newest
+
+    def clock_rate_hz(self) -> float | None:
+        """The clock source's rate by its stamps: 1 / the median of its last 256 intervals (robust to
+        lost messages); None before 16."""
+        if len(self._intervals) < 16:
+            return None
+        return 1.0 / float(np.median(self._intervals))
+
+    def rate_mismatch(self) -> float | None:
+        """The clock source's rate when it differs from the spec's sample_rate_hz by more than
+        RATE_TOLERANCE: the front-end's window and the model's features assume that rate (an IMU set
+        to another rate than in the training data; the fusion fills a slower clock's gaps with held
+        ticks, so nothing else shows it)."""
+        rate = self.clock_rate_hz()
+        if rate is None or abs(rate / self.spec.sample_rate_hz - 1.0) <= RATE_TOLERANCE:
+            return None
+        return rate
+
+    def rate_problem(self, clock_topic: str) -> str | None:
+        """:meth:`rate_mismatch` said for a person, naming the clock's topic; None when the rate fits."""
+        rate = self.rate_mismatch()
+        if rate is None:
+            return None
+        return (
+            f"{clock_topic} ticks at {rate:.1f} Hz by its header stamps, not at the {self.spec.sample_rate_hz:g} Hz "
+            "of the robot file's sample_rate_hz (the rate a model's features assume)"
+        )
 
     def holds(self, gap: float) -> bool:
         """Whether the clock's ticks missed over ``gap`` seconds between two of its messages are

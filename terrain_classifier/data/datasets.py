@@ -28,6 +28,7 @@ class LoadReport:
     skipped_steps: Counter[str] = field(default_factory=Counter)
     dropped_samples: Counter[str] = field(default_factory=Counter)
     skipped_bags: dict[str, str] = field(default_factory=dict)
+    off_rate_bags: dict[str, str] = field(default_factory=dict)  # bags whose clock ticks at another rate, why
 
     def summary(self) -> list[str]:
         parts = []
@@ -37,6 +38,8 @@ class LoadReport:
             parts.append(f"dropped samples: {dict(self.dropped_samples)}")
         if self.skipped_bags:
             parts.append(f"skipped bags: {len(self.skipped_bags)}")
+        if self.off_rate_bags:
+            parts.append(f"bags at another rate than the robot file's: {len(self.off_rate_bags)}")
         return parts
 
 
@@ -167,6 +170,9 @@ def bag_steps(
         return out
     out.report.skipped_steps.update(cutter.skipped)
     out.report.dropped_samples.update(cutter.dropped)
+    rate = cutter.fuser.rate_problem(next(s.topic for s in spec.sources if s.name == spec.clock))
+    if rate:  # kept (its steps are what they are), and said: a model of mixed rates learns held samples
+        out.report.off_rate_bags[name] = f"{bag}: {rate}: record at that rate, or give the robot file this one"
     if not steps:  # a bag that gives nothing is reported as skipped, with what its samples met
         out.report.skipped_bags[name] = f"{bag}: no step cut{_why_no_step(cutter, spec)}"
         return out
@@ -210,6 +216,7 @@ def merge_examples(channels: tuple[str, ...], parts: list[Examples]) -> Examples
         out.report.skipped_steps.update(part.report.skipped_steps)
         out.report.dropped_samples.update(part.report.dropped_samples)
         out.report.skipped_bags.update(part.report.skipped_bags)
+        out.report.off_rate_bags.update(part.report.off_rate_bags)
     return out
 
 
@@ -218,11 +225,14 @@ def examples_to_json(e: Examples) -> dict:
     r = e.report
     return {"x": list(e.x), "labels": e.labels, "groups": e.groups, "recordings": e.recordings,
             "spans": [list(s) for s in e.spans], "channels": list(e.channels), "skipped_steps": dict(r.skipped_steps),
-            "dropped_samples": dict(r.dropped_samples), "skipped_bags": r.skipped_bags}  # fmt: skip
+            "dropped_samples": dict(r.dropped_samples), "skipped_bags": r.skipped_bags,
+            "off_rate_bags": r.off_rate_bags}  # fmt: skip
 
 
 def examples_from_json(d: dict) -> Examples:
-    report = LoadReport(Counter(d["skipped_steps"]), Counter(d["dropped_samples"]), dict(d["skipped_bags"]))
+    report = LoadReport(
+        Counter(d["skipped_steps"]), Counter(d["dropped_samples"]), dict(d["skipped_bags"]), dict(d["off_rate_bags"])
+    )
     spans = [(float(a), float(b)) for a, b in d["spans"]]
     return Examples(list(d["x"]), d["labels"], d["groups"], d["recordings"], spans, tuple(d["channels"]), report)
 

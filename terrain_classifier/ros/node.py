@@ -483,14 +483,19 @@ class ClassifierNode(LifecycleNode):
             level, message = DiagnosticStatus.WARN, f"silent: {', '.join(self.resolved[t] for t in silent)}"
         else:
             level, message = DiagnosticStatus.OK, "ok" if not stale else f"ok (stale seen: {', '.join(stale)})"
+        names = {src.name: self.resolved[src.topic] for src in p.spec.sources}
+        clock = names[p.spec.clock]
         if off_clock:
-            names = {src.name: self.resolved[src.topic] for src in p.spec.sources}
-            clock = names[p.spec.clock]
             level = DiagnosticStatus.WARN
             message += "".join(
                 f"; {names[s]} stamped {fuser.off_clock_s[s]:+.3f} s from {clock}'s stamps (one clock for all inputs)"
                 for s in sorted(off_clock)
             )
+        rate, problem = fuser.clock_rate_hz(), fuser.rate_problem(clock)
+        if rate is not None:
+            kv.append(KeyValue(key=f"clock rate {clock} (stamps)", value=f"{rate:.1f} Hz"))
+        if problem:
+            level, message = DiagnosticStatus.WARN, f"{message}; {problem}: set the sensor to that rate"
         for topic, (offered, expected) in self._wrong_types(silent).items():
             name = self.resolved[topic]
             kv.append(KeyValue(key=f"wrong type {name}", value=f"{offered} (expects {expected})"))
