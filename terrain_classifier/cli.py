@@ -530,7 +530,7 @@ def cmd_play(args: argparse.Namespace) -> int:
 
     from .ros.player import play
 
-    rclpy.init()
+    rclpy.init(args=["terrain", *args.ros_args])  # --ros-args -r FROM:=TO: its publishers' topics remapped
     node = rclpy.create_node("terrain_player")
     try:
         sent = play(node, args.bag, rate=args.rate, clock=args.clock)
@@ -754,7 +754,11 @@ def _add_import_replay_play_info(sub: Any) -> None:
     r.add_argument("--json", type=_out_file, help="also write the steps and accuracy to this JSON file")
     r.set_defaults(func=cmd_replay)
 
-    pl = sub.add_parser("play", help="publish a bag over DDS with its recorded timing (no ros2 bag needed)")
+    pl = sub.add_parser(
+        "play",
+        help="publish a bag over DDS with its recorded timing (no ros2 bag needed)",
+        epilog="ROS arguments go last: terrain play BAG --ros-args -r /dyret/sensor/imu:=/xsens/imu (a topic remapped)",
+    )
     pl.add_argument("bag")
     pl.add_argument("--rate", type=_non_negative_float, default=1.0, help="speed factor (0: as fast as possible)")
     pl.add_argument(
@@ -787,7 +791,14 @@ def main(argv: list[str] | None = None) -> int:
     from .core.modelfile import ModelFileError
     from .data.bags import BagError
 
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args = argv[argv.index("--ros-args") :] if "--ros-args" in argv else []  # ROS's own: rclpy reads them
+    parser = build_parser()
+    args = parser.parse_args(argv[: len(argv) - len(ros_args)])
+    if ros_args and args.command != "play":
+        print(f"terrain {args.command}: error: --ros-args go with terrain play only", file=sys.stderr)
+        return 2
+    args.ros_args = ros_args
     try:
         return int(args.func(args) or 0)
     except (BagError, ModelFileError, ValueError, OSError) as e:  # OSError: a full disk, a folder gone

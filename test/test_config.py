@@ -330,3 +330,10 @@ def test_a_step_shorter_than_the_window_is_a_counted_skip(tmp_path: Path) -> Non
     model = TerrainModel(net, ["grass", "sand"], exp.spec, exp.channels, seg)  # built by hand: no config check
     report = replay(model.runtime(), [bag])
     assert not report.steps and report.skipped["too_short_for_frontend"] >= 5  # 1 s windows of 100 samples
+
+
+def test_ros_args_are_refused_outside_terrain_play(small_dataset: Path, capsys) -> None:
+    """`--ros-args` go to rclpy in `terrain play` (a remapping); elsewhere they would be ignored, so
+    they are refused in one line."""
+    assert main(["replay", str(small_dataset), "--ros-args", "-r", "/a:=/b"]) == 2
+    assert capsys.readouterr().err.strip() == "terrain replay: error: --ros-args go with terrain play only"

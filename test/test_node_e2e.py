@@ -514,6 +514,46 @@ def test_an_input_on_another_clock_or_rate_is_named_on_diagnostics(case: str) ->
 
 
 @pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+def test_terrain_play_with_a_remap_feeds_a_node_with_the_same_remap(tmp_path: Path) -> None:
+    """`terrain play BAG --ros-args -r /dyret/sensor/imu:=/xsens/imu` publishes the IMU on the new
+    name, and a node remapped the same way takes every message of it and classifies the walk's
+    steps (terrain play took no ROS arguments: a remapped node could not be fed)."""
+    import subprocess
+    import sys
+    import time
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from terrain_classifier.data.bags import bag_topics, read_records
+    from terrain_classifier.ros.live import local_dds_env
+
+    walk = simulate_walk(tmp_path / "walk", ["grass", "sand"], 3, speed=5, seed=4)
+    imu = sum(1 for topic, _, _ in read_records(walk, ["/dyret/sensor/imu"]))
+    assert "/dyret/sensor/imu" in bag_topics(walk) and imu > 100
+    remap = ("-r", "/dyret/sensor/imu:=/xsens/imu")
+    context, node = _in_process_node(ros_args=remap, reliable=True, qos_depth=10000)
+    try:
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        cmd = [sys.executable, "-m", "terrain_classifier.cli", "play", str(walk), "--rate", "4", "--ros-args", *remap]
+        proc = subprocess.Popen(cmd, env=local_dds_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while proc.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        for _ in range(200):  # what is still queued
+            executor.spin_once(timeout_sec=0.01)
+        out, err = proc.communicate(timeout=10)
+        assert proc.returncode == 0, err
+        assert node.received["/dyret/sensor/imu"] == imu  # keyed by the model's topic, taken on /xsens/imu
+        assert node.pipeline.results["published"] >= 3
+        executor.shutdown()
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
 def test_an_invalid_topic_name_fails_configure_naming_it() -> None:
     """A ``topics`` override that is no ROS topic name fails configure with the reason in one line
     (rcl's, without its C source location), not at activate with a bare 'configure failed'."""
