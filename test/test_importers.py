@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -88,6 +89,23 @@ def test_wheeled_import_and_fixed_windows(tmp_path: Path) -> None:
     assert set(steps.labels) == {"concrete", "dirt_road"}
     assert all(80 <= len(x) <= 86 for x in steps.x)  # 1.7 s at 50 Hz
     assert steps.labels.count("concrete") == 7  # floor(12 / 1.7); the open tail is no step
+
+
+def test_an_import_into_a_folder_holding_one_of_its_bags_writes_nothing(tmp_path: Path, capsys) -> None:
+    """A bag name taken in --out is refused before any bag is written (the import wrote the runs
+    before it, then stopped without labels.yaml: 17 of Vulpi's 18 bags, unlabelled)."""
+    src = tmp_path / "vulpi"
+    for run in (1, 2, 3):
+        _write_wheeled(src, "CONCRETE", run, 3.0, run)
+    out = tmp_path / "bags"
+    import_wheeled(src, out)
+    for name in ("concrete_1", "concrete_2", "labels.yaml"):
+        path = out / name
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    assert main(["import", "vulpi", str(src), "--out", str(out)]) == 2
+    assert sorted(p.name for p in out.iterdir()) == ["concrete_3"]
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("concrete_3 exists; refusing to overwrite bags (import into another --out)")
 
 
 def test_wheeled_missing_pair_and_bad_layout(tmp_path: Path) -> None:

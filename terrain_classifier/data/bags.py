@@ -190,6 +190,15 @@ class BagWriter:
         shutil.rmtree(self._tmp, ignore_errors=True)
 
 
+def refuse_taken_names(out: Path, names: list[str], what: str = "write to another --out") -> None:
+    """Every bag name free under ``out``, checked before the first bag is written: a run that stopped
+    at the first taken name left the bags before it, without labels.yaml."""
+    taken = [n for n in names if (out / n).exists()]
+    if taken:
+        more = f" and {len(taken) - 1} more exist" if len(taken) > 1 else " exists"
+        raise FileExistsError(f"{out / taken[0]}{more}; refusing to overwrite bags ({what})")
+
+
 @dataclass
 class BagMessage:
     topic: str

@@ -302,17 +302,14 @@ def simulate_dataset(
     """One bag per trial under ``out`` and ``out/labels.yaml``; QCAT-sized by default."""
     from tqdm import tqdm
 
-    from .bags import write_labels_file
+    from .bags import refuse_taken_names, write_labels_file
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     terrains = list(terrains or TERRAINS)
     speeds = list(speeds or SPEEDS)
     jobs = [(t, s, k) for t in terrains for s in speeds for k in range(trials)]
-    taken = [name for t, s, k in jobs if (out / (name := f"{t}_s{s}_t{k:02d}")).exists()]
-    if taken:  # checked first: a run that stopped at the first one left the bags before it, unlabelled
-        more = f" and {len(taken) - 1} more exist" if len(taken) > 1 else " exists"
-        raise FileExistsError(f"{out / taken[0]}{more}; refusing to overwrite bags (write to another --out)")
+    refuse_taken_names(out, [f"{t}_s{s}_t{k:02d}" for t, s, k in jobs])
     labels: dict[str, str] = {}
     paths = []
     for terrain, speed, k in tqdm(jobs, desc="simulate", unit="bag", disable=not progress, leave=False):

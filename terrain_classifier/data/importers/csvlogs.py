@@ -31,7 +31,7 @@ from annotated_types import MinLen
 
 from ...core.robots import Robot, load_robot, validation_line
 from ...core.yamlfile import load_yaml
-from ..bags import GROUND_TRUTH_TOPIC, BagWriter, build_message, header, write_labels_file
+from ..bags import GROUND_TRUTH_TOPIC, BagWriter, build_message, header, refuse_taken_names, write_labels_file
 from . import ImportFormatError, separator_hint
 
 UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
@@ -194,6 +194,7 @@ def import_csv(
         logs.append(log)
     names = [str(p.relative_to(src).with_suffix("")).replace("/", "_") for p in files]
     labels: dict[str, str] = {}
+    refuse_taken_names(out, names, "import into another --out")
     written = []
     for name, log in zip(names, logs):
         _write_bag(out / name, log, robot, storage, label_topic)

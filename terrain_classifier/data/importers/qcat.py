@@ -17,7 +17,7 @@ import numpy as np
 
 from ...core.robots import robot_spec
 from ...files import write_text_atomic
-from ..bags import GROUND_TRUTH_TOPIC, BagWriter, header, imu_msg, wrench_msg, write_labels_file
+from ..bags import GROUND_TRUTH_TOPIC, BagWriter, header, imu_msg, refuse_taken_names, wrench_msg, write_labels_file
 from ..simulate import DYRET_FEET, TERRAINS, Recording
 from . import ImportFormatError, read_columns
 
@@ -66,6 +66,13 @@ def import_qcat(src: str | Path, out: str | Path, storage: str = "mcap") -> list
     # read every file before writing anything: a bad file stops the import with nothing half-done
     tables = [(t, s, raw_csv, imu_csv, read_columns(imu_csv, IMU_COLUMNS), read_columns(raw_csv, FORCE_COLUMNS))
               for t, s, imu_csv, raw_csv in find_pairs(src)]  # fmt: skip
+    names = []  # every bag's name, and every trial's force rows, checked before the first bag is written
+    for t, s, raw_csv, imu_csv, imu, force in tables:
+        for trial in np.unique(imu["eval_id"]).astype(int):
+            if not (force["eval_id"] == trial).any():
+                raise ImportFormatError(f"{raw_csv}: no rows for eval_id {trial}, which {imu_csv.name} has")
+            names.append(f"{TERRAINS[t]}_s{s}_t{trial:02d}")
+    refuse_taken_names(out, names, "import into another --out")
     labels: dict[str, str] = {}
     paths = []
     for t, s, raw_csv, imu_csv, imu, force in tables:

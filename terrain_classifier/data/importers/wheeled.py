@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ...core.robots import robot_spec
-from ..bags import BagWriter, imu_msg, joint_state_msg, write_labels_file
+from ..bags import BagWriter, imu_msg, joint_state_msg, refuse_taken_names, write_labels_file
 from . import ImportFormatError, read_columns
 
 IMU_COLUMNS = ["time", "wx", "wy", "wz", "ax", "ay", "az"]
@@ -46,6 +46,7 @@ def import_wheeled(src: str | Path, out: str | Path, storage: str = "mcap") -> l
     runs = [
         (cls, run, read_columns(i, IMU_COLUMNS), read_columns(p, WHEEL_COLUMNS)) for cls, run, i, p in find_runs(src)
     ]
+    refuse_taken_names(out, [f"{cls.lower()}_{run}" for cls, run, _, _ in runs], "import into another --out")
     labels: dict[str, str] = {}
     paths = []
     husky = robot_spec("husky")  # the topics
