@@ -236,3 +236,31 @@ def test_a_training_bag_at_another_rate_is_kept_and_said(tmp_path: Path) -> None
     assert len(ex.labels) >= 2 and "bags at another rate than the robot file's: 1" in ex.report.summary()
     assert re.search(r"/dyret/sensor/imu ticks at (49\.9|50\.0) Hz", ex.report.off_rate_bags[str(data / "half")])
     assert examples_from_json(examples_to_json(ex)).report.off_rate_bags == ex.report.off_rate_bags
+
+
+@pytest.mark.parametrize(
+    ("label", "message"),
+    [
+        ("", "labels.run1: an empty terrain label"),
+        (" grass", "labels.run1: the terrain label ' grass' begins or ends with blanks"),
+        ("unknown", "labels.run1: the terrain label 'unknown' is what the node publishes for a step it will not name"),
+    ],
+)
+def test_a_terrain_label_that_cannot_name_a_terrain_is_refused(tmp_path: Path, label: str, message: str) -> None:
+    """labels.yaml took '' (a class of no name), ' grass' (a class apart from 'grass') and 'unknown'
+    (what the node publishes for a step it will not name, and what the novelty figures count as
+    flagged); each is refused naming the bag."""
+    (tmp_path / "labels.yaml").write_text(f"robot: dyret\nlabels:\n  run1: {label!r}\n")
+    with pytest.raises(BagError, match=re.escape(message)):
+        read_labels_file(tmp_path)
+
+
+def test_a_label_topic_saying_unknown_is_refused(tmp_path: Path) -> None:
+    """The label topic too: a terrain called 'unknown' on it is refused, naming the topic."""
+    from terrain_classifier.data.bags import header
+
+    with BagWriter(tmp_path / "labelled") as out:
+        out.add(GROUND_TRUTH_TOPIC, 1000.0, header(1000.0, "grass"))
+        out.add(GROUND_TRUTH_TOPIC, 1000.5, header(1000.5, "unknown"))
+    with pytest.raises(BagError, match="label topic /dyret/ground_truth/step: the terrain label 'unknown' is what"):
+        read_label_track(tmp_path / "labelled")

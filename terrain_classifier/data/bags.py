@@ -21,6 +21,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from ..core.cdr import TYPESTORE
 from ..core.inputs import IMU, JOINT_STATE, WRENCH, InputSpec, MessageDecoder
+from ..core.streaming import UNKNOWN
 from ..core.yamlfile import load_yaml
 from ..files import write_text_atomic
 
@@ -331,6 +332,18 @@ def check_topics(path: str | Path, spec: InputSpec) -> None:
         raise BagError(f"{path}: " + "; ".join(problems) + f" (found: {sorted(found)})")
 
 
+def label_problem(label: str) -> str | None:
+    """Why ``label`` cannot name a terrain (None when it can): empty, blank at an end (' grass' would
+    be a terrain of its own), or the node's word for a step it will not name."""
+    if not label.strip():
+        return "an empty terrain label"
+    if label != label.strip():
+        return f"the terrain label {label!r} begins or ends with blanks"
+    if label == UNKNOWN:
+        return f"the terrain label {label!r} is what the node publishes for a step it will not name; call it otherwise"
+    return None
+
+
 class LabelTrack:
     """Terrain over time: the label in force at time t is the last one that started before it."""
 
@@ -366,6 +379,9 @@ def read_label_track(path: str | Path, topic: str = GROUND_TRUTH_TOPIC) -> Label
         else:
             times.append(m.log_time)
             labels.append(m.msg.data)
+    bad = next((problem for label in dict.fromkeys(labels) if (problem := label_problem(label))), None)
+    if bad:
+        raise BagError(f"{path}: label topic {topic}: {bad}")
     return LabelTrack(times, labels)
 
 
@@ -381,6 +397,9 @@ def _labels_yaml(folder: str | Path) -> dict[str, Any]:
     labels = data.get("labels") if isinstance(data, dict) else None
     if not isinstance(labels, dict) or not all(isinstance(v, str) for v in labels.values()):
         raise BagError(f"{p}: expected a mapping 'labels: {{bag_name: terrain}}'")
+    bad = next(((k, problem) for k, v in labels.items() if (problem := label_problem(v))), None)
+    if bad:
+        raise BagError(f"{p}: labels.{bad[0]}: {bad[1]}")
     if not isinstance(data.get("robot", ""), str):
         raise BagError(f"{p}: 'robot' must be a robot name, not {data['robot']!r}")
     return data

@@ -31,7 +31,15 @@ from annotated_types import MinLen
 
 from ...core.robots import Robot, load_robot, validation_line
 from ...core.yamlfile import load_yaml
-from ..bags import GROUND_TRUTH_TOPIC, BagWriter, build_message, header, refuse_taken_names, write_labels_file
+from ..bags import (
+    GROUND_TRUTH_TOPIC,
+    BagWriter,
+    build_message,
+    header,
+    label_problem,
+    refuse_taken_names,
+    write_labels_file,
+)
 from . import ImportFormatError, separator_hint
 
 UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
@@ -131,6 +139,9 @@ def _read_log(path: Path, cmap: ColumnsMap) -> Log:
     if labels and not all(labels):
         line = body[labels.index("")][0]
         raise ImportFormatError(f"{path}:{line}: column {cmap.label.column}: no terrain label")
+    bad = next(((k, problem) for k, label in enumerate(labels) if (problem := label_problem(label))), None)
+    if bad:
+        raise ImportFormatError(f"{path}:{body[bad[0]][0]}: column {cmap.label.column}: {bad[1]}")
     values = {c: numbers[:, j + 1] for j, c in enumerate(cmap.channels)}
     return Log(path, times, values, [line for line, _ in body], labels)
 
@@ -191,6 +202,9 @@ def import_csv(
             if rel not in by_file:
                 raise ImportFormatError(f"{src / label_file}: no terrain for {rel}")
             log.labels = [by_file[rel]] * len(log.times)
+        bad = next((problem for label in dict.fromkeys(log.labels) if (problem := label_problem(label))), None)
+        if bad:  # a folder or labels-file terrain (the label column's are checked per line)
+            raise ImportFormatError(f"{path}: {bad}")
         logs.append(log)
     names = [str(p.relative_to(src).with_suffix("")).replace("/", "_") for p in files]
     labels: dict[str, str] = {}
