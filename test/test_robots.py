@@ -280,6 +280,12 @@ def test_csv_import_refusals(tmp_path: Path) -> None:
     refused(
         {**COLUMNS, "label": {"folder": True}}, "the header is one column holding ';': columns must be separated by ','"
     )
+    # a folder (the terrain) called 'unknown': the node's word for a step it will not name
+    _write_log(tmp_path / "logs2" / "unknown" / "a.csv", ["grass"] * 2, 1, False)
+    cols.write_text(yaml.safe_dump({**COLUMNS, "label": {"folder": True}}))
+    with pytest.raises(ImportFormatError, match="a.csv: the terrain label 'unknown' is what the node publishes"):
+        import_csv(tmp_path / "logs2", robot, cols, tmp_path / "out2")
+    assert not (tmp_path / "out2").exists()
 
 
 def test_a_csv_log_with_a_byte_order_mark_imports(tmp_path: Path) -> None:
