@@ -95,6 +95,8 @@ def test_cli_refuses_bad_files(tmp_path: Path, capsys: pytest.CaptureFixture[str
     cut.write_bytes(default_model_path().read_bytes()[:100])
     assert main(["info", str(cut)]) == 2
     assert "a safetensors header longer than the file: cut short" in capsys.readouterr().err
+    assert main(["info", str(tmp_path)]) == 2  # a folder given for the file: said so, not 'no such file'
+    assert "a folder, not a model file" in capsys.readouterr().err
     assert main(["train", str(tmp_path), "--out", str(tmp_path / "m.pt")]) == 2
     assert "no rosbag2 folders" in capsys.readouterr().err
     assert not (tmp_path / "m.pt").exists()

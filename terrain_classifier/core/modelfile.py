@@ -168,7 +168,7 @@ def file_format(path: str | Path) -> int:
 def read_tagged(path: Path, what: str, tag: str) -> tuple[dict[str, Any], dict[str, np.ndarray], int]:
     """(metadata, tensors, format version) of a tagged file, its tag checked; no code runs."""
     if not path.is_file():
-        raise ModelFileError(f"{path}: no such {what} file")
+        raise ModelFileError(f"{path}: {'a folder, not a' if path.is_dir() else 'no such'} {what} file")
     version = file_format(path)
     if version == 0:  # a text file, a raw pickle, a truncated download: never handed to a loader
         with open(path, "rb") as f:
