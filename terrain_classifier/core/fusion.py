@@ -221,6 +221,11 @@ class Fuser:
                 self.off_clock[self._names[source]] += 1
                 self.off_clock_s[self._names[source]] = stamp - newest
 
+    def off_clock_problem(self, source: str, topics: dict[str, str]) -> str:
+        """A source counted in ``off_clock`` said for a person: its topic, its last offset, the clock
+        source's topic (``topics``: source name -> topic, as the caller names them)."""
+        return f"{topics[source]} stamped {self.off_clock_s[source]:+.3f} s from {topics[self.spec.clock]}'s stamps"
+
     def clock_rate_hz(self) -> float | None:
         """The clock source's rate by its stamps: 1 / the median of its last 256 intervals (robust to
         lost messages); None before 16."""

@@ -170,7 +170,7 @@ def bag_steps(
         return out
     out.report.skipped_steps.update(cutter.skipped)
     out.report.dropped_samples.update(cutter.dropped)
-    rate = cutter.fuser.rate_problem(next(s.topic for s in spec.sources if s.name == spec.clock))
+    rate = cutter.fuser.rate_problem(spec.source(spec.clock).topic)
     if rate:  # kept (its steps are what they are), and said: a model of mixed rates learns held samples
         out.report.off_rate_bags[name] = f"{bag}: {rate}: record at that rate, or give the robot file this one"
     if not steps:  # a bag that gives nothing is reported as skipped, with what its samples met
@@ -190,9 +190,7 @@ def _why_no_step(cutter: StepCutter, spec: InputSpec) -> str:
     stamps (core/fusion.py), else the samples dropped and steps skipped by reason."""
     fuser = cutter.fuser
     topics = {s.name: s.topic for s in spec.sources}
-    off = [
-        f"{topics[n]} stamped {fuser.off_clock_s[n]:+.3f} s from {topics[spec.clock]}'s stamps" for n in fuser.off_clock
-    ]
+    off = [fuser.off_clock_problem(n, topics) for n in fuser.off_clock]
     if off:
         return f" ({'; '.join(off)}: every input must stamp header.stamp from one clock)"
     parts = [f"samples dropped: {dict(cutter.dropped)}"] if cutter.dropped else []

@@ -488,8 +488,7 @@ class ClassifierNode(LifecycleNode):
         if off_clock:
             level = DiagnosticStatus.WARN
             message += "".join(
-                f"; {names[s]} stamped {fuser.off_clock_s[s]:+.3f} s from {clock}'s stamps (one clock for all inputs)"
-                for s in sorted(off_clock)
+                f"; {fuser.off_clock_problem(s, names)} (one clock for all inputs)" for s in sorted(off_clock)
             )
         rate, problem = fuser.clock_rate_hz(), fuser.rate_problem(clock)
         if rate is not None:
