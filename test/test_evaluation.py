@@ -65,6 +65,28 @@ def test_partition_protocol(tmp_path: Path) -> None:
     assert sorted(np.concatenate([te for _, te in folds]).tolist()) == list(range(len(ds.labels)))
 
 
+def test_partition_protocol_names_the_bags_it_cannot_use_as_it_should(tmp_path: Path) -> None:
+    """A run shorter than one partition gives nothing: a reported skip saying so (it was left out
+    without a word); a run whose IMU ticks at another rate than the robot file's is kept and named,
+    as the grouped loader does."""
+    src = tmp_path / "src"
+    for run in (1, 2):
+        _write_wheeled(src, "CONCRETE", run, 11.0, run)
+    _write_wheeled(src, "SAND", 1, 11.0, 7)
+    _write_wheeled(src, "SAND", 2, 3.0, 8)
+    imu = src / "SAND" / "imu_1.csv"
+    rows = imu.read_text().splitlines()
+    imu.write_text("\n".join([rows[0], *rows[1::2]]) + "\n")  # every other row: 25 Hz, not 50
+    import_wheeled(src, tmp_path / "bags")
+    ds = partition_examples([tmp_path / "bags"], robot_spec("husky"))
+    bags = tmp_path / "bags"
+    assert list(ds.report.skipped_bags) == [str(bags / "sand_2")]
+    assert "sand_2: 2.92 s of samples, shorter than one 5 s partition" in ds.report.skipped_bags[str(bags / "sand_2")]
+    assert list(ds.report.off_rate_bags) == [str(bags / "sand_1")]
+    assert "ticks at 25.0 Hz" in ds.report.off_rate_bags[str(bags / "sand_1")]
+    assert set(ds.labels) == {"concrete", "sand"}  # the other-rate run is kept
+
+
 def test_features() -> None:
     t = np.arange(256) / 100.0
     x = np.column_stack([np.sin(2 * np.pi * 22 * t), np.ones_like(t)])

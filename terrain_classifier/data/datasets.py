@@ -170,9 +170,9 @@ def bag_steps(
         return out
     out.report.skipped_steps.update(cutter.skipped)
     out.report.dropped_samples.update(cutter.dropped)
-    rate = cutter.fuser.rate_problem(spec.source(spec.clock).topic)
+    rate = off_rate_reason(bag, cutter.fuser, spec)
     if rate:  # kept (its steps are what they are), and said: a model of mixed rates learns held samples
-        out.report.off_rate_bags[name] = f"{bag}: {rate}: record at that rate, or give the robot file this one"
+        out.report.off_rate_bags[name] = rate
     if not steps:  # a bag that gives nothing is reported as skipped, with what its samples met
         out.report.skipped_bags[name] = f"{bag}: no step cut{_why_no_step(cutter, spec)}"
         return out
@@ -185,14 +185,25 @@ def bag_steps(
     return out
 
 
+def off_rate_reason(bag: str | Path, fuser: Fuser, spec: InputSpec) -> str:
+    """Why a bag whose clock source ticks at another rate than the spec's is named ('' if it does not)."""
+    rate = fuser.rate_problem(spec.source(spec.clock).topic)
+    return f"{bag}: {rate}: record at that rate, or give the robot file this one" if rate else ""
+
+
+def off_clock_reason(fuser: Fuser, spec: InputSpec) -> str:
+    """' (sources stamped off the clock's stamps, by how much)' of a bag's fusion ('' if none)."""
+    topics = {s.name: s.topic for s in spec.sources}
+    off = [fuser.off_clock_problem(n, topics) for n in fuser.off_clock]
+    return f" ({'; '.join(off)}: every input must stamp header.stamp from one clock)" if off else ""
+
+
 def _why_no_step(cutter: StepCutter, spec: InputSpec) -> str:
     """What a bag's samples met, for the bag that gave no step: sources stamped off the clock's
     stamps (core/fusion.py), else the samples dropped and steps skipped by reason."""
-    fuser = cutter.fuser
-    topics = {s.name: s.topic for s in spec.sources}
-    off = [fuser.off_clock_problem(n, topics) for n in fuser.off_clock]
+    off = off_clock_reason(cutter.fuser, spec)
     if off:
-        return f" ({'; '.join(off)}: every input must stamp header.stamp from one clock)"
+        return off
     parts = [f"samples dropped: {dict(cutter.dropped)}"] if cutter.dropped else []
     parts += [f"steps skipped: {dict(cutter.skipped)}"] if cutter.skipped else []
     return f" ({'; '.join(parts)})" if parts else ""
@@ -235,8 +246,9 @@ def examples_from_json(d: dict) -> Examples:
     return Examples(list(d["x"]), d["labels"], d["groups"], d["recordings"], spans, tuple(d["channels"]), report)
 
 
-def fuse_bag(path: str | Path, spec: InputSpec) -> tuple[np.ndarray, np.ndarray, Counter[str]]:
-    """All fused samples of a bag as (stamps, samples), and the fuser's drop counts."""
+def fuse_bag(path: str | Path, spec: InputSpec) -> tuple[np.ndarray, np.ndarray, Fuser]:
+    """All fused samples of a bag as (stamps, samples), and the fuser (its drop, off-clock and rate
+    figures)."""
     check_topics(path, spec)
     fuser = Fuser(spec)
     ts, xs = [], []
@@ -244,7 +256,7 @@ def fuse_bag(path: str | Path, spec: InputSpec) -> tuple[np.ndarray, np.ndarray,
         for t, x in fuser.push(source, stamp, values):
             ts.append(t)
             xs.append(x)
-    return np.asarray(ts), np.asarray(xs, dtype=np.float32).reshape(-1, len(spec.channels)), fuser.dropped
+    return np.asarray(ts), np.asarray(xs, dtype=np.float32).reshape(-1, len(spec.channels)), fuser
 
 
 def grouped_split(

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..core.inputs import InputSpec
 from ..data.bags import BagError, find_bags, read_label_track
-from ..data.datasets import Examples, LoadReport, fuse_bag
+from ..data.datasets import Examples, LoadReport, fuse_bag, off_clock_reason, off_rate_reason
 
 PROTOCOLS = ("grouped", "partition")
 PARTITION_FOLD_SEED = 21  # the published protocol's
@@ -67,12 +67,21 @@ def _partitions(
                 if track is None or len(set(track.labels)) != 1:
                     raise BagError(f"{bag}: the partition protocol needs one label per bag (labels.yaml)")
                 label = track.labels[0]
-            ts, xs, dropped = fuse_bag(bag, spec)
+            ts, xs, fuser = fuse_bag(bag, spec)
         except BagError as e:
             report.skipped_bags[str(bag)] = str(e)
             continue
-        report.dropped_samples.update(dropped)
-        for i in range(int((ts[-1] - ts[0]) // partition_s) if len(ts) else 0):
+        report.dropped_samples.update(fuser.dropped)
+        rate = off_rate_reason(bag, fuser, spec)
+        if rate:  # kept, and said, as the grouped loader does
+            report.off_rate_bags[str(bag)] = rate
+        n = int((ts[-1] - ts[0]) // partition_s) if len(ts) else 0
+        if n == 0:  # gave nothing: a reported skip, not a bag left out without a word
+            span = f"{ts[-1] - ts[0]:.2f} s of samples" if len(ts) else "no sample fused"
+            report.skipped_bags[str(bag)] = f"{bag}: {span}, shorter than one {partition_s:g} s partition" + (
+                off_clock_reason(fuser, spec)
+            )
+        for i in range(n):
             lo = ts[0] + i * partition_s
             m = (ts >= lo) & (ts < lo + partition_s)
             parts.append((f"{bag}#p{i}", label, ts[m], xs[m]))
