@@ -1,64 +1,115 @@
 """The terrain estimate on simulated walks the model never saw: per-step against filtered accuracy,
-change-detection delay (median, p90, in steps), false changes per 100 steps, and the filter's cost.
+change-detection delay (median, p90, in steps), false changes per 100 steps, and the filter's cost;
+with --novel TRAIN, also on walks onto a terrain the model was not trained on.
 
-The switching prior is chosen on validation walks (--val-seeds) and reported on other walks
-(--seeds); each walk crosses the six terrains, --steps steps each, at each of --speeds (the shipped
-model was trained at speeds 5 and 6 only, so 3 and 4 are harder). Each walk is replayed once
-through the node's pipeline; the filter (the node's own TerrainFilter) then runs on the replayed
-step probabilities for every candidate prior.
+Each walk crosses the six terrains, --steps steps each, at each of --speeds (the shipped model was
+trained at speeds 5 and 6 only, so 3 and 4 are harder), and is replayed once through the node's
+pipeline; the filter (the node's own TerrainFilter) then runs on the replayed steps for every
+candidate setting:
 
-    python benchmarks/estimate.py [--model M] [--speeds 3,4,5] [--steps 6] --json FILE
+- known walks: the model (--model, default the shipped one) on the walks;
+- novel walks (--novel TRAIN): for each terrain in turn, a model trained (config/train.yaml, as
+  `terrain train`) on TRAIN without it, on the same walks; that terrain's steps count as right
+  only where the estimate says ``unknown``.
+
+The settings are the switching prior and the detection rate of the filter's unknown state
+(P(novelty flag | unknown terrain); "off": no unknown state, each step's probabilities alone, the
+filter before it had one). They are chosen on validation walks (--val-seeds) and reported on other
+walks (--seeds): among the settings with at most MAX_FALSE_CHANGES false changes per 100 steps on
+each kind of walk (the README's target for the estimate; all settings if none has), the highest
+mean filtered accuracy over the kinds of walk, ties to fewer false changes, then the shorter delay.
+--cache FILE keeps the replayed steps (the slow part: 6 models trained with --novel), so that a
+second run only filters.
+
+    python benchmarks/estimate.py [--model M] [--novel TRAIN] [--cache FILE] [--set k=v] --json FILE
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from terrain_classifier.core.estimate import TerrainFilter, change_figures, pooled_change_figures
+from terrain_classifier.core.estimate import UNKNOWN, TerrainFilter, change_figures, pooled_change_figures
+from terrain_classifier.core.modelfile import load_model_file
 from terrain_classifier.data.simulate import TERRAINS, simulate_walk
 from terrain_classifier.files import write_json
-from terrain_classifier.learning.network import load_model
 from terrain_classifier.replay import replay_bag
 from terrain_classifier.resources import default_model_path
 
-PRIORS = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3)
+PRIORS = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5)
+DETECTIONS: tuple[float | None, ...] = (None, 0.1, 0.3, 0.5, 0.7, 0.9)  # None: no unknown state
+MAX_FALSE_CHANGES = 1.0  # per 100 steps, on each kind of walk
+# a kind of walk: (classes, false-flag rate or None, walks); a walk: truth (a terrain the model was
+# not trained on as UNKNOWN), p (steps x classes), flags (None: no novelty check), labels
+Part = list[tuple[list[str], float | None, list[dict[str, Any]]]]
 
 
-def walks(
-    model, seeds: list[int], speeds: list[int], steps: int, folder: Path
-) -> list[tuple[list[str], np.ndarray, list[str]]]:
-    """(truth, step probabilities, per-step labels) of each replayed walk."""
+def replayed(model, bags: list[Path], held: str | None = None) -> list[dict[str, Any]]:
+    """Each walk replayed once through the node's pipeline (the filter runs after, on its steps)."""
+    threshold = model.novelty.threshold if model.novelty is not None else None
     out = []
-    for speed in speeds:
-        for seed in seeds:
-            bag = simulate_walk(folder / f"s{speed}_{seed}", list(TERRAINS), steps, speed=speed, seed=seed)
-            scored = [s for s in replay_bag(model, bag).steps if s["truth"] is not None]
-            p = np.array([[s["probabilities"][c] for c in model.classes] for s in scored])
-            out.append(([s["truth"] for s in scored], p, [s["label"] for s in scored]))
+    for bag in bags:
+        steps = [s for s in replay_bag(model, bag).steps if s["truth"] is not None]
+        out.append(
+            {
+                "truth": [UNKNOWN if s["truth"] == held else s["truth"] for s in steps],
+                "p": [[s["probabilities"][c] for c in model.classes] for s in steps],
+                "flags": [None if threshold is None else bool(s["novelty"] > threshold) for s in steps],
+                "labels": [s["label"] for s in steps],
+            }
+        )
     return out
 
 
-def figures(model, data, prior: float) -> dict[str, float]:
-    per_walk, per_step_right, n = [], 0, 0
-    for truth, p, labels in data:
-        f = TerrainFilter(model.classes, prior)
-        per_walk.append(change_figures(truth, [f.update(row).label for row in p]))
-        per_step_right += sum(t == lab for t, lab in zip(truth, labels))
-        n += len(truth)
+def part_of(model, bags: list[Path], held: str | None = None) -> tuple[list[str], float | None, list[dict]]:
+    false_flags = 1.0 - model.novelty.quantile if model.novelty is not None else None
+    return list(model.classes), false_flags, replayed(model, bags, held)
+
+
+def estimates(walk: dict[str, Any], classes: list[str], false_flags: float | None, s: float, d: float | None):
+    """The filter's label on each step of a walk with switching prior ``s`` and detection ``d``."""
+    if d is None or false_flags is None:
+        f = TerrainFilter(classes, s)
+        return [f.update(p).label for p in walk["p"]]
+    f = TerrainFilter(classes, s, false_flags, d)
+    return [f.update(p, flag).label for p, flag in zip(walk["p"], walk["flags"])]
+
+
+def figures(part: Part, s: float, d: float | None) -> dict[str, float]:
+    """Pooled over the part's models and walks."""
+    per_walk, per_step, step_right, n, novel_right, novel_n = [], [], 0, 0, 0, 0
+    for classes, false_flags, walks in part:
+        for w in walks:
+            est = estimates(w, classes, false_flags, s, d)
+            per_walk.append(change_figures(w["truth"], est))
+            per_step.append(change_figures(w["truth"], w["labels"]))  # the step labels' own changes
+            step_right += sum(t == lab for t, lab in zip(w["truth"], w["labels"]))
+            n += len(est)
+            novel_right += sum(t == e == UNKNOWN for t, e in zip(w["truth"], est))
+            novel_n += w["truth"].count(UNKNOWN)
     pooled = pooled_change_figures(per_walk)
     pooled["filtered_accuracy"] = pooled.pop("accuracy")
-    return {"per_step_accuracy": per_step_right / n, **pooled}
+    steps = pooled_change_figures(per_step)["false_changes_per_100_steps"]
+    out = {"per_step_accuracy": step_right / n, "per_step_false_changes_per_100_steps": steps, **pooled}
+    if novel_n:
+        out["novel_steps_estimated_unknown"] = novel_right / novel_n
+    return out
 
 
 def summary(f: dict[str, float]) -> str:
+    novel = f.get("novel_steps_estimated_unknown")
     return (
         f"filtered {f['filtered_accuracy']:.3f} (per step {f['per_step_accuracy']:.3f}), "
-        f"{f['false_changes_per_100_steps']:.1f} false changes / 100 steps, delay median {f['delay_median']:g}"
+        f"{f['false_changes_per_100_steps']:.1f} false changes / 100 steps (per step "
+        f"{f['per_step_false_changes_per_100_steps']:.1f}), delay median {f['delay_median']:g} "
+        f"p90 {f['delay_p90']:g}, missed {f['missed_changes']} of {f['true_changes']}"
+        + (f"; the novel terrain's steps estimated unknown {novel:.3f}" if novel is not None else "")
     )
 
 
@@ -67,58 +118,107 @@ def _or_inf(x: float) -> float:
     return float(x) if np.isfinite(x) else float("inf")
 
 
-def filter_cost_us(classes: list[str], n: int = 20000) -> float:
-    f = TerrainFilter(classes)
+def filter_cost_us(classes: list[str], false_flags: float | None, s: float, d: float | None, n: int = 20000) -> float:
+    """The filter per step as the node runs it: with the unknown state, an unflagged step."""
+    f = TerrainFilter(classes, s, false_flags if d is not None else None, d if d is not None else 0.5)
     p = np.random.default_rng(0).dirichlet(np.ones(len(classes)), n)
+    flag = False if false_flags is not None and d is not None else None
     times = np.empty(n)
     for i, row in enumerate(p):
         t0 = time.perf_counter()
-        f.update(row)
+        f.update(row, flag)
         times[i] = time.perf_counter() - t0
     return 1e6 * float(np.median(times))
+
+
+def replay_all(a: argparse.Namespace, model) -> dict[str, dict[str, Part]]:
+    """{"val"|"test": {"known"[, "novel"]: part}}: every walk replayed by every model once."""
+    speeds = [int(s) for s in a.speeds.split(",")]
+    out: dict[str, dict[str, Part]] = {"val": {"known": []}, "test": {"known": []}}
+    with tempfile.TemporaryDirectory() as tmp:
+        bags: dict[str, list[Path]] = {}
+        for part, seeds in (("val", a.val_seeds), ("test", a.seeds)):
+            bags[part] = [
+                simulate_walk(Path(tmp) / f"{part}_s{speed}_{seed}", list(TERRAINS), a.steps, speed, seed)
+                for speed in speeds
+                for seed in (int(s) for s in seeds.split(","))
+            ]
+            out[part]["known"].append(part_of(model, bags[part]))
+        if a.novel:
+            from terrain_classifier.data.datasets import load_steps
+            from terrain_classifier.learning.config import experiment_for
+            from terrain_classifier.learning.training import fit
+
+            exp = experiment_for([a.novel], None, a.set)
+            data = load_steps([a.novel], exp.spec, exp.segmentation, exp.data.label_topic)
+            t0 = time.perf_counter()
+            for held in data.classes:
+                trained = fit(data.subset([i for i, lab in enumerate(data.labels) if lab != held]), exp).model
+                for part in ("val", "test"):
+                    out[part].setdefault("novel", []).append(part_of(trained.runtime(), bags[part], held))
+                print(f"{held} held out: trained and replayed ({time.perf_counter() - t0:.0f} s)", flush=True)
+    return out
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", default=None)
+    p.add_argument("--novel", default=None, help="training data: also walks onto a terrain held out of it")
     p.add_argument("--speeds", default="3,4,5")
     p.add_argument("--steps", type=int, default=6)
     p.add_argument("--val-seeds", default="101,102,103,104")
     p.add_argument("--seeds", default="201,202,203,204,205,206,207,208")
+    p.add_argument("--set", action="append", default=[], help="config overrides for --novel's training")
+    p.add_argument("--cache", default=None, help="JSON of the replayed steps: read if it exists, else written")
     p.add_argument("--json", required=True)
     a = p.parse_args()
-    model = load_model(a.model or default_model_path())
+    model = load_model_file(a.model or default_model_path())
     speeds = [int(s) for s in a.speeds.split(",")]
-    with tempfile.TemporaryDirectory() as d:
-        val = walks(model, [int(s) for s in a.val_seeds.split(",")], speeds, a.steps, Path(d))
-        test = walks(model, [int(s) for s in a.seeds.split(",")], speeds, a.steps, Path(d))
-    on_val = {prior: figures(model, val, prior) for prior in PRIORS}
-    for prior, f in on_val.items():
-        print(f"validation, switch {prior}: {summary(f)}")
-    # the most accurate filter on validation; ties go to fewer false changes, then the shorter delay
-    # (a NaN delay, no change detected, is the longest: NaN would make the order depend on PRIORS')
-    best = max(
-        PRIORS,
-        key=lambda q: (
-            on_val[q]["filtered_accuracy"],
-            -on_val[q]["false_changes_per_100_steps"],
-            -_or_inf(on_val[q]["delay_median"]),
-        ),
-    )
-    reported = figures(model, test, best)
-    reported_by_speed = {
-        s: figures(model, test[k * len(test) // len(speeds) : (k + 1) * len(test) // len(speeds)], best)
-        for k, s in enumerate(speeds)
+    if a.cache and Path(a.cache).exists():
+        parts = json.loads(Path(a.cache).read_text())
+    else:
+        parts = replay_all(a, model)
+        if a.cache:
+            write_json(a.cache, parts)
+    grid = [(s, d) for s in PRIORS for d in DETECTIONS]
+    on_val = {(s, d): {k: figures(part, s, d) for k, part in parts["val"].items()} for s, d in grid}
+    for (s, d), kinds in on_val.items():
+        for kind, f in kinds.items():
+            print(f"validation, switch {s}, detection {d or 'off'}, {kind} walks: {summary(f)}")
+
+    def rank(key: tuple[float, float | None]) -> tuple[float, float, float]:
+        kinds = on_val[key].values()
+        return (
+            float(np.mean([f["filtered_accuracy"] for f in kinds])),
+            -sum(f["false_changes_per_100_steps"] for f in kinds),
+            -max(_or_inf(f["delay_median"]) for f in kinds),
+        )
+
+    steady = [k for k in grid if all(f["false_changes_per_100_steps"] <= MAX_FALSE_CHANGES for f in on_val[k].values())]
+    best = max(steady or grid, key=rank)
+    before = (0.02, None)  # the node's filter before its unknown state (session 27)
+    rows = dict.fromkeys([best, (best[0], None), before])
+    reported = {k: {kind: figures(part, *k) for kind, part in parts["test"].items()} for k in rows}
+    known = parts["test"]["known"][0][2]
+    per = len(known) // len(speeds)
+    by_speed = {
+        speed: figures([(model.classes, parts["test"]["known"][0][1], known[i * per : (i + 1) * per])], *best)
+        for i, speed in enumerate(speeds)
     }
-    cost = filter_cost_us(model.classes)
-    print(f"chosen switch probability {best}; on the reported walks (seeds {a.seeds}, speeds {a.speeds}):")
-    for k, v in reported.items():
-        print(f"  {k}: {v:.3f}" if isinstance(v, float) else f"  {k}: {v}")
-    for s, f in reported_by_speed.items():
-        print(f"  speed {s}: {summary(f)}")
+    false_flags = 1.0 - model.novelty.quantile if model.novelty is not None else None
+    cost = filter_cost_us(list(model.classes), false_flags, *best)
+    print(f"chosen: switch {best[0]}, detection {best[1] or 'off'}; on the reported walks (seeds {a.seeds}):")
+    for (s, d), kinds in reported.items():
+        for kind, f in kinds.items():
+            print(f"  switch {s}, detection {d or 'off'}, {kind} walks: {summary(f)}")
+    for speed, f in by_speed.items():
+        print(f"  chosen, known walks at speed {speed}: {summary(f)}")
     print(f"filter cost per step: {cost:.2f} us (median)")
-    out = {"validation": {str(q): f for q, f in on_val.items()}, "switch_probability": best, "reported": reported}
-    out |= {"reported_by_speed": reported_by_speed, "filter_us_median": cost, "val_seeds": a.val_seeds}
+    label = {k: f"switch {k[0]}, detection {k[1] or 'off'}" for k in [*grid, *rows]}
+    out: dict[str, Any] = {"validation": {label[k]: v for k, v in on_val.items()}}
+    out |= {"switch_probability": best[0], "detection": best[1], "max_false_changes": MAX_FALSE_CHANGES}
+    out |= {"steady_on_validation": [label[k] for k in steady], "reported": {label[k]: v for k, v in reported.items()}}
+    out |= {"reported_known_by_speed": by_speed, "filter_us_median": cost, "val_seeds": a.val_seeds}
     out |= {"seeds": a.seeds, "speeds": speeds, "steps_per_terrain": a.steps}
     write_json(a.json, out)
 

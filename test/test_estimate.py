@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from terrain_classifier.core.estimate import TerrainFilter, change_figures, pooled_change_figures
+from terrain_classifier.core.estimate import UNKNOWN, TerrainFilter, change_figures, pooled_change_figures
 from terrain_classifier.files import write_json
 
 CLASSES = ["grass", "sand", "gravel"]
@@ -48,6 +48,47 @@ def test_no_prior_follows_every_step_and_bad_evidence_is_ignored() -> None:
         TerrainFilter(["grass"])
 
 
+def test_flagged_steps_move_the_estimate_to_unknown_and_one_flag_does_not() -> None:
+    """With a novelty check (false-flag rate 0.01, detection 0.9): one flagged step among known ones
+    leaves the estimate where it was; a run of flagged steps (the robot on a terrain it never saw,
+    each step still confidently named by the network) turns it to unknown within a few steps; the
+    next confident unflagged steps bring the known terrain back."""
+    f = TerrainFilter(CLASSES, 0.02, false_flag_rate=0.01, detection=0.9)
+    assert f.states == [*CLASSES, UNKNOWN]
+    walk = [("grass", False)] * 4 + [("grass", True)] + [("grass", False)] * 3 + [("sand", True)] * 5
+    walk += [("sand", False)] * 2
+    out = [f.update(_p(lab, 0.95), flag).label for lab, flag in walk]
+    assert out[:8] == ["grass"] * 8  # the lone flag: no change
+    first_unknown = out.index(UNKNOWN)
+    assert 8 <= first_unknown <= 10 and out[first_unknown:13] == [UNKNOWN] * (13 - first_unknown)
+    assert out[-1] == "sand"  # the evidence for unknown that five flags built takes two unflagged steps
+    before = TerrainFilter(CLASSES, 0.02)  # without the unknown state: the flags' probabilities win
+    assert [before.update(_p(lab, 0.95)).label for lab, _ in walk][9:13] == ["sand"] * 4
+
+
+def test_no_check_no_evidence_and_bad_rates() -> None:
+    """A step without a novelty check (flag None: a fallback's) is read from its probabilities alone;
+    no evidence at all (None: no model could classify the step) is the prediction alone; before any
+    evidence the estimate is unknown, not the first class of a tie."""
+    f = TerrainFilter(CLASSES, 0.1, false_flag_rate=0.05, detection=0.5)
+    first = f.update(None)
+    assert first.label == UNKNOWN and np.allclose(f.belief, 0.25)
+    e = f.update(_p("gravel", 0.9), None)
+    expected = np.array([0.05, 0.05, 0.9, 1 / 3]) * 0.25
+    assert e.label == "gravel" and e.changed_from == UNKNOWN and np.allclose(f.belief, expected / expected.sum())
+    before = f.belief.copy()
+    f.update(None)
+    assert np.allclose(f.belief, before * (1 - 0.1 - 0.1 / 3) + 0.1 / 3)
+    for kwargs, message in (
+        ({"false_flag_rate": 0.0}, "false_flag_rate must lie in"),
+        ({"false_flag_rate": 0.01, "detection": 1.0}, "detection must lie in"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            TerrainFilter(CLASSES, **kwargs)
+    with pytest.raises(ValueError, match="may not be called 'unknown'"):
+        TerrainFilter(["grass", UNKNOWN])
+
+
 def test_change_figures() -> None:
     truth = ["a"] * 4 + ["b"] * 4 + ["c"] * 4
     est = ["a"] * 5 + ["b"] * 3 + ["b", "c", "a", "c"]  # b one step late, c one late, then a false flip and back
@@ -78,3 +119,22 @@ def test_a_walk_without_changes_has_no_delay_and_says_so(tmp_path: Path) -> None
     back = json.loads((tmp_path / "f.json").read_text(), parse_constant=strict)
     assert back["estimate"]["delay_median"] is None and back["estimate"]["accuracy"] == 1.0
     assert back["rows"] == [[1.5, None]] and _delays(back["estimate"]) == "no change detected to time its delay"
+
+
+def test_the_estimate_benchmark_runs_on_the_shipped_model(tmp_path: Path) -> None:
+    """benchmarks/estimate.py, at its smallest (one validation and one reported walk): it chooses a
+    setting from its grid and writes its figures (it had broken unnoticed once: nothing ran it)."""
+    import subprocess
+    import sys
+
+    out, cache = tmp_path / "e.json", tmp_path / "cache.json"
+    small = ["--speeds", "5", "--steps", "2", "--val-seeds", "1", "--seeds", "2", "--cache", str(cache)]
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "estimate.py"
+    run = subprocess.run([sys.executable, str(script), *small, "--json", str(out)], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    d = json.loads(out.read_text())
+    assert 0 < d["switch_probability"] < 1 and "filter cost per step" in run.stdout
+    known = d["reported"]["switch 0.02, detection off"]["known"]
+    assert known["steps"] == 12 and known["true_changes"] == 5 and 0 <= known["filtered_accuracy"] <= 1
+    again = subprocess.run([sys.executable, str(script), *small, "--json", str(out)], capture_output=True, text=True)
+    assert again.returncode == 0 and json.loads(out.read_text())["reported"] == d["reported"]  # from the cache

@@ -32,6 +32,9 @@ def test_scores_separate_an_unseen_cluster() -> None:
     assert np.allclose(again.scores(val), nov.scores(val))
     with pytest.raises(ValueError, match="do not fit a 5-unit"):
         Novelty.from_dict(nov.to_dict(), 5)
+    for quantile in (0.0, 1.0, 1.5):  # the terrain filter reads 1 - quantile as a rate
+        with pytest.raises(ValueError, match=f"novelty quantile {quantile} is outside"):
+            Novelty.from_dict({**nov.to_dict(), "quantile": quantile}, 8)
 
 
 def test_crossfit_scores_each_step_without_its_recording() -> None:
@@ -83,7 +86,10 @@ def test_trained_model_flags_novel_steps_and_refuses_bad_statistics(small_datase
     assert steps and all(np.isfinite(s["novelty"]) for s in steps)
     # a threshold below every score: every step is published as unknown, and counted
     strict = replace(loaded, novelty=replace(loaded.novelty, threshold=-1.0))
-    assert {s["label"] for s in replay(strict, [walk]).steps} == {"unknown"}
+    flagged = replay(strict, [walk]).steps
+    assert {s["label"] for s in flagged} == {"unknown"}
+    # the filtered estimate follows the flags (its unknown state), where it followed the probabilities
+    assert {s["estimate"] for s in flagged} == {"unknown"} and {s["estimate"] for s in steps} != {"unknown"}
     assert loaded.novelty.inputs == "state+frames"  # with the front-end: its mean frame features too
     assert json.loads(json.dumps(loaded.metadata()))["novelty"]["dims"] == 8 + model.net.n_features
     # the score through the precision's Cholesky factor is the squared Mahalanobis distance

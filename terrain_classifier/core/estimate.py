@@ -5,6 +5,15 @@ The terrain is assumed to stay the same from one step to the next with probabili
 1 - ``switch_probability`` and to switch to each other class with equal probability. One noisy
 step then moves the estimate only as far as its evidence outweighs that prior, while a real
 change, confirmed by the next steps, moves it within a step or two. O(classes) per step.
+
+With a model's novelty check, the filter has one more state, ``unknown`` (a terrain unlike every
+training terrain), and reads each step's novelty flag as evidence too: a flag is taken to come
+with probability ``false_flag_rate`` (1 - the model's novelty quantile) on a known terrain and
+``detection`` on an unknown one, and the class probabilities of a step on an unknown terrain as
+those of no class in particular (1/classes each). So a run of flagged steps moves the estimate to
+``unknown`` (the node publishes those steps ``unknown``; before, the estimate kept naming the last
+known terrain, at the confidence of probabilities that the check had just called untrustworthy),
+one flag among known steps does not, and the next unflagged confident step brings it back.
 """
 
 from __future__ import annotations
@@ -16,7 +25,9 @@ from typing import Any
 import numpy as np
 
 LIKELIHOOD_FLOOR = 1e-6  # no single step may rule a class out for good
-DEFAULT_SWITCH_PROBABILITY = 0.02  # chosen on validation walks (benchmarks/estimate.py, README)
+DEFAULT_SWITCH_PROBABILITY = 0.3  # chosen on validation walks with DEFAULT_DETECTION (benchmarks/estimate.py)
+DEFAULT_DETECTION = 0.5  # P(novelty flag | unknown terrain): the same choice (README, "The terrain estimate")
+UNKNOWN = "unknown"  # the estimate's (and a step's) label for a terrain the model does not know
 
 
 @dataclass(frozen=True)
@@ -30,44 +41,72 @@ class Estimate:
 
 
 class TerrainFilter:
-    """Forward pass of an HMM over the classes with a uniform switching prior."""
+    """Forward pass of an HMM over the classes (and ``unknown``, given a false-flag rate) with a
+    uniform switching prior."""
 
-    def __init__(self, classes: list[str], switch_probability: float = DEFAULT_SWITCH_PROBABILITY) -> None:
+    def __init__(
+        self,
+        classes: list[str],
+        switch_probability: float = DEFAULT_SWITCH_PROBABILITY,
+        false_flag_rate: float | None = None,
+        detection: float = DEFAULT_DETECTION,
+    ) -> None:
         if not 0.0 <= switch_probability < 1.0:
             raise ValueError(f"switch_probability must lie in [0, 1), not {switch_probability}")
         if len(classes) < 2:
             raise ValueError("a terrain filter needs at least two classes")
+        if UNKNOWN in classes:
+            raise ValueError(f"a terrain class may not be called {UNKNOWN!r}: the filter's own state")
+        for name, rate in (("false_flag_rate", false_flag_rate), ("detection", detection)):
+            if rate is not None and not 0.0 < rate < 1.0:
+                raise ValueError(f"{name} must lie in (0, 1), not {rate}")
         self.classes = list(classes)
+        self.states = [*self.classes, UNKNOWN] if false_flag_rate is not None else list(self.classes)
         self.switch = float(switch_probability)
-        # predicted = belief * (1 - s) + (1 - belief) * s / (k - 1) = belief * keep + spread
-        self._spread = self.switch / (len(classes) - 1)
+        self.false_flag_rate = false_flag_rate
+        self.detection = float(detection)
+        # predicted = belief * (1 - s) + (1 - belief) * s / (n - 1) = belief * keep + spread
+        self._spread = self.switch / (len(self.states) - 1)
         self._keep = 1.0 - self.switch - self._spread
         self.reset()
 
     @property
     def belief(self) -> np.ndarray:
-        """The posterior over the classes after the last step."""
+        """The posterior over ``states`` after the last step."""
         return np.array(self._belief)
 
     def reset(self) -> None:
-        self._belief = [1.0 / len(self.classes)] * len(self.classes)
+        self._belief = [1.0 / len(self.states)] * len(self.states)
         self.label = ""
         self.since = 0
+        self._evidence = False  # no step has been read yet: the estimate is UNKNOWN, not a tie's first class
 
-    def update(self, probabilities: np.ndarray | list[float]) -> Estimate:
-        """Take one step's class probabilities (in ``classes`` order); return the estimate after it.
+    def update(self, probabilities: np.ndarray | list[float] | None, flagged: bool | None = None) -> Estimate:
+        """Take one step's class probabilities (in ``classes`` order; None: no evidence, as for a
+        step no model could classify) and whether the novelty check flagged it (None: no check ran,
+        as for a fallback's step); return the estimate after it.
 
         Plain floats: for six classes this is several times faster than numpy's per-call overhead."""
         keep, spread = self._keep, self._spread
         predicted = [b * keep + spread for b in self._belief]
-        p = probabilities.tolist() if isinstance(probabilities, np.ndarray) else list(probabilities)
-        posterior = [q * max(x, LIKELIHOOD_FLOOR) for q, x in zip(predicted, p)]  # max(nan, floor) is nan
-        total = sum(posterior)
-        if not math.isfinite(total) or total <= 0.0:  # no usable evidence: the prediction stands
+        posterior, total = predicted, math.nan
+        if probabilities is not None:
+            p = probabilities.tolist() if isinstance(probabilities, np.ndarray) else list(probabilities)
+            likelihood = [max(x, LIKELIHOOD_FLOOR) for x in p]  # max(nan, floor) is nan
+            if self.false_flag_rate is not None:
+                known, novel = (1.0, 1.0) if flagged is None else (self.false_flag_rate, self.detection)
+                if flagged is False:
+                    known, novel = 1.0 - known, 1.0 - novel
+                likelihood = [x * known for x in likelihood] + [novel / len(self.classes)]
+            posterior = [q * x for q, x in zip(predicted, likelihood)]
+            total = sum(posterior)
+        if math.isfinite(total) and total > 0.0:
+            self._evidence = True
+        else:  # no usable evidence: the prediction stands
             posterior, total = predicted, sum(predicted)
         self._belief = [q / total for q in posterior]
         best = max(range(len(self._belief)), key=self._belief.__getitem__)
-        label, previous = self.classes[best], self.label
+        label, previous = (self.states[best] if self._evidence else UNKNOWN), self.label
         if label != previous:
             self.label, self.since = label, 0
         else:

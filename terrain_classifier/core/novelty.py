@@ -103,4 +103,7 @@ class Novelty:
             raise ValueError(f"novelty statistics do not fit a {hidden}-unit RNN ({inputs}: {dim} values)")
         if not (np.isfinite(means).all() and np.isfinite(precision).all() and np.isfinite(d["threshold"])):
             raise ValueError("novelty statistics hold NaN or Inf")
-        return cls(means, precision, float(d["threshold"]), float(d["quantile"]), inputs)
+        quantile = float(d["quantile"])
+        if not 0.0 < quantile < 1.0:  # the terrain filter reads 1 - quantile as the false-flag rate
+            raise ValueError(f"novelty quantile {quantile} is outside (0, 1)")
+        return cls(means, precision, float(d["threshold"]), quantile, inputs)

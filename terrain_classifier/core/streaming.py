@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from . import frontend
-from .estimate import DEFAULT_SWITCH_PROBABILITY, Estimate, TerrainFilter
+from .estimate import DEFAULT_SWITCH_PROBABILITY, UNKNOWN, Estimate, TerrainFilter
 from .fusion import DEFAULT_WAIT_S
 from .inputs import InputSpec, MessageDecoder
 from .modelfile import PRIMARY, ModelFile
@@ -29,7 +29,6 @@ from .netconfig import STEP_EPS
 from .segmentation import StepCutter, StepEnd
 from .stepstats import RunningStats
 
-UNKNOWN = "unknown"
 NO_MODEL = "none"  # the model of a step no model could classify (published UNKNOWN)
 
 
@@ -309,8 +308,10 @@ class StepClassifier:
         self.last_model = PRIMARY  # of the last published step (diagnostics)
         self.last_missing: tuple[str, ...] = ()
         self.min_confidence = float(min_confidence)
-        self.filter = TerrainFilter(model.classes, switch_probability)
         self.novelty = model.novelty
+        # with a novelty check, the filter has an `unknown` state, fed the check's flags
+        false_flags = 1.0 - self.novelty.quantile if self.novelty is not None else None
+        self.filter = TerrainFilter(model.classes, switch_probability, false_flags)
         self._decode = MessageDecoder(spec, layouts)
         self.results: Counter[str] = Counter()
         self.update_seconds = 0.0
@@ -411,14 +412,15 @@ class StepClassifier:
     ) -> StepResult:
         best = int(np.argmax(p))
         label = self.model.classes[best] if p[best] >= self.min_confidence and model != NO_MODEL else UNKNOWN
-        if score > (self.novelty.threshold if self.novelty is not None else np.inf):
+        flagged = bool(score > self.novelty.threshold) if self.novelty is not None and math.isfinite(score) else None
+        if flagged:
             label = UNKNOWN  # unlike every training terrain
             self.results["novel"] += 1
         self.results["published"] += 1
         if model != PRIMARY:
             self.results[f"degraded_{model}"] += 1
         self.last_model, self.last_missing = model, missing
-        estimate = self.filter.update(p)
+        estimate = self.filter.update(p if model != NO_MODEL else None, flagged)
         if estimate.changed_from:
             self.results["changes"] += 1
         probabilities = {c: float(v) for c, v in zip(self.model.classes, p)}

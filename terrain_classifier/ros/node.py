@@ -7,8 +7,9 @@ Publishes, for every step, the moment the message that ends it arrives:
   class, values = ``class``, ``probability``, ``start``, ``end`` (header stamps, s), ``samples``,
   ``novelty`` (core/novelty.py) and ``p/<class>`` for every class (all as text, full float precision);
 - ``terrain/estimate`` (diagnostic_msgs/DiagnosticStatus): name ``terrain_classifier/estimate``,
-  message = the filtered terrain (core/estimate.py), values ``class``, ``probability``,
-  ``steps_since_change``, ``start``, ``end`` of the step it follows;
+  message = the filtered terrain (core/estimate.py; ``unknown`` after a run of steps the novelty
+  check flagged, level WARN), values ``class``, ``probability``, ``steps_since_change``, ``start``,
+  ``end`` of the step it follows;
 - ``terrain/change`` (diagnostic_msgs/DiagnosticStatus), on the step where the estimate changes:
   name ``terrain_classifier/change``, values ``from``, ``to``, ``start``, ``end`` of that step.
 Health goes to ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) about once a second.
@@ -35,7 +36,7 @@ from std_msgs.msg import Float32, String
 
 from ..core import cdr
 from ..core.cdr import rclpy_layout
-from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
+from ..core.estimate import DEFAULT_SWITCH_PROBABILITY, UNKNOWN
 from ..core.fusion import DEFAULT_WAIT_S
 from ..core.inputs import InputSpec
 from ..core.modelfile import PRIMARY, ModelFile, load_model_file
@@ -83,7 +84,7 @@ def step_status(result: StepResult, classes: list[str]) -> DiagnosticStatus:
         KeyValue(key="missing", value=",".join(result.missing)),
     ]
     values += [KeyValue(key=f"p/{c}", value=repr(result.probabilities[c])) for c in classes]
-    level = DiagnosticStatus.OK if result.label != "unknown" and not result.degraded else DiagnosticStatus.WARN
+    level = DiagnosticStatus.OK if result.label != UNKNOWN and not result.degraded else DiagnosticStatus.WARN
     return DiagnosticStatus(level=level, name="terrain_classifier/step", message=result.label, values=values)
 
 
@@ -98,9 +99,8 @@ def estimate_statuses(result: StepResult) -> tuple[DiagnosticStatus, DiagnosticS
         KeyValue(key="steps_since_change", value=str(e.steps_since_change)),
         *span,
     ]
-    estimate = DiagnosticStatus(
-        level=DiagnosticStatus.OK, name="terrain_classifier/estimate", message=e.label, values=values
-    )
+    level = DiagnosticStatus.WARN if e.label == UNKNOWN else DiagnosticStatus.OK  # as terrain/step's
+    estimate = DiagnosticStatus(level=level, name="terrain_classifier/estimate", message=e.label, values=values)
     if not e.changed_from:
         return estimate, None
     values = [KeyValue(key="from", value=e.changed_from), KeyValue(key="to", value=e.label), *span]
