@@ -90,6 +90,11 @@ def test_fusion_channel_order_and_staleness() -> None:
     assert f.push(4, 1.5, list(np.arange(10.0))) == [] and f.pending == 2 and not f.dropped
     assert f.push(4, 1.61, list(np.arange(10.0))) == [] and f.dropped["stale_fl"] == 1 and f.pending == 2
     assert f.push(0, 1.21, [float("nan")] * 3) == [] and f.dropped["nonfinite_fl"] == 1
+    # a tick before a source's first reading (a recording's start) is not a stale source
+    g = Fuser(spec)
+    assert g.push(4, 1.0, [0.0] * 10) == [] and g.push(4, 1.01, [0.0] * 10) == []
+    assert sum((g.push(i, 1.005, [1.0, 2.0, 3.0]) for i in range(4)), []) == []
+    assert g.dropped == {"before_first_fl": 1} and g.pending == 1  # the tick at 1.01 waits for the feet
 
 
 @pytest.mark.parametrize("degraded", [False, True], ids=["training", "degraded"])

@@ -8,12 +8,13 @@ online and replay offline fuse the same samples, even when one topic's messages 
 well behind the others' (a busy executor, a bag played fast).
 A source's latest reading is held for ``staleness_s`` (a message or a burst lost in transport):
 a reading older than that, or a value that is not finite in float32, never enters a sample: the
-sample is dropped and the reason counted. The clock is held the same way: when its messages are
-lost for at most ``staleness_s``, the ticks it missed are filled in at its rate with its last
-values (counted per source in ``held``), so the other sources' readings of that time still make
-samples and the step has no gap. A source whose stamps jump back by more than
-``jump_back_s`` (a bag looping, a driver restart, one wild stamp before) starts its history afresh,
-so one bad stamp cannot block a sensor for good.
+sample is dropped and the reason counted (``stale_<source>``, ``nonfinite_<source>``; a tick before
+a source's first reading, as at a recording's start, is ``before_first_<source>``). The clock is
+held the same way: when its messages are lost for at most ``staleness_s``, the ticks it missed are
+filled in at its rate with its last values (counted per source in ``held``), so the other
+sources' readings of that time still make samples and the step has no gap. A source whose stamps
+jump back by more than ``jump_back_s`` (a bag looping, a driver restart, one wild stamp before)
+starts its history afresh, so one bad stamp cannot block a sensor for good.
 A message stamped more than ``wait_s`` from the clock source's newest stamp, while it ticks on, is
 counted per source in ``off_clock`` (with the last such offset): every source must stamp from one
 clock, and a sensor on another clock (or a driver that leaves header.stamp 0) otherwise only shows
@@ -314,8 +315,10 @@ class Fuser:
                     continue
                 if k < 0 and self._evicted[i]:
                     self.dropped[f"evicted_{self._names[i]}"] += 1
-                elif k < 0 or t - times[k] > staleness:
-                    self.dropped["waiting" if not times else f"stale_{self._names[i]}"] += 1
+                elif k < 0:  # no reading at or before the tick: a recording's start, not a stale sensor
+                    self.dropped[f"before_first_{self._names[i]}"] += 1
+                else:
+                    self.dropped[f"stale_{self._names[i]}"] += 1
                 break
             else:
                 out.append((t, np.array(parts, dtype=np.float64)))
