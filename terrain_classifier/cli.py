@@ -133,6 +133,16 @@ def _print_run(run) -> None:
         print(f"failed: {name}: {run.outcomes[name].error}", file=sys.stderr)
 
 
+def _run_status(run) -> int:
+    """The exit status of a run of tasks: 1, said on the last line, when any failed (the figures are
+    over the tasks that ran: a script must not take them for a whole run)."""
+    if not run.failed:
+        return 0
+    print(f"{len(run.failed)} of {len(run.outcomes)} tasks failed (named above): the figures are over the "
+          "tasks that ran", file=sys.stderr)  # fmt: skip
+    return 1
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .data.simulate import TERRAINS, simulate_dataset, simulate_walk
 
@@ -258,7 +268,12 @@ def _overrides(args: argparse.Namespace) -> list[str]:
 def _experiment(args: argparse.Namespace):
     from .learning.config import experiment_for
 
-    return experiment_for(args.data, args.config, _overrides(args), args.robot)
+    exp = experiment_for(args.data, args.config, _overrides(args), args.robot)
+    if exp.fit.device == "cuda" and not getattr(args, "ray", None):  # before any bag is read (a cluster's
+        from .learning.trainer import torch_device  # workers may have CUDA where this machine has none)
+
+        torch_device(exp.fit)
+    return exp
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -322,7 +337,7 @@ def _kfold(args: argparse.Namespace, exp, choices, ray, cache) -> int:
         for c in choices:
             if c.kind == "rnn" and outcomes[c.name] and outcomes[c.name][-1].model is None:
                 print(f"no PCA figure for {c.name}: its last fold came from the cache, which keeps no model")
-    return 0
+    return _run_status(run)
 
 
 def _estimate_and_novelty(args: argparse.Namespace, exp) -> int:
@@ -414,7 +429,7 @@ def _label_fractions(args: argparse.Namespace, exp) -> int:
         from .learning.figures import label_fraction_png
 
         print(f"figure: {label_fraction_png(Path(args.report) / 'label_fractions.png', rows)}")
-    return 0
+    return _run_status(run)
 
 
 def cmd_import(args: argparse.Namespace) -> int:

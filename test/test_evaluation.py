@@ -135,6 +135,40 @@ def test_cli_evaluate_json_and_report(small_dataset: Path, tmp_path: Path, capsy
     assert pngs == ["confusion_gru8_fc8.png", "confusion_stats_svm.png", "pca_gru8_fc8.png"]
 
 
+def test_cli_evaluate_exits_1_when_a_fold_failed_and_refuses_cuda_without_one(
+    small_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A run whose tasks failed in part still prints and writes its figures, over the folds that ran,
+    and exits 1 saying so (it exited 0: a script took it for a whole run); fit.device cuda on a
+    machine without CUDA is refused before the steps are loaded (each fold failed on it, exit 0)."""
+    import torch
+
+    from terrain_classifier.learning import crossval
+
+    real = crossval.fit_predict
+    folds: list[tuple] = []
+
+    def second_fold_fails(choice, train, test, *rest):  # on every attempt (a task is tried again)
+        key = tuple(test.spans)
+        folds.extend([key] if key not in folds else [])
+        if folds.index(key) == 1:
+            raise ValueError("injected failure")
+        return real(choice, train, test, *rest)
+
+    monkeypatch.setattr(crossval, "fit_predict", second_fold_fails)
+    out = tmp_path / "e.json"
+    args = ["evaluate", str(small_dataset), "--folds", "3", "--models", "stats_svm", "--json", str(out), "--quiet"]
+    assert main(args) == 1
+    captured = capsys.readouterr()
+    assert "failed: stats_svm fold 2: ValueError: injected failure" in captured.err
+    assert captured.err.strip().splitlines()[-1].startswith("1 of 3 tasks failed (named above)")
+    assert len(json.loads(out.read_text())["models"]["stats_svm"]["accuracy"]["folds"]) == 2
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert main(["evaluate", str(small_dataset), "--device", "cuda", "--models", "rnn"]) == 2
+    captured = capsys.readouterr()
+    assert "fit.device is cuda but no CUDA device is available" in captured.err and "protocol:" not in captured.out
+
+
 def test_examples_classes_columns_subset() -> None:
     ds = Examples.empty(("p", "q"))
     for k, (lab, rec) in enumerate([("b", "x"), ("a", "y"), ("b", "z")]):

@@ -49,7 +49,7 @@ class Outcome:
 
 def torch_device(cfg: FitConfig) -> torch.device:
     if cfg.device == "cuda" and not torch.cuda.is_available():
-        raise ValueError("fit.device is cuda but no CUDA device is available")
+        raise ValueError("fit.device is cuda but no CUDA device is available: use fit.device auto or cpu")
     return torch.device("cuda" if cfg.device != "cpu" and torch.cuda.is_available() else "cpu")
 
 
