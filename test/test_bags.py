@@ -93,6 +93,9 @@ def test_corrupt_and_empty_bags(tmp_path: Path) -> None:
         cut_steps(empty, spec, seg)
     out = load_steps([good, broken, garbage, empty], spec, seg)
     assert len(out) == 2 and set(out.report.skipped_bags) == {str(broken), str(garbage), str(empty)}
+    # a folder of bags where one bag is wanted (terrain play) says so, naming one of them
+    with pytest.raises(BagError, match=f"a folder of 4 bags, not one bag: give one, e.g. {tmp_path / 'broken'}$"):
+        cut_steps(tmp_path, spec, seg)
 
 
 def test_missing_topic_named(tmp_path: Path) -> None:

@@ -228,6 +228,10 @@ class open_bag:
     def __enter__(self) -> AnyReader:
         if not self.path.exists():
             raise BagError(f"{self.path}: no such bag")
+        if self.path.is_dir() and not (self.path / "metadata.yaml").exists():
+            inner = sorted(d for d in self.path.iterdir() if (d / "metadata.yaml").is_file())
+            if inner:  # a dataset folder where one bag is wanted (terrain play)
+                raise BagError(f"{self.path}: a folder of {len(inner)} bags, not one bag: give one, e.g. {inner[0]}")
         try:
             self.reader = AnyReader([self.path], default_typestore=TYPESTORE)
             self.reader.open()
