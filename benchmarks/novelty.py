@@ -30,7 +30,8 @@ def main() -> None:
 
     def show(held: str, r: dict) -> None:
         print(f"{held:<10} held-out steps flagged {r['held_out_flagged']:.3f}, known steps flagged "
-              f"{r['known_flagged']:.3f}, known accuracy {r['known_accuracy']:.3f}", flush=True)  # fmt: skip
+              f"{r['known_flagged']:.3f}, known accuracy {r['known_accuracy']:.3f}; estimate unknown on "
+              f"{r['held_out_estimated_unknown']:.3f} and {r['known_estimated_unknown']:.3f}", flush=True)  # fmt: skip
 
     out = held_out_terrain_figures(data, exp, [a.test], on_terrain=show)
     mean = out["mean"]

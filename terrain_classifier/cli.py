@@ -377,11 +377,15 @@ def _estimate_and_novelty(args: argparse.Namespace, exp) -> int:
 
         def show(held: str, r: dict) -> None:
             flagged, known = r["held_out_flagged"], r["known_flagged"]
-            print(f"novelty, {held} held out: {flagged:.3f} of its steps flagged, {known:.3f} of the others")
+            estimated = f"{r['held_out_estimated_unknown']:.3f} and {r['known_estimated_unknown']:.3f}"
+            print(f"novelty, {held} held out: {flagged:.3f} of its steps flagged, {known:.3f} of the others; "
+                  f"estimate unknown on {estimated}")  # fmt: skip
 
         out["novelty"] = n = held_out_terrain_figures(data, exp, args.novelty, not args.quiet, show)
         mean = n["mean"]
-        print(f"novelty, mean: held-out {mean['held_out_flagged']:.3f} flagged, known {mean['known_flagged']:.3f}")
+        estimated = f"{mean['held_out_estimated_unknown']:.3f} and {mean['known_estimated_unknown']:.3f}"
+        print(f"novelty, mean: held-out {mean['held_out_flagged']:.3f} flagged, known {mean['known_flagged']:.3f}; "
+              f"estimate unknown on {estimated}")  # fmt: skip
     if args.json:
         write_json(args.json, out)
     return 0

@@ -131,6 +131,8 @@ def test_cli_evaluate_walks_and_novelty(
     assert set(d["novelty"]["terrains"]) == {"concrete", "grass", "sand"}
     for r in d["novelty"]["terrains"].values():
         assert 0 <= r["held_out_flagged"] <= 1 and r["held_out_steps"] > 0 and r["known_steps"] > 0
+        assert 0 <= r["held_out_estimated_unknown"] <= 1 and 0 <= r["known_estimated_unknown"] <= 1
+    assert "estimate unknown on" in text
     # test bags that are not there, or lack the robot's topics, are refused before any training
     out.unlink()
     other_robot = tmp_path / "imu_only"

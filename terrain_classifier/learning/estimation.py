@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
+from ..core.estimate import DEFAULT_SWITCH_PROBABILITY, UNKNOWN
 from ..data.datasets import Examples
 from ..replay import replay
 from .config import ExperimentConfig
@@ -41,13 +41,16 @@ def held_out_terrain_figures(
         train = examples.subset([i for i, lab in enumerate(examples.labels) if lab != held])
         model = fit(train, exp, progress=progress).model
         steps = replay(model.runtime(), test).scored
-        novel = [s["label"] == "unknown" for s in steps if s["truth"] == held]
+        novel = [s for s in steps if s["truth"] == held]
         known = [s for s in steps if s["truth"] != held]
         if not novel or not known:
             raise ValueError(f"the test bags need steps of {held} and of other terrains")
         rows[held] = {
-            "held_out_flagged": float(np.mean(novel)),
-            "known_flagged": float(np.mean([s["label"] == "unknown" for s in known])),
+            "held_out_flagged": float(np.mean([s["label"] == UNKNOWN for s in novel])),
+            "known_flagged": float(np.mean([s["label"] == UNKNOWN for s in known])),
+            # the filtered estimate (core/estimate.py: its unknown state reads the flags), each bag from its start
+            "held_out_estimated_unknown": float(np.mean([s["estimate"] == UNKNOWN for s in novel])),
+            "known_estimated_unknown": float(np.mean([s["estimate"] == UNKNOWN for s in known])),
             "known_accuracy": float(np.mean([s["label"] == s["truth"] for s in known])),
             "threshold": model.novelty.threshold if model.novelty else float("nan"),
             "held_out_steps": len(novel),
@@ -55,5 +58,6 @@ def held_out_terrain_figures(
         }
         if on_terrain is not None:
             on_terrain(held, rows[held])
-    mean = {k: float(np.mean([r[k] for r in rows.values()])) for k in ("held_out_flagged", "known_flagged")}
+    keys = ("held_out_flagged", "known_flagged", "held_out_estimated_unknown", "known_estimated_unknown")
+    mean = {k: float(np.mean([r[k] for r in rows.values()])) for k in keys}
     return {"terrains": rows, "mean": mean, "quantile": exp.fit.novelty_quantile}
