@@ -138,3 +138,24 @@ def test_the_estimate_benchmark_runs_on_the_shipped_model(tmp_path: Path) -> Non
     assert known["steps"] == 12 and known["true_changes"] == 5 and 0 <= known["filtered_accuracy"] <= 1
     again = subprocess.run([sys.executable, str(script), *small, "--json", str(out)], capture_output=True, text=True)
     assert again.returncode == 0 and json.loads(out.read_text())["reported"] == d["reported"]  # from the cache
+
+
+def test_an_unknown_estimate_is_published_at_warn_and_its_change_named() -> None:
+    """terrain/estimate at WARN when it says unknown (as terrain/step's unknown steps), OK otherwise;
+    the change into unknown is a terrain/change message like any other."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    from terrain_classifier.core.estimate import Estimate
+    from terrain_classifier.core.streaming import StepResult
+    from terrain_classifier.ros.node import estimate_statuses, parse_estimate_status
+
+    def result(e: Estimate) -> StepResult:
+        return StepResult(1.0, 2.5, 150, "unknown", 0.9, {"grass": 0.9, "sand": 0.1}, estimate=e)
+
+    status, change = estimate_statuses(result(Estimate(UNKNOWN, 0.8, 0, changed_from="grass")))
+    assert status.level == DiagnosticStatus.WARN and status.message == UNKNOWN
+    assert change is not None and change.message == "grass -> unknown"
+    assert parse_estimate_status(status) == ((1.0, 2.5), {"estimate": UNKNOWN, "estimate_probability": 0.8,
+                                                           "steps_since_change": 0})  # fmt: skip
+    known, none = estimate_statuses(result(Estimate("grass", 0.95, 3)))
+    assert known.level == DiagnosticStatus.OK and none is None
