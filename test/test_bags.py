@@ -15,6 +15,7 @@ from terrain_classifier.data.bags import (
     BagError,
     BagWriter,
     bag_topics,
+    check_topics,
     copy_bag,
     find_bags,
     read_label_track,
@@ -107,6 +108,20 @@ def test_missing_topic_named(tmp_path: Path) -> None:
     with pytest.raises(BagError) as err:
         cut_steps(path, robot_spec("dyret"), SegmentationConfig())
     assert "missing topic /dyret/sensor/contact/fr" in str(err.value) and "/dyret/sensor/imu" in str(err.value)
+    assert "the bag holds robot" not in str(err.value)  # a DyRET bag short of a topic is no other robot's
+
+
+def test_a_bag_of_another_robot_read_as_the_default_one_names_that_robot(tmp_path: Path) -> None:
+    """A Husky bag given alone (no labels.yaml beside it naming its robot) is read with DyRET's
+    topics: the refusal says whose topics the bag holds and what to pass."""
+    from test_importers import _write_wheeled
+
+    from terrain_classifier.data.importers.wheeled import import_wheeled
+
+    _write_wheeled(tmp_path / "src", "SAND", 1, 6.0, 0)
+    import_wheeled(tmp_path / "src", tmp_path / "bags")
+    with pytest.raises(BagError, match="the bag holds robot husky's topics: load it with --robot husky"):
+        check_topics(tmp_path / "bags" / "sand_1", robot_spec("dyret"))
 
 
 def test_nan_and_inf_messages_are_counted_not_learned(tmp_path: Path) -> None:

@@ -333,7 +333,25 @@ def check_topics(path: str | Path, spec: InputSpec) -> None:
         elif found[s.topic] != s.msg_type:
             problems.append(f"topic {s.topic} has type {found[s.topic]}, expected {s.msg_type}")
     if problems:
-        raise BagError(f"{path}: " + "; ".join(problems) + f" (found: {sorted(found)})")
+        raise BagError(f"{path}: " + "; ".join(problems) + f" (found: {sorted(found)})" + _robot_hint(found, spec))
+
+
+def _robot_hint(found: dict[str, str], spec: InputSpec) -> str:
+    """'; ... robot husky's topics ...' when the bag holds every topic of another known robot (bags given
+    one by one, away from the labels.yaml that names their robot, are read as the default robot's)."""
+    from ..core.robots import RobotFileError, known_robots, robot_spec
+
+    for name in known_robots():
+        try:
+            other = robot_spec(name)
+        except RobotFileError:  # a broken robot file is refused where it is used, not here
+            continue
+        if other.topics != spec.topics and all(found.get(s.topic) == s.msg_type for s in other.sources):
+            return (
+                f"; the bag holds robot {name}'s topics: load it with --robot {name} (or a labels.yaml naming "
+                f"the robot), replay it with a model of {name}"
+            )
+    return ""
 
 
 def label_problem(label: str) -> str | None:
