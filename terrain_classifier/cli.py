@@ -623,7 +623,7 @@ def _add_train_and_pretrain(sub: Any) -> None:
     )
     t.add_argument(
         "--fallbacks",
-        type=_csv,
+        type=_names,
         default=[],
         metavar="SUBSET,...",
         help="also train a model on each of these sensor subsets (e.g. imu,force4), in the same file: the node "

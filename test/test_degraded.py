@@ -117,12 +117,17 @@ def test_fallbacks_round_trip_and_are_checked(models: tuple[Path, Path], tmp_pat
         load_model_file(tmp_path / "zero_std.safetensors")
 
 
-def test_bad_fallback_names_are_refused(small_dataset: Path, tmp_path: Path) -> None:
+def test_bad_fallback_names_are_refused(
+    small_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from terrain_classifier.cli import main
 
     out = tmp_path / "m.safetensors"
     assert main(["train", str(small_dataset), "--out", str(out), "--fallbacks", "imu,legs", "--quiet"]) == 2
     assert not out.exists()
+    with pytest.raises(SystemExit):  # an empty list trained no fallback without a word; refused when parsed
+        main(["train", str(small_dataset), "--out", str(out), "--fallbacks", ",", "--quiet"])
+    assert "argument --fallbacks: ',' names nothing" in capsys.readouterr().err and not out.exists()
 
 
 def test_fallbacks_are_refused_when_unknown_repeated_or_the_primarys_own() -> None:
