@@ -601,7 +601,7 @@ def _add_simulate(sub: Any) -> None:
     )
     s.add_argument("--trials", type=_positive, default=10, help="trials per terrain and speed (default 10)")
     s.add_argument("--steps", type=_positive, default=8, help="steps per trial, or per terrain with --walk (default 8)")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=_int_at_least(0), default=0)
     s.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     s.add_argument(
         "--walk",
