@@ -41,6 +41,16 @@ def _names(text: str) -> list[str]:
     return _distinct(_csv(text), text)
 
 
+def _topic(text: str) -> str:
+    """An absolute ROS topic name (a bag's topics are fully qualified)."""
+    from .core.inputs import topic_problem
+
+    problem = topic_problem(text)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
+    return text
+
+
 def _int_at_least(low: int):
     def parse(text: str) -> int:
         try:
@@ -752,6 +762,7 @@ def _add_import_replay_play_info(sub: Any) -> None:
     )
     im.add_argument(
         "--label-topic",
+        type=_topic,
         default=GROUND_TRUTH_TOPIC,
         help=f"csv: topic for labels that change (default {GROUND_TRUTH_TOPIC})",
     )

@@ -42,6 +42,8 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
         ("data.robot=tank", "data.robot: unknown robot 'tank'; known: dyret, husky"),
         ("net.nyquist=2", "net.nyquist = 2 is not allowed: input should be a valid boolean"),
         ("net.nyquist=true", "robot dyret's file gives no rate_hz below 100 Hz for a source of data.sensors all"),
+        ("data.label_topic=terrain", "data.label_topic: 'terrain' is not absolute (bags hold fully qualified names"),
+        ("data.label_topic=/ground truth", "data.label_topic: '/ground truth' is not a ROS topic name: the token"),
     ],
 )
 def test_bad_values_are_one_line_naming_the_key(override: str, message: str) -> None:

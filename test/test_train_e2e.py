@@ -137,6 +137,10 @@ def test_cli_refuses_unwritable_outputs_before_any_work(tmp_path: Path, capsys: 
         (["simulate", "--out", "OUT", "--trials", "0"], "argument --trials: 0 is below 1"),
         (["simulate", "--out", "OUT", "--steps", "0"], "argument --steps: 0 is below 1"),  # was an IndexError
         (["simulate", "--out", "OUT", "--seed", "-3"], "argument --seed: -3 is below 0"),  # was numpy's words
+        (
+            ["import", "csv", "BAG", "--robot", "dyret", "--out", "OUT", "--label-topic", "terrain"],
+            "argument --label-topic: 'terrain' is not absolute (bags hold fully qualified names: '/terrain')",
+        ),
         (["simulate", "--out", "OUT", "--terrains", "ice,sand"], "argument --terrains: unknown terrain ice; known:"),
         (["simulate", "--out", "OUT", "--speeds", "9"], "argument --speeds: unknown speed 9; known: 1, 2"),
         (["play", "BAG", "--rate", "-1"], "argument --rate: -1.0 is not >= 0"),

@@ -28,7 +28,10 @@ def topic_problem(topic: str) -> str | None:
     digits and '_' that do not start with a digit. Bags store topics fully qualified, so a relative
     name would match no bag; the node's remapping moves an input to another name."""
     if not topic.startswith("/"):
-        return f"{topic!r} is not absolute (bags hold fully qualified names: '/{topic.lstrip('~/')}')"
+        absolute = "/" + topic.lstrip("~/")
+        if topic_problem(absolute) is None:
+            return f"{topic!r} is not absolute (bags hold fully qualified names: {absolute!r})"
+        return f"{topic!r} is not absolute, and {topic_problem(absolute)}"
     tokens = topic[1:].split("/")
     bad = next((t for t in tokens if not _TOKEN.fullmatch(t)), None)
     if bad is not None:

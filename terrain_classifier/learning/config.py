@@ -18,7 +18,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from annotated_types import Ge, Gt, Le, Lt
 
-from ..core.inputs import InputSpec
+from ..core.inputs import InputSpec, topic_problem
 from ..core.netconfig import NetConfig
 from ..core.novelty import NoveltyInputs
 from ..core.robots import RobotFileError, load_robot, robot_spec
@@ -49,6 +49,11 @@ class DataConfig:
     robot: str = "dyret"  # a robot name (config/robots/NAME.yaml) or a robot file: topics, fields, channels, rate
     sensors: str | tuple[str, ...] = "all"  # a subset name of the robot, or channel names
     label_topic: str = GROUND_TRUTH_TOPIC  # for bags that labels.yaml does not name
+
+    def __post_init__(self) -> None:
+        problem = topic_problem(self.label_topic)
+        if problem:  # a label topic no bag can hold: every bag without a labels.yaml entry would be skipped
+            raise ValueError(f"data.label_topic: {problem}")
 
 
 @dataclass(frozen=True)
