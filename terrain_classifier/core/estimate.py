@@ -19,8 +19,7 @@ one flag among known steps does not, and the next unflagged confident step bring
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -30,9 +29,9 @@ DEFAULT_DETECTION = 0.5  # P(novelty flag | unknown terrain): the same choice (R
 UNKNOWN = "unknown"  # the estimate's (and a step's) label for a terrain the model does not know
 
 
-@dataclass(frozen=True)
-class Estimate:
-    """The filtered terrain after a step; ``changed_from`` is set on the step where it changed."""
+class Estimate(NamedTuple):
+    """The filtered terrain after a step; ``changed_from`` is set on the step where it changed.
+    (A named tuple: made once per step, four times cheaper than a frozen dataclass.)"""
 
     label: str
     probability: float
@@ -87,25 +86,26 @@ class TerrainFilter:
         as for a fallback's step); return the estimate after it.
 
         Plain floats: for six classes this is several times faster than numpy's per-call overhead."""
-        keep, spread = self._keep, self._spread
+        keep, spread, floor = self._keep, self._spread, LIKELIHOOD_FLOOR
         predicted = [b * keep + spread for b in self._belief]
         posterior, total = predicted, math.nan
         if probabilities is not None:
             p = probabilities.tolist() if isinstance(probabilities, np.ndarray) else list(probabilities)
-            likelihood = [max(x, LIKELIHOOD_FLOOR) for x in p]  # max(nan, floor) is nan
-            if self.false_flag_rate is not None:
+            if self.false_flag_rate is None:  # (floor if x < floor else x) is nan for nan, as it must
+                posterior = [q * (floor if x < floor else x) for q, x in zip(predicted, p)]
+            else:
                 known, novel = (1.0, 1.0) if flagged is None else (self.false_flag_rate, self.detection)
                 if flagged is False:
                     known, novel = 1.0 - known, 1.0 - novel
-                likelihood = [x * known for x in likelihood] + [novel / len(self.classes)]
-            posterior = [q * x for q, x in zip(predicted, likelihood)]
+                posterior = [q * known * (floor if x < floor else x) for q, x in zip(predicted, p)]
+                posterior.append(predicted[-1] * novel / len(self.classes))
             total = sum(posterior)
         if math.isfinite(total) and total > 0.0:
             self._evidence = True
         else:  # no usable evidence: the prediction stands
             posterior, total = predicted, sum(predicted)
-        self._belief = [q / total for q in posterior]
-        best = max(range(len(self._belief)), key=self._belief.__getitem__)
+        self._belief = belief = [q / total for q in posterior]
+        best = belief.index(max(belief))  # the first of a tie, as before
         label, previous = (self.states[best] if self._evidence else UNKNOWN), self.label
         if label != previous:
             self.label, self.since = label, 0
