@@ -159,3 +159,26 @@ def test_an_unknown_estimate_is_published_at_warn_and_its_change_named() -> None
                                                            "steps_since_change": 0})  # fmt: skip
     known, none = estimate_statuses(result(Estimate("grass", 0.95, 3)))
     assert known.level == DiagnosticStatus.OK and none is None
+
+
+def test_the_filter_is_the_hmm_forward_pass() -> None:
+    """The plain-float update equals the textbook forward pass (numpy: transition matrix times the
+    belief, times the likelihood, normalised) with the unknown state and its flag likelihoods, on
+    random steps, flagged, unflagged and unchecked; a step without evidence is the prediction alone."""
+    rng = np.random.default_rng(3)
+    k, s, q, d = 3, 0.2, 0.02, 0.6
+    f = TerrainFilter(CLASSES, s, false_flag_rate=q, detection=d)
+    n = k + 1
+    transition = np.full((n, n), s / (n - 1)) + np.eye(n) * (1 - s - s / (n - 1))
+    belief = np.full(n, 1 / n)
+    for _ in range(300):
+        p = rng.dirichlet(np.ones(k) * 0.5)
+        flag = [None, True, False][rng.integers(3)]
+        evidence = rng.random() > 0.05
+        f.update(p if evidence else None, flag)
+        belief = transition @ belief
+        if evidence:
+            known, novel = {None: (1.0, 1.0), True: (q, d), False: (1 - q, 1 - d)}[flag]
+            belief = belief * np.append(np.maximum(p, 1e-6) * known, novel / k)
+            belief /= belief.sum()
+        assert np.allclose(f.belief, belief, rtol=1e-10, atol=1e-12)
