@@ -72,12 +72,17 @@ def part_of(model, bags: list[Path], held: str | None = None) -> tuple[list[str]
     return list(model.classes), false_flags, replayed(model, bags, held)
 
 
+def make_filter(classes: list[str], false_flags: float | None, s: float, d: float | None) -> TerrainFilter:
+    """The filter of a setting: switching prior ``s``, and the unknown state with detection ``d``
+    unless ``d`` is None ("off") or the model has no novelty check (no false-flag rate)."""
+    if d is None or false_flags is None:
+        return TerrainFilter(classes, s)  # it reads no flags
+    return TerrainFilter(classes, s, false_flags, d)
+
+
 def estimates(walk: dict[str, Any], classes: list[str], false_flags: float | None, s: float, d: float | None):
     """The filter's label on each step of a walk with switching prior ``s`` and detection ``d``."""
-    if d is None or false_flags is None:
-        f = TerrainFilter(classes, s)
-        return [f.update(p).label for p in walk["p"]]
-    f = TerrainFilter(classes, s, false_flags, d)
+    f = make_filter(classes, false_flags, s, d)
     return [f.update(p, flag).label for p, flag in zip(walk["p"], walk["flags"])]
 
 
@@ -120,9 +125,9 @@ def _or_inf(x: float) -> float:
 
 def filter_cost_us(classes: list[str], false_flags: float | None, s: float, d: float | None, n: int = 20000) -> float:
     """The filter per step as the node runs it: with the unknown state, an unflagged step."""
-    f = TerrainFilter(classes, s, false_flags if d is not None else None, d if d is not None else 0.5)
+    f = make_filter(classes, false_flags, s, d)
     p = np.random.default_rng(0).dirichlet(np.ones(len(classes)), n)
-    flag = False if false_flags is not None and d is not None else None
+    flag = False if f.false_flag_rate is not None else None
     times = np.empty(n)
     for i, row in enumerate(p):
         t0 = time.perf_counter()

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import bisect
 import shutil
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -366,6 +366,11 @@ def label_problem(label: str) -> str | None:
     return None
 
 
+def first_label_problem(labels: Iterable[str]) -> str | None:
+    """:func:`label_problem` of the first label (of each distinct one, in order) that cannot name a terrain."""
+    return next((problem for label in dict.fromkeys(labels) if (problem := label_problem(label))), None)
+
+
 class LabelTrack:
     """Terrain over time: the label in force at time t is the last one that started before it."""
 
@@ -401,7 +406,7 @@ def read_label_track(path: str | Path, topic: str = GROUND_TRUTH_TOPIC) -> Label
         else:
             times.append(m.log_time)
             labels.append(m.msg.data)
-    bad = next((problem for label in dict.fromkeys(labels) if (problem := label_problem(label))), None)
+    bad = first_label_problem(labels)
     if bad:
         raise BagError(f"{path}: label topic {topic}: {bad}")
     return LabelTrack(times, labels)

@@ -35,6 +35,7 @@ from ..bags import (
     GROUND_TRUTH_TOPIC,
     BagWriter,
     build_message,
+    first_label_problem,
     header,
     label_problem,
     refuse_taken_names,
@@ -202,7 +203,7 @@ def import_csv(
             if rel not in by_file:
                 raise ImportFormatError(f"{src / label_file}: no terrain for {rel}")
             log.labels = [by_file[rel]] * len(log.times)
-        bad = next((problem for label in dict.fromkeys(log.labels) if (problem := label_problem(label))), None)
+        bad = first_label_problem(log.labels)
         if bad:  # a folder or labels-file terrain (the label column's are checked per line)
             raise ImportFormatError(f"{path}: {bad}")
         logs.append(log)
