@@ -82,7 +82,8 @@ def _float_in(ok: Callable[[float], bool], allowed: str) -> Callable[[str], floa
     return parse
 
 
-_unit = _float_in(lambda v: 0.0 <= v < 1.0, "in [0, 1)")  # a probability
+_unit = _float_in(lambda v: 0.0 <= v < 1.0, "in [0, 1)")  # a probability short of certainty
+_probability = _float_in(lambda v: 0.0 <= v <= 1.0, "in [0, 1]")  # as the node's min_confidence
 _positive_float = _float_in(lambda v: v > 0, "> 0")
 _non_negative_float = _float_in(lambda v: v >= 0, ">= 0")
 
@@ -773,7 +774,7 @@ def _add_import_replay_play_info(sub: Any) -> None:
     r = sub.add_parser("replay", help="run bags through the node's pipeline offline, one line per step")
     r.add_argument("bags", nargs="+", help="bags, or folders of bags (labels.yaml or label topic give the truth)")
     r.add_argument("--model", help="model file (default: the shipped model)")
-    r.add_argument("--min-confidence", type=_unit, default=0.0, help="below it the class is 'unknown'")
+    r.add_argument("--min-confidence", type=_probability, default=0.0, help="below it the class is 'unknown'")
     r.add_argument(
         "--switch-probability",
         type=_unit,

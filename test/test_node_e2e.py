@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -55,7 +57,6 @@ def test_a_node_stalled_for_a_second_loses_no_message(tmp_path: Path) -> None:
     lost; fresh-clone test runs lost one so (sessions 14-15). The node's profile asks for a larger
     buffer (ros/participant.py)."""
     import signal
-    import subprocess
     import threading
 
     bag = simulate_walk(tmp_path / "walk", ["grass", "sand"], steps=3, speed=5, seed=515)
@@ -410,8 +411,6 @@ def test_terrain_play_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
     """`terrain play` killed with SIGTERM (as a launch file or a supervisor stops it) exits 0
     without a traceback; it used to die in publish() on the context rclpy's handler had shut down."""
     import signal
-    import subprocess
-    import sys
     import time
 
     from terrain_classifier.ros.live import local_dds_env
@@ -518,8 +517,6 @@ def test_terrain_play_with_a_remap_feeds_a_node_with_the_same_remap(tmp_path: Pa
     """`terrain play BAG --ros-args -r /dyret/sensor/imu:=/xsens/imu` publishes the IMU on the new
     name, and a node remapped the same way takes every message of it and classifies the walk's
     steps (terrain play took no ROS arguments: a remapped node could not be fed)."""
-    import subprocess
-    import sys
     import time
 
     import rclpy
@@ -551,6 +548,27 @@ def test_terrain_play_with_a_remap_feeds_a_node_with_the_same_remap(tmp_path: Pa
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+@pytest.mark.parametrize(
+    "param, message",
+    [
+        ("model_path:=/no/such.safetensors", "/no/such.safetensors: no such model file"),
+        ("min_confidence:=2.0", "Parameter min_confidence out of range Min: 0.0, Max: 1.0"),
+    ],
+)
+def test_the_node_refuses_a_bad_model_or_parameter_with_exit_code_2(param: str, message: str, tmp_path: Path) -> None:
+    """classifier_node given a model file that does not exist or a parameter out of its range exits
+    2 (refused, as the CLI) with the reason on its last line and no traceback; it exited 1, the code a
+    bug gives."""
+    from terrain_classifier.ros.live import local_dds_env
+
+    cmd = [sys.executable, "-m", "terrain_classifier.ros.node", "--ros-args", "-p", param]
+    done = subprocess.run(cmd, env=local_dds_env(), capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    last = done.stderr.strip().splitlines()[-1]
+    assert done.returncode == 2, done.stderr
+    assert last.startswith("terrain_classifier: ") and message in last, last
+    assert "Traceback" not in done.stderr + done.stdout
 
 
 @pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")

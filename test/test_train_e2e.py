@@ -144,6 +144,8 @@ def test_cli_refuses_unwritable_outputs_before_any_work(tmp_path: Path, capsys: 
         (["simulate", "--out", "OUT", "--terrains", "ice,sand"], "argument --terrains: unknown terrain ice; known:"),
         (["simulate", "--out", "OUT", "--speeds", "9"], "argument --speeds: unknown speed 9; known: 1, 2"),
         (["play", "BAG", "--rate", "-1"], "argument --rate: -1.0 is not >= 0"),
+        (["replay", "BAG", "--min-confidence", "1.5"], "argument --min-confidence: 1.5 is not in [0, 1]"),
+        (["replay", "BAG", "--switch-probability", "1"], "argument --switch-probability: 1.0 is not in [0, 1)"),
     ],
 )
 def test_cli_refuses_bad_counts_and_names_when_parsing(

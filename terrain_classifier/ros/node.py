@@ -22,6 +22,7 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Iterable
+from traceback import format_exc
 from typing import Any
 
 import rclpy
@@ -29,6 +30,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_policy_name_from_kind, qos_profile_sensor_data
@@ -61,13 +63,19 @@ DRAIN = 32  # messages an input's callback handles per executor wake-up, at most
 NODE_NAME = "terrain_classifier"
 
 
+class Refused(RuntimeError):
+    """The node cannot run with what it was given (a model, a parameter, a message type): the reason
+    in one line and exit code 2, as the CLI's refusals. Anything else is a bug: a traceback, exit 1."""
+
+
+REFUSALS = (Refused, ValueError, OSError, ParameterException)  # ModelFileError is a ValueError
+
+
 def message_class(msg_type: str) -> Any:
-    """The rclpy class of a ROS type name (``geometry_msgs/msg/WrenchStamped``), or RuntimeError naming it."""
+    """The rclpy class of a ROS type name (``geometry_msgs/msg/WrenchStamped``), or Refused naming it."""
     cls = cdr.message_class(msg_type)
     if cls is None:
-        raise RuntimeError(
-            f"message type {msg_type} is not installed (ros-jazzy-common-interfaces has the common ones)"
-        )
+        raise Refused(f"message type {msg_type} is not installed (ros-jazzy-common-interfaces has the common ones)")
     return cls
 
 
@@ -153,6 +161,7 @@ class ClassifierNode(LifecycleNode):
         self.pipeline: StepClassifier | None = None
         self.model_path = ""
         self.error = ""  # why the last configure failed
+        self.refused = False  # and whether that was a refusal (not a bug)
         self._subs: list[Any] = []
         self._pubs: list[Any] = []
         self.received: Counter[str] = Counter()
@@ -179,7 +188,9 @@ class ClassifierNode(LifecycleNode):
             self.resolved = self._resolved(self.pipeline.topics)
         except Exception as e:  # a refused model, a type not installed: the reason, in one line
             self.error = str(e)
-            self.get_logger().error(f"configure failed: {e}")
+            self.refused = isinstance(e, REFUSALS)
+            # a transition must not raise; a bug (not a refusal) is logged with its traceback
+            self.get_logger().error(f"configure failed: {e}" + ("" if self.refused else f"\n{format_exc()}"))
             self.model = self.pipeline = None
             return TransitionCallbackReturn.FAILURE
         self.error = ""
@@ -195,7 +206,7 @@ class ClassifierNode(LifecycleNode):
     def _pipeline(self) -> StepClassifier:
         path = self.get_parameter("model_path").value or default_model_path()
         if not path:
-            raise RuntimeError("no model_path given and no shipped model found")
+            raise Refused("no model_path given and no shipped model found")
         self.model = load_model_file(path)  # ModelFileError says why a file is refused
         self.model_path = str(path)
         overrides = InputSpec.topic_overrides(list(self.get_parameter("topics").value))
@@ -542,7 +553,9 @@ def make_executor(kind: str | None = None) -> Any:
 
 def _configure(node: ClassifierNode) -> None:
     if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-        raise RuntimeError(node.error or "configure failed")
+        if not node.refused:
+            raise RuntimeError(f"configure failed on a bug (traceback logged above): {node.error}")
+        raise Refused(node.error or "configure failed")
 
 
 def _configure_and_activate(node: ClassifierNode, nudge_reaches_node: bool) -> None:
@@ -613,9 +626,9 @@ def main(args: list[str] | None = None) -> int:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception as e:  # a refused model, a bad parameter: say why, exit non-zero
+    except REFUSALS as e:  # a refused model, a bad parameter: say why in one line, exit 2 (a bug: traceback, 1)
         print(f"{NODE_NAME}: {e}", file=sys.stderr)
-        return 1
+        return 2
     finally:
         if node is not None:
             node.destroy_node()
