@@ -60,7 +60,11 @@ def run(name: str, data: Path, protocol: str, folds: int, overrides: list[str], 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--vulpi", type=Path, help="Vulpi bags (terrain import vulpi)")
+    p.add_argument(
+        "--vulpi",
+        type=Path,
+        help="Vulpi bags (terrain import vulpi), or BorealTC's (import borealtc: config/borealtc.yaml)",
+    )
     p.add_argument("--sim", type=Path, help="simulated DyRET bags (terrain simulate)")
     p.add_argument("--folds", type=int, default=5)
     p.add_argument("--set", action="append", default=[], help="config override for the RNN of every run")

@@ -1,4 +1,4 @@
-# Settings for the Husky datasets (Vulpi, BorealTC) imported with `terrain import vulpi|borealtc`:
+# Settings for the Vulpi dataset's Husky, imported with `terrain import vulpi` (BorealTC: config/borealtc.yaml, this file as its base):
 #   terrain evaluate DATA --config config/vulpi.yaml [--protocol partition]
 # A wheeled robot has no gait steps: the node and the grouped protocol cut fixed 1.7 s windows
 # (config/robots/husky.yaml).

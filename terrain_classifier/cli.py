@@ -449,7 +449,7 @@ def _label_fractions(args: argparse.Namespace, exp) -> int:
 
 def cmd_import(args: argparse.Namespace) -> int:
     from .data.importers.qcat import import_qcat
-    from .data.importers.wheeled import import_wheeled
+    from .data.importers.wheeled import DATASET_ROBOTS, import_wheeled
 
     if (args.dataset == "csv") != bool(args.robot and args.columns):
         raise ValueError("--robot FILE and --columns MAP.yaml go with csv (and only with csv)")
@@ -460,7 +460,10 @@ def cmd_import(args: argparse.Namespace) -> int:
     elif args.dataset == "qcat":
         paths = import_qcat(args.src, args.out, args.storage)
     else:
-        paths = import_wheeled(args.src, args.out, args.storage)
+        skipped: list[str] = []
+        paths = import_wheeled(args.src, args.out, args.storage, DATASET_ROBOTS[args.dataset], skipped)
+        for line in skipped:
+            print(f"skipped {line}", file=sys.stderr)
     print(f"wrote {len(paths)} bags and {Path(args.out) / 'labels.yaml'}")
     return 0
 
@@ -755,7 +758,12 @@ def _add_import_replay_play_info(sub: Any) -> None:
         "import",
         help="convert a public dataset, or any robot's CSV logs, to rosbag2 (one bag per run) plus labels.yaml",
     )
-    im.add_argument("dataset", choices=["qcat", "vulpi", "borealtc", "csv"], help="csv: any layout, see --columns")
+    im.add_argument(
+        "dataset",
+        choices=["qcat", "vulpi", "borealtc", "csv"],
+        help="vulpi, borealtc: Husky runs, as robot husky (IMU 50 Hz) or husky_borealtc (100 Hz); "
+        "csv: any layout, see --columns",
+    )
     im.add_argument("src", help="the dataset's folder as downloaded (csv: every *.csv under it is one bag)")
     im.add_argument("--robot", metavar="NAME|FILE", help="csv: the robot file the bags are for")
     im.add_argument(

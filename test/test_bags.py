@@ -120,7 +120,8 @@ def test_a_bag_of_another_robot_read_as_the_default_one_names_that_robot(tmp_pat
 
     _write_wheeled(tmp_path / "src", "SAND", 1, 6.0, 0)
     import_wheeled(tmp_path / "src", tmp_path / "bags")
-    with pytest.raises(BagError, match="the bag holds robot husky's topics: load it with --robot husky"):
+    both = "robot husky or husky_borealtc's topics: load it with --robot husky or --robot husky_borealtc"
+    with pytest.raises(BagError, match=f"the bag holds {both}"):  # one Husky's topics at two rates
         check_topics(tmp_path / "bags" / "sand_1", robot_spec("dyret"))
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -126,13 +127,36 @@ def test_a_key_given_twice_is_refused_in_every_file_the_package_reads(tmp_path: 
         read_labels_file(tmp_path)
 
 
+def test_a_config_with_a_base_overrides_its_keys_section_by_section(tmp_path: Path) -> None:
+    """config/borealtc.yaml is config/vulpi.yaml (its base) with the robot and the front-end's sizes
+    changed; every other key is the base's. A base that is missing, no YAML file, or leads back to
+    the file itself is one line naming it."""
+    vulpi, boreal = load_experiment(CONFIG / "vulpi.yaml"), load_experiment(CONFIG / "borealtc.yaml")
+    assert (boreal.data.robot, boreal.spec.sample_rate_hz) == ("husky_borealtc", 100.0)
+    assert (boreal.net.window, boreal.net.hop, boreal.net.bands) == (64, 32, 32)  # 0.64 s / 0.32 s, 1.56 Hz bands
+    assert replace(boreal.net, window=32, hop=16, bands=16) == vulpi.net and boreal.fit == vulpi.fit
+    assert boreal.data == replace(vulpi.data, robot="husky_borealtc")
+    (tmp_path / "a.yaml").write_text("base: b.yaml\nnet: {hidden: 8}\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\n")
+    (tmp_path / "c.yaml").write_text("base: missing.yaml\n")
+    (tmp_path / "d.yaml").write_text("base: [1]\n")
+    (tmp_path / "e.yaml").write_text(f"base: {CONFIG / 'train.yaml'}\nnet: {{hidden: 8}}\n")  # an absolute path
+    for name, message in (
+        ("a.yaml", r"b.yaml: base a.yaml makes a loop of bases \(a.yaml -> b.yaml -> a.yaml\)"),
+        ("c.yaml", r"missing.yaml: no such config file \(the base of .*c.yaml\)"),
+        ("d.yaml", r"d.yaml: base must name a YAML config file \(a path relative to .*\), not \[1\]"),
+    ):
+        with pytest.raises(ConfigError, match=message):
+            load_experiment(tmp_path / name)
+    train = load_experiment(CONFIG / "train.yaml")
+    assert load_experiment(tmp_path / "e.yaml") == replace(train, net=replace(train.net, hidden=8))
+
+
 def test_shipped_configs_read_and_round_trip() -> None:
-    for name, robot in (("train.yaml", "dyret"), ("vulpi.yaml", "husky")):
+    for name, robot in (("train.yaml", "dyret"), ("vulpi.yaml", "husky"), ("borealtc.yaml", "husky_borealtc")):
         exp = load_experiment(CONFIG / name)
         assert exp.data.robot == robot
         assert load_experiment_from(exp.to_dict()) == exp
-    from dataclasses import replace
-
     from terrain_classifier.learning.network import load_model
     from terrain_classifier.resources import default_model_path
 

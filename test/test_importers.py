@@ -17,6 +17,7 @@ from terrain_classifier.data.importers import ImportFormatError
 from terrain_classifier.data.importers.qcat import import_qcat, write_qcat_csv
 from terrain_classifier.data.importers.wheeled import import_wheeled
 from terrain_classifier.data.simulate import simulate
+from terrain_classifier.learning.config import experiment_for
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 
@@ -60,16 +61,59 @@ def test_qcat_wrong_columns_say_what_differs(tmp_path: Path) -> None:
     assert main(["import", "qcat", str(src), "--out", str(tmp_path / "b2")]) == 2
 
 
-def _write_wheeled(src: Path, cls: str, run: int, seconds: float, seed: int) -> None:
+def _write_wheeled(
+    src: Path, cls: str, run: int | str, seconds: float, seed: int, imu_hz: float = 50.0, wheel_hz: float = 15.0
+) -> None:
+    """A run in Vulpi's layout and rates; at other rates (BorealTC's 100 and 6.5 Hz), its wheel
+    file's columns in BorealTC's order."""
     rng = np.random.default_rng(seed)
     d = src / cls
     d.mkdir(parents=True, exist_ok=True)
-    t = np.arange(0, seconds, 0.02)
+    t = np.arange(0, seconds, 1 / imu_hz)
     imu = np.column_stack([t, rng.normal(size=(len(t), 3)), rng.normal(size=(len(t), 3)) + [0, 0, 9.8]])
     np.savetxt(d / f"imu_{run}.csv", imu, delimiter=",", header="time,wx,wy,wz,ax,ay,az", comments="")
-    tw = np.arange(0, seconds, 1 / 15)
-    pro = np.column_stack([tw, np.full((len(tw), 2), 0.5), rng.uniform(2, 8, (len(tw), 2))])
-    np.savetxt(d / f"pro_{run}.csv", pro, delimiter=",", header="time,velL,velR,curL,curR", comments="")
+    tw = np.arange(0, seconds, 1 / wheel_hz)
+    vel, cur = np.full((len(tw), 2), 0.5), rng.uniform(2, 8, (len(tw), 2))
+    if wheel_hz == 15.0:
+        pro, header = np.column_stack([tw, vel, cur]), "time,velL,velR,curL,curR"
+    else:
+        pro, header = np.column_stack([tw, cur, vel]), "time,curL,curR,velL,velR"
+    np.savetxt(d / f"pro_{run}.csv", pro, delimiter=",", header=header, comments="")
+
+
+def test_borealtc_imports_at_its_own_rates_without_its_mixed_runs(tmp_path: Path, capsys) -> None:
+    """BorealTC's Husky records the IMU at 100 Hz and the wheels at 6.5 Hz (Vulpi's: 50 and 15 Hz),
+    its wheel files' columns in another order, and a MIXED folder of runs across several terrains.
+    The import wrote them as robot husky, whose 50 Hz every later command then called `another rate`
+    on every bag, and MIXED as a terrain: now robot husky_borealtc (its rates), MIXED skipped and
+    said so, and the rates checked, so the wrong dataset name writes nothing."""
+    src = tmp_path / "borealtc"
+    for cls, run in (("ASPHALT", "00"), ("SNOW", "02"), ("MIXED", "00")):
+        _write_wheeled(src, cls, run, 6.0, 0, imu_hz=100.0, wheel_hz=6.5)
+    assert main(["import", "vulpi", str(src), "--out", str(tmp_path / "v")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "imu_00.csv: the IMU at 100 Hz and the wheels (pro_00.csv) at 6.5 Hz, not robot husky's 50 and 15" in err
+    assert err.endswith("borealtc's rates; import it with `terrain import borealtc` (or `terrain import csv` with "
+                        "a robot file of these rates)")  # fmt: skip
+    assert not (tmp_path / "v").exists()
+    out = tmp_path / "bags"
+    assert main(["import", "borealtc", str(src), "--out", str(out)]) == 0
+    assert "MIXED: 1 run across several terrains (no one label to train on), not imported" in capsys.readouterr().err
+    assert read_labels_file(out) == {"asphalt_00": "asphalt", "snow_02": "snow"}
+    assert recorded_robot([out]) == "husky_borealtc"
+    wheels = [m.msg for m in read_messages(out / "snow_02") if m.topic == "/wheels"]
+    assert len(wheels) == 39 and list(wheels[3].velocity) == [0.5, 0.5]  # velocity read by name, not position
+    exp = experiment_for([out], None, [])  # labels.yaml's robot picks config/borealtc.yaml (base: vulpi.yaml)
+    assert (exp.data.robot, exp.net.window, exp.net.hop, exp.net.bands, exp.net.cell) == (
+        "husky_borealtc",
+        64,
+        32,
+        32,
+        "lstm",
+    )
+    data = load_steps([out], exp.spec, exp.segmentation)
+    assert data.report.off_rate_bags == {} and data.report.skipped_bags == {}
+    assert data.labels.count("snow") == 3 and all(168 <= len(x) <= 172 for x in data.x)  # 1.7 s at 100 Hz
 
 
 def test_wheeled_import_and_fixed_windows(tmp_path: Path) -> None:

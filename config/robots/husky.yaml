@@ -1,4 +1,4 @@
-# A Husky UGV as in the Vulpi and BorealTC datasets: the IMU without orientation (50 Hz) and wheel
+# The Husky UGV of the Vulpi dataset: the IMU without orientation (50 Hz) and wheel
 # velocity and motor current as JointState velocity/effort (15 Hz), fused on the IMU's clock.
 # The wheel readings are 67 ms apart, so the staleness limit is 0.2 s.
 robot: husky

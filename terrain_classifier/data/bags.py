@@ -341,17 +341,22 @@ def _robot_hint(found: dict[str, str], spec: InputSpec) -> str:
     one by one, away from the labels.yaml that names their robot, are read as the default robot's)."""
     from ..core.robots import RobotFileError, known_robots, robot_spec
 
+    fitting = []
     for name in known_robots():
         try:
             other = robot_spec(name)
         except RobotFileError:  # a broken robot file is refused where it is used, not here
             continue
         if other.topics != spec.topics and all(found.get(s.topic) == s.msg_type for s in other.sources):
-            return (
-                f"; the bag holds robot {name}'s topics: load it with --robot {name} (or a labels.yaml naming "
-                f"the robot), replay it with a model of {name}"
-            )
-    return ""
+            fitting.append(name)
+    if not fitting:
+        return ""
+    name = " or ".join(fitting)  # robots with the same topics at other rates (husky, husky_borealtc)
+    option = " or ".join(f"--robot {n}" for n in fitting)
+    return (
+        f"; the bag holds robot {name}'s topics: load it with {option} (or a labels.yaml naming "
+        f"the robot), replay it with a model of {name}"
+    )
 
 
 def label_problem(label: str) -> str | None:

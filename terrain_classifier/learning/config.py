@@ -29,7 +29,7 @@ from ..resources import find_shared
 
 # the config each shipped robot's data is read with when no --config is given; any other robot (a robot
 # FILE) gets DyRET's, the front-end GRU that trains in minutes, with its own robot file's segmentation
-ROBOT_CONFIGS = {"dyret": "config/train.yaml", "husky": "config/vulpi.yaml"}
+ROBOT_CONFIGS = {"dyret": "config/train.yaml", "husky": "config/vulpi.yaml", "husky_borealtc": "config/borealtc.yaml"}
 OTHER_ROBOTS_CONFIG = ROBOT_CONFIGS["dyret"]
 
 
@@ -258,11 +258,16 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]
     return out
 
 
-def read_config_file(path: str | Path) -> dict[str, Any]:
-    """The sections of a YAML config file, or the config stored in a model file (any other suffix)."""
+def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The sections of a YAML config file, or the config stored in a model file (any other suffix).
+
+    A YAML file may name a ``base`` config (a path relative to its own folder): the file's keys then
+    override the base's, section by section, so a config for a robot like another one holds only
+    what differs (config/borealtc.yaml: config/vulpi.yaml at the BorealTC Husky's rates)."""
     p = Path(path)
     if not p.is_file():
-        raise ConfigError(f"{p}: no such config file")
+        where = f" (the base of {_seen[-1]})" if _seen else ""
+        raise ConfigError(f"{p}: no such config file{where}")
     if p.suffix not in (".yaml", ".yml"):
         from ..core.modelfile import load_model_file
 
@@ -276,7 +281,22 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{p}: expected a mapping of sections {list(SECTIONS)}, found {type(raw).__name__}")
-    return raw
+    if "base" not in raw:
+        return raw
+    base = raw.pop("base")
+    if not isinstance(base, str) or not base.strip() or Path(base).suffix not in (".yaml", ".yml"):
+        raise ConfigError(f"{p}: base must name a YAML config file (a path relative to {p.parent}), not {base!r}")
+    base_path = (p.parent / base).resolve()
+    if base_path in (*_seen, p.resolve()):
+        chain = " -> ".join(f.name for f in (*_seen, p.resolve(), base_path))
+        raise ConfigError(f"{p}: base {base} makes a loop of bases ({chain})")
+    merged = read_config_file(base_path, (*_seen, p.resolve()))
+    for name, section in raw.items():
+        if isinstance(section, dict) and isinstance(merged.get(name), dict):
+            merged[name] = {**merged[name], **section}
+        else:  # not a mapping (or a new section): validate() names what is wrong with it
+            merged[name] = section
+    return merged
 
 
 def default_config_path(robot: str = "dyret") -> Path | None:

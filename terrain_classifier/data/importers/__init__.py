@@ -2,7 +2,8 @@
 
 - ``qcat``: the paper's DyRET dataset (CSV per terrain and speed), to the DyRET topics;
 - ``vulpi`` and ``borealtc``: Husky UGV runs (IMU and wheel service CSV per run), to /imu/data
-  (sensor_msgs/Imu, no orientation) and /wheels (sensor_msgs/JointState velocity and effort).
+  (sensor_msgs/Imu, no orientation) and /wheels (sensor_msgs/JointState velocity and effort), as
+  robot ``husky`` or ``husky_borealtc`` (the two datasets' rates).
 """
 
 from __future__ import annotations
