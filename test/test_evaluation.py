@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ from test_importers import _write_wheeled  # noqa: I001
 
 from terrain_classifier.cli import main
 from terrain_classifier.core.robots import robot_spec
+from terrain_classifier.data.bags import copy_bag
 from terrain_classifier.data.datasets import Examples
 from terrain_classifier.data.importers.wheeled import import_wheeled
 from terrain_classifier.learning.features import fft_features, psd_features, stat_features
@@ -74,12 +76,18 @@ def test_partition_protocol_names_the_bags_it_cannot_use_as_it_should(tmp_path: 
         _write_wheeled(src, "CONCRETE", run, 11.0, run)
     _write_wheeled(src, "SAND", 1, 11.0, 7)
     _write_wheeled(src, "SAND", 2, 3.0, 8)
-    imu = src / "SAND" / "imu_1.csv"
-    rows = imu.read_text().splitlines()
-    imu.write_text("\n".join([rows[0], *rows[1::2]]) + "\n")  # every other row: 25 Hz, not 50
-    import_wheeled(src, tmp_path / "bags")
-    ds = partition_examples([tmp_path / "bags"], robot_spec("husky"))
     bags = tmp_path / "bags"
+    import_wheeled(src, bags)  # (the import refuses a run at another rate than its robot file's)
+    seen = [0]
+
+    def every_other_imu(topic: str, _t: float) -> bool:
+        seen[0] += topic == "/imu/data"
+        return topic != "/imu/data" or seen[0] % 2 == 0
+
+    copy_bag(bags / "sand_1", tmp_path / "sand_1", keep=every_other_imu)  # 25 Hz, not 50
+    shutil.rmtree(bags / "sand_1")
+    shutil.move(tmp_path / "sand_1", bags / "sand_1")
+    ds = partition_examples([bags], robot_spec("husky"))
     assert list(ds.report.skipped_bags) == [str(bags / "sand_2")]
     assert "sand_2: 2.92 s of samples, shorter than one 5 s partition" in ds.report.skipped_bags[str(bags / "sand_2")]
     assert list(ds.report.off_rate_bags) == [str(bags / "sand_1")]
