@@ -150,6 +150,8 @@ def test_a_config_with_a_base_overrides_its_keys_section_by_section(tmp_path: Pa
             load_experiment(tmp_path / name)
     train = load_experiment(CONFIG / "train.yaml")
     assert load_experiment(tmp_path / "e.yaml") == replace(train, net=replace(train.net, hidden=8))
+    (tmp_path / "f.yaml").write_text(f"base: {CONFIG / 'vulpi.yaml'}\nfit:\n")  # an empty section keeps the base's
+    assert load_experiment(tmp_path / "f.yaml") == vulpi
 
 
 def test_shipped_configs_read_and_round_trip() -> None:

@@ -170,6 +170,13 @@ def test_wheeled_missing_pair_and_bad_layout(tmp_path: Path) -> None:
     imu.write_text("\n".join([*lines[:5], "0.1,1,2,3,4,5,x", *lines[6:]]) + "\n")
     with pytest.raises(ImportFormatError, match=r"imu_1.csv:6: cannot read a number"):
         import_wheeled(src, tmp_path / "bags")
+    # a run with one row, or whose clock stands still, has no rate to check against the robot file's
+    imu.write_text("\n".join(lines[:2]) + "\n")
+    with pytest.raises(ImportFormatError, match=r"imu_1.csv: 1 row: no rate can be read from fewer than two"):
+        import_wheeled(src, tmp_path / "bags")
+    imu.write_text("\n".join([lines[0], *(lines[1] for _ in range(5))]) + "\n")
+    with pytest.raises(ImportFormatError, match=r"imu_1.csv: its time column does not increase"):
+        import_wheeled(src, tmp_path / "bags")
     assert not (tmp_path / "bags").exists()  # nothing written
 
 

@@ -292,7 +292,9 @@ def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str
         raise ConfigError(f"{p}: base {base} makes a loop of bases ({chain})")
     merged = read_config_file(base_path, (*_seen, p.resolve()))
     for name, section in raw.items():
-        if isinstance(section, dict) and isinstance(merged.get(name), dict):
+        if section is None:  # a section left empty ("fit:") changes nothing of the base's
+            merged.setdefault(name, None)
+        elif isinstance(section, dict) and isinstance(merged.get(name), dict):
             merged[name] = {**merged[name], **section}
         else:  # not a mapping (or a new section): validate() names what is wrong with it
             merged[name] = section

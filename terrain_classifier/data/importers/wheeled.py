@@ -58,7 +58,11 @@ def find_runs(src: Path, skipped: list[str] | None = None) -> list[tuple[str, st
 def measured_rate(path: Path, times: np.ndarray) -> float:
     """A CSV's rate in Hz from the median interval of its time column."""
     steps = np.diff(times)
-    if len(steps) == 0 or not np.median(steps) > 0:
+    if len(steps) == 0:
+        raise ImportFormatError(
+            f"{path}: {len(times)} row{'s' * (len(times) != 1)}: no rate can be read from fewer than two"
+        )
+    if not np.median(steps) > 0:
         raise ImportFormatError(f"{path}: its time column does not increase (no rate can be read from it)")
     return float(1.0 / np.median(steps))
 
