@@ -21,7 +21,14 @@ mean filtered accuracy over the kinds of walk, ties to fewer false changes, then
 --cache FILE keeps the replayed steps (the slow part: 6 models trained with --novel), so that a
 second run only filters.
 
-    python benchmarks/estimate.py [--model M] [--novel TRAIN] [--cache FILE] [--set k=v] --json FILE
+With --real DATA (recordings with labels, e.g. Vulpi's bags), the chosen setting (and the filter
+before it) is also reported on real data, chosen nothing: in each fold of the grouped 5-fold of
+`terrain evaluate DATA` (the same folds and seeds), the RNN of the data's config trained on the
+training runs, then the held-out runs (their held-out steps only, where a class's single run is
+cut into time blocks) replayed through the node's pipeline and chained in a random order into one
+walk per fold, so that the terrain changes where one run ends and the next begins.
+
+    python benchmarks/estimate.py [--model M] [--novel TRAIN] [--real DATA] [--cache FILE] [--set k=v] --json FILE
 """
 
 from __future__ import annotations
@@ -35,7 +42,14 @@ from typing import Any
 
 import numpy as np
 
-from terrain_classifier.core.estimate import UNKNOWN, TerrainFilter, change_figures, pooled_change_figures
+from terrain_classifier.core.estimate import (
+    DEFAULT_DETECTION,
+    UNKNOWN,
+    EstimateSettings,
+    TerrainFilter,
+    change_figures,
+    pooled_change_figures,
+)
 from terrain_classifier.core.modelfile import load_model_file
 from terrain_classifier.data.simulate import TERRAINS, simulate_walk
 from terrain_classifier.files import write_json
@@ -74,10 +88,9 @@ def part_of(model, bags: list[Path], held: str | None = None) -> tuple[list[str]
 
 def make_filter(classes: list[str], false_flags: float | None, s: float, d: float | None) -> TerrainFilter:
     """The filter of a setting: switching prior ``s``, and the unknown state with detection ``d``
-    unless ``d`` is None ("off") or the model has no novelty check (no false-flag rate)."""
-    if d is None or false_flags is None:
-        return TerrainFilter(classes, s)  # it reads no flags
-    return TerrainFilter(classes, s, false_flags, d)
+    unless ``d`` is None ("off") or the model has no novelty check (no false-flag rate): the
+    node's own construction (EstimateSettings.make_filter)."""
+    return EstimateSettings(s, d is not None, d or DEFAULT_DETECTION).make_filter(classes, false_flags)
 
 
 def estimates(walk: dict[str, Any], classes: list[str], false_flags: float | None, s: float, d: float | None):
@@ -123,6 +136,20 @@ def _or_inf(x: float) -> float:
     return float(x) if np.isfinite(x) else float("inf")
 
 
+def setting_name(key: tuple[float, float | None]) -> str:
+    return f"switch {key[0]}, detection {key[1] or 'off'}"
+
+
+def rank_of(kinds: dict[str, dict[str, float]]) -> tuple[float, float, float]:
+    """A setting's rank from its figures on each kind of walk: the mean filtered accuracy, then
+    fewer false changes, then the shorter delay."""
+    return (
+        float(np.mean([f["filtered_accuracy"] for f in kinds.values()])),
+        -sum(f["false_changes_per_100_steps"] for f in kinds.values()),
+        -max(_or_inf(f["delay_median"]) for f in kinds.values()),
+    )
+
+
 def filter_cost_us(classes: list[str], false_flags: float | None, s: float, d: float | None, n: int = 20000) -> float:
     """The filter per step as the node runs it: with the unknown state, an unflagged step."""
     f = make_filter(classes, false_flags, s, d)
@@ -165,6 +192,64 @@ def replay_all(a: argparse.Namespace, model) -> dict[str, dict[str, Part]]:
     return out
 
 
+def held_out_walk(examples, test: np.ndarray, model, order: np.random.Generator) -> dict[str, Any]:
+    """The steps ``test`` of ``examples`` as the node classifies them with ``model`` (their bags
+    replayed, only those steps kept), their runs in a random order: one walk."""
+    held = {(examples.recordings[i], round(examples.spans[i][0], 6)): examples.labels[i] for i in test}
+    runs = sorted({rec for rec, _ in held})
+    steps = []
+    for i in order.permutation(len(runs)):
+        for step in replay_bag(model, runs[i], label="-").steps:  # the truth: the example's label
+            truth = held.get((runs[i], round(step["start"], 6)))
+            if truth is not None:
+                steps.append({**step, "truth": truth})
+    threshold = model.novelty.threshold if model.novelty is not None else None
+    return {
+        "truth": [s["truth"] for s in steps],
+        "p": [[s["probabilities"][c] for c in model.classes] for s in steps],
+        "flags": [None if threshold is None else bool(s["novelty"] > threshold) for s in steps],
+        "labels": [s["label"] for s in steps],
+        "runs": len(runs),
+    }
+
+
+def real_walks(data: str, overrides: list[str], folds: int = 5, inner: int = 3) -> dict[str, Part]:
+    """{"test": one walk per grouped fold of ``data`` (its held-out runs, the fold's RNN), "val": one
+    walk per inner ``inner``-fold of each fold's training runs (module docstring)."""
+    from terrain_classifier.learning.config import experiment_for
+    from terrain_classifier.learning.crossval import fold_seed, load_protocol, run_fold
+    from terrain_classifier.learning.protocols import make_folds, time_blocks
+    from terrain_classifier.learning.zoo import rnn_choice
+
+    exp = experiment_for([data], None, overrides)
+    examples = load_protocol([data], exp, "grouped", folds)
+    seed, order, t0 = fold_seed("grouped", None, exp), np.random.default_rng(0), time.perf_counter()
+    out: dict[str, Part] = {"val": [], "test": []}
+
+    def walk_of(part, train: np.ndarray, test: np.ndarray, k: int, name: str) -> None:
+        outcome = run_fold(rnn_choice(exp, "rnn"), part, train, test, exp.channels, exp.fit.seed + k)
+        model = outcome.model.runtime()
+        walk = held_out_walk(part, test, model, order)
+        false_flags = 1.0 - model.novelty.quantile if model.novelty is not None else None
+        out["test" if name.startswith("fold") else "val"].append((list(model.classes), false_flags, [walk]))
+        argmax = [model.classes[int(np.argmax(p))] for p in walk["p"]]
+        print(
+            f"{name}: {len(walk['truth'])} of {len(test)} held-out steps replayed from {walk['runs']} runs; "
+            f"per step {np.mean([t == lab for t, lab in zip(walk['truth'], walk['labels'])]):.4f} "
+            f"({np.mean([bool(f) for f in walk['flags']]):.3f} flagged unknown; the best class "
+            f"{np.mean([t == a for t, a in zip(walk['truth'], argmax)]):.4f}, the fold's batch figure "
+            f"{outcome.accuracy:.4f}); {time.perf_counter() - t0:.0f} s",
+            flush=True,
+        )
+
+    for k, (train, test) in enumerate(make_folds(examples, folds, seed)):
+        walk_of(examples, train, test, k, f"fold {k + 1}")
+        part = time_blocks(examples.subset(train), inner)
+        for j, (tr, te) in enumerate(make_folds(part, inner, seed)):
+            walk_of(part, tr, te, j, f"  fold {k + 1}, inner {j + 1}")
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", default=None)
@@ -174,6 +259,7 @@ def main() -> None:
     p.add_argument("--val-seeds", default="101,102,103,104")
     p.add_argument("--seeds", default="201,202,203,204,205,206,207,208")
     p.add_argument("--set", action="append", default=[], help="config overrides for --novel's training")
+    p.add_argument("--real", default=None, help="labelled recordings: also their held-out runs, chained")
     p.add_argument("--cache", default=None, help="JSON of the replayed steps: read if it exists, else written")
     p.add_argument("--json", required=True)
     a = p.parse_args()
@@ -185,6 +271,10 @@ def main() -> None:
         parts = replay_all(a, model)
         if a.cache:
             write_json(a.cache, parts)
+    if a.real and "real" not in parts:
+        parts["real"] = {kind: {"known": walks} for kind, walks in real_walks(a.real, a.set).items()}
+        if a.cache:
+            write_json(a.cache, parts)
     grid = [(s, d) for s in PRIORS for d in DETECTIONS]
     on_val = {(s, d): {k: figures(part, s, d) for k, part in parts["val"].items()} for s, d in grid}
     for (s, d), kinds in on_val.items():
@@ -192,12 +282,7 @@ def main() -> None:
             print(f"validation, switch {s}, detection {d or 'off'}, {kind} walks: {summary(f)}")
 
     def rank(key: tuple[float, float | None]) -> tuple[float, float, float]:
-        kinds = on_val[key].values()
-        return (
-            float(np.mean([f["filtered_accuracy"] for f in kinds])),
-            -sum(f["false_changes_per_100_steps"] for f in kinds),
-            -max(_or_inf(f["delay_median"]) for f in kinds),
-        )
+        return rank_of(on_val[key])
 
     steady = [k for k in grid if all(f["false_changes_per_100_steps"] <= MAX_FALSE_CHANGES for f in on_val[k].values())]
     best = max(steady or grid, key=rank)
@@ -218,13 +303,31 @@ def main() -> None:
             print(f"  switch {s}, detection {d or 'off'}, {kind} walks: {summary(f)}")
     for speed, f in by_speed.items():
         print(f"  chosen, known walks at speed {speed}: {summary(f)}")
+    real_out: dict[str, Any] = {}
+    if a.real:  # the same rule, on the real data's inner folds only; reported on its outer folds
+        real_val = {k: figures(parts["real"]["val"]["known"], *k) for k in grid}
+        for (s, d), f in real_val.items():
+            print(f"real ({a.real}), inner folds, switch {s}, detection {d or 'off'}: {summary(f)}")
+        real_steady = [k for k in grid if real_val[k]["false_changes_per_100_steps"] <= MAX_FALSE_CHANGES]
+        real_best = max(real_steady or grid, key=lambda k: rank_of({"real": real_val[k]}))
+        real_rows = dict.fromkeys([real_best, (real_best[0], None), best, before])
+        on_real = {k: figures(parts["real"]["test"]["known"], *k) for k in real_rows}
+        print(f"chosen on {a.real}'s inner folds: switch {real_best[0]}, detection {real_best[1] or 'off'}; "
+              "on its outer folds (held-out runs chained):")  # fmt: skip
+        for (s, d), f in on_real.items():
+            print(f"  switch {s}, detection {d or 'off'}: {summary(f)}")
+        real_out = {"data": a.real, "switch_probability": real_best[0], "detection": real_best[1]}
+        real_out |= {"validation": {setting_name(k): v for k, v in real_val.items()}}
+        real_out |= {"reported": {setting_name(k): v for k, v in on_real.items()}}
     print(f"filter cost per step: {cost:.2f} us (median)")
-    label = {k: f"switch {k[0]}, detection {k[1] or 'off'}" for k in [*grid, *rows]}
+    label = {k: setting_name(k) for k in [*grid, *rows]}
     out: dict[str, Any] = {"validation": {label[k]: v for k, v in on_val.items()}}
     out |= {"switch_probability": best[0], "detection": best[1], "max_false_changes": MAX_FALSE_CHANGES}
     out |= {"steady_on_validation": [label[k] for k in steady], "reported": {label[k]: v for k, v in reported.items()}}
     out |= {"reported_known_by_speed": by_speed, "filter_us_median": cost, "val_seeds": a.val_seeds}
     out |= {"seeds": a.seeds, "speeds": speeds, "steps_per_terrain": a.steps}
+    if real_out:
+        out["real_heldout_runs_chained"] = real_out
     write_json(a.json, out)
 
 

@@ -4,7 +4,7 @@ terrain_classifier:
   ros__parameters:
     model_path: ""              # empty: the model shipped in models/
     min_confidence: 0.0         # below this probability the class is published as "unknown"
-    switch_probability: 0.3     # terrain filter: prior that the terrain changes from one step to the next
+    switch_probability: -1.0    # terrain filter: prior that the terrain changes from one step to the next; -1: the model's (its training config's estimate section)
     topics: [""]                # source=topic overrides, e.g. ["imu=/xsens/imu"]; empty: the model robot's topics (DyRET: /dyret/sensor/...)
     qos_depth: 100              # sensor-data QoS (best effort) with this queue depth
     reliable: false             # true: reliable subscriptions (lossless replay tests)

@@ -48,3 +48,7 @@ fit:
   novelty_quantile: 0.99    # a step whose novelty score is above this quantile is published `unknown` (core/novelty.py)
   novelty_inputs: auto      # what the score reads: the GRU's state and the step's mean frame features with the front-end
   novelty_threshold: validation  # the quantile of the validation split's scores (about 170 steps here); crossfit: of every step's, under statistics fitted without its recording (config/vulpi.yaml takes it, README)
+estimate:                   # how the node filters this model's steps into terrain/estimate (kept in the model file)
+  switch_probability: 0.3   # prior that the terrain changes from one step to the next; with the unknown state below, chosen on simulated validation walks (benchmarks/estimate.py, README)
+  unknown_state: true       # the filter's `unknown` state, fed the novelty check's flags
+  detection: 0.5            # P(flag | a terrain the model does not know)

@@ -49,3 +49,6 @@ fit:
   frame_loss: 0.0           # weight of the loss after every RNN update of a step (each frame told its class); 0: the step's end only (README)
   novelty_quantile: 0.95    # with novelty_threshold crossfit: about 5 % of a new recording's known-terrain steps may be flagged unknown
   novelty_threshold: crossfit  # the unknown threshold from every step's score under statistics fitted without its recording; validation (25 windows here) flagged 7.8 % of held-out runs' known windows, 23 % on one (inner folds, README)
+estimate:                   # how the node filters this model's windows into terrain/estimate (kept in the model file)
+  switch_probability: 0.02  # with no unknown state: chosen on inner folds of Vulpi's training runs, held-out runs chained (benchmarks/estimate.py --real, README); the simulated DyRET walks' 0.3 with it made 8.4 false changes per 100 windows
+  unknown_state: false      # the crossfit flags come in runs on held-out Husky recordings of known terrains (up to 70 % of one inner fold's): the unknown state followed them

@@ -786,9 +786,9 @@ def _add_import_replay_play_info(sub: Any) -> None:
     r.add_argument(
         "--switch-probability",
         type=_unit,
-        default=DEFAULT_SWITCH_PROBABILITY,
-        help="the terrain filter's prior that the terrain changes from one step to the next "
-        f"(default {DEFAULT_SWITCH_PROBABILITY})",
+        default=None,
+        help="the terrain filter's prior that the terrain changes from one step to the next (default: the "
+        f"model's, from its training config's estimate section; {DEFAULT_SWITCH_PROBABILITY} for a model without)",
     )
     r.add_argument("--json", type=_out_file, help="also write the steps and accuracy to this JSON file")
     r.set_defaults(func=cmd_replay)

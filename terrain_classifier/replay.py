@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .core.estimate import DEFAULT_SWITCH_PROBABILITY, change_figures, pooled_change_figures
+from .core.estimate import change_figures, pooled_change_figures
 from .core.modelfile import ModelFile
 from .core.streaming import StepClassifier, StepResult
 from .data.bags import GROUND_TRUTH_TOPIC, BagError, check_topics, find_bags, read_label_track, recorded_robot
@@ -92,7 +92,7 @@ def replay_bag(
     min_confidence: float = 0.0,
     label_topic: str = GROUND_TRUTH_TOPIC,
     report: ReplayReport | None = None,
-    switch_probability: float = DEFAULT_SWITCH_PROBABILITY,
+    switch_probability: float | None = None,  # None: the model's (its estimate settings)
 ) -> ReplayReport:
     """Run one bag as the node would see it; truth from ``label`` or the bag's label topic."""
     report = report or ReplayReport()
@@ -136,7 +136,7 @@ def replay(
     model: ModelFile,
     paths: list[str | Path],
     min_confidence: float = 0.0,
-    switch_probability: float = DEFAULT_SWITCH_PROBABILITY,
+    switch_probability: float | None = None,  # None: the model's (its estimate settings)
 ) -> ReplayReport:
     """Every bag under ``paths``; bags recorded by another robot than the model's are refused."""
     recorded = recorded_robot(list(paths))

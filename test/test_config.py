@@ -106,7 +106,7 @@ def test_a_config_file_that_is_a_list_is_one_line_from_the_cli(small_dataset: Pa
     assert main(["train", str(small_dataset), "--out", str(tmp_path / "m.safetensors"), "--config", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].endswith(
-        "list.yaml: expected a mapping of sections ['data', 'segmentation', 'net', 'fit'], found list"
+        "list.yaml: expected a mapping of sections ['data', 'segmentation', 'net', 'fit', 'estimate'], found list"
     )
 
 

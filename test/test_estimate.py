@@ -182,3 +182,39 @@ def test_the_filter_is_the_hmm_forward_pass() -> None:
             belief = belief * np.append(np.maximum(p, 1e-6) * known, novel / k)
             belief /= belief.sum()
         assert np.allclose(f.belief, belief, rtol=1e-10, atol=1e-12)
+
+
+def test_each_model_carries_its_estimate_settings_and_the_node_takes_them(tmp_path: Path) -> None:
+    """The experiment config's estimate section, kept in the model file, is the filter the node and
+    replay build (config/vulpi.yaml: the Husky's prior 0.02 and no unknown state; the simulated
+    DyRET walks' 0.3 made 8.4 false changes per 100 windows on Vulpi's held-out runs); a model
+    without one (the shipped model) gets the defaults; a prior given to the node or replay wins;
+    settings that cannot be a filter are refused when the file is read."""
+    from dataclasses import replace
+
+    from terrain_classifier.core.estimate import DEFAULT_SWITCH_PROBABILITY, EstimateSettings
+    from terrain_classifier.core.modelfile import ModelFileError, load_model_file, read_tagged, write_tagged
+    from terrain_classifier.core.streaming import StepClassifier
+    from terrain_classifier.learning.config import load_experiment
+    from terrain_classifier.resources import default_model_path
+
+    shipped = load_model_file(default_model_path())
+    assert "estimate" not in shipped.info["experiment"] and shipped.novelty is not None
+    default = StepClassifier(shipped).filter
+    assert default.switch == DEFAULT_SWITCH_PROBABILITY and default.states[-1] == UNKNOWN
+    husky = load_experiment(Path(__file__).resolve().parents[1] / "config" / "vulpi.yaml").estimate
+    assert husky == EstimateSettings(0.02, False)
+    model = replace(shipped, info={**shipped.info, "experiment": {**shipped.info["experiment"], "estimate": {
+        "switch_probability": 0.02, "unknown_state": False, "detection": 0.5}}})  # fmt: skip
+    own = StepClassifier(model).filter
+    assert own.switch == 0.02 and UNKNOWN not in own.states and own.false_flag_rate is None
+    assert StepClassifier(model, switch_probability=0.4).filter.switch == 0.4
+    meta, tensors, _ = read_tagged(default_model_path(), "model", "terrain_classifier.model")
+    for bad, message in (({"switch_probability": 1.0}, r"switch_probability must lie in \[0, 1\), not 1.0"),
+                         ({"detection": 0}, r"detection must lie in \(0, 1\), not 0"),
+                         ({"prior": 0.1}, "not a mapping of")):  # fmt: skip
+        write_tagged(
+            tmp_path / "m.safetensors", {**meta, "experiment": {**meta["experiment"], "estimate": bad}}, tensors
+        )
+        with pytest.raises(ModelFileError, match=f"the estimate settings are invalid .*{message}"):
+            load_model_file(tmp_path / "m.safetensors")

@@ -19,6 +19,7 @@ one flag among known steps does not, and the next unflagged confident step bring
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, fields
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -27,6 +28,45 @@ LIKELIHOOD_FLOOR = 1e-6  # no single step may rule a class out for good
 DEFAULT_SWITCH_PROBABILITY = 0.3  # chosen on validation walks with DEFAULT_DETECTION (benchmarks/estimate.py)
 DEFAULT_DETECTION = 0.5  # P(novelty flag | unknown terrain): the same choice (README, "The terrain estimate")
 UNKNOWN = "unknown"  # the estimate's (and a step's) label for a terrain the model does not know
+
+
+@dataclass(frozen=True)
+class EstimateSettings:
+    """How a model's steps are filtered into the estimate: the experiment config's ``estimate``
+    section, kept in the model file, so that each robot's model carries the settings chosen on its
+    own validation data (benchmarks/estimate.py); a model without one gets these defaults."""
+
+    __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
+
+    switch_probability: float = DEFAULT_SWITCH_PROBABILITY
+    unknown_state: bool = True  # with the model's novelty check, the filter's `unknown` state, fed its flags
+    detection: float = DEFAULT_DETECTION
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.switch_probability < 1.0:
+            raise ValueError(f"estimate.switch_probability must lie in [0, 1), not {self.switch_probability}")
+        if not 0.0 < self.detection < 1.0:
+            raise ValueError(f"estimate.detection must lie in (0, 1), not {self.detection}")
+        if not isinstance(self.unknown_state, bool):
+            raise ValueError(f"estimate.unknown_state must be true or false, not {self.unknown_state!r}")
+
+    @classmethod
+    def of_model(cls, info: dict[str, Any]) -> EstimateSettings:
+        """The settings in a model's metadata (its experiment config); the defaults where it has none."""
+        stored = (info.get("experiment") or {}).get("estimate")
+        if stored is None:
+            return cls()
+        if not isinstance(stored, dict) or set(stored) - {f.name for f in fields(cls)}:
+            raise ValueError(f"the estimate settings are not a mapping of {[f.name for f in fields(cls)]}: {stored!r}")
+        return cls(**stored)
+
+    def make_filter(self, classes: list[str], false_flag_rate: float | None, switch: float | None = None):
+        """The filter of these settings (``switch``: a switching prior given by the user instead);
+        the unknown state only with ``unknown_state`` and a novelty check (a false-flag rate)."""
+        prior = self.switch_probability if switch is None else switch
+        if not self.unknown_state or false_flag_rate is None:
+            return TerrainFilter(classes, prior)
+        return TerrainFilter(classes, prior, false_flag_rate, self.detection)
 
 
 class Estimate(NamedTuple):

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..files import finite_or_none, write_atomic
 from . import frontend
+from .estimate import EstimateSettings
 from .inputs import InputSpec
 from .netconfig import NetConfig
 from .novelty import Novelty
@@ -313,6 +314,10 @@ def load_model_file(path: str | Path) -> ModelFile:
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise ModelFileError(f"{path}: novelty statistics are invalid ({e})") from e
     info = {k: v for k, v in meta.items() if k not in _BUILT_IN_KEYS}
+    try:  # the terrain filter's settings (the node builds its filter from them)
+        EstimateSettings.of_model(info)
+    except (TypeError, ValueError, AttributeError) as e:
+        raise ModelFileError(f"{path}: the estimate settings are invalid ({e})") from e
     fallbacks = [_fallback(path, entry, tensors, classes, spec, seg) for entry in meta.get("fallbacks", [])]
     model = ModelFile(
         classes=classes,

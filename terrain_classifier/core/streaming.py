@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from . import frontend
-from .estimate import DEFAULT_SWITCH_PROBABILITY, UNKNOWN, Estimate, TerrainFilter
+from .estimate import UNKNOWN, Estimate, EstimateSettings
 from .fusion import DEFAULT_WAIT_S
 from .inputs import InputSpec, MessageDecoder
 from .modelfile import PRIMARY, ModelFile
@@ -282,13 +282,15 @@ class StepClassifier:
         model: ModelFile,
         spec: InputSpec | None = None,
         min_confidence: float = 0.0,
-        switch_probability: float = DEFAULT_SWITCH_PROBABILITY,
+        switch_probability: float | None = None,
         layouts: Callable[[str], dict[str, int] | None] | None = None,
         degraded: bool = True,
         silent_after_s: float = DEFAULT_SILENT_AFTER_S,
         wait_s: float = DEFAULT_WAIT_S,
     ) -> None:
-        """``layouts``: where the CDR fast path finds message layouts (MessageDecoder; the node: rclpy's).
+        """``switch_probability``: the terrain filter's prior, None for the model's own (its estimate
+        settings, core/estimate.py).
+        ``layouts``: where the CDR fast path finds message layouts (MessageDecoder; the node: rclpy's).
         ``wait_s``: how far (stamps) a topic may lag the others and still give the samples in-order
         delivery gives (core/fusion.py)."""
         spec = spec or model.spec
@@ -309,9 +311,10 @@ class StepClassifier:
         self.last_missing: tuple[str, ...] = ()
         self.min_confidence = float(min_confidence)
         self.novelty = model.novelty
-        # with a novelty check, the filter has an `unknown` state, fed the check's flags
+        # with a novelty check (and the model's settings not turning it off), the filter has an
+        # `unknown` state, fed the check's flags
         false_flags = 1.0 - self.novelty.quantile if self.novelty is not None else None
-        self.filter = TerrainFilter(model.classes, switch_probability, false_flags)
+        self.filter = EstimateSettings.of_model(model.info).make_filter(model.classes, false_flags, switch_probability)
         self._decode = MessageDecoder(spec, layouts)
         self.results: Counter[str] = Counter()
         self.update_seconds = 0.0

@@ -1,6 +1,6 @@
 """The experiment config: one typed, validated description of what is trained and how.
 
-Four sections (data, segmentation, net, fit), each a frozen dataclass whose field types and bounds
+Five sections (data, segmentation, net, fit, estimate), each a frozen dataclass whose field types and bounds
 are checked by pydantic when the config is read: from YAML (config/train.yaml, or the config
 stored in a model file), then ``section.key=value`` overrides and the CLI's flags. A bad value is
 one line that names the key, what was given and what is allowed (:class:`ConfigError`). The whole
@@ -18,6 +18,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from annotated_types import Ge, Gt, Le, Lt
 
+from ..core.estimate import EstimateSettings
 from ..core.inputs import InputSpec, topic_problem
 from ..core.netconfig import NetConfig
 from ..core.novelty import NoveltyInputs
@@ -113,7 +114,13 @@ class FitConfig:
     novelty_threshold: Literal["validation", "crossfit"] = "validation"
 
 
-SECTIONS = {"data": DataConfig, "segmentation": SegmentationConfig, "net": NetConfig, "fit": FitConfig}
+SECTIONS = {
+    "data": DataConfig,
+    "segmentation": SegmentationConfig,
+    "net": NetConfig,
+    "fit": FitConfig,
+    "estimate": EstimateSettings,  # how the node filters the model's steps (core/estimate.py), kept in the model
+}
 
 
 @dataclass(frozen=True)
@@ -124,6 +131,7 @@ class ExperimentConfig:
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     net: NetConfig = field(default_factory=NetConfig)
     fit: FitConfig = field(default_factory=FitConfig)
+    estimate: EstimateSettings = field(default_factory=EstimateSettings)
 
     def __post_init__(self) -> None:
         if self.fit.head_refit and self.net.fc:

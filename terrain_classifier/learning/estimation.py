@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.estimate import DEFAULT_SWITCH_PROBABILITY, UNKNOWN
+from ..core.estimate import UNKNOWN, EstimateSettings
 from ..data.datasets import Examples
 from ..replay import replay
 from .config import ExperimentConfig
@@ -18,13 +18,16 @@ from .training import fit
 
 
 def walk_figures(
-    model: TerrainModel, walks: list[str | Path], switch_probability: float = DEFAULT_SWITCH_PROBABILITY
+    model: TerrainModel, walks: list[str | Path], switch_probability: float | None = None
 ) -> dict[str, Any]:
-    """Per-step accuracy and the filtered estimate's figures on walks, through the node's pipeline."""
+    """Per-step accuracy and the filtered estimate's figures on walks, through the node's pipeline
+    (``switch_probability`` None: the model's estimate settings, as the node takes them)."""
     report = replay(model.runtime(), walks, switch_probability=switch_probability)
     if not report.scored:
         raise ValueError("the walks have no steps with ground truth (a label topic or labels.yaml)")
-    return {"per_step_accuracy": report.accuracy, "switch_probability": switch_probability, **report.estimate_figures()}
+    settings = EstimateSettings.of_model(model.info)
+    used = settings.switch_probability if switch_probability is None else switch_probability
+    return {"per_step_accuracy": report.accuracy, "switch_probability": used, **report.estimate_figures()}
 
 
 def held_out_terrain_figures(

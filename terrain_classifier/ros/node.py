@@ -216,7 +216,7 @@ class ClassifierNode(LifecycleNode):
             self.model,
             spec,
             self.get_parameter("min_confidence").value,
-            self.get_parameter("switch_probability").value,
+            switch if (switch := self.get_parameter("switch_probability").value) >= 0.0 else None,
             layouts=rclpy_layout,  # from the rclpy classes: rosbags' typestore is not built in the node
             degraded=self.get_parameter("degraded").value,
             silent_after_s=self.get_parameter("silent_after_s").value,
@@ -333,8 +333,9 @@ class ClassifierNode(LifecycleNode):
         )  # fmt: skip
         ranged("diagnostics_period", 1.0, 0.05, 3600.0, "seconds between /diagnostics")
         ranged(
-            "switch_probability", DEFAULT_SWITCH_PROBABILITY, 0.0, 0.99,
-            "the terrain filter's prior that the terrain changes from one step to the next",
+            "switch_probability", -1.0, -1.0, 0.99,
+            "the terrain filter's prior that the terrain changes from one step to the next; "
+            f"-1: the model's (its estimate settings; {DEFAULT_SWITCH_PROBABILITY} for a model without)",
         )  # fmt: skip
 
     def _subscribe(self, spec: InputSpec) -> list[Any]:
