@@ -270,6 +270,34 @@ def _in_process_node(ros_args: tuple[str, ...] = (), **params):
 
 
 @pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+def test_the_node_filters_with_the_models_estimate_settings_unless_given_a_prior(tmp_path: Path) -> None:
+    """switch_probability -1 (the default) takes the model's estimate settings, as replay does (a
+    Husky model's 0.02 without the unknown state); a prior given as a parameter wins."""
+    import rclpy
+
+    from terrain_classifier.core.estimate import UNKNOWN
+    from terrain_classifier.core.modelfile import read_tagged, write_tagged
+
+    meta, tensors, _ = read_tagged(MODEL, "model", "terrain_classifier.model")
+    own = {"switch_probability": 0.02, "unknown_state": False, "detection": 0.5}
+    write_tagged(tmp_path / "m.safetensors", {**meta, "experiment": {**meta["experiment"], "estimate": own}}, tensors)
+    for params, switch, states in (({}, 0.02, 6), ({"switch_probability": 0.4}, 0.4, 6)):
+        context, node = _in_process_node(model_path=str(tmp_path / "m.safetensors"), **params)
+        try:
+            assert node.pipeline.filter.switch == switch and len(node.pipeline.filter.states) == states
+            assert UNKNOWN not in node.pipeline.filter.states
+        finally:
+            node.destroy_node()
+            rclpy.shutdown(context=context)
+    context, node = _in_process_node()  # the shipped model has no settings of its own: the defaults
+    try:
+        assert node.pipeline.filter.switch == 0.3 and node.pipeline.filter.states[-1] == UNKNOWN
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
 def test_a_backlog_is_taken_in_one_wake_up() -> None:
     """Messages queued behind the one rclpy hands the callback are taken in the same executor
     wake-up (up to DRAIN), in order; the node's publishers carry no QoS-event handlers and each input
