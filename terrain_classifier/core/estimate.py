@@ -60,7 +60,9 @@ class EstimateSettings:
             raise ValueError(f"the estimate settings are not a mapping of {[f.name for f in fields(cls)]}: {stored!r}")
         return cls(**stored)
 
-    def make_filter(self, classes: list[str], false_flag_rate: float | None, switch: float | None = None):
+    def make_filter(
+        self, classes: list[str], false_flag_rate: float | None, switch: float | None = None
+    ) -> TerrainFilter:
         """The filter of these settings (``switch``: a switching prior given by the user instead);
         the unknown state only with ``unknown_state`` and a novelty check (a false-flag rate)."""
         prior = self.switch_probability if switch is None else switch
