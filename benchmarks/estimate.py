@@ -64,26 +64,24 @@ MAX_FALSE_CHANGES = 1.0  # per 100 steps, on each kind of walk
 Part = list[tuple[list[str], float | None, list[dict[str, Any]]]]
 
 
+def walk_of(model, steps: list[dict[str, Any]], held: str | None = None) -> dict[str, Any]:
+    """A walk from replayed steps (with their truth): what the filter reads of each."""
+    threshold = model.novelty.threshold if model.novelty is not None else None
+    return {
+        "truth": [UNKNOWN if s["truth"] == held else s["truth"] for s in steps],
+        "p": [[s["probabilities"][c] for c in model.classes] for s in steps],
+        "flags": [None if threshold is None else bool(s["novelty"] > threshold) for s in steps],
+        "labels": [s["label"] for s in steps],
+    }
+
+
 def replayed(model, bags: list[Path], held: str | None = None) -> list[dict[str, Any]]:
     """Each walk replayed once through the node's pipeline (the filter runs after, on its steps)."""
-    threshold = model.novelty.threshold if model.novelty is not None else None
-    out = []
-    for bag in bags:
-        steps = [s for s in replay_bag(model, bag).steps if s["truth"] is not None]
-        out.append(
-            {
-                "truth": [UNKNOWN if s["truth"] == held else s["truth"] for s in steps],
-                "p": [[s["probabilities"][c] for c in model.classes] for s in steps],
-                "flags": [None if threshold is None else bool(s["novelty"] > threshold) for s in steps],
-                "labels": [s["label"] for s in steps],
-            }
-        )
-    return out
+    return [walk_of(model, [s for s in replay_bag(model, bag).steps if s["truth"] is not None], held) for bag in bags]
 
 
 def part_of(model, bags: list[Path], held: str | None = None) -> tuple[list[str], float | None, list[dict]]:
-    false_flags = 1.0 - model.novelty.quantile if model.novelty is not None else None
-    return list(model.classes), false_flags, replayed(model, bags, held)
+    return list(model.classes), model.false_flag_rate, replayed(model, bags, held)
 
 
 def make_filter(classes: list[str], false_flags: float | None, s: float, d: float | None) -> TerrainFilter:
@@ -203,14 +201,7 @@ def held_out_walk(examples, test: np.ndarray, model, order: np.random.Generator)
             truth = held.get((runs[i], round(step["start"], 6)))
             if truth is not None:
                 steps.append({**step, "truth": truth})
-    threshold = model.novelty.threshold if model.novelty is not None else None
-    return {
-        "truth": [s["truth"] for s in steps],
-        "p": [[s["probabilities"][c] for c in model.classes] for s in steps],
-        "flags": [None if threshold is None else bool(s["novelty"] > threshold) for s in steps],
-        "labels": [s["label"] for s in steps],
-        "runs": len(runs),
-    }
+    return {**walk_of(model, steps), "runs": len(runs)}
 
 
 def real_walks(data: str, overrides: list[str], folds: int = 5, inner: int = 3) -> dict[str, Part]:
@@ -230,8 +221,7 @@ def real_walks(data: str, overrides: list[str], folds: int = 5, inner: int = 3) 
         outcome = run_fold(rnn_choice(exp, "rnn"), part, train, test, exp.channels, exp.fit.seed + k)
         model = outcome.model.runtime()
         walk = held_out_walk(part, test, model, order)
-        false_flags = 1.0 - model.novelty.quantile if model.novelty is not None else None
-        out["test" if name.startswith("fold") else "val"].append((list(model.classes), false_flags, [walk]))
+        out["test" if name.startswith("fold") else "val"].append((list(model.classes), model.false_flag_rate, [walk]))
         argmax = [model.classes[int(np.argmax(p))] for p in walk["p"]]
         print(
             f"{name}: {len(walk['truth'])} of {len(test)} held-out steps replayed from {walk['runs']} runs; "
@@ -295,8 +285,7 @@ def main() -> None:
         speed: figures([(model.classes, parts["test"]["known"][0][1], known[i * per : (i + 1) * per])], *best)
         for i, speed in enumerate(speeds)
     }
-    false_flags = 1.0 - model.novelty.quantile if model.novelty is not None else None
-    cost = filter_cost_us(list(model.classes), false_flags, *best)
+    cost = filter_cost_us(list(model.classes), model.false_flag_rate, *best)
     print(f"chosen: switch {best[0]}, detection {best[1] or 'off'}; on the reported walks (seeds {a.seeds}):")
     for (s, d), kinds in reported.items():
         for kind, f in kinds.items():

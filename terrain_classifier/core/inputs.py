@@ -29,9 +29,10 @@ def topic_problem(topic: str) -> str | None:
     name would match no bag; the node's remapping moves an input to another name."""
     if not topic.startswith("/"):
         absolute = "/" + topic.lstrip("~/")
-        if topic_problem(absolute) is None:
+        also = topic_problem(absolute)
+        if also is None:
             return f"{topic!r} is not absolute (bags hold fully qualified names: {absolute!r})"
-        return f"{topic!r} is not absolute, and {topic_problem(absolute)}"
+        return f"{topic!r} is not absolute, and {also}"
     tokens = topic[1:].split("/")
     bad = next((t for t in tokens if not _TOKEN.fullmatch(t)), None)
     if bad is not None:

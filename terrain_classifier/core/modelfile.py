@@ -98,6 +98,12 @@ class ModelFile:
     def sample_rate_hz(self) -> float:
         return self.spec.sample_rate_hz
 
+    @property
+    def false_flag_rate(self) -> float | None:
+        """How often the novelty check flags a step of a known terrain, 1 - its quantile (what the
+        terrain filter reads a flag as); None without a check."""
+        return 1.0 - self.novelty.quantile if self.novelty is not None else None
+
     def metadata(self) -> dict[str, Any]:
         """What the file's JSON metadata holds (``terrain info`` prints it)."""
         w = self.weights

@@ -313,8 +313,8 @@ class StepClassifier:
         self.novelty = model.novelty
         # with a novelty check (and the model's settings not turning it off), the filter has an
         # `unknown` state, fed the check's flags
-        false_flags = 1.0 - self.novelty.quantile if self.novelty is not None else None
-        self.filter = EstimateSettings.of_model(model.info).make_filter(model.classes, false_flags, switch_probability)
+        settings = EstimateSettings.of_model(model.info)
+        self.filter = settings.make_filter(model.classes, model.false_flag_rate, switch_probability)
         self._decode = MessageDecoder(spec, layouts)
         self.results: Counter[str] = Counter()
         self.update_seconds = 0.0

@@ -9,7 +9,7 @@ across several terrains, which its own protocol leaves out) has no one label and
 
 The two datasets' Huskies record at other rates (Vulpi: IMU 50 Hz, wheels 15 Hz, robot ``husky``;
 BorealTC: 100 Hz and 6.5 Hz, robot ``husky_borealtc``), so every run's rates are measured and must
-be its robot file's (within 20 %), else nothing is written: the rates are what a model's features
+be its robot file's (within core/fusion.py's 20 %), else nothing is written: the rates are what a model's features
 assume.
 """
 
@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...core.fusion import RATE_TOLERANCE  # as the loaders' and the node's `another rate` check
 from ...core.robots import robot_spec
 from ..bags import BagWriter, imu_msg, joint_state_msg, refuse_taken_names, write_labels_file
 from . import ImportFormatError, read_columns
@@ -29,7 +30,6 @@ WHEEL_COLUMNS = ["time", "velL", "velR", "curL", "curR"]
 T0 = 1000.0
 DATASET_ROBOTS = {"vulpi": "husky", "borealtc": "husky_borealtc"}  # the robot file of each dataset's Husky
 MIXED = "MIXED"  # a folder of runs across several terrains: no one label
-RATE_TOLERANCE = 0.2  # as the loaders' `another rate` check (data/datasets.py)
 
 
 def find_runs(src: Path, skipped: list[str] | None = None) -> list[tuple[str, str, Path, Path]]:
@@ -67,19 +67,22 @@ def measured_rate(path: Path, times: np.ndarray) -> float:
     return float(1.0 / np.median(steps))
 
 
+def robot_rates(robot: str) -> tuple[float, float]:
+    """A wheeled robot file's IMU (clock) and wheel rates in Hz."""
+    spec = robot_spec(robot)
+    return spec.sample_rate_hz, spec.source("wheels").rate_hz or spec.sample_rate_hz
+
+
 def check_rates(imu_csv: Path, pro_csv: Path, imu_hz: float, wheel_hz: float, robot: str) -> None:
     """Refuse a run whose IMU or wheel rate is not its robot file's, naming the dataset it fits."""
-    spec = robot_spec(robot)
-    want = (spec.sample_rate_hz, spec.source("wheels").rate_hz or spec.sample_rate_hz)
+    want = robot_rates(robot)
 
-    def fits(name: str) -> bool:
-        other = robot_spec(name)
-        rates = (other.sample_rate_hz, other.source("wheels").rate_hz or other.sample_rate_hz)
+    def fits(rates: tuple[float, float]) -> bool:
         return all(abs(got / w - 1.0) <= RATE_TOLERANCE for got, w in zip((imu_hz, wheel_hz), rates))
 
-    if fits(robot):
+    if fits(want):
         return
-    dataset = next((d for d, r in DATASET_ROBOTS.items() if r != robot and fits(r)), None)
+    dataset = next((d for d, r in DATASET_ROBOTS.items() if r != robot and fits(robot_rates(r))), None)
     hint = f": {dataset}'s rates; import it with `terrain import {dataset}`" if dataset else ""
     raise ImportFormatError(
         f"{imu_csv}: the IMU at {imu_hz:.3g} Hz and the wheels ({pro_csv.name}) at {wheel_hz:.3g} Hz, "
