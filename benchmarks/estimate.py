@@ -253,6 +253,13 @@ def main() -> None:
     p.add_argument("--cache", default=None, help="JSON of the replayed steps: read if it exists, else written")
     p.add_argument("--json", required=True)
     a = p.parse_args()
+    if a.real:  # before the walks' slow replays: a path that holds no bag is one line
+        from terrain_classifier.data.bags import BagError, find_bags
+
+        try:
+            find_bags([a.real])
+        except BagError as e:
+            p.error(f"--real: {e}")
     model = load_model_file(a.model or default_model_path())
     speeds = [int(s) for s in a.speeds.split(",")]
     if a.cache and Path(a.cache).exists():
