@@ -1,6 +1,9 @@
 # Parameters of classifier_node (ros2 run terrain_classifier classifier_node --ros-args --params-file ...);
-# a managed (lifecycle) node that configures and activates itself unless started with --no-autostart
-terrain_classifier:
+# a managed (lifecycle) node that configures and activates itself unless started with --no-autostart.
+# `/**` applies to the node under any namespace or name (`-r __ns:=/robot1`, launch/classifier.launch.py's
+# namespace:=): a key `terrain_classifier` would match /terrain_classifier only, and a namespaced node
+# would start on the defaults without a word.
+/**:
   ros__parameters:
     model_path: ""              # empty: the model shipped in models/
     min_confidence: 0.0         # below this probability the class is published as "unknown"

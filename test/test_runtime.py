@@ -78,7 +78,7 @@ def test_classifier_yaml_sets_the_node_parameters() -> None:
     from terrain_classifier.ros.node import ClassifierNode
 
     params = yaml.safe_load((Path(__file__).resolve().parents[1] / "config" / "classifier.yaml").read_text())
-    keys = set(params["terrain_classifier"]["ros__parameters"])
+    keys = set(params["/**"]["ros__parameters"])
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
@@ -88,6 +88,56 @@ def test_classifier_yaml_sets_the_node_parameters() -> None:
     finally:
         rclpy.try_shutdown(context=context)
     assert keys == declared, (sorted(keys - declared), sorted(declared - keys))
+
+
+def test_classifier_yaml_applies_to_a_namespaced_renamed_node(tmp_path: Path) -> None:
+    """The parameter file reaches the node under a namespace and another name (two robots on one
+    network, a launch file's namespace): a value set in it is the node's, not the default."""
+    import rclpy
+    import yaml
+
+    from terrain_classifier.ros.node import ClassifierNode
+
+    params = yaml.safe_load((ROOT / "config" / "classifier.yaml").read_text())
+    params["/**"]["ros__parameters"]["qos_depth"] = 7
+    path = tmp_path / "classifier.yaml"
+    path.write_text(yaml.safe_dump(params))
+    args = ["classifier_node", "--ros-args", "--params-file", str(path), "-r", "__ns:=/robot1", "-r", "__node:=terrain"]
+    context = rclpy.Context()
+    rclpy.init(args=args, context=context)
+    try:
+        node = ClassifierNode(context=context)
+        name, depth = node.get_fully_qualified_name(), node.get_parameter("qos_depth").value
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    assert (name, depth) == ("/robot1/terrain", 7)
+
+
+def test_launch_file_starts_the_installed_node_with_its_parameters() -> None:
+    """launch/classifier.launch.py (not importable here: launch is not on PyPI) names the console
+    script setup.py installs, the parameter file it installs, and only parameters the node declares;
+    setup.py installs the launch file."""
+    import ast
+
+    import yaml
+
+    from terrain_classifier.ros.node import NODE_NAME
+
+    source = (ROOT / "launch" / "classifier.launch.py").read_text()
+    tree = ast.parse(source)
+    strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
+    setup = (ROOT / "setup.py").read_text()
+    assert "classifier_node = terrain_classifier.ros.node:main" in setup and "classifier_node" in strings
+    assert 'share/{PACKAGE}/launch", glob("launch/*.launch.py")' in setup
+    assert {"config", "classifier.yaml", NODE_NAME} <= strings
+    overrides = {
+        n.slice.value
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Subscript) and isinstance(n.value, ast.Name) and n.value.id == "overrides"
+    }
+    params = set(yaml.safe_load((ROOT / "config" / "classifier.yaml").read_text())["/**"]["ros__parameters"])
+    assert overrides and overrides <= params, sorted(overrides - params)
 
 
 def test_replay_of_a_field_recording_says_nothing_was_scored(tmp_path: Path, capsys) -> None:
