@@ -5,7 +5,10 @@ grouped by run, and simulated DyRET grouped by recording; each with the shipped 
 (config/vulpi.yaml, config/train.yaml) unless --set changes them. Prints the paper's table per
 run and writes every figure (and the seconds each model took) to JSON. ``--rnn-seeds 100,200`` trains
 the RNN again from those seeds too (fold k from seed + k, as the config's own seed), on the same
-folds, and prints its mean over every seed: how much of a gap to a baseline is the seed's.
+folds, and prints its mean over every seed: how much of a gap to a baseline is the seed's. Under each
+table, every baseline against the RNN example by example (learning/compare.py): the pooled difference
+with a 95 % interval from resampling the test groups, and McNemar's exact p: how much of a gap is
+which recordings were tested.
 
     python benchmarks/accuracy.py --vulpi V --sim SIM [--folds 5] [--set net.frontend=none]
         [--rnn-seeds 100,200] --json FILE
@@ -20,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from terrain_classifier.files import write_json
+from terrain_classifier.learning.compare import against_reference, format_paired
 from terrain_classifier.learning.config import experiment_for
 from terrain_classifier.learning.crossval import cross_validate, fold_seed, load_protocol, protocol_summary
 from terrain_classifier.learning.protocols import make_folds
@@ -34,9 +38,11 @@ def run(name: str, data: Path, protocol: str, folds: int, overrides: list[str], 
     seed = fold_seed(protocol, None, exp)
     splits = make_folds(examples, folds, seed)
     choices = [rnn_choice(exp, "rnn"), *BASELINES.values()]
-    figures, _, _ = cross_validate(choices, examples, splits, exp.channels, exp.fit.seed, progress=False)
+    figures, outcomes, _ = cross_validate(choices, examples, splits, exp.channels, exp.fit.seed, progress=False)
     print(f"\n{name}: {protocol}, {folds} folds, {len(examples)} examples")
     print(format_table(figures))
+    paired = against_reference(outcomes, "rnn", splits, examples.groups, exp.fit.seed)
+    print(format_paired("rnn", paired))
     print("seconds: " + ", ".join(f"{m} {f['seconds']:.0f}" for m, f in figures.items()), flush=True)
     seeded = {exp.fit.seed: figures["rnn"]}
     for s in rnn_seeds:
@@ -52,6 +58,7 @@ def run(name: str, data: Path, protocol: str, folds: int, overrides: list[str], 
         "experiment": exp.to_dict(),
         "models": figures,
         "rnn_minus_psd_svm": figures["rnn"]["accuracy"]["mean"] - figures["psd_svm"]["accuracy"]["mean"],
+        "paired_against_rnn": paired,
         "rnn_by_seed": {str(s): f for s, f in seeded.items()},
         "rnn_mean_over_seeds": float(np.mean(means)),
         "seconds": time.perf_counter() - started,

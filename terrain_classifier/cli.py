@@ -334,6 +334,13 @@ def _kfold(args: argparse.Namespace, exp, choices, ray, cache) -> int:
     _print_run(run)
     print(format_table(figures))
     out = {"protocol": protocol_summary(examples, args.folds, folds_seed, exp.channels), "models": figures}
+    if len(choices) > 1:
+        from .learning.compare import against_reference, format_paired
+
+        ref = next((c.name for c in choices if c.kind == "rnn"), choices[0].name)
+        rows = against_reference(outcomes, ref, folds, examples.groups, seed)
+        print(format_paired(ref, rows))
+        out["paired"] = {"reference": ref, "models": rows}
     out["experiment"] = exp.to_dict()
     out["run"] = run.to_dict()
     if len(figures) == 1:

@@ -139,6 +139,11 @@ def test_cli_evaluate_json_and_report(small_dataset: Path, tmp_path: Path, capsy
         assert np.array(m["confusion"]).sum() == 3 * 8 * 4  # every step tested once
         assert m["classes"] == ["concrete", "grass", "sand"] and 0.0 <= m["macro_f1"] <= 1.0
     assert d["models"]["stats_svm"]["accuracy"]["mean"] > 0.6  # sand and concrete differ in level
+    pair = d["paired"]["models"]["stats_svm"]  # the baseline against the RNN, example by example
+    assert d["paired"]["reference"] == "gru8_fc8" and pair["examples"] == 3 * 8 * 4
+    pooled = {name: np.trace(m["confusion"]) / pair["examples"] for name, m in d["models"].items()}
+    assert pair["difference"] == pytest.approx(pooled["stats_svm"] - pooled["gru8_fc8"])
+    assert "paired against gru8_fc8" in text
     pngs = sorted(p.name for p in (tmp_path / "rep").iterdir())
     assert pngs == ["confusion_gru8_fc8.png", "confusion_stats_svm.png", "pca_gru8_fc8.png"]
 
@@ -214,3 +219,42 @@ def test_partition_protocol_is_refused_for_contact_steps(
     err = capsys.readouterr().err.strip()
     assert "robot dyret cuts its steps at foot contacts" in err and "use --protocol grouped" in err
     assert "\n" not in err
+
+
+def _outcomes(right: list[list[bool]]) -> list:
+    """Fold outcomes whose examples are right or wrong as given (class 'a' always the truth)."""
+    from terrain_classifier.learning.crossval import FoldOutcome
+
+    return [FoldOutcome(float(np.mean(r)), ["a"] * len(r), ["a" if ok else "b" for ok in r], 0.0) for r in right]
+
+
+def test_paired_comparison_counts_tests_and_resamples_groups() -> None:
+    """compare.paired: the difference and the one-sided counts from the examples; McNemar's exact p
+    from them; the interval around the difference, wider when the same examples come in fewer,
+    larger groups (a recording's windows are not independent); None when a fold is missing."""
+    from scipy import stats
+
+    from terrain_classifier.learning.compare import against_reference, paired
+
+    rng = np.random.default_rng(3)
+    a_right = rng.random((2, 60)) < 0.8
+    b_right = a_right.copy()
+    b_right[0, :9] = True  # b right on up to 9 more, wrong on 3 that a got
+    b_right[1, :3] = False
+    a, b = _outcomes(a_right.tolist()), _outcomes(b_right.tolist())
+    folds = [(np.arange(60, 120), np.arange(60)), (np.arange(60), np.arange(60, 120))]
+    only_b, only_a = int(np.sum(b_right & ~a_right)), int(np.sum(a_right & ~b_right))
+    fine = paired(a, b, folds, [f"g{i}" for i in range(120)])  # every example its own group
+    coarse = paired(a, b, folds, [f"g{i // 20}" for i in range(120)])  # six groups of 20
+    for r in (fine, coarse):
+        assert (r["only_b_right"], r["only_a_right"]) == (only_b, only_a) and r["examples"] == 120
+        assert r["difference"] == pytest.approx((only_b - only_a) / 120)
+        assert r["mcnemar_p"] == pytest.approx(stats.binomtest(min(only_a, only_b), only_a + only_b).pvalue)
+        assert r["ci95"][0] <= r["difference"] <= r["ci95"][1]
+    assert (fine["groups"], coarse["groups"]) == (120, 6)
+    assert coarse["ci95"][1] - coarse["ci95"][0] > fine["ci95"][1] - fine["ci95"][0]
+    same = paired(a, a, folds, [f"g{i}" for i in range(120)])
+    assert same["difference"] == 0.0 and same["ci95"] == [0.0, 0.0] and same["mcnemar_p"] == 1.0
+    assert paired(a, b[:1], folds, [f"g{i}" for i in range(120)]) is None  # a failed fold: nothing lines up
+    rows = against_reference({"rnn": a, "svm": b}, "rnn", folds, [f"g{i}" for i in range(120)])
+    assert list(rows) == ["svm"] and rows["svm"] == fine

@@ -1,0 +1,106 @@
+"""Two models on the same folds, example by example: is the gap between them more than which
+recordings happened to be tested?
+
+A k-fold table gives each model's mean; on Vulpi's 474 held-out windows a gap of 0.6 points is three
+windows. Here the gap comes with what it rests on: the test examples one model got right and the
+other wrong (McNemar's exact test on those), and a 95 % interval from resampling the test *groups*
+(recordings, time blocks or partitions: the examples of one group are not independent, so
+resampling examples would make the interval too narrow). scipy does the test and the bootstrap.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .crossval import FoldOutcome
+
+DRAWS = 4000  # bootstrap resamples: the interval's ends move by under 0.1 point from seed to seed on Vulpi
+
+
+def correct_by_group(
+    outcomes: list[FoldOutcome], folds: list[tuple[np.ndarray, np.ndarray]], groups: list[str]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per test example of every fold, in fold order: right (bool) and its group."""
+    right = [np.asarray(o.y_pred) == np.asarray(o.y_true) for o in outcomes]
+    group = [np.asarray(groups, dtype=object)[test] for _, test in folds]
+    return np.concatenate(right), np.concatenate(group)
+
+
+def paired(
+    a: list[FoldOutcome],
+    b: list[FoldOutcome],
+    folds: list[tuple[np.ndarray, np.ndarray]],
+    groups: list[str],
+    seed: int = 0,
+) -> dict[str, Any] | None:
+    """Model ``b`` against model ``a`` on the same test examples: the pooled accuracy difference b - a
+    (fractions of 1), its 95 % interval by a percentile bootstrap over the test groups, the counts of
+    examples only one got right, and McNemar's exact p on them. None when a fold failed for either
+    (the examples would not line up)."""
+    from scipy import stats
+
+    if not (len(a) == len(b) == len(folds)) or any(len(x.y_true) != len(y.y_true) for x, y in zip(a, b)):
+        return None
+    right_a, group = correct_by_group(a, folds, groups)
+    right_b, _ = correct_by_group(b, folds, groups)
+    names, index = np.unique(group, return_inverse=True)
+    diff = np.bincount(index, right_b.astype(float) - right_a.astype(float), len(names))
+    count = np.bincount(index, minlength=len(names)).astype(float)
+    only_a, only_b = int(np.sum(right_a & ~right_b)), int(np.sum(right_b & ~right_a))
+    out: dict[str, Any] = {
+        "difference": float(diff.sum() / count.sum()),
+        "ci95": None,
+        "only_a_right": only_a,
+        "only_b_right": only_b,
+        "mcnemar_p": float(stats.binomtest(min(only_a, only_b), only_a + only_b).pvalue) if only_a + only_b else 1.0,
+        "examples": int(count.sum()),
+        "groups": len(names),
+    }
+    if not np.any(diff):  # the same examples right: every resample's difference is 0
+        out["ci95"] = [0.0, 0.0]
+    elif len(names) >= 2:  # one group: nothing to resample
+        ci = stats.bootstrap(
+            (diff, count),
+            lambda d, n: d.sum() / n.sum(),
+            paired=True,
+            vectorized=False,
+            n_resamples=DRAWS,
+            method="percentile",
+            rng=np.random.default_rng(seed),
+        ).confidence_interval
+        out["ci95"] = [float(ci.low), float(ci.high)]
+    return out
+
+
+def against_reference(
+    outcomes: dict[str, list[FoldOutcome]],
+    reference: str,
+    folds: list[tuple[np.ndarray, np.ndarray]],
+    groups: list[str],
+    seed: int = 0,
+) -> dict[str, dict[str, Any] | None]:
+    """Every other model of a run against ``reference`` (:func:`paired`, the reference as ``a``)."""
+    ref = outcomes[reference]
+    return {name: paired(ref, o, folds, groups, seed) for name, o in outcomes.items() if name != reference}
+
+
+def format_paired(reference: str, rows: dict[str, dict[str, Any] | None]) -> str:
+    """The table under the paper's: each model minus the reference, in points, with what it rests on."""
+    lines = [f"paired against {reference} (pooled over the test examples; 95 % interval by resampling test groups):"]
+    for name, r in rows.items():
+        if r is None:
+            lines.append(f"  {name:<12} not paired: a fold failed")
+            continue
+        ci = f"[{100 * r['ci95'][0]:+.2f}, {100 * r['ci95'][1]:+.2f}]" if r["ci95"] else "[no interval]"
+        lines.append(
+            f"  {name:<12} {100 * r['difference']:+.2f} points {ci}; right where {reference} was wrong "
+            f"{r['only_b_right']}, the reverse {r['only_a_right']}; McNemar p {_p(r['mcnemar_p'])} "
+            f"({r['examples']} examples, {r['groups']} groups)"
+        )
+    return "\n".join(lines)
+
+
+def _p(p: float) -> str:
+    return f"{p:.3f}" if p >= 0.001 else "< 0.001"
