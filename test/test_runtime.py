@@ -92,9 +92,14 @@ def test_classifier_yaml_sets_the_node_parameters() -> None:
 
 def test_classifier_yaml_applies_to_a_namespaced_renamed_node(tmp_path: Path) -> None:
     """The parameter file reaches the node under a namespace and another name (two robots on one
-    network, a launch file's namespace): a value set in it is the node's, not the default."""
+    network, a launch file's namespace): a value set in it is the node's, not the default; its
+    /diagnostics status names it with the namespace."""
+    import time
+
     import rclpy
+    import rclpy.executors
     import yaml
+    from diagnostic_msgs.msg import DiagnosticArray
 
     from terrain_classifier.ros.node import ClassifierNode
 
@@ -105,13 +110,31 @@ def test_classifier_yaml_applies_to_a_namespaced_renamed_node(tmp_path: Path) ->
     args = ["classifier_node", "--ros-args", "--params-file", str(path), "-r", "__ns:=/robot1", "-r", "__node:=terrain"]
     context = rclpy.Context()
     rclpy.init(args=args, context=context)
+    statuses: list[str] = []
     try:
         node = ClassifierNode(context=context)
         name, depth = node.get_fully_qualified_name(), node.get_parameter("qos_depth").value
+        listener = rclpy.create_node("listener", context=context)
+
+        def names(msg: DiagnosticArray) -> None:
+            statuses.extend(s.name for s in msg.status)
+
+        listener.create_subscription(
+            DiagnosticArray, "/diagnostics", lambda m: statuses.extend(s.name for s in m.status), 10
+        )
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        for n in (node, listener):
+            executor.add_node(n)
+        deadline = time.monotonic() + 10.0
+        while not statuses and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        executor.shutdown()
+        listener.destroy_node()
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
     assert (name, depth) == ("/robot1/terrain", 7)
+    assert statuses and statuses[0] == "robot1/terrain: inputs and steps"  # /diagnostics tells two robots apart
 
 
 def test_launch_file_starts_the_installed_node_with_its_parameters() -> None:

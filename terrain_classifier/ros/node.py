@@ -529,7 +529,7 @@ class ClassifierNode(LifecycleNode):
 
     def _send_status(self, level: bytes, message: str, kv: list[KeyValue]) -> None:
         robot = self.model.spec.robot if self.model is not None else ""
-        name = f"{self.get_name()}: inputs and steps"
+        name = f"{self.get_fully_qualified_name().lstrip('/')}: inputs and steps"  # two robots' nodes apart
         status = DiagnosticStatus(level=level, name=name, message=message, hardware_id=robot, values=kv)
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = self.get_clock().now().to_msg()
