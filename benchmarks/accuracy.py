@@ -42,7 +42,7 @@ def run(name: str, data: Path, protocol: str, folds: int, overrides: list[str], 
     print(f"\n{name}: {protocol}, {folds} folds, {len(examples)} examples")
     print(format_table(figures))
     paired = against_reference(outcomes, "rnn", splits, examples.groups, exp.fit.seed)
-    print(format_paired("rnn", paired))
+    print(format_paired(paired))
     print("seconds: " + ", ".join(f"{m} {f['seconds']:.0f}" for m, f in figures.items()), flush=True)
     seeded = {exp.fit.seed: figures["rnn"]}
     for s in rnn_seeds:

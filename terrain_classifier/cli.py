@@ -338,9 +338,8 @@ def _kfold(args: argparse.Namespace, exp, choices, ray, cache) -> int:
         from .learning.compare import against_reference, format_paired
 
         ref = next((c.name for c in choices if c.kind == "rnn"), choices[0].name)
-        rows = against_reference(outcomes, ref, folds, examples.groups, seed)
-        print(format_paired(ref, rows))
-        out["paired"] = {"reference": ref, "models": rows}
+        out["paired"] = against_reference(outcomes, ref, folds, examples.groups, seed)
+        print(format_paired(out["paired"]))
     out["experiment"] = exp.to_dict()
     out["run"] = run.to_dict()
     if len(figures) == 1:

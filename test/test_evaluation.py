@@ -143,7 +143,9 @@ def test_cli_evaluate_json_and_report(small_dataset: Path, tmp_path: Path, capsy
     assert d["paired"]["reference"] == "gru8_fc8" and pair["examples"] == 3 * 8 * 4
     pooled = {name: np.trace(m["confusion"]) / pair["examples"] for name, m in d["models"].items()}
     assert pair["difference"] == pytest.approx(pooled["stats_svm"] - pooled["gru8_fc8"])
-    assert "paired against gru8_fc8" in text
+    for name, acc in d["paired"]["accuracy"].items():
+        assert acc["accuracy"] == pytest.approx(pooled[name]) == pytest.approx(d["models"][name]["pooled_accuracy"])
+    assert "minus gru8_fc8" in text
     pngs = sorted(p.name for p in (tmp_path / "rep").iterdir())
     assert pngs == ["confusion_gru8_fc8.png", "confusion_stats_svm.png", "pca_gru8_fc8.png"]
 
@@ -234,7 +236,7 @@ def test_paired_comparison_counts_tests_and_resamples_groups() -> None:
     larger groups (a recording's windows are not independent); None when a fold is missing."""
     from scipy import stats
 
-    from terrain_classifier.learning.compare import against_reference, paired
+    from terrain_classifier.learning.compare import accuracy_interval, against_reference, paired
 
     rng = np.random.default_rng(3)
     a_right = rng.random((2, 60)) < 0.8
@@ -256,5 +258,8 @@ def test_paired_comparison_counts_tests_and_resamples_groups() -> None:
     same = paired(a, a, folds, [f"g{i}" for i in range(120)])
     assert same["difference"] == 0.0 and same["ci95"] == [0.0, 0.0] and same["mcnemar_p"] == 1.0
     assert paired(a, b[:1], folds, [f"g{i}" for i in range(120)]) is None  # a failed fold: nothing lines up
-    rows = against_reference({"rnn": a, "svm": b}, "rnn", folds, [f"g{i}" for i in range(120)])
-    assert list(rows) == ["svm"] and rows["svm"] == fine
+    run = against_reference({"rnn": a, "svm": b}, "rnn", folds, [f"g{i}" for i in range(120)])
+    assert run["reference"] == "rnn" and list(run["models"]) == ["svm"] and run["models"]["svm"] == fine
+    own = run["accuracy"]["rnn"]
+    assert own["accuracy"] == pytest.approx(a_right.mean()) and own["ci95"][0] < a_right.mean() < own["ci95"][1]
+    assert accuracy_interval(a[:1], folds, [f"g{i}" for i in range(120)]) is None

@@ -61,16 +61,25 @@ def paired(
     if not np.any(diff):  # the same examples right: every resample's difference is 0
         out["ci95"] = [0.0, 0.0]
     elif len(names) >= 2:  # one group: nothing to resample
-        ci = stats.bootstrap(
-            (diff, count),
-            lambda d, n: d.sum() / n.sum(),
-            paired=True,
-            vectorized=False,
-            n_resamples=DRAWS,
-            method="percentile",
-            rng=np.random.default_rng(seed),
-        ).confidence_interval
-        out["ci95"] = [float(ci.low), float(ci.high)]
+        out["ci95"] = _ratio_interval(diff, count, seed)
+    return out
+
+
+def accuracy_interval(
+    outcomes: list[FoldOutcome], folds: list[tuple[np.ndarray, np.ndarray]], groups: list[str], seed: int = 0
+) -> dict[str, Any] | None:
+    """One model's pooled accuracy over the folds' test examples with its 95 % interval, by the same
+    bootstrap over the test groups: how far a target such as 97 % is from what the folds can tell.
+    None when a fold failed."""
+    if len(outcomes) != len(folds):
+        return None
+    right, group = correct_by_group(outcomes, folds, groups)
+    names, index = np.unique(group, return_inverse=True)
+    hits = np.bincount(index, right.astype(float), len(names))
+    count = np.bincount(index, minlength=len(names)).astype(float)
+    out: dict[str, Any] = {"accuracy": float(hits.sum() / count.sum()), "ci95": None, "groups": len(names)}
+    if len(names) >= 2 and np.ptp(hits / count) > 0:  # groups that differ: something to resample
+        out["ci95"] = _ratio_interval(hits, count, seed)
     return out
 
 
@@ -80,26 +89,58 @@ def against_reference(
     folds: list[tuple[np.ndarray, np.ndarray]],
     groups: list[str],
     seed: int = 0,
-) -> dict[str, dict[str, Any] | None]:
-    """Every other model of a run against ``reference`` (:func:`paired`, the reference as ``a``)."""
+) -> dict[str, Any]:
+    """Each model's pooled accuracy with its interval, and every other model against ``reference``
+    (:func:`paired`, the reference as ``a``): what ``terrain evaluate`` writes as ``paired``."""
     ref = outcomes[reference]
-    return {name: paired(ref, o, folds, groups, seed) for name, o in outcomes.items() if name != reference}
+    return {
+        "reference": reference,
+        "accuracy": {name: accuracy_interval(o, folds, groups, seed) for name, o in outcomes.items()},
+        "models": {name: paired(ref, o, folds, groups, seed) for name, o in outcomes.items() if name != reference},
+    }
 
 
-def format_paired(reference: str, rows: dict[str, dict[str, Any] | None]) -> str:
-    """The table under the paper's: each model minus the reference, in points, with what it rests on."""
-    lines = [f"paired against {reference} (pooled over the test examples; 95 % interval by resampling test groups):"]
-    for name, r in rows.items():
-        if r is None:
-            lines.append(f"  {name:<12} not paired: a fold failed")
+def format_paired(comparison: dict[str, Any]) -> str:
+    """The lines under the paper's table: each model's pooled accuracy and interval, and each model
+    minus the reference in points, with what it rests on."""
+    ref = comparison["reference"]
+    lines = ["pooled over the test examples, 95 % intervals by resampling the test groups:"]
+    for name, acc in comparison["accuracy"].items():
+        if acc is None:
+            lines.append(f"  {name:<12} a fold failed: no pooled figure")
             continue
-        ci = f"[{100 * r['ci95'][0]:+.2f}, {100 * r['ci95'][1]:+.2f}]" if r["ci95"] else "[no interval]"
-        lines.append(
-            f"  {name:<12} {100 * r['difference']:+.2f} points {ci}; right where {reference} was wrong "
-            f"{r['only_b_right']}, the reverse {r['only_a_right']}; McNemar p {_p(r['mcnemar_p'])} "
-            f"({r['examples']} examples, {r['groups']} groups)"
-        )
+        line = f"  {name:<12} {100 * acc['accuracy']:6.2f} % {_interval(acc['ci95'])}"
+        r = comparison["models"].get(name)
+        if r is not None:
+            line += (
+                f"; minus {ref} {100 * r['difference']:+.2f} points {_interval(r['ci95'])}, right where "
+                f"{ref} was wrong {r['only_b_right']}, the reverse {r['only_a_right']}, McNemar p {_p(r['mcnemar_p'])}"
+            )
+        lines.append(line)
+    first = next((a for a in comparison["accuracy"].values() if a is not None), None)
+    if first is not None:
+        lines.append(f"  ({first['groups']} test groups)")
     return "\n".join(lines)
+
+
+def _interval(ci: list[float] | None) -> str:
+    return f"[{100 * ci[0]:.2f}, {100 * ci[1]:.2f}]" if ci else "[no interval]"
+
+
+def _ratio_interval(per_group: np.ndarray, count: np.ndarray, seed: int) -> list[float]:
+    """95 % percentile interval of sum(per_group) / sum(count), the groups resampled (scipy)."""
+    from scipy import stats
+
+    ci = stats.bootstrap(
+        (per_group, count),
+        lambda x, n: x.sum() / n.sum(),
+        paired=True,
+        vectorized=False,
+        n_resamples=DRAWS,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    ).confidence_interval
+    return [float(ci.low), float(ci.high)]
 
 
 def _p(p: float) -> str:
