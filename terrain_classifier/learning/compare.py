@@ -113,7 +113,7 @@ def format_paired(comparison: dict[str, Any]) -> str:
         r = comparison["models"].get(name)
         if r is not None:
             line += (
-                f"; minus {ref} {100 * r['difference']:+.2f} points {_interval(r['ci95'])}, right where "
+                f"; minus {ref} {100 * r['difference']:+.2f} points {_interval(r['ci95'], signed=True)}, right where "
                 f"{ref} was wrong {r['only_b_right']}, the reverse {r['only_a_right']}, McNemar p {_p(r['mcnemar_p'])}"
             )
         lines.append(line)
@@ -123,8 +123,10 @@ def format_paired(comparison: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _interval(ci: list[float] | None) -> str:
-    return f"[{100 * ci[0]:.2f}, {100 * ci[1]:.2f}]" if ci else "[no interval]"
+def _interval(ci: list[float] | None, signed: bool = False) -> str:
+    if not ci:
+        return "[no interval]"
+    return f"[{100 * ci[0]:+.2f}, {100 * ci[1]:+.2f}]" if signed else f"[{100 * ci[0]:.2f}, {100 * ci[1]:.2f}]"
 
 
 def _ratio_interval(per_group: np.ndarray, count: np.ndarray, seed: int) -> list[float]:
