@@ -692,7 +692,9 @@ def _add_evaluate(sub: Any) -> None:
         "evaluate",
         "k-fold cross-validation of RNNs and baselines (the paper's tables)",
         "",
-        description="k-fold cross-validation; prints Mean/SD/Min/Max % of accuracy over the folds and macro-F1.",
+        description="k-fold cross-validation; prints Mean/SD/Min/Max % of accuracy over the folds and macro-F1, "
+        "then each model's pooled accuracy with a 95 % interval over the test groups and every other model "
+        "against the RNN on the same examples (difference, interval, McNemar's p).",
     )
     e.add_argument("--folds", type=_at_least_2, default=5, help="number of folds (default 5; the paper uses 10)")
     e.add_argument(
