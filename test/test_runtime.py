@@ -153,6 +153,9 @@ def test_launch_file_starts_the_installed_node_with_its_parameters() -> None:
     setup = (ROOT / "setup.py").read_text()
     assert "classifier_node = terrain_classifier.ros.node:main" in setup and "classifier_node" in strings
     assert 'share/{PACKAGE}/launch", glob("launch/*.launch.py")' in setup
+    imported = {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+    package = (ROOT / "package.xml").read_text()  # rosdep installs what the launch file imports
+    assert all(f"<exec_depend>{m}</exec_depend>" in package for m in imported - {"__future__", "os"})
     assert {"config", "classifier.yaml", NODE_NAME} <= strings
     overrides = {
         n.slice.value
