@@ -43,7 +43,7 @@ def _node(context: LaunchContext) -> list[LifecycleNode]:
             executable="classifier_node",
             name=NODE_NAME,
             namespace=value["namespace"],
-            parameters=[value["params_file"], overrides],
+            parameters=[value["params_file"], overrides] if overrides else [value["params_file"]],
             arguments=[] if _true(value["autostart"], "autostart") else ["--no-autostart"],
             output="screen",
         )
