@@ -263,3 +263,6 @@ def test_paired_comparison_counts_tests_and_resamples_groups() -> None:
     own = run["accuracy"]["rnn"]
     assert own["accuracy"] == pytest.approx(a_right.mean()) and own["ci95"][0] < a_right.mean() < own["ci95"][1]
     assert accuracy_interval(a[:1], folds, [f"g{i}" for i in range(120)]) is None
+    perfect = _outcomes([[True] * 60, [True] * 60])  # right everywhere: the interval is the figure itself
+    assert accuracy_interval(perfect, folds, [f"g{i}" for i in range(120)])["ci95"] == [1.0, 1.0]
+    assert accuracy_interval(perfect, folds, ["one"] * 120)["ci95"] is None  # one group: nothing to resample

@@ -58,10 +58,7 @@ def paired(
         "examples": int(count.sum()),
         "groups": len(names),
     }
-    if not np.any(diff):  # the same examples right: every resample's difference is 0
-        out["ci95"] = [0.0, 0.0]
-    elif len(names) >= 2:  # one group: nothing to resample
-        out["ci95"] = _ratio_interval(diff, count, seed)
+    out["ci95"] = _ratio_interval(diff, count, seed)
     return out
 
 
@@ -77,10 +74,8 @@ def accuracy_interval(
     names, index = np.unique(group, return_inverse=True)
     hits = np.bincount(index, right.astype(float), len(names))
     count = np.bincount(index, minlength=len(names)).astype(float)
-    out: dict[str, Any] = {"accuracy": float(hits.sum() / count.sum()), "ci95": None, "groups": len(names)}
-    if len(names) >= 2 and np.ptp(hits / count) > 0:  # groups that differ: something to resample
-        out["ci95"] = _ratio_interval(hits, count, seed)
-    return out
+    ci = _ratio_interval(hits, count, seed)
+    return {"accuracy": float(hits.sum() / count.sum()), "ci95": ci, "groups": len(names)}
 
 
 def against_reference(
@@ -129,10 +124,17 @@ def _interval(ci: list[float] | None, signed: bool = False) -> str:
     return f"[{100 * ci[0]:+.2f}, {100 * ci[1]:+.2f}]" if signed else f"[{100 * ci[0]:.2f}, {100 * ci[1]:.2f}]"
 
 
-def _ratio_interval(per_group: np.ndarray, count: np.ndarray, seed: int) -> list[float]:
-    """95 % percentile interval of sum(per_group) / sum(count), the groups resampled (scipy)."""
+def _ratio_interval(per_group: np.ndarray, count: np.ndarray, seed: int) -> list[float] | None:
+    """95 % percentile interval of sum(per_group) / sum(count), the groups resampled (scipy); None
+    for one group (nothing to resample); the figure itself when every group has the same ratio
+    (every resample gives it: a model right everywhere, two models right on the same examples)."""
     from scipy import stats
 
+    if len(count) < 2:
+        return None
+    ratio = per_group / count
+    if np.ptp(ratio) == 0:
+        return [float(ratio[0]), float(ratio[0])]
     ci = stats.bootstrap(
         (per_group, count),
         lambda x, n: x.sum() / n.sum(),
