@@ -2,7 +2,9 @@
 # a managed (lifecycle) node that configures and activates itself unless started with --no-autostart.
 # `/**` applies to the node under any namespace or name (`-r __ns:=/robot1`, launch/classifier.launch.py's
 # namespace:=): a key `terrain_classifier` would match /terrain_classifier only, and a namespaced node
-# would start on the defaults without a word.
+# would start on the defaults without a word. At run time (ros2 param set): min_confidence at once; what
+# configure reads (model_path, topics, switch_probability, degraded, silent_after_s, fusion_wait_s) in the
+# unconfigured state only, qos_depth and reliable while not active (README, "The node").
 /**:
   ros__parameters:
     model_path: ""              # empty: the model shipped in models/

@@ -137,6 +137,49 @@ def test_classifier_yaml_applies_to_a_namespaced_renamed_node(tmp_path: Path) ->
     assert statuses and statuses[0] == "robot1/terrain: inputs and steps"  # /diagnostics tells two robots apart
 
 
+def test_a_new_model_without_a_restart_through_the_lifecycle(tmp_path: Path) -> None:
+    """What configure reads (model_path, ...) is set in the unconfigured state and refused, saying
+    how, once configured; what activate reads (qos_depth) is refused while active only;
+    min_confidence changes live. Deactivate, cleanup, set, configure loads the new file."""
+    import shutil
+
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from terrain_classifier.resources import default_model_path
+    from terrain_classifier.ros.node import ClassifierNode
+
+    other = tmp_path / "retrained.safetensors"
+    shutil.copy(default_model_path(), other)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = ClassifierNode(context=context)
+
+        def set_(name: str, value: object):
+            return node.set_parameters([Parameter(name, value=value)])[0]
+
+        node.trigger_configure()
+        assert node.model_path == str(default_model_path())
+        refused = set_("model_path", str(other))
+        assert not refused.successful and "read at configure" in refused.reason and "cleanup" in refused.reason
+        assert node.get_parameter("model_path").value == ""  # unchanged
+        assert set_("qos_depth", 50).successful  # inactive: activate has not read it yet
+        node.trigger_activate()
+        assert node.state_label() == "active"
+        late = set_("qos_depth", 60)
+        assert not late.successful and "read at activate" in late.reason and "deactivate" in late.reason
+        assert set_("min_confidence", 0.5).successful and node.pipeline.min_confidence == 0.5
+        node.trigger_deactivate()
+        node.trigger_cleanup()
+        assert set_("model_path", str(other)).successful and set_("fusion_wait_s", 1.0).successful
+        node.trigger_configure()
+        assert node.state_label() == "inactive" and node.model_path == str(other)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
 def test_launch_file_starts_the_installed_node_with_its_parameters() -> None:
     """launch/classifier.launch.py (not importable here: launch is not on PyPI) names the console
     script setup.py installs, the parameter file it installs, and only parameters the node declares;

@@ -61,6 +61,9 @@ _NO_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 DRAIN = 32  # messages an input's callback handles per executor wake-up, at most (see _callback)
 
 NODE_NAME = "terrain_classifier"
+# parameters read by a lifecycle transition: settable before it only (ClassifierNode._on_parameters)
+READ_AT_CONFIGURE = ("model_path", "topics", "switch_probability", "degraded", "silent_after_s", "fusion_wait_s")
+READ_AT_ACTIVATE = ("qos_depth", "reliable")
 
 
 class Refused(RuntimeError):
@@ -285,42 +288,44 @@ class ClassifierNode(LifecycleNode):
                 span = {"floating_point_range": [FloatingPointRange(from_value=lo, to_value=hi)]}
             d(name, default, ParameterDescriptor(description=description, read_only=read_only, **span))
 
-        d("model_path", "", ParameterDescriptor(description="model file; empty: the shipped model", read_only=True))
+        d("model_path", "", ParameterDescriptor(description="model file; empty: the shipped model (read at configure)"))
         ranged("min_confidence", 0.0, 0.0, 1.0, "publish 'unknown' when the best probability is below this", False)
         d(
             "topics",
             [""],
             ParameterDescriptor(
-                description="source=topic overrides, e.g. fl=/dyret/sensor/contact/fl; empty: the model's",
+                description="source=topic overrides, e.g. fl=/dyret/sensor/contact/fl; empty: the model's "
+                "(read at configure)",
                 type=ParameterType.PARAMETER_STRING_ARRAY,
-                read_only=True,
             ),
         )
         ranged(
             "qos_depth", 100, 1, 100_000,
-            "subscription queue depth (messages kept per input while the node is busy)",
+            "subscription queue depth (messages kept per input while the node is busy; read at activate)",
+            read_only=False,
         )  # fmt: skip
         d(
             "reliable",
             False,
-            ParameterDescriptor(description="reliable subscriptions (default: best effort)", read_only=True),
+            ParameterDescriptor(description="reliable subscriptions (default: best effort; read at activate)"),
         )
         d(
             "degraded",
             True,
             ParameterDescriptor(
-                description="go on without a silent source: the model file's fallbacks, else 'unknown' steps",
-                read_only=True,
+                description="go on without a silent source: the model file's fallbacks, else 'unknown' steps "
+                "(read at configure)",
             ),
         )
         ranged(
             "silent_after_s", DEFAULT_SILENT_AFTER_S, 0.0, 10.0,
-            "a source missing this long in a step takes the models that need it out (degraded mode)",
+            "a source missing this long in a step takes the models that need it out (degraded mode; read at configure)",
+            read_only=False,
         )  # fmt: skip
         ranged(
             "fusion_wait_s", DEFAULT_WAIT_S, 0.01, 30.0,
             "s of stamps a sample waits for a topic that arrives late (a silent one is seen after this long); "
-            "raise it where topics lag more (a loaded machine, a bag played fast)",
+            "raise it where topics lag more (a loaded machine, a bag played fast; read at configure)", read_only=False,
         )  # fmt: skip
         ranged(
             "discovery_retries", 3, 0, 10,
@@ -335,7 +340,8 @@ class ClassifierNode(LifecycleNode):
         ranged(
             "switch_probability", -1.0, -1.0, 0.99,
             "the terrain filter's prior that the terrain changes from one step to the next; "
-            f"-1: the model's (its estimate settings; {DEFAULT_SWITCH_PROBABILITY} for a model without)",
+            f"-1: the model's (its estimate settings; {DEFAULT_SWITCH_PROBABILITY} for a model without; "
+            "read at configure)", read_only=False,
         )  # fmt: skip
 
     def _subscribe(self, spec: InputSpec) -> list[Any]:
@@ -397,8 +403,22 @@ class ClassifierNode(LifecycleNode):
         return on_matched
 
     def _on_parameters(self, params: list[Any]) -> Any:
+        """``min_confidence`` takes effect at once; what configure reads (the model, its topics, the
+        fusion and filter settings) may change in the unconfigured state only, what activate reads
+        (the subscriptions' QoS) while not active: a new model without a restart is deactivate,
+        cleanup, set, configure, activate. A change the state does not allow is refused, saying so."""
         from rcl_interfaces.msg import SetParametersResult
 
+        state = self.state_label()
+        for p in params:
+            if p.name in READ_AT_CONFIGURE and state != "unconfigured":
+                when, first = "configure", "deactivate, then cleanup"
+            elif p.name in READ_AT_ACTIVATE and state not in ("unconfigured", "inactive"):
+                when, first = "activate", "deactivate"
+            else:
+                continue
+            why = f"{p.name} is read at {when} and the node is {state}: first {first} (ros2 lifecycle set "
+            return SetParametersResult(successful=False, reason=why + f"{self.get_fully_qualified_name()} ...)")
         for p in params:
             if p.name == "min_confidence" and self.pipeline is not None:
                 self.pipeline.min_confidence = float(p.value)
