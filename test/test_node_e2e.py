@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -101,14 +102,18 @@ def _last_diagnostics(line: str) -> dict[str, str]:
 def test_managed_node_over_dds(tmp_path: Path) -> None:
     """classifier_node --no-autostart: configure, activate, deactivate, cleanup through its lifecycle
     services; it publishes only while active, every step of a bag played then, and /diagnostics says
-    which state it is in."""
+    which state it is in. Then another model file through the parameter service, as `ros2 param set`
+    sends it: refused while configured, taken after cleanup, loaded by the next configure (its path on
+    /diagnostics)."""
     import time
 
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState, GetState
+    from rcl_interfaces.srv import SetParameters
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
 
     from terrain_classifier.ros.live import NodeProcess, Spinner, use_local_dds
     from terrain_classifier.ros.node import parse_step_status
@@ -126,13 +131,14 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
         node = rclpy.create_node("lifecycle_test", context=context)
         steps: list[DiagnosticStatus] = []
         states: list[str] = []
+        files: list[str] = []
+
+        def on_diagnostics(m: DiagnosticArray) -> None:
+            states.extend(v.value for v in m.status[0].values if v.key == "state")
+            files.extend(v.value for v in m.status[0].values if v.key == "model file")
+
         node.create_subscription(DiagnosticStatus, "terrain/step", steps.append, 1000)
-        node.create_subscription(
-            DiagnosticArray,
-            "/diagnostics",
-            lambda m: states.extend(v.value for v in m.status[0].values if v.key == "state"),
-            100,
-        )
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         spinner = Spinner(executor)
@@ -145,6 +151,13 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
 
         def transition(t: int) -> bool:
             return change.call(ChangeState.Request(transition=Transition(id=t)), timeout_sec=30).success
+
+        setter = node.create_client(SetParameters, "/terrain_classifier/set_parameters")
+        assert setter.wait_for_service(timeout_sec=30)
+
+        def set_model(path: Path):
+            request = SetParameters.Request(parameters=[Parameter("model_path", value=str(path)).to_parameter_msg()])
+            return setter.call(request, timeout_sec=10).results[0]
 
         assert state() == "unconfigured"
         assert transition(Transition.TRANSITION_CONFIGURE) and state() == "inactive"
@@ -160,9 +173,20 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
         got = [parse_step_status(s)["start"] for s in steps]
         assert len(steps) == expected >= 4, (got, [s["start"] for s in offline], proc.output[-5:])
         assert transition(Transition.TRANSITION_DEACTIVATE) and state() == "inactive"
+        other = tmp_path / "retrained.safetensors"
+        shutil.copy(MODEL, other)
+        refused = set_model(other)
+        assert not refused.successful and "deactivate, then cleanup" in refused.reason, refused.reason
         assert transition(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
         time.sleep(1.5)  # one more /diagnostics
         assert {"inactive", "active", "unconfigured"} <= set(states), states
+        assert set(files) == {str(MODEL)}, files
+        assert set_model(other).successful
+        assert transition(Transition.TRANSITION_CONFIGURE) and state() == "inactive"
+        deadline = time.monotonic() + 5
+        while files[-1] != str(other) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert files[-1] == str(other), files[-3:]
     finally:
         if spinner is not None:  # before the context, as run_live: a failed assert reports, not hangs
             spinner.stop()

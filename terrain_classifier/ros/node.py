@@ -468,12 +468,14 @@ class ClassifierNode(LifecycleNode):
         self._diag_t = now
         state = self.state_label()
         p = self.pipeline
+        loaded = [KeyValue(key="model file", value=self.model_path)] if p is not None else []  # which one runs
         if p is None or state != "active":
             why = f": {self.error}" if self.error and p is None else ""
             level = DiagnosticStatus.OK if not why else DiagnosticStatus.ERROR
-            self._send_status(level, f"{state}{why}", [KeyValue(key="state", value=state)])
+            self._send_status(level, f"{state}{why}", [KeyValue(key="state", value=state), *loaded])
             return
-        kv = [KeyValue(key="state", value=state), KeyValue(key="discovery retried", value=str(self.discovery_retried))]
+        kv = [KeyValue(key="state", value=state), *loaded]
+        kv.append(KeyValue(key="discovery retried", value=str(self.discovery_retried)))
         silent = []
         for topic in p.topics:
             rate = (self.received[topic] - self._last_received[topic]) / dt
