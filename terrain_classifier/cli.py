@@ -509,6 +509,29 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_label(args: argparse.Namespace) -> int:
+    from .data.bags import label_bag
+
+    changes = label_bag(args.bag, args.out, args.at, args.label_topic, args.absolute, args.storage)
+    said = ", ".join(f"{label} from {stamp:.3f} s" for stamp, label in changes)
+    print(f"wrote {args.out}: {args.bag} with its terrain on {args.label_topic} ({said}, header-stamp seconds)")
+    return 0
+
+
+def _changes(text: str) -> list[tuple[float, str]]:
+    """``--at 0=grass,12.5=sand``: (seconds, terrain) pairs."""
+    out = []
+    for item in text.split(","):
+        t, sep, label = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            out.append((float(t), label))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r} is not SECONDS=TERRAIN (e.g. 0=grass,12.5=sand)") from None
+    return out
+
+
 def cmd_convert(args: argparse.Namespace) -> int:
     from .core.modelfile import load_model_file, save_model_file
 
@@ -817,6 +840,25 @@ def _add_import_replay_play_info(sub: Any) -> None:
     i.add_argument("model")
     i.set_defaults(func=cmd_info)
 
+    lb = sub.add_parser(
+        "label",
+        help="copy a recording in which the terrain changes, with its terrain on the label topic",
+        description="Copy a bag, adding its terrain on the label topic (std_msgs/Header per change: stamp = "
+        "where the terrain starts, frame_id = the terrain), so train, evaluate and replay score each step by the "
+        "terrain at its middle. Times are seconds from the bag's first header stamp (--absolute: header-stamp "
+        "seconds, as terrain replay prints a step's start and end).",
+    )
+    lb.add_argument("bag", help="a recording without the label topic")
+    lb.add_argument("--at", type=_changes, required=True, metavar="T=TERRAIN,...", help="e.g. 0=grass,12.5=sand")
+    lb.add_argument("--out", required=True, type=_out_folder, help="the new bag (a folder that must not exist)")
+    lb.add_argument(
+        "--label-topic",
+        default=GROUND_TRUTH_TOPIC,
+        help=f"default {GROUND_TRUTH_TOPIC} (config/train.yaml's data.label_topic; config/vulpi.yaml's /terrain/label)",
+    )
+    lb.add_argument("--absolute", action="store_true", help="the times are header-stamp seconds")
+    lb.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
+    lb.set_defaults(func=cmd_label)
     c = sub.add_parser("convert", help="rewrite a model file as format 2 (safetensors, readable without torch)")
     c.add_argument("model", help="a model file of either format")
     c.add_argument("out", type=_out_file, help="the new file")

@@ -283,3 +283,40 @@ def test_a_label_topic_saying_unknown_is_refused(tmp_path: Path) -> None:
         out.add(GROUND_TRUTH_TOPIC, 1000.5, header(1000.5, "unknown"))
     with pytest.raises(BagError, match="label topic /dyret/ground_truth/step: the terrain label 'unknown' is what"):
         read_label_track(tmp_path / "labelled")
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_a_recording_labelled_afterwards_scores_as_its_ground_truth(
+    tmp_path: Path, storage: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """terrain label: a field recording of two terrains, labelled by the seconds at which the terrain
+    changes, gives every step the terrain its ground truth gave; a bag that has the label topic, a
+    change outside the bag and an unordered list are refused in one line, and nothing is written."""
+    from terrain_classifier.cli import main
+    from terrain_classifier.core.modelfile import load_model_file
+    from terrain_classifier.data.bags import first_stamp
+    from terrain_classifier.replay import replay_bag
+    from terrain_classifier.resources import default_model_path
+
+    walk = simulate_walk(tmp_path / "walk", ["grass", "sand"], 3, speed=5, seed=5)
+    truth = read_label_track(walk)
+    field = tmp_path / "field"
+    copy_bag(walk, field, keep=lambda topic, _t: topic != GROUND_TRUTH_TOPIC)
+    change = next(t for t, label in zip(truth.times, truth.labels) if label == "sand")
+    stamp0 = first_stamp(field)[0]
+    out = tmp_path / "labelled"
+    at = f"0=grass,{change - stamp0:.3f}=sand"
+    assert main(["label", str(field), "--at", at, "--out", str(out), "--storage", storage]) == 0
+    assert f"sand from {change:.3f} s" in capsys.readouterr().out
+    spans = [(s["start"], s["end"]) for s in replay_bag(load_model_file(default_model_path()), walk).steps]
+    again = read_label_track(out)
+    assert [again.for_step(*span) for span in spans] == [truth.for_step(*span) for span in spans]
+    assert {truth.for_step(*span) for span in spans} == {"grass", "sand"}
+    for bag, at, message in [
+        (walk, "0=grass", "has a /dyret/ground_truth/step topic already"),
+        (field, "0=grass,999=sand", "a change at 999.0 s is outside the bag"),
+        (field, "5=grass,1=sand", "must be finite and increasing"),
+    ]:
+        assert main(["label", str(bag), "--at", at, "--out", str(tmp_path / "refused")]) == 2
+        assert message in capsys.readouterr().err
+        assert not (tmp_path / "refused").exists()

@@ -303,12 +303,15 @@ def copy_bag(
     keep: Callable[[str, float], bool] = lambda _topic, _t: True,
     storage: str = "mcap",
     shift_stamps: dict[str, float] | None = None,
+    extra: list[tuple[str, float, Any]] | None = None,
 ) -> tuple[int, int]:
-    """A copy of a bag with only the messages ``keep(topic, log_time)`` accepts (a sensor that dies)
-    and the header stamps of the topics in ``shift_stamps`` moved by that many seconds (a sensor on
-    another clock), for tests and benchmarks; returns (kept, left out)."""
+    """A copy of a bag with only the messages ``keep(topic, log_time)`` accepts (a sensor that dies),
+    the header stamps of the topics in ``shift_stamps`` moved by that many seconds (a sensor on
+    another clock), and the ``extra`` (topic, log time, message) added; returns (kept, left out)."""
     kept = left = 0
     with open_bag(src) as reader, BagWriter(dst, storage) as out:
+        for topic, log_time, msg in extra or []:
+            out.add(topic, log_time, msg)
         for conn, ts, raw in reader.messages():
             if not keep(conn.topic, ts * 1e-9):
                 left += 1
@@ -321,6 +324,51 @@ def copy_bag(
                 out.add_raw(conn.topic, conn.msgtype, ts * 1e-9, bytes(raw))
             kept += 1
     return kept, left
+
+
+def first_stamp(path: str | Path) -> tuple[float, float, float]:
+    """The bag's first header stamp (of any message that has one), and its first and last log times."""
+    with open_bag(path) as reader:
+        start, end = reader.start_time * 1e-9, reader.end_time * 1e-9
+        for conn, _, data in reader.messages():
+            fields = TYPESTORE.fielddefs.get(conn.msgtype, ((), ()))[1]
+            if fields and fields[0][0] == "header":
+                return to_seconds(reader.deserialize(data, conn.msgtype).header.stamp), start, end
+    raise BagError(f"{path}: no message with a header stamp to time the labels by")
+
+
+def label_bag(
+    src: str | Path,
+    dst: str | Path,
+    changes: list[tuple[float, str]],
+    topic: str = GROUND_TRUTH_TOPIC,
+    absolute: bool = False,
+    storage: str = "mcap",
+) -> list[tuple[float, str]]:
+    """A copy of a recording in which the terrain changes, with its terrain on ``topic``: one
+    std_msgs/Header per change, stamp = where the terrain starts, frame_id = the terrain (as
+    ``terrain simulate`` writes the ground truth), so train, evaluate and replay score each step by
+    the terrain at its middle. ``changes`` are (seconds, terrain), from the bag's first header stamp
+    (``absolute``: header-stamp seconds, as ``terrain replay`` prints a step's start and end), in
+    increasing order. Returns the changes in header-stamp seconds."""
+    problem = first_label_problem(label for _, label in changes)
+    if problem:
+        raise ValueError(problem)
+    times = [t for t, _ in changes]
+    if not changes or any(not np.isfinite(t) for t in times) or any(b <= a for a, b in zip(times, times[1:])):
+        raise ValueError(f"the change times must be finite and increasing, not {times}")
+    found = bag_topics(src)
+    if topic in found:
+        raise BagError(f"{src}: has a {topic} topic already ({found[topic]}); label the recording without it")
+    stamp0, start, end = first_stamp(src)
+    stamps = [t if absolute else stamp0 + t for t in times]
+    late = stamps[-1] > stamp0 + (end - start)
+    if late or (times[0] < 0 and not absolute):
+        span = f"its stamps end at {stamp0 + end - start:.3f} s" if absolute else f"0 to {end - start:.3f} s"
+        raise ValueError(f"a change at {times[-1] if late else times[0]} s is outside the bag ({span})")
+    extra = [(topic, max(start + s - stamp0, 0.0), header(s, label)) for s, (_, label) in zip(stamps, changes)]
+    copy_bag(src, dst, storage=storage, extra=extra)
+    return [(s, label) for s, (_, label) in zip(stamps, changes)]
 
 
 def check_topics(path: str | Path, spec: InputSpec) -> None:
