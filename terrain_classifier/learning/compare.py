@@ -49,17 +49,15 @@ def paired(
     diff = np.bincount(index, right_b.astype(float) - right_a.astype(float), len(names))
     count = np.bincount(index, minlength=len(names)).astype(float)
     only_a, only_b = int(np.sum(right_a & ~right_b)), int(np.sum(right_b & ~right_a))
-    out: dict[str, Any] = {
+    return {
         "difference": float(diff.sum() / count.sum()),
-        "ci95": None,
+        "ci95": _ratio_interval(diff, count, seed),
         "only_a_right": only_a,
         "only_b_right": only_b,
         "mcnemar_p": float(stats.binomtest(min(only_a, only_b), only_a + only_b).pvalue) if only_a + only_b else 1.0,
         "examples": int(count.sum()),
         "groups": len(names),
     }
-    out["ci95"] = _ratio_interval(diff, count, seed)
-    return out
 
 
 def accuracy_interval(
