@@ -19,11 +19,13 @@
 - model_update_us_median / _p99 / _mean: the same per-sample update for the model under test (the
   shipped one by default); with the front-end the mean is the amortised cost per sample;
 - replay_x_realtime: ``replay_bag`` on a simulated walk, stamp span over wall time;
-- startup_s_median, rss_mb_median (and _torch_path): classifier_node from process start to its
-  subscriptions and publishers made (the log line it writes then), and its resident memory (VmRSS)
-  a moment later, for the model file as shipped (format 2, read with numpy and safetensors) and for
-  the same model as a format-1 file (torch.save: reading it imports torch, as every node did before
-  0.2); runs alternate, medians of ``--startups`` each.
+- startup_s_median, rss_mb_median (and _torch_path, _publishers_up): classifier_node from process
+  start to its subscriptions and publishers made (the log line it writes then), and its resident
+  memory (VmRSS) a moment later, for the model file as shipped (format 2, read with numpy and
+  safetensors) with no publisher up, for the same model as a format-1 file (torch.save: reading it
+  imports torch, as every node did before 0.2), and for the shipped file with a publisher already up
+  on every input (the sensor drivers running when the node starts); runs alternate, medians of
+  ``--startups`` each.
 """
 
 from __future__ import annotations
@@ -151,13 +153,22 @@ def node_startup(model_path: Path, timeout: float = 30.0) -> tuple[float, float]
     return ready, rss
 
 
-def startup_figures(model_path: Path, tmp: Path, repeats: int) -> dict[str, float]:
+def startup_figures(model_path: Path, tmp: Path, repeats: int, topics: list[str]) -> dict[str, float]:
+    """Start-up with no publisher up (the discovery look makes its throwaways), the same model as a
+    format-1 file, and with a publisher already up on every input (a driver running when the node
+    starts: the look ends when it sees them); runs alternate, medians of ``repeats`` each."""
+    use_local_dds()  # this process's publishers on the node's domain
     old = write_format1(model_path, tmp / "format1.pt")
-    runs: dict[str, list[tuple[float, float]]] = {"": [], "_torch_path": []}
+    runs: dict[str, list[tuple[float, float]]] = {"": [], "_torch_path": [], "_publishers_up": []}
     node_startup(model_path)  # one untimed start: the files in the page cache for both
     for _ in range(repeats):
         runs[""].append(node_startup(model_path))
         runs["_torch_path"].append(node_startup(old))
+        driver = Driver(topics)
+        try:
+            runs["_publishers_up"].append(node_startup(model_path))
+        finally:
+            driver.close()
     out = {}
     for suffix, values in runs.items():
         out[f"startup_s_median{suffix}"] = float(np.median([v[0] for v in values]))
@@ -497,7 +508,7 @@ def main() -> None:
         latency_bag = simulate_walk(Path(d) / "long", list(TERRAINS), steps=a.latency_steps, speed=5, seed=778)
         rates = [float(r) for r in a.rates.split(",")]
         out.update(dds_figures(model_path, model, bag, latency_bag, rates, a.latency_rate))
-        out.update(startup_figures(model_path, Path(d), a.startups))
+        out.update(startup_figures(model_path, Path(d), a.startups, sorted(StepClassifier(model).topics)))
     out["seconds"] = time.monotonic() - started
     for k, v in out.items():
         if k != "rates_tried":
