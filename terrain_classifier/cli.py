@@ -493,7 +493,13 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
 
 def cmd_info(args: argparse.Namespace) -> int:
     from .core.modelfile import PREDICTOR_FORMAT, ModelFileError, load_model_file, read_tagged
+    from .core.robots import known_robots
 
+    path = Path(args.model)
+    if path.suffix in (".yaml", ".yml") or (not path.exists() and args.model in known_robots()):
+        info = _yaml_info(args.model)  # a robot file or an experiment config, as the commands would read it
+        print(json.dumps(finite_or_none(info), indent=2, allow_nan=False))
+        return 0
     formats = {1: "1 (torch archive; terrain convert rewrites it)", 2: "2 (safetensors)"}
     try:
         model = load_model_file(args.model)
@@ -507,6 +513,32 @@ def cmd_info(args: argparse.Namespace) -> int:
         info = {"file_format": f"predictor, {formats[version]}", "weights": weights, **meta}
     print(json.dumps(finite_or_none(info), indent=2, allow_nan=False))
     return 0
+
+
+def _yaml_info(name_or_path: str) -> dict[str, Any]:
+    """A robot file (a name in config/robots, or a YAML file with ``sources``) checked and resolved: its
+    input spec, channels and default segmentation; else an experiment config as train would use it
+    (its ``base`` applied, every key checked), with the channels it reads."""
+    from .core.robots import load_robot
+    from .core.yamlfile import load_yaml
+    from .learning.config import load_experiment
+
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") and not path.is_file():
+        raise ValueError(f"{path}: no such file")
+    if path.exists():
+        try:
+            raw = load_yaml(path.read_text())
+        except Exception as e:  # yaml's errors: one line
+            raise ValueError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not path.exists() or (isinstance(raw, dict) and "sources" in raw):
+        robot = load_robot(name_or_path)
+        spec = robot.spec
+        return {"file_format": "robot file", "path": str(robot.path), "robot": robot.name,
+                "sample_rate_hz": spec.sample_rate_hz, "clock": spec.clock, "channels": list(spec.channels),
+                "input_spec": spec.to_dict(), "segmentation": robot.segmentation}  # fmt: skip
+    exp = load_experiment(path)
+    return {"file_format": "experiment config", "path": str(path), "channels": list(exp.channels), **exp.to_dict()}
 
 
 def cmd_label(args: argparse.Namespace) -> int:
@@ -836,8 +868,16 @@ def _add_import_replay_play_info(sub: Any) -> None:
     )
     pl.set_defaults(func=cmd_play)
 
-    i = sub.add_parser("info", help="print a model or predictor file's metadata as JSON")
-    i.add_argument("model")
+    i = sub.add_parser(
+        "info",
+        help="print a model or predictor file's metadata as JSON, or a robot file or experiment config, checked",
+    )
+    i.add_argument(
+        "model",
+        metavar="FILE",
+        help="a model or predictor file; a robot file (or a robot's name: dyret, husky) or an experiment "
+        "config (.yaml), checked and printed as the commands read it",
+    )
     i.set_defaults(func=cmd_info)
 
     lb = sub.add_parser(

@@ -345,3 +345,32 @@ def test_topic_overrides_refuse_malformed_items() -> None:
     ):
         with pytest.raises(ValueError, match=re.escape(message)):
             InputSpec.topic_overrides(items)
+
+
+def test_terrain_info_checks_a_robot_file_or_an_experiment_config(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """terrain info on a robot file (or a shipped robot's name) prints it as the commands read it; on an
+    experiment config, the config with its base applied and the channels it reads; a bad one is one
+    line and exit 2."""
+    robot = tmp_path / "quad.yaml"
+    robot.write_text(yaml.safe_dump(QUAD, sort_keys=False))
+    assert main(["info", str(robot)]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["file_format"] == "robot file" and info["robot"] == QUAD["robot"]
+    assert info["channels"] == [c for s in QUAD["sources"] for c in s["channels"]]
+    assert main(["info", "husky"]) == 0
+    husky = json.loads(capsys.readouterr().out)
+    assert husky["segmentation"]["mode"] == "fixed" and husky["sample_rate_hz"] == 50.0
+    borealtc = Path(__file__).resolve().parents[1] / "config" / "borealtc.yaml"  # base: vulpi.yaml, its own rates
+    assert main(["info", str(borealtc)]) == 0
+    exp = json.loads(capsys.readouterr().out)
+    assert exp["file_format"] == "experiment config" and exp["data"]["robot"] == "husky_borealtc"
+    assert exp["net"]["window"] == 64 and exp["net"]["prototypes"] == 512 and len(exp["channels"]) == 10
+    broken = dict(QUAD, sample_rate_hz=-1)
+    robot.write_text(yaml.safe_dump(broken, sort_keys=False))
+    assert main(["info", str(robot)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "sample_rate_hz" in err
+    assert main(["info", str(tmp_path / "missing.yaml")]) == 2
+    assert "missing.yaml: no such file" in capsys.readouterr().err

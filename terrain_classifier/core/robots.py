@@ -99,12 +99,15 @@ def robot_path(name_or_file: str | Path) -> Path:
 
 
 def load_robot(name_or_file: str | Path) -> Robot:
-    """The robot of a name or file, validated (one RobotFileError line per problem found first)."""
-    return _load(str(robot_path(name_or_file).resolve()))
+    """The robot of a name or file, validated (one RobotFileError line per problem found first); read
+    again when the file changed (the cache is keyed by its size and modification time too)."""
+    path = robot_path(name_or_file).resolve()
+    stat = path.stat()
+    return _load(str(path), stat.st_mtime_ns, stat.st_size)
 
 
 @functools.lru_cache(maxsize=32)
-def _load(path: str) -> Robot:
+def _load(path: str, _mtime_ns: int = 0, _size: int = 0) -> Robot:
     where = Path(path).name
     try:
         raw = load_yaml(Path(path).read_text())
