@@ -678,3 +678,50 @@ def test_a_wheeled_robot_over_dds_equals_replay(tmp_path: Path) -> None:
         assert (a["start"], a["end"], a["samples"], a["label"]) == (b["start"], b["end"], b["samples"], b["label"])
         for c in a["probabilities"]:
             assert abs(a["probabilities"][c] - b["probabilities"][c]) < 1e-5, (a, b, log[-4000:])
+    _ctrl_c_under_a_flood(model, trials=6)
+
+
+def _ctrl_c_under_a_flood(model: Path, trials: int) -> None:
+    """SIGINT the node while a flood of its inputs reaches it: exit 0 and no traceback, every time.
+    rclpy can fail to convert a deserialised message (the Husky's JointState) it was taking while the
+    signal shut the context down: 12 of 30 such stops ended in a traceback and exit code 1 before
+    the node took that for the shutdown it is (ros/node.py main)."""
+    import signal
+    import time
+
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu, JointState
+
+    from terrain_classifier.ros.live import use_local_dds
+
+    env = use_local_dds()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("flood", context=context)
+        qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+        wheels = JointState(name=["l", "r"], position=[0.0] * 2, velocity=[1.0] * 2, effort=[0.5] * 2)
+        flood = [(node.create_publisher(JointState, "/wheels", qos), wheels),
+                 (node.create_publisher(Imu, "/imu/data", qos), Imu())]  # fmt: skip
+        cmd = [sys.executable, "-m", "terrain_classifier.ros.node", "--ros-args", "-p", f"model_path:={model}",
+               "-p", "reliable:=true"]  # fmt: skip
+        for _ in range(trials):
+            proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            assert proc.stdout is not None
+            for line in proc.stdout:  # subscribed
+                if "] [terrain_classifier]: model " in line:
+                    break
+            time.sleep(0.3)
+            stop, sent = time.monotonic() + 1.0, 0
+            while time.monotonic() < stop:
+                for pub, msg in flood:
+                    pub.publish(msg)
+                sent += 1
+                if sent == 600:
+                    proc.send_signal(signal.SIGINT)
+            out = proc.communicate(timeout=30)[0]
+            assert proc.returncode == 0 and "Traceback" not in out, out[-3000:]
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

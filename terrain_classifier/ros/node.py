@@ -646,7 +646,19 @@ def main(args: list[str] | None = None) -> int:
             _configure_and_activate(node, nudge_reaches_node=profile is not None and nudging())
         executor = make_executor()
         executor.add_node(node)
-        executor.spin()
+        try:
+            executor.spin()
+        except RuntimeError:
+            # Ctrl-C under load: rclpy can fail to convert a message it was taking while the signal
+            # shuts the context down ("Unable to convert call argument '0' to Python object": 3 of 15
+            # SIGINTs into a bare subscriber under a flood, ros/joint_state_publisher#117), the
+            # context sometimes still up a moment when it is raised; that is the shutdown asked for.
+            # With the context still up after that moment, it is a bug: its traceback, exit 1.
+            deadline = time.monotonic() + 0.5
+            while rclpy.ok() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if rclpy.ok():
+                raise
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except REFUSALS as e:  # a refused model, a bad parameter: say why in one line, exit 2 (a bug: traceback, 1)
