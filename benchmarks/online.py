@@ -336,6 +336,10 @@ try:
     ex.spin()
 except (KeyboardInterrupt, ExternalShutdownException):
     pass
+except RuntimeError:  # rclpy's shutdown race under load (the node's main takes it so too): count what came
+    time.sleep(0.5)
+    if rclpy.ok():
+        raise
 print("received", count[0], flush=True)
 """
 
@@ -370,7 +374,7 @@ def echo_latency_run(
 
 
 BARE = """
-import signal, sys, rclpy
+import signal, sys, time, rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from geometry_msgs.msg import WrenchStamped
@@ -386,6 +390,10 @@ try:
     ex.spin()
 except (KeyboardInterrupt, ExternalShutdownException):
     pass
+except RuntimeError:  # rclpy's shutdown race under load (the node's main takes it so too): count what came
+    time.sleep(0.5)
+    if rclpy.ok():
+        raise
 print("received", count[0], flush=True)
 """
 
