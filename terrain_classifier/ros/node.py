@@ -277,55 +277,47 @@ class ClassifierNode(LifecycleNode):
         return self._state_machine.current_state[1]
 
     def _declare_parameters(self) -> None:
-        """Every parameter, with its descriptor (ranges where they apply; read-only unless it can change live)."""
-        d = self.declare_parameter
+        """Every parameter, with its descriptor (ranges where they apply; read-only unless it can change:
+        ``min_confidence`` live, the READ_AT_CONFIGURE and READ_AT_ACTIVATE ones before that transition)."""
 
-        def ranged(name: str, default: float, lo: float, hi: float, description: str, read_only: bool = True) -> None:
+        def d(name: str, default: Any, description: str, **kind: Any) -> None:
+            settable = name == "min_confidence" or name in READ_AT_CONFIGURE or name in READ_AT_ACTIVATE
+            descriptor = ParameterDescriptor(description=description, read_only=not settable, **kind)
+            self.declare_parameter(name, default, descriptor)
+
+        def ranged(name: str, default: float, lo: float, hi: float, description: str) -> None:
             """A float parameter within [lo, hi], or an integer one when ``default`` is an int."""
             if isinstance(default, int):
-                span: dict[str, Any] = {"integer_range": [IntegerRange(from_value=int(lo), to_value=int(hi))]}
+                d(name, default, description, integer_range=[IntegerRange(from_value=int(lo), to_value=int(hi))])
             else:
-                span = {"floating_point_range": [FloatingPointRange(from_value=lo, to_value=hi)]}
-            d(name, default, ParameterDescriptor(description=description, read_only=read_only, **span))
+                d(name, default, description, floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])
 
-        d("model_path", "", ParameterDescriptor(description="model file; empty: the shipped model (read at configure)"))
-        ranged("min_confidence", 0.0, 0.0, 1.0, "publish 'unknown' when the best probability is below this", False)
+        d("model_path", "", "model file; empty: the shipped model (read at configure)")
+        ranged("min_confidence", 0.0, 0.0, 1.0, "publish 'unknown' when the best probability is below this")
         d(
             "topics",
             [""],
-            ParameterDescriptor(
-                description="source=topic overrides, e.g. fl=/dyret/sensor/contact/fl; empty: the model's "
-                "(read at configure)",
-                type=ParameterType.PARAMETER_STRING_ARRAY,
-            ),
+            "source=topic overrides, e.g. fl=/dyret/sensor/contact/fl; empty: the model's (read at configure)",
+            type=ParameterType.PARAMETER_STRING_ARRAY,
         )
         ranged(
             "qos_depth", 100, 1, 100_000,
             "subscription queue depth (messages kept per input while the node is busy; read at activate)",
-            read_only=False,
         )  # fmt: skip
-        d(
-            "reliable",
-            False,
-            ParameterDescriptor(description="reliable subscriptions (default: best effort; read at activate)"),
-        )
+        d("reliable", False, "reliable subscriptions (default: best effort; read at activate)")
         d(
             "degraded",
             True,
-            ParameterDescriptor(
-                description="go on without a silent source: the model file's fallbacks, else 'unknown' steps "
-                "(read at configure)",
-            ),
+            "go on without a silent source: the model file's fallbacks, else 'unknown' steps (read at configure)",
         )
         ranged(
             "silent_after_s", DEFAULT_SILENT_AFTER_S, 0.0, 10.0,
             "a source missing this long in a step takes the models that need it out (degraded mode; read at configure)",
-            read_only=False,
         )  # fmt: skip
         ranged(
             "fusion_wait_s", DEFAULT_WAIT_S, 0.01, 30.0,
             "s of stamps a sample waits for a topic that arrives late (a silent one is seen after this long); "
-            "raise it where topics lag more (a loaded machine, a bag played fast; read at configure)", read_only=False,
+            "raise it where topics lag more (a loaded machine, a bag played fast; read at configure)",
         )  # fmt: skip
         ranged(
             "discovery_retries", 3, 0, 10,
@@ -341,7 +333,7 @@ class ClassifierNode(LifecycleNode):
             "switch_probability", -1.0, -1.0, 0.99,
             "the terrain filter's prior that the terrain changes from one step to the next; "
             f"-1: the model's (its estimate settings; {DEFAULT_SWITCH_PROBABILITY} for a model without; "
-            "read at configure)", read_only=False,
+            "read at configure)",
         )  # fmt: skip
 
     def _subscribe(self, spec: InputSpec) -> list[Any]:
