@@ -45,9 +45,7 @@ def paired(
         return None
     right_a, group = correct_by_group(a, folds, groups)
     right_b, _ = correct_by_group(b, folds, groups)
-    names, index = np.unique(group, return_inverse=True)
-    diff = np.bincount(index, right_b.astype(float) - right_a.astype(float), len(names))
-    count = np.bincount(index, minlength=len(names)).astype(float)
+    diff, count = _group_sums(right_b.astype(float) - right_a.astype(float), group)
     only_a, only_b = int(np.sum(right_a & ~right_b)), int(np.sum(right_b & ~right_a))
     return {
         "difference": float(diff.sum() / count.sum()),
@@ -56,7 +54,7 @@ def paired(
         "only_b_right": only_b,
         "mcnemar_p": float(stats.binomtest(min(only_a, only_b), only_a + only_b).pvalue) if only_a + only_b else 1.0,
         "examples": int(count.sum()),
-        "groups": len(names),
+        "groups": len(count),
     }
 
 
@@ -68,12 +66,9 @@ def accuracy_interval(
     None when a fold failed."""
     if len(outcomes) != len(folds):
         return None
-    right, group = correct_by_group(outcomes, folds, groups)
-    names, index = np.unique(group, return_inverse=True)
-    hits = np.bincount(index, right.astype(float), len(names))
-    count = np.bincount(index, minlength=len(names)).astype(float)
+    hits, count = _group_sums(*correct_by_group(outcomes, folds, groups))
     ci = _ratio_interval(hits, count, seed)
-    return {"accuracy": float(hits.sum() / count.sum()), "ci95": ci, "groups": len(names)}
+    return {"accuracy": float(hits.sum() / count.sum()), "ci95": ci, "groups": len(count)}
 
 
 def against_reference(
@@ -120,6 +115,12 @@ def _interval(ci: list[float] | None, signed: bool = False) -> str:
     if not ci:
         return "[no interval]"
     return f"[{100 * ci[0]:+.2f}, {100 * ci[1]:+.2f}]" if signed else f"[{100 * ci[0]:.2f}, {100 * ci[1]:.2f}]"
+
+
+def _group_sums(values: np.ndarray, group: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per test group: the sum of ``values`` over its examples, and how many examples it has."""
+    _, index = np.unique(group, return_inverse=True)
+    return np.bincount(index, values.astype(float)), np.bincount(index).astype(float)
 
 
 def _ratio_interval(per_group: np.ndarray, count: np.ndarray, seed: int) -> list[float] | None:
