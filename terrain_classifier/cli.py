@@ -526,12 +526,14 @@ def _yaml_info(name_or_path: str) -> dict[str, Any]:
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml") and not path.is_file():
         raise ValueError(f"{path}: no such file")
-    if path.exists():
+    robot_file = not path.exists()  # a shipped robot's name
+    if not robot_file:
         try:
             raw = load_yaml(path.read_text())
         except Exception as e:  # yaml's errors: one line
             raise ValueError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
-    if not path.exists() or (isinstance(raw, dict) and "sources" in raw):
+        robot_file = isinstance(raw, dict) and "sources" in raw
+    if robot_file:
         robot = load_robot(name_or_path)
         spec = robot.spec
         return {"file_format": "robot file", "path": str(robot.path), "robot": robot.name,
