@@ -104,6 +104,12 @@ class ModelFile:
         terrain filter reads a flag as); None without a check."""
         return 1.0 - self.novelty.quantile if self.novelty is not None else None
 
+    @property
+    def estimate(self) -> EstimateSettings:
+        """How the node filters this model's steps: its experiment's ``estimate`` section (checked when
+        the file is read), the defaults for a model without one."""
+        return EstimateSettings.of_model(self.info)
+
     def metadata(self) -> dict[str, Any]:
         """What the file's JSON metadata holds (``terrain info`` prints it)."""
         w = self.weights
@@ -320,10 +326,6 @@ def load_model_file(path: str | Path) -> ModelFile:
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise ModelFileError(f"{path}: novelty statistics are invalid ({e})") from e
     info = {k: v for k, v in meta.items() if k not in _BUILT_IN_KEYS}
-    try:  # the terrain filter's settings (the node builds its filter from them)
-        EstimateSettings.of_model(info)
-    except (TypeError, ValueError, AttributeError) as e:
-        raise ModelFileError(f"{path}: the estimate settings are invalid ({e})") from e
     fallbacks = [_fallback(path, entry, tensors, classes, spec, seg) for entry in meta.get("fallbacks", [])]
     model = ModelFile(
         classes=classes,
@@ -337,6 +339,10 @@ def load_model_file(path: str | Path) -> ModelFile:
         format_version=version,
         fallbacks=fallbacks,
     )
+    try:  # the terrain filter's settings, read now: a bad section refuses the file at load, not at configure
+        _ = model.estimate
+    except (TypeError, ValueError, AttributeError) as e:
+        raise ModelFileError(f"{path}: the estimate settings are invalid ({e})") from e
     model.check_compatible(spec)
     return model
 

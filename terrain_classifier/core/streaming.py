@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from . import frontend
-from .estimate import UNKNOWN, Estimate, EstimateSettings
+from .estimate import UNKNOWN, Estimate
 from .fusion import DEFAULT_WAIT_S
 from .inputs import InputSpec, MessageDecoder
 from .modelfile import PRIMARY, ModelFile
@@ -313,8 +313,7 @@ class StepClassifier:
         self.novelty = model.novelty
         # with a novelty check (and the model's settings not turning it off), the filter has an
         # `unknown` state, fed the check's flags
-        settings = EstimateSettings.of_model(model.info)
-        self.filter = settings.make_filter(model.classes, model.false_flag_rate, switch_probability)
+        self.filter = model.estimate.make_filter(model.classes, model.false_flag_rate, switch_probability)
         self._decode = MessageDecoder(spec, layouts)
         self.results: Counter[str] = Counter()
         self.update_seconds = 0.0

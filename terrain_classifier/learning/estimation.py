@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.estimate import UNKNOWN, EstimateSettings
+from ..core.estimate import UNKNOWN
 from ..data.datasets import Examples
 from ..replay import replay
 from .config import ExperimentConfig
@@ -22,11 +22,11 @@ def walk_figures(
 ) -> dict[str, Any]:
     """Per-step accuracy and the filtered estimate's figures on walks, through the node's pipeline
     (``switch_probability`` None: the model's estimate settings, as the node takes them)."""
-    report = replay(model.runtime(), walks, switch_probability=switch_probability)
+    runtime = model.runtime()
+    report = replay(runtime, walks, switch_probability=switch_probability)
     if not report.scored:
         raise ValueError("the walks have no steps with ground truth (a label topic or labels.yaml)")
-    settings = EstimateSettings.of_model(model.info)
-    used = settings.switch_probability if switch_probability is None else switch_probability
+    used = runtime.estimate.switch_probability if switch_probability is None else switch_probability
     return {"per_step_accuracy": report.accuracy, "switch_probability": used, **report.estimate_figures()}
 
 
