@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -13,7 +15,7 @@ from typing import Any
 from . import __version__
 from .core.estimate import DEFAULT_SWITCH_PROBABILITY
 from .data.bags import GROUND_TRUTH_TOPIC
-from .files import finite_or_none, output_problem, write_json
+from .files import finite_or_none, output_problem, overwrite_problem, write_json
 
 
 def _delays(figures: dict[str, Any]) -> str:
@@ -85,7 +87,7 @@ def _float_in(ok: Callable[[float], bool], allowed: str) -> Callable[[str], floa
 _unit = _float_in(lambda v: 0.0 <= v < 1.0, "in [0, 1)")  # a probability short of certainty
 _probability = _float_in(lambda v: 0.0 <= v <= 1.0, "in [0, 1]")  # as the node's min_confidence
 _positive_float = _float_in(lambda v: v > 0, "> 0")
-_non_negative_float = _float_in(lambda v: v >= 0, ">= 0")
+_rate = _float_in(lambda v: 0 <= v <= 1000, "in [0, 1000] (0: as fast as possible)")
 
 
 def _one_of(what: str, known: list[Any], kind: Callable[[str], Any]) -> Callable[[str], list[Any]]:
@@ -552,17 +554,29 @@ def cmd_label(args: argparse.Namespace) -> int:
     return 0
 
 
+_SECONDS = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)")  # a decimal number: no exponent, no _ between digits
+
+
 def _changes(text: str) -> list[tuple[float, str]]:
-    """``--at 0=grass,12.5=sand``: (seconds, terrain) pairs."""
+    """``--at 0=grass,12.5=sand``: (seconds, terrain) pairs, in the strict grammar T=NAME[,T=NAME...]
+    with T a decimal number of seconds (``1_0`` or ``1e3`` are not read as 10 or 1000 s) and NAME a
+    terrain name (:func:`~.data.bags.label_problem`); a refusal names the part it could not read."""
+    from .data.bags import label_problem
+
     out = []
     for item in text.split(","):
         t, sep, label = item.partition("=")
-        try:
-            if not sep:
-                raise ValueError
-            out.append((float(t), label))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{item!r} is not SECONDS=TERRAIN (e.g. 0=grass,12.5=sand)") from None
+        if not sep or not _SECONDS.fullmatch(t.strip()):
+            raise argparse.ArgumentTypeError(f"{item!r} is not SECONDS=TERRAIN (e.g. 0=grass,12.5=sand)")
+        if problem := label_problem(label):
+            raise argparse.ArgumentTypeError(f"{item!r}: {problem}")
+        out.append((float(t), label))
+    times = [t for t, _ in out]
+    close = next((b for a, b in zip(times, times[1:]) if b - a < 1e-6), None)
+    if close is not None:
+        raise argparse.ArgumentTypeError(
+            f"the changes must come in increasing time, at least 1 microsecond apart (at {close:g} s)"
+        )
     return out
 
 
@@ -864,7 +878,7 @@ def _add_import_replay_play_info(sub: Any) -> None:
         epilog="ROS arguments go last: terrain play BAG --ros-args -r /dyret/sensor/imu:=/xsens/imu (a topic remapped)",
     )
     pl.add_argument("bag")
-    pl.add_argument("--rate", type=_non_negative_float, default=1.0, help="speed factor (0: as fast as possible)")
+    pl.add_argument("--rate", type=_rate, default=1.0, help="speed factor (0: as fast as possible)")
     pl.add_argument(
         "--clock", action="store_true", help="also publish /clock from the log times (100 times a second of wall time)"
     )
@@ -907,6 +921,42 @@ def _add_import_replay_play_info(sub: Any) -> None:
     c.set_defaults(func=cmd_convert)
 
 
+# the options that name what a command reads and what it writes (the output guard compares them)
+INPUT_OPTIONS = ("data", "bags", "bag", "src", "model", "config", "robot", "predictor", "columns", "walks", "novelty")
+OUTPUT_OPTIONS = ("out", "json", "report", "cache")
+
+
+def _outputs(args: argparse.Namespace) -> dict[str, str]:
+    return {f"--{name}": getattr(args, name) for name in OUTPUT_OPTIONS if getattr(args, name, None)}
+
+
+def _inputs(args: argparse.Namespace) -> list[Path]:
+    """Every file and folder a run reads: the paths its options name, the labels.yaml beside a bag
+    given alone, the robot file of a robot's name, a config's bases and robot files, the shipped model
+    that replay runs by default."""
+    from .core.robots import RobotFileError, is_robot_file, robot_path
+    from .data.bags import LABELS_FILE, is_bag
+    from .resources import default_model_path
+
+    named: list[str] = []
+    for name in INPUT_OPTIONS:
+        value = getattr(args, name, None)
+        named.extend(value if isinstance(value, list) else [value] if value else [])
+    paths = [Path(p) for p in named]
+    paths += [p.parent / LABELS_FILE for p in paths if is_bag(p)]
+    robot = getattr(args, "robot", None)
+    if robot and not is_robot_file(robot):
+        with contextlib.suppress(RobotFileError):
+            paths.append(robot_path(robot))
+    if getattr(args, "config", None):
+        from .learning.config import config_files
+
+        paths += config_files(args.config)
+    if args.command == "replay" and not args.model and (shipped := default_model_path()):
+        paths.append(shipped)
+    return paths
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="terrain", description="Terrain classification for the DyRET quadruped.")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -931,6 +981,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     args.ros_args = ros_args
     try:
+        if problem := overwrite_problem(_outputs(args), _inputs(args)):
+            raise ValueError(problem)
         return int(args.func(args) or 0)
     except (BagError, ModelFileError, ValueError, OSError) as e:  # OSError: a full disk, a folder gone
         print(f"terrain {args.command}: error: {e}", file=sys.stderr)

@@ -1,13 +1,17 @@
-"""The one atomic file writer: every file the tools write (models, predictors, JSON, labels.yaml,
-figures) appears whole or not at all, even when the writer fails or the machine loses power."""
+"""Writing files safely: every file the tools write (models, predictors, JSON, labels.yaml, figures)
+appears whole or not at all, even when the writer fails or the machine loses power, and never in
+place of one of the run's inputs."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import shutil
+import signal
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -36,6 +40,35 @@ def write_atomic(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
     return path
 
 
+@contextlib.contextmanager
+def staged_folder(target: str | Path) -> Iterator[Path]:
+    """``with staged_folder(OUT) as stage``: a multi-file output (import, simulate) built in a hidden
+    folder beside ``OUT`` and moved into place when the block ends without error, so that a failure or
+    Ctrl-C leaves nothing at ``OUT``.
+
+    A new (or empty) ``OUT`` is the stage renamed; into a folder that holds bags already, each new
+    folder is moved in, then each file (labels.yaml last: it names what is there), with SIGINT and
+    SIGTERM held until the moves are done. The names were checked free before the work began.
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".partial", dir=target.parent))
+    try:
+        yield stage
+        held = {signal.SIGINT, signal.SIGTERM}
+        signal.pthread_sigmask(signal.SIG_BLOCK, held)
+        try:
+            if target.is_dir() and any(target.iterdir()):
+                for child in sorted(stage.iterdir(), key=lambda c: (not c.is_dir(), c.name)):
+                    os.replace(child, target / child.name)
+            else:
+                os.replace(stage, target)  # onto an empty folder, too
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, held)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
 def output_problem(path: str | Path, folder: bool = False) -> str | None:
     """Why ``path`` cannot be written as a file (or, with ``folder``, as a folder), or None.
 
@@ -59,6 +92,25 @@ def output_problem(path: str | Path, folder: bool = False) -> str | None:
             pass
     except OSError as e:
         return f"cannot write in '{base}' ({e.strerror or e})"
+    return None
+
+
+def overwrite_problem(outputs: dict[str, str | Path], inputs: Iterable[str | Path]) -> str | None:
+    """Why a run would write over one of its own inputs, or None.
+
+    An output (named by its option in ``outputs``) may not be an input of the run, nor lie inside one
+    (a bag folder, a data folder, the folder of a recording), compared as real paths: through
+    symbolic links, ``..`` and relative paths alike. A field recording is the one thing a user cannot
+    make again, so this is checked before anything is read or written.
+    """
+    given = [(str(p), Path(os.path.realpath(p))) for p in inputs]
+    for option, out in outputs.items():
+        real = Path(os.path.realpath(out))
+        for name, source in given:
+            if real == source:
+                return f"{option} '{out}' is the input '{name}': write to another path (nothing was written)"
+            if source in real.parents:
+                return f"{option} '{out}' lies inside the input '{name}': write outside it (nothing was written)"
     return None
 
 

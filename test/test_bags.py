@@ -315,8 +315,15 @@ def test_a_recording_labelled_afterwards_scores_as_its_ground_truth(
     for bag, at, message in [
         (walk, "0=grass", "has a /dyret/ground_truth/step topic already"),
         (field, "0=grass,999=sand", "a change at 999.0 s is outside the bag"),
-        (field, "5=grass,1=sand", "must be finite and increasing"),
+        (field, "5=grass,1=sand", "must come in increasing time"),
+        (field, "0=grass;3=sand", "the terrain label 'grass;3=sand' is not a name"),
+        (field, "1_0=grass", "'1_0=grass' is not SECONDS=TERRAIN"),
+        (field, "0=grass,0.0000000001=sand", "at least 1 microsecond apart"),
     ]:
-        assert main(["label", str(bag), "--at", at, "--out", str(tmp_path / "refused")]) == 2
+        try:  # a value the grammar refuses is argparse's exit 2, a bag that refuses it the command's
+            code = main(["label", str(bag), "--at", at, "--out", str(tmp_path / "refused")])
+        except SystemExit as e:
+            code = e.code
+        assert code == 2
         assert message in capsys.readouterr().err
         assert not (tmp_path / "refused").exists()

@@ -157,8 +157,23 @@ def test_mismatched_files_refused(tmp_path: Path) -> None:
     with pytest.raises(ModelFileError, match="metadata is incomplete or invalid"):
         load_model_file(tmp_path / "seg.st")
     write_tagged(tmp_path / "dc.st", {**meta, "net": {**meta["net"], "dc": "yes"}}, weights)
-    with pytest.raises(ModelFileError, match="net.dc must be true or false, not 'yes'"):
+    with pytest.raises(ModelFileError, match="net.dc = 'yes' is not allowed: input should be a valid boolean"):
         load_model_file(tmp_path / "dc.st")
+    # what the metadata declares is read strictly, with its bounds: a rate as text, a negative rate, a
+    # rate the input spec does not have, a network too wide to be one, an unknown key
+    spec = meta["input_spec"]
+    for bad, match in (
+        ({"input_spec": {**spec, "sample_rate_hz": "100"}}, "input_spec: sample_rate_hz = '100' is not allowed"),
+        ({"input_spec": {**spec, "sample_rate_hz": -5.0}}, "sample_rate_hz = -5.0 is not allowed"),
+        ({"sample_rate_hz": "100"}, "sample_rate_hz = '100' is not the input spec's 100 Hz"),
+        ({"net": {**meta["net"], "hidden": 10**9}}, "net.hidden = 1000000000 is not allowed"),
+        ({"net": {**meta["net"], "colour": 1}}, "unknown key net.colour"),
+        ({"classes": ["grass", "sand;x", "snow"]}, "the name 'sand;x' is not a name"),
+        ({"segmentation": {**meta["segmentation"], "max_duration_s": 1e9}}, "segmentation.max_duration_s"),
+    ):
+        write_tagged(tmp_path / "bad.st", {**meta, **bad}, weights)
+        with pytest.raises(ModelFileError, match=match):
+            load_model_file(tmp_path / "bad.st")
     for cut in (100, 8, 3):
         (tmp_path / "trunc.st").write_bytes(path.read_bytes()[:cut])
         with pytest.raises(ModelFileError):

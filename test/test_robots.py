@@ -15,7 +15,7 @@ import yaml
 
 from terrain_classifier.cli import main
 from terrain_classifier.core.inputs import InputSpec, MessageDecoder
-from terrain_classifier.core.robots import RobotFileError, load_robot, robot_path
+from terrain_classifier.core.robots import RobotFileError, load_robot, robot_path, spec_from_dict
 from terrain_classifier.data.bags import TYPESTORE, bag_topics, read_labels_file, read_records, source_messages
 from terrain_classifier.data.importers import ImportFormatError
 from terrain_classifier.data.importers.csvlogs import import_csv
@@ -34,7 +34,7 @@ def test_shipped_robots() -> None:
     # the wheels publish at 15 Hz, held on the IMU's 50 Hz clock; DyRET's sources all at the fused rate
     assert husky.spec.source("wheels").rate_hz == 15.0 and husky.spec.source("imu").rate_hz is None
     assert all(s.rate_hz is None for s in dyret.spec.sources)
-    again = InputSpec.from_dict(husky.spec.to_dict())  # what a model file keeps
+    again = spec_from_dict(husky.spec.to_dict(), "model")  # what a model file keeps
     assert again == husky.spec and "rate_hz" not in dyret.spec.to_dict()["sources"][0]
 
 

@@ -97,7 +97,8 @@ def test_cli_refuses_bad_files(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert "a safetensors header longer than the file: cut short" in capsys.readouterr().err
     assert main(["info", str(tmp_path)]) == 2  # a folder given for the file: said so, not 'no such file'
     assert "a folder, not a model file" in capsys.readouterr().err
-    assert main(["train", str(tmp_path), "--out", str(tmp_path / "m.pt")]) == 2
+    (tmp_path / "empty").mkdir()
+    assert main(["train", str(tmp_path / "empty"), "--out", str(tmp_path / "m.pt")]) == 2
     assert "no rosbag2 folders" in capsys.readouterr().err
     assert not (tmp_path / "m.pt").exists()
 
@@ -143,7 +144,8 @@ def test_cli_refuses_unwritable_outputs_before_any_work(tmp_path: Path, capsys: 
         ),
         (["simulate", "--out", "OUT", "--terrains", "ice,sand"], "argument --terrains: unknown terrain ice; known:"),
         (["simulate", "--out", "OUT", "--speeds", "9"], "argument --speeds: unknown speed 9; known: 1, 2"),
-        (["play", "BAG", "--rate", "-1"], "argument --rate: -1.0 is not >= 0"),
+        (["play", "BAG", "--rate", "-1"], "argument --rate: -1.0 is not in [0, 1000] (0: as fast as possible)"),
+        (["play", "BAG", "--rate", "inf"], "argument --rate: inf is not in [0, 1000] (0: as fast as possible)"),
         (["replay", "BAG", "--min-confidence", "1.5"], "argument --min-confidence: 1.5 is not in [0, 1]"),
         (["replay", "BAG", "--switch-probability", "1"], "argument --switch-probability: 1.0 is not in [0, 1)"),
     ],

@@ -24,6 +24,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from .schema import CHECKED
+
 LIKELIHOOD_FLOOR = 1e-6  # no single step may rule a class out for good
 DEFAULT_SWITCH_PROBABILITY = 0.3  # chosen on validation walks with DEFAULT_DETECTION (benchmarks/estimate.py)
 DEFAULT_DETECTION = 0.5  # P(novelty flag | unknown terrain): the same choice (README, "The terrain estimate")
@@ -36,7 +38,7 @@ class EstimateSettings:
     section, kept in the model file, so that each robot's model carries the settings chosen on its
     own validation data (benchmarks/estimate.py); a model without one gets these defaults."""
 
-    __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
+    __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
     switch_probability: float = DEFAULT_SWITCH_PROBABILITY
     unknown_state: bool = True  # with the model's novelty check, the filter's `unknown` state, fed its flags

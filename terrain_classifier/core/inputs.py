@@ -196,44 +196,6 @@ class InputSpec:
             "clock_fallbacks": list(self.clock_fallbacks),
         }
 
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> InputSpec:
-        sources = tuple(
-            Source(
-                s["name"],
-                s["topic"],
-                s["msg_type"],
-                tuple(s["fields"]),
-                tuple(s["channels"]),
-                None if s.get("rate_hz") is None else float(s["rate_hz"]),
-            )
-            for s in d["sources"]
-        )
-        spec = cls(
-            sources,
-            d["clock"],
-            float(d["sample_rate_hz"]),
-            float(d.get("staleness_s", 0.05)),
-            {k: tuple(v) for k, v in d.get("subsets", {}).items()},
-            str(d.get("robot", "")),
-            tuple(d.get("clock_fallbacks", ())),
-        )
-        if spec.clock not in {s.name for s in sources}:
-            raise ValueError(f"clock source {spec.clock!r} is not among the sources")
-        if not set(spec.clock_fallbacks) <= {s.name for s in sources} - {spec.clock}:
-            raise ValueError(f"clock fallbacks {list(spec.clock_fallbacks)} are not all other sources")
-        if not spec.robot:  # written before the robot's name was kept: the shipped robot it equals, if any
-            from .robots import known_robots, robot_spec
-
-            def unnamed(d: dict[str, Any]) -> dict[str, Any]:  # files before the name was kept have neither
-                sources = [{k: v for k, v in s.items() if k != "rate_hz"} for s in d["sources"]]
-                return {**d, "sources": sources, "robot": "", "clock_fallbacks": []}
-
-            for name in known_robots():
-                if unnamed(robot_spec(name).to_dict()) == unnamed(spec.to_dict()):
-                    return replace(spec, robot=name)
-        return spec
-
 
 class MessageDecoder:
     """A topic's ROS message (rclpy or rosbags: same attribute names), or its CDR bytes, ->

@@ -14,16 +14,19 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
+from annotated_types import MinLen
 
 from ..files import finite_or_none, write_atomic
 from . import frontend
 from .estimate import EstimateSettings
 from .inputs import InputSpec
+from .names import Name
 from .netconfig import NetConfig
 from .novelty import Novelty
+from .schema import validated
 from .segmentation import SegmentationConfig
 
 FORMAT = "terrain_classifier.model"
@@ -269,13 +272,26 @@ def _read_torch_archive(path: Path, what: str) -> tuple[dict[str, Any], dict[str
 
 
 def tagged_parts(meta: dict[str, Any]) -> tuple[tuple[str, ...], InputSpec, SegmentationConfig]:
-    """The parts every tagged file's metadata holds: channels, input spec and segmentation
-    (KeyError, TypeError or ValueError when one is missing or invalid)."""
-    return (
-        tuple(meta["channels"]),
-        InputSpec.from_dict(meta["input_spec"]),
-        SegmentationConfig.from_dict(meta["segmentation"]),
-    )
+    """The parts every tagged file's metadata holds: channels, input spec and segmentation, each
+    checked strictly by its typed model (ValueError naming the key when one is missing or invalid)."""
+    from .robots import spec_from_dict
+
+    missing = [k for k in ("channels", "input_spec", "segmentation") if k not in meta]
+    if missing:
+        raise ValueError(f"{missing[0]} is missing")
+    channels = validated(Channels, meta["channels"], "channels", strict=True)
+    spec = spec_from_dict(meta["input_spec"], "input_spec")
+    seg = validated(SegmentationConfig, meta["segmentation"], "segmentation", strict=True)
+    if "sample_rate_hz" in meta and meta["sample_rate_hz"] != spec.sample_rate_hz:
+        raise ValueError(
+            f"sample_rate_hz = {meta['sample_rate_hz']!r} is not the input spec's {spec.sample_rate_hz:g} Hz"
+        )
+    spec.resolve_channels(channels)  # every channel the network reads is one the spec gives
+    return channels, spec, seg
+
+
+Channels = Annotated[tuple[Annotated[str, MinLen(1)], ...], MinLen(1)]
+Classes = Annotated[tuple[Name, ...], MinLen(1)]
 
 
 def check_weights(path: Path, tensors: dict[str, np.ndarray], shapes: dict[str, tuple[int, ...]]) -> None:
@@ -308,10 +324,10 @@ def load_model_file(path: str | Path) -> ModelFile:
     meta, tensors, version = read_tagged(path, "model", FORMAT)
     try:
         channels, spec, seg = tagged_parts(meta)
-        classes = list(meta["classes"])
-        config = NetConfig(**meta["net"])
+        classes = list(validated(Classes, meta.get("classes"), "classes", strict=True))
+        config = validated(NetConfig, meta.get("net"), "net", strict=True)
     except (KeyError, TypeError, ValueError) as e:
-        raise ModelFileError(f"{path}: model metadata is incomplete or invalid ({e!r})") from e
+        raise ModelFileError(f"{path}: model metadata is incomplete or invalid ({e})") from e
     if len(set(classes)) != len(classes) or not classes:
         raise ModelFileError(f"{path}: model classes {classes} are empty or repeated")
     weights = {k: v for k, v in tensors.items() if not k.startswith(("novelty.", "fallback."))}
@@ -357,10 +373,14 @@ def _fallback(
 ) -> ModelFile:
     """One fallback model of a file: its entry in the metadata and its ``fallback.<name>.`` tensors."""
     try:
-        name, channels, config = str(entry["name"]), tuple(entry["channels"]), NetConfig(**entry["net"])
+        if not isinstance(entry, dict):
+            raise TypeError(f"not a mapping: {entry!r}")
+        name = validated(Name, entry.get("name"), "name", strict=True)
+        channels = validated(Channels, entry.get("channels"), "channels", strict=True)
+        config = validated(NetConfig, entry.get("net"), "net", strict=True)
         spec.resolve_channels(channels)
     except (KeyError, TypeError, ValueError) as e:
-        raise ModelFileError(f"{path}: a fallback entry is incomplete or invalid ({e!r})") from e
+        raise ModelFileError(f"{path}: a fallback entry is incomplete or invalid ({e})") from e
     prefix = f"fallback.{name}."
     weights = {k.removeprefix(prefix): v for k, v in tensors.items() if k.startswith(prefix)}
     check_weights(path, weights, expected_weights(config, len(channels), len(classes)))

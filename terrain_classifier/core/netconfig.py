@@ -9,30 +9,35 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
-from annotated_types import Ge, Lt
+from annotated_types import Ge, Le, Lt
 
+from .schema import CHECKED
 from .stepstats import N_STATS
+
+MAX_UNITS = 4096  # an RNN or layer wider than this is a typo (its weights alone would be hundreds of MB)
 
 
 @dataclass(frozen=True)
 class NetConfig:
     """The network's shape (the field types and bounds are what the experiment config checks)."""
 
-    __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
+    __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
     cell: Literal["gru", "lstm"] = "gru"
-    hidden: Annotated[int, Ge(1)] = 48
-    layers: Annotated[int, Ge(1)] = 1
-    fc: Annotated[int, Ge(0)] = 32  # 0: no fully connected layer (plain RNN)
+    hidden: Annotated[int, Ge(1), Le(MAX_UNITS)] = 48
+    layers: Annotated[int, Ge(1), Le(8)] = 1
+    fc: Annotated[int, Ge(0), Le(MAX_UNITS)] = 32  # 0: no fully connected layer (plain RNN)
     dropout: Annotated[float, Ge(0), Lt(1)] = 0.1
     deltas: bool = True  # also feed each channel's change since the previous sample of the step
     norm: Literal["train", "causal_step", "step"] = "train"  # see normalise(); step is offline only
-    predictor_hidden: Annotated[int, Ge(0)] = 0  # > 0: a pretrained predictor GRU runs first (semi-supervised)
-    predictor_layers: Annotated[int, Ge(1)] = 1
+    predictor_hidden: Annotated[int, Ge(0), Le(MAX_UNITS)] = (
+        0  # > 0: a pretrained predictor GRU runs first (semi-supervised)
+    )
+    predictor_layers: Annotated[int, Ge(1), Le(8)] = 1
     frontend: Literal["none", "stft"] = "none"  # stft: log band powers per frame (core/frontend.py)
-    window: Annotated[int, Ge(4)] = 32  # stft: samples per frame
-    hop: Annotated[int, Ge(1)] = 16  # stft: samples between frames (the GRU advances once per hop)
-    bands: Annotated[int, Ge(1)] = 8  # stft: frequency bands per channel
+    window: Annotated[int, Ge(4), Le(4096)] = 32  # stft: samples per frame
+    hop: Annotated[int, Ge(1), Le(4096)] = 16  # stft: samples between frames (the GRU advances once per hop)
+    bands: Annotated[int, Ge(1), Le(256)] = 8  # stft: frequency bands per channel
     # stft: the DC bin's power as one more band (the frame's mean is removed first: what changes slower than a frame)
     dc: bool = False
     # mean: the head also reads the step's running mean of the (normalised) frame features, a
@@ -41,7 +46,7 @@ class NetConfig:
     pool: Literal["none", "mean", "logmean"] = "none"
     # > 0: the head also scores the pooled features through an RBF kernel against this many training
     # windows (prototypes; all of them when there are fewer), one learnt weight per prototype and class
-    prototypes: Annotated[int, Ge(0)] = 0
+    prototypes: Annotated[int, Ge(0), Le(100_000)] = 0
     # the step's statistics (each channel's mean, std, min, max, skewness, kurtosis: core/stepstats.py)
     # beside the pooled features, for the linear head and the kernel; learnt by fit.head_refit only
     stats: bool = False

@@ -10,24 +10,29 @@ duplicate channel, a subset naming a missing channel, ...).
 
 from __future__ import annotations
 
+import contextlib
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Any
 
 import yaml
-from annotated_types import Gt, MinLen
+from annotated_types import Gt, Le, MinLen
 from rosbags.interfaces import Nodetype
 
 from ..resources import find_shared
 from .cdr import TYPESTORE
 from .inputs import InputSpec, Source, shared_topic, topic_problem
+from .names import Name as RobotName
+from .schema import CHECKED, SchemaError, validated
 from .segmentation import SegmentationConfig
 from .yamlfile import load_yaml
 
 ROBOTS_DIR = "config/robots"
 HEADER = "std_msgs/msg/Header"
 NUMERIC = {"float32", "float64", "int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64", "bool"}
+MAX_SEQUENCE_INDEX = 1024
+MAX_RATE_HZ = 10_000.0  # a fused or source rate above this is no robot's sensor (a typo in the unit)
 TESTED_TYPES = (
     "geometry_msgs/msg/WrenchStamped",
     "sensor_msgs/msg/Imu",
@@ -45,27 +50,29 @@ Name = Annotated[str, MinLen(1)]
 
 @dataclass(frozen=True)
 class SourceEntry:
-    __pydantic_config__ = {"extra": "forbid"}
+    __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
     name: Name
     topic: Name
     msg_type: Name
     fields: tuple[Name, ...]
     channels: tuple[Name, ...]
-    rate_hz: Annotated[float, Gt(0)] | None = None  # where slower than sample_rate_hz: held between messages
+    rate_hz: Annotated[float, Gt(0), Le(MAX_RATE_HZ)] | None = (
+        None  # where slower than sample_rate_hz: held between messages
+    )
 
 
 @dataclass(frozen=True)
 class RobotEntry:
     """The file's shape (pydantic checks the types); :func:`load_robot` checks the meaning."""
 
-    __pydantic_config__ = {"extra": "forbid"}
+    __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
-    robot: Name
-    sample_rate_hz: Annotated[float, Gt(0)]
+    robot: RobotName
+    sample_rate_hz: Annotated[float, Gt(0), Le(MAX_RATE_HZ)]
     clock: Name
     sources: Annotated[tuple[SourceEntry, ...], MinLen(1)]
-    staleness_s: Annotated[float, Gt(0)] = 0.05
+    staleness_s: Annotated[float, Gt(0), Le(60)] = 0.05
     clock_fallbacks: tuple[Name, ...] = ()
     subsets: dict[Name, tuple[Name, ...]] = field(default_factory=dict)
     segmentation: dict[str, Any] = field(default_factory=dict)
@@ -84,10 +91,16 @@ def known_robots() -> list[str]:
     return sorted(p.stem for p in folder.glob("*.yaml")) if folder else []
 
 
+def is_robot_file(name_or_file: str | Path) -> bool:
+    """Whether ``name_or_file`` names a robot file (a path) rather than a robot in config/robots."""
+    text = str(name_or_file)
+    return Path(text).suffix in (".yaml", ".yml") or "/" in text or Path(text).is_file()
+
+
 def robot_path(name_or_file: str | Path) -> Path:
     """A robot file: a path as given, or a name looked up in config/robots."""
     text = str(name_or_file)
-    if Path(text).suffix in (".yaml", ".yml") or "/" in text or Path(text).is_file():
+    if is_robot_file(text):
         if not Path(text).is_file():
             raise RobotFileError(f"{text}: no such robot file")
         return Path(text)
@@ -125,30 +138,36 @@ def robot_spec(name_or_file: str | Path) -> InputSpec:
     return load_robot(name_or_file).spec
 
 
-def validation_line(e: Any, prefix: str = "") -> str:
-    """A pydantic ValidationError of a YAML file (robot file, CSV columns file) as one line: the key
-    (``sources[2].topic``, under ``prefix``), and what is wrong with it."""
-    err = e.errors(include_url=False)[0]
-    key = prefix + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err["loc"])
-    key = key.lstrip(".")
-    if err["type"] == "missing":
-        return f"{key} is missing"
-    if err["type"] in ("unexpected_keyword_argument", "extra_forbidden"):
-        return f"unknown key {key}"
-    if err["type"] == "value_error":  # a relation between keys (SegmentationConfig.__post_init__)
-        return f"{key}: {err['msg'].removeprefix('Value error, ')}"
-    return f"{key} = {err['input']!r} is not allowed: {err['msg'].lower()}"
-
-
-def _typed(raw: Any, where: str) -> RobotEntry:
-    from pydantic import TypeAdapter, ValidationError
-
+def _typed(raw: Any, where: str, strict: bool = False) -> RobotEntry:
     if not isinstance(raw, dict):
         raise RobotFileError(f"{where}: expected a mapping with robot, sample_rate_hz, clock, sources")
     try:
-        return TypeAdapter(RobotEntry).validate_python(raw)
-    except ValidationError as e:
-        raise RobotFileError(f"{where}: {validation_line(e)}") from None
+        return validated(RobotEntry, raw, strict=strict)
+    except SchemaError as e:
+        raise RobotFileError(f"{where}: {e}") from None
+
+
+def spec_from_dict(d: Any, where: str) -> InputSpec:
+    """The input spec a model or predictor file records (``InputSpec.to_dict``), checked as a robot
+    file is, strictly (the package wrote it as JSON: a number as text is refused). A file written
+    before the robot's name was kept gets the name of the shipped robot whose spec it equals."""
+    if not isinstance(d, dict):
+        raise RobotFileError(f"{where}: expected a mapping with robot, sample_rate_hz, clock, sources")
+    unnamed = not d.get("robot")
+    spec = _spec(_typed({**d, "robot": "unnamed"} if unnamed else d, where, strict=True), where)
+    if not unnamed:
+        return spec
+    spec = replace(spec, robot="")
+
+    def bare(s: InputSpec) -> dict[str, Any]:  # files before the name was kept have neither
+        sources = [{k: v for k, v in src.items() if k != "rate_hz"} for src in s.to_dict()["sources"]]
+        return {**s.to_dict(), "sources": sources, "robot": "", "clock_fallbacks": []}
+
+    for name in known_robots():
+        with contextlib.suppress(RobotFileError):
+            if bare(robot_spec(name)) == bare(spec):
+                return replace(spec, robot=name)
+    return spec
 
 
 def _spec(entry: RobotEntry, where: str) -> InputSpec:
@@ -221,6 +240,20 @@ def _type_problem(msg_type: str) -> str | None:
 
 def field_problem(msg_type: str, path: str) -> str | None:
     """Why ``path`` (``a.b``, ``effort[2]``) is not a numeric field of the message type, or None."""
+    problem, _ = _field(msg_type, path)
+    return problem
+
+
+def field_type(msg_type: str, path: str) -> str:
+    """The ROS base type of a numeric field (``float64``, ``int32``, ``bool``...; ValueError if none)."""
+    problem, kind = _field(msg_type, path)
+    if problem:
+        raise ValueError(problem)
+    return kind
+
+
+def _field(msg_type: str, path: str) -> tuple[str | None, str]:
+    """(why ``path`` is not a numeric field of the type or None, its base type)."""
     defs = TYPESTORE.get_msgdef(msg_type).fields
     at = msg_type
     parts = path.split(".")
@@ -228,38 +261,39 @@ def field_problem(msg_type: str, path: str) -> str | None:
         name, _, index = part.partition("[")
         kinds = dict(defs)
         if name not in kinds:
-            return f"{path!r} is not a field of {msg_type} ({at} has: {', '.join(kinds)})"
+            return f"{path!r} is not a field of {msg_type} ({at} has: {', '.join(kinds)})", ""
         kind, spec = kinds[name]
         last = i == len(parts) - 1
         if index:
             if kind not in (Nodetype.ARRAY, Nodetype.SEQUENCE) or not index.endswith("]"):
-                return f"{path!r}: {name} of {at} is not an array to index"
+                return f"{path!r}: {name} of {at} is not an array to index", ""
             try:
                 k = int(index[:-1])
             except ValueError:
-                return f"{path!r}: index {index[:-1]!r} is not a whole number"
+                return f"{path!r}: index {index[:-1]!r} is not a whole number", ""
             if k < 0 or (kind == Nodetype.ARRAY and k >= spec[1]):
-                return f"{path!r}: index {k} is outside {name} of {at}"
+                return f"{path!r}: index {k} is outside {name} of {at}", ""
+            if k >= MAX_SEQUENCE_INDEX:  # the CSV importer writes a sequence as long as its highest index
+                return f"{path!r}: index {k} is beyond the {MAX_SEQUENCE_INDEX} elements a robot file reads", ""
             kind, spec = spec[0]
         if kind == Nodetype.NAME:
             if last:
-                return f"{path!r} is a {spec} message, not a number: name one of its fields"
+                return f"{path!r} is a {spec} message, not a number: name one of its fields", ""
             defs, at = TYPESTORE.get_msgdef(spec).fields, spec
         elif kind == Nodetype.BASE and spec[0] in NUMERIC:
             if not last:
-                return f"{path!r}: {name} of {at} is a number, it has no fields"
+                return f"{path!r}: {name} of {at} is a number, it has no fields", ""
+            base = spec[0]
         else:
-            return f"{path!r} is not a number (an array needs an index: {name}[0])"
-    return None
+            return f"{path!r} is not a number (an array needs an index: {name}[0])", ""
+    return None, base
 
 
 def _check_segmentation(seg: dict[str, Any], spec: InputSpec, where: str) -> None:
-    from pydantic import TypeAdapter, ValidationError
-
     try:
-        cfg = TypeAdapter(SegmentationConfig).validate_python(seg)
-    except ValidationError as e:
-        raise RobotFileError(f"{where}: {validation_line(e, 'segmentation')}") from None
+        cfg = validated(SegmentationConfig, seg, "segmentation")
+    except SchemaError as e:
+        raise RobotFileError(f"{where}: {e}") from None
     if cfg.mode == "contact" and cfg.channel not in spec.channels:
         raise RobotFileError(
             f"{where}: segmentation.channel {cfg.channel!r} is not a channel of this robot (contact mode needs one)"

@@ -19,10 +19,13 @@ from dataclasses import asdict, dataclass
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from annotated_types import Ge, Gt
+from annotated_types import Ge, Gt, Le
 
 from .fusion import DEFAULT_WAIT_S, Fuser
 from .inputs import InputSpec
+from .schema import CHECKED
+
+MAX_STEP_S = 600.0  # s: the longest step or window a segmentation may cut
 
 
 @dataclass(frozen=True)
@@ -30,17 +33,22 @@ class SegmentationConfig:
     """How steps are cut, online and offline alike (the field types and bounds are what the
     experiment config checks; __post_init__ checks the relations between fields)."""
 
-    __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
+    __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
     mode: Literal["contact", "fixed"] = "contact"
     channel: str = "fl_force_z"
     on_threshold: float = 15.0
     off_threshold: float = 6.0
-    min_duration_s: Annotated[float, Gt(0)] = 1.5
-    max_duration_s: Annotated[float, Gt(0)] = 12.0
-    period_s: Annotated[float, Gt(0)] = 2.0  # fixed mode: window length
-    max_gap_s: Annotated[float, Gt(0)] = 0.1  # a longer gap between samples inside a step skips the step
-    min_swing_s: Annotated[float, Ge(0)] = 0.1  # the foot must stay below off_threshold this long to re-arm
+    # a step (or window) is seconds long: above MAX_STEP_S it is no gait step, and its buffer would be large
+    min_duration_s: Annotated[float, Gt(0), Le(MAX_STEP_S)] = 1.5
+    max_duration_s: Annotated[float, Gt(0), Le(MAX_STEP_S)] = 12.0
+    period_s: Annotated[float, Gt(0), Le(MAX_STEP_S)] = 2.0  # fixed mode: window length
+    max_gap_s: Annotated[float, Gt(0), Le(MAX_STEP_S)] = (
+        0.1  # a longer gap between samples inside a step skips the step
+    )
+    min_swing_s: Annotated[float, Ge(0), Le(MAX_STEP_S)] = (
+        0.1  # the foot must stay below off_threshold this long to re-arm
+    )
     # degraded mode: the reference channels in order while ``channel``'s source is silent
     fallback_channels: tuple[str, ...] = ()
 

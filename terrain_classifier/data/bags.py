@@ -21,6 +21,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from ..core.cdr import TYPESTORE
 from ..core.inputs import IMU, JOINT_STATE, WRENCH, InputSpec, MessageDecoder
+from ..core.names import name_problem
 from ..core.streaming import UNKNOWN
 from ..core.yamlfile import load_yaml
 from ..files import write_text_atomic
@@ -409,14 +410,17 @@ def _robot_hint(found: dict[str, str], spec: InputSpec) -> str:
 
 def label_problem(label: str) -> str | None:
     """Why ``label`` cannot name a terrain (None when it can): empty, blank at an end (' grass' would
-    be a terrain of its own), or the node's word for a step it will not name."""
+    be a terrain of its own), the node's word for a step it will not name, or not a name
+    (:func:`~..core.names.name_problem`: it reaches topics and file names)."""
+    if not isinstance(label, str):
+        return f"the terrain label {label!r} is not text"
     if not label.strip():
         return "an empty terrain label"
     if label != label.strip():
         return f"the terrain label {label!r} begins or ends with blanks"
     if label == UNKNOWN:
         return f"the terrain label {label!r} is what the node publishes for a step it will not name; call it otherwise"
-    return None
+    return name_problem(label, "terrain label")
 
 
 def first_label_problem(labels: Iterable[str]) -> str | None:

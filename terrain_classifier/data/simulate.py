@@ -302,31 +302,23 @@ def simulate_dataset(
     """One bag per trial under ``out`` and ``out/labels.yaml``; QCAT-sized by default."""
     from tqdm import tqdm
 
-    from .bags import refuse_taken_names, write_labels_file
+    from ..files import staged_folder
+    from .bags import read_labels_file, refuse_taken_names, write_labels_file
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     terrains = list(terrains or TERRAINS)
     speeds = list(speeds or SPEEDS)
     jobs = [(t, s, k) for t in terrains for s in speeds for k in range(trials)]
     refuse_taken_names(out, [f"{t}_s{s}_t{k:02d}" for t, s, k in jobs])
-    labels: dict[str, str] = {}
-    paths = []
-    for terrain, speed, k in tqdm(jobs, desc="simulate", unit="bag", disable=not progress, leave=False):
-        name = f"{terrain}_s{speed}_t{k:02d}"
-        s = trial_seed(seed, terrain, speed, k)
-        rec = simulate([terrain] * steps, speed, s)
-        write_bag(rec, out / name, storage, seed=s)
-        labels[name] = terrain
-        paths.append(out / name)
-    write_labels_file(out, {**_existing_labels(out), **labels}, robot="dyret")
-    return paths
-
-
-def _existing_labels(out: Path) -> dict[str, str]:
-    from .bags import read_labels_file
-
-    return read_labels_file(out)
+    labels = read_labels_file(out) if out.is_dir() else {}  # bags added to a folder keep its labels
+    with staged_folder(out) as stage:
+        for terrain, speed, k in tqdm(jobs, desc="simulate", unit="bag", disable=not progress, leave=False):
+            name = f"{terrain}_s{speed}_t{k:02d}"
+            s = trial_seed(seed, terrain, speed, k)
+            write_bag(simulate([terrain] * steps, speed, s), stage / name, storage, seed=s)
+            labels[name] = terrain
+        write_labels_file(stage, labels, robot="dyret")
+    return [out / f"{t}_s{s}_t{k:02d}" for t, s, k in jobs]
 
 
 def simulate_walk(

@@ -22,7 +22,8 @@ from ..core.estimate import EstimateSettings
 from ..core.inputs import InputSpec, topic_problem
 from ..core.netconfig import NetConfig
 from ..core.novelty import NoveltyInputs
-from ..core.robots import RobotFileError, load_robot, robot_spec
+from ..core.robots import RobotFileError, is_robot_file, load_robot, robot_spec
+from ..core.schema import CHECKED
 from ..core.segmentation import SegmentationConfig
 from ..core.yamlfile import load_yaml
 from ..data.bags import GROUND_TRUTH_TOPIC
@@ -45,7 +46,7 @@ RefitCvPrototypes = Literal["all", "training"]
 
 @dataclass(frozen=True)
 class DataConfig:
-    __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
+    __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
     robot: str = "dyret"  # a robot name (config/robots/NAME.yaml) or a robot file: topics, fields, channels, rate
     sensors: str | tuple[str, ...] = "all"  # a subset name of the robot, or channel names
@@ -59,20 +60,22 @@ class DataConfig:
 
 @dataclass(frozen=True)
 class FitConfig:
-    __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
+    __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
     lr: Annotated[float, Gt(0), Le(1)] = 5e-3
-    batch_size: Annotated[int, Ge(1)] = 64
-    l2: Annotated[float, Ge(0)] = 1e-4  # on weights (not biases), as in the paper
-    max_epochs: Annotated[int, Ge(1)] = 40
-    patience: Annotated[int, Ge(1)] = 15  # epochs without validation improvement before stopping
-    lr_drop_patience: Annotated[int, Ge(0)] = 5  # epochs without improvement before the learning rate drops
+    batch_size: Annotated[int, Ge(1), Le(65_536)] = 64
+    l2: Annotated[float, Ge(0), Le(1)] = 1e-4  # on weights (not biases), as in the paper
+    max_epochs: Annotated[int, Ge(1), Le(100_000)] = 40
+    patience: Annotated[int, Ge(1), Le(100_000)] = 15  # epochs without validation improvement before stopping
+    lr_drop_patience: Annotated[int, Ge(0), Le(100_000)] = (
+        5  # epochs without improvement before the learning rate drops
+    )
     lr_drop_factor: Annotated[float, Gt(0), Lt(1)] = 0.2
-    min_lr: Annotated[float, Ge(0)] = 5e-5
+    min_lr: Annotated[float, Ge(0), Le(1)] = 5e-5
     val_fraction: Annotated[float, Gt(0), Le(0.5)] = 0.2  # of the training groups, for model selection
-    grad_clip: Annotated[float, Ge(0)] = 1.0  # 0: no clipping
-    seed: Annotated[int, Ge(0)] = 0
-    threads: Annotated[int, Ge(0)] = 0  # torch threads; 0 keeps torch's default
+    grad_clip: Annotated[float, Ge(0), Le(1e6)] = 1.0  # 0: no clipping
+    seed: Annotated[int, Ge(0), Le(2**32 - 1)] = 0
+    threads: Annotated[int, Ge(0), Le(1024)] = 0  # torch threads; 0 keeps torch's default
     device: Literal["auto", "cpu", "cuda"] = "auto"  # auto: CUDA when present
     augment_gain: Annotated[float, Ge(0), Le(1)] = 0.0  # sigma of a log-normal gain per channel and example
     # probability that a training example is read shifted by a random offset into the next example of
@@ -125,7 +128,7 @@ SECTIONS = {
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    __pydantic_config__ = {"extra": "forbid"}  # unknown keys are errors when the experiment config is read
+    __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
     data: DataConfig = field(default_factory=DataConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
@@ -289,6 +292,9 @@ def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str
         raise ConfigError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{p}: expected a mapping of sections {list(SECTIONS)}, found {type(raw).__name__}")
+    data = raw.get("data")
+    if isinstance(data, dict) and isinstance(data.get("robot"), str) and is_robot_file(data["robot"]):
+        data["robot"] = str(p.parent / data["robot"])  # a robot file beside the config (absolute stays as it is)
     if "base" not in raw:
         return raw
     base = raw.pop("base")
@@ -307,6 +313,28 @@ def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str
         else:  # not a mapping (or a new section): validate() names what is wrong with it
             merged[name] = section
     return merged
+
+
+def config_files(path: str | Path) -> list[Path]:
+    """The files a YAML config reads: itself, its chain of bases, and each robot file they name (not
+    checked: what cannot be read is refused when the config is loaded); a model file alone."""
+    files, p = [], Path(path)
+    while p.is_file() and p not in files:
+        files.append(p)
+        if p.suffix not in (".yaml", ".yml"):
+            break
+        try:
+            raw = load_yaml(p.read_text()) or {}
+        except (yaml.YAMLError, OSError, UnicodeDecodeError):
+            break
+        data = raw.get("data") if isinstance(raw, dict) else None
+        if isinstance(data, dict) and isinstance(data.get("robot"), str) and is_robot_file(data["robot"]):
+            files.append(p.parent / data["robot"])
+        base = raw.get("base") if isinstance(raw, dict) else None
+        if not isinstance(base, str):
+            break
+        p = p.parent / base
+    return files
 
 
 def default_config_path(robot: str = "dyret") -> Path | None:

@@ -29,8 +29,10 @@ import numpy as np
 import yaml
 from annotated_types import MinLen
 
-from ...core.robots import Robot, load_robot, validation_line
+from ...core.robots import Robot, field_type, load_robot
+from ...core.schema import CHECKED, validation_line
 from ...core.yamlfile import load_yaml
+from ...files import staged_folder
 from ..bags import (
     GROUND_TRUTH_TOPIC,
     BagWriter,
@@ -44,11 +46,12 @@ from ..bags import (
 from . import ImportFormatError, separator_hint
 
 UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+MAX_TIME_S = float(2**31 - 1)  # builtin_interfaces/Time's sec is an int32
 
 
 @dataclass(frozen=True)
 class LabelSource:
-    __pydantic_config__ = {"extra": "forbid"}
+    __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
     column: str | None = None
     folder: bool = False
@@ -57,7 +60,7 @@ class LabelSource:
 
 @dataclass(frozen=True)
 class ColumnsMap:
-    __pydantic_config__ = {"extra": "forbid"}
+    __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
     time: Annotated[str, MinLen(1)]
     channels: dict[str, str]
@@ -133,6 +136,13 @@ def _read_log(path: Path, cmap: ColumnsMap) -> Log:
     bad = np.flatnonzero(~np.isfinite(times))
     if len(bad):
         raise ImportFormatError(f"{path}:{body[bad[0]][0]}: column {cmap.time}: no time")
+    # a log that starts below 0 is shifted to start at 0 (_write_bag): its span must fit too
+    far = np.flatnonzero((np.abs(times) > MAX_TIME_S) | (times + max(0.0, -float(times.min())) > MAX_TIME_S))
+    if len(far):
+        raise ImportFormatError(
+            f"{path}:{body[far[0]][0]}: column {cmap.time}: {times[far[0]]:g} s is beyond a ROS time stamp "
+            f"(at most {MAX_TIME_S:g} s from 0)"
+        )
     back = np.flatnonzero(np.diff(times) < 0)
     if len(back):
         raise ImportFormatError(f"{path}:{body[back[0] + 1][0]}: column {cmap.time}: time goes backwards")
@@ -147,8 +157,32 @@ def _read_log(path: Path, cmap: ColumnsMap) -> Log:
     return Log(path, times, values, [line for line, _ in body], labels)
 
 
+def _check_cells(log: Log, robot: Robot, columns: dict[str, str]) -> None:
+    """Every cell fits the message field it becomes (a whole number for an integer field, within the
+    field type's range), checked before the first bag is written."""
+    for s in robot.spec.sources:
+        for f, c in zip(s.fields, s.channels):
+            kind = field_type(s.msg_type, f)
+            values = log.values[c]
+            given = np.isfinite(values)
+            if kind in ("float32", "float64"):
+                fits = np.abs(values) <= np.finfo(kind).max
+            else:
+                info = np.iinfo(np.int64 if kind == "bool" else kind)
+                low, high = (0, 1) if kind == "bool" else (info.min, info.max)
+                fits = (values >= low) & (values <= high) & (values == np.round(values))
+            bad = np.flatnonzero(given & ~fits)
+            if len(bad):
+                k = bad[0]
+                raise ImportFormatError(
+                    f"{log.path}:{log.lines[k]}: column {columns[c]}: {values[k]!r} does not fit {s.msg_type} "
+                    f"field {f} ({kind})"
+                )
+
+
 def _check_sources(log: Log, robot: Robot, columns: dict[str, str]) -> None:
-    """A row must give all of a source's channels or none."""
+    """A row must give all of a source's channels or none; each cell fits its field (:func:`_check_cells`)."""
+    _check_cells(log, robot, columns)
     for s in robot.spec.sources:
         present = np.stack([np.isfinite(log.values[c]) for c in s.channels])
         partial = np.flatnonzero(present.any(axis=0) & ~present.all(axis=0))
@@ -210,14 +244,13 @@ def import_csv(
     names = [str(p.relative_to(src).with_suffix("")).replace("/", "_") for p in files]
     labels: dict[str, str] = {}
     refuse_taken_names(out, names, "import into another --out")
-    written = []
-    for name, log in zip(names, logs):
-        _write_bag(out / name, log, robot, storage, label_topic)
-        if len(set(log.labels)) == 1:
-            labels[name] = log.labels[0]
-        written.append(out / name)
-    write_labels_file(out, labels, robot.name)
-    return written
+    with staged_folder(out) as stage:
+        for name, log in zip(names, logs):
+            _write_bag(stage / name, log, robot, storage, label_topic)
+            if len(set(log.labels)) == 1:
+                labels[name] = log.labels[0]
+        write_labels_file(stage, labels, robot.name)
+    return [out / name for name in names]
 
 
 def _write_bag(path: Path, log: Log, robot: Robot, storage: str, label_topic: str) -> None:

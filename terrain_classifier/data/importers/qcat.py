@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ...core.robots import robot_spec
-from ...files import write_text_atomic
+from ...files import staged_folder, write_text_atomic
 from ..bags import GROUND_TRUTH_TOPIC, BagWriter, header, imu_msg, refuse_taken_names, wrench_msg, write_labels_file
 from ..simulate import DYRET_FEET, TERRAINS, Recording
 from . import ImportFormatError, read_columns
@@ -73,8 +74,15 @@ def import_qcat(src: str | Path, out: str | Path, storage: str = "mcap") -> list
                 raise ImportFormatError(f"{raw_csv}: no rows for eval_id {trial}, which {imu_csv.name} has")
             names.append(f"{TERRAINS[t]}_s{s}_t{trial:02d}")
     refuse_taken_names(out, names, "import into another --out")
+    with staged_folder(out) as stage:
+        labels = _write_bags(tables, stage, storage)
+        write_labels_file(stage, labels, robot="dyret")
+    return [out / name for name in labels]
+
+
+def _write_bags(tables: list[tuple[Any, ...]], out: Path, storage: str) -> dict[str, str]:
+    """A bag per trial under ``out``; each bag's terrain."""
     labels: dict[str, str] = {}
-    paths = []
     for t, s, raw_csv, imu_csv, imu, force in tables:
         terrain = TERRAINS[t]
         for trial in np.unique(imu["eval_id"]).astype(int):
@@ -100,9 +108,7 @@ def import_qcat(src: str | Path, out: str | Path, storage: str = "mcap") -> list
                 for b in np.linspace(T0, t_end, STEPS_PER_TRIAL + 1)[:-1]:
                     bag.add(GROUND_TRUTH_TOPIC, float(b), header(float(b), terrain))
             labels[name] = terrain
-            paths.append(out / name)
-    write_labels_file(out, labels, robot="dyret")
-    return paths
+    return labels
 
 
 def write_qcat_csv(folder: str | Path, terrain: str, speed: int, trials: list[Recording]) -> tuple[Path, Path]:

@@ -21,7 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from ...core.fusion import RATE_TOLERANCE  # as the loaders' and the node's `another rate` check
+from ...core.inputs import InputSpec
 from ...core.robots import robot_spec
+from ...files import staged_folder
 from ..bags import BagWriter, imu_msg, joint_state_msg, refuse_taken_names, write_labels_file
 from . import ImportFormatError, read_columns
 
@@ -108,19 +110,24 @@ def import_wheeled(
         runs.append((cls, run, imu, pro))
     refuse_taken_names(out, [f"{cls.lower()}_{run}" for cls, run, _, _ in runs], "import into another --out")
     labels: dict[str, str] = {}
-    paths = []
     husky = robot_spec(robot)  # the topics
-    for cls, run, imu, pro in runs:
-        name = f"{cls.lower()}_{run}"
-        with BagWriter(out / name, storage) as bag:
-            gyro = np.stack([imu["wx"], imu["wy"], imu["wz"]], 1)
-            acc = np.stack([imu["ax"], imu["ay"], imu["az"]], 1)
-            for t, g, a in zip(imu["time"], gyro, acc):
-                bag.add(husky.source("imu").topic, T0 + t, imu_msg(T0 + float(t), None, g, a))
-            for t, vl, vr, cl, cr in zip(pro["time"], pro["velL"], pro["velR"], pro["curL"], pro["curR"]):
-                msg = joint_state_msg(T0 + float(t), ["left", "right"], np.array([vl, vr]), np.array([cl, cr]))
-                bag.add(husky.source("wheels").topic, T0 + t, msg)
-        labels[name] = cls.lower()
-        paths.append(out / name)
-    write_labels_file(out, labels, robot=robot)
-    return paths
+    with staged_folder(out) as stage:
+        for cls, run, imu, pro in runs:
+            name = f"{cls.lower()}_{run}"
+            _write_run(stage / name, imu, pro, husky, storage)
+            labels[name] = cls.lower()
+        write_labels_file(stage, labels, robot=robot)
+    return [out / name for name in labels]
+
+
+def _write_run(
+    path: Path, imu: dict[str, np.ndarray], pro: dict[str, np.ndarray], husky: InputSpec, storage: str
+) -> None:
+    with BagWriter(path, storage) as bag:
+        gyro = np.stack([imu["wx"], imu["wy"], imu["wz"]], 1)
+        acc = np.stack([imu["ax"], imu["ay"], imu["az"]], 1)
+        for t, g, a in zip(imu["time"], gyro, acc):
+            bag.add(husky.source("imu").topic, T0 + t, imu_msg(T0 + float(t), None, g, a))
+        for t, vl, vr, cl, cr in zip(pro["time"], pro["velL"], pro["velR"], pro["curL"], pro["curR"]):
+            msg = joint_state_msg(T0 + float(t), ["left", "right"], np.array([vl, vr]), np.array([cl, cr]))
+            bag.add(husky.source("wheels").topic, T0 + t, msg)
