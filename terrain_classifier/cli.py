@@ -610,6 +610,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f"skipped steps: {report.skipped}", file=sys.stderr)
     if report.dropped:
         print(f"dropped samples: {report.dropped}", file=sys.stderr)
+    if report.damaged:
+        print(f"damaged messages (cannot be decoded, left out): {report.damaged}", file=sys.stderr)
     if report.missing and not report.steps:  # else the degraded steps say it (and one at a bag's start is usual)
         print(f"samples without a source (degraded mode): {report.missing}", file=sys.stderr)
     for line in [*report.stamp_problems(), *report.rate_problems]:
@@ -638,9 +640,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_play(args: argparse.Namespace) -> int:
     import rclpy
 
+    from .ros.arguments import init
     from .ros.player import play
 
-    rclpy.init(args=["terrain", *args.ros_args])  # --ros-args -r FROM:=TO: its publishers' topics remapped
+    problem = init(["terrain", *args.ros_args])  # --ros-args -r FROM:=TO: its publishers' topics remapped
+    if problem:
+        raise ValueError(problem)
     node = rclpy.create_node("terrain_player")
     try:
         sent = play(node, args.bag, rate=args.rate, clock=args.clock)

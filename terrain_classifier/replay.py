@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ class ReplayReport:
     clock_topic: str = ""  # the model's clock source, and the fusion's wait (what off_clock is measured by)
     wait_s: float = 0.0
     rate_problems: list[str] = field(default_factory=list)  # bags whose clock ticks at another rate than the model's
+    damaged: dict[str, int] = field(default_factory=dict)  # per topic: records that cannot be decoded, left out
 
     @property
     def scored(self) -> list[dict[str, Any]]:
@@ -67,6 +69,7 @@ class ReplayReport:
             "missing": self.missing,
             "off_clock": self.off_clock,
             "rate_problems": self.rate_problems,
+            "damaged": self.damaged,
         }
 
     def stamp_problems(self) -> list[str]:
@@ -101,13 +104,16 @@ def replay_bag(
     track = read_label_track(bag, label_topic) if label is None else None
     results: list[StepResult] = []
     push = pipeline.push
-    for source, stamp, values in source_messages(bag, pipeline.spec):
+    damaged: Counter[str] = Counter()
+    for source, stamp, values in source_messages(bag, pipeline.spec, damaged):
         closed = push(source, stamp, values)
         if closed:  # most messages close no step
             results += [r for r in closed if r.ok]
     for r in results:
         truth = label if label is not None else (track.for_step(r.start, r.end) if track else None)
         report.steps.append({"bag": str(bag), "truth": truth, **r.to_dict()})
+    for k, v in damaged.items():
+        report.damaged[k] = report.damaged.get(k, 0) + v
     for k, v in pipeline.results.items():
         if k.startswith("skipped_"):
             report.skipped[k[8:]] = report.skipped.get(k[8:], 0) + v

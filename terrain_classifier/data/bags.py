@@ -8,7 +8,9 @@ frame_id = terrain; the simulator's ground truth) or ``std_msgs/msg/String`` (lo
 from __future__ import annotations
 
 import bisect
+import math
 import shutil
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -282,20 +284,33 @@ def deserialize(path: str | Path, topic: str, msgtype: str, data: Any) -> Any:
         raise BagError(f"{path}: cannot decode a {msgtype} message on {topic} ({e})") from e
 
 
-def source_messages(path: str | Path, spec: InputSpec) -> Iterator[tuple[int, float, list[float]]]:
+def source_messages(
+    path: str | Path, spec: InputSpec, damaged: Counter[str] | None = None
+) -> Iterator[tuple[int, float, list[float]]]:
     """(source index, header stamp, values) for each message of the spec's topics, in log-time order.
 
-    Read from the CDR bytes where the message layout allows (as the node does), else deserialised."""
+    Read from the CDR bytes where the message layout allows (as the node does), else deserialised. A
+    message whose bytes cannot be decoded (a damaged record: cut short, or of another type) is left
+    out and counted in ``damaged`` by topic, so it is reported as damaged, not as a missed or
+    non-finite sample; without ``damaged`` it refuses the bag (BagError)."""
     decode = MessageDecoder(spec)
     raw_readers = {t: decode.raw_reader(t) for t in spec.topics if decode.reads_raw(t)}
     for topic, msgtype, raw in read_records(path, list(spec.topics)):
         reader = raw_readers.get(topic)
-        if reader is not None:
+        try:
+            if reader is None:
+                yield decode(topic, deserialize(path, topic, msgtype, raw))
+                continue
             source, read = reader
             stamp, values = read(raw)
-            yield source, stamp, values
-        else:
-            yield decode(topic, deserialize(path, topic, msgtype, raw))
+            if math.isnan(stamp):  # the reader's word for bytes it cannot read: a stamp is two integers
+                raise BagError(f"{path}: cannot decode a {msgtype} message on {topic} (its bytes are cut short)")
+        except BagError:
+            if damaged is None:
+                raise
+            damaged[topic] += 1
+            continue
+        yield source, stamp, values
 
 
 def copy_bag(

@@ -29,6 +29,7 @@ class LoadReport:
     dropped_samples: Counter[str] = field(default_factory=Counter)
     skipped_bags: dict[str, str] = field(default_factory=dict)
     off_rate_bags: dict[str, str] = field(default_factory=dict)  # bags whose clock ticks at another rate, why
+    damaged_messages: Counter[str] = field(default_factory=Counter)  # per topic: records that cannot be decoded
 
     def summary(self) -> list[str]:
         parts = []
@@ -40,6 +41,8 @@ class LoadReport:
             parts.append(f"skipped bags: {len(self.skipped_bags)}")
         if self.off_rate_bags:
             parts.append(f"bags at another rate than the robot file's: {len(self.off_rate_bags)}")
+        if self.damaged_messages:
+            parts.append(f"damaged messages (cannot be decoded, left out): {dict(self.damaged_messages)}")
         return parts
 
 
@@ -113,17 +116,22 @@ class Examples:
 
 
 def cut_steps(
-    path: str | Path, spec: InputSpec, seg: SegmentationConfig, degraded: bool = False
+    path: str | Path,
+    spec: InputSpec,
+    seg: SegmentationConfig,
+    degraded: bool = False,
+    damaged: Counter[str] | None = None,
 ) -> tuple[list[tuple[StepEnd, np.ndarray]], StepCutter]:
     """All usable steps of one bag, with their samples, as the node would cut them (``degraded``: in
-    its degraded mode, as the node and replay run by default, a silent source's channels NaN)."""
+    its degraded mode, as the node and replay run by default, a silent source's channels NaN); the
+    records that cannot be decoded counted in ``damaged`` (:func:`~.bags.source_messages`)."""
     check_topics(path, spec)
     cutter = StepCutter(
         spec, seg, fill_missing=degraded, silent_after_s=DEFAULT_SILENT_AFTER_S if degraded else math.inf
     )
     steps: list[tuple[StepEnd, np.ndarray]] = []
     buf: list[np.ndarray] = []
-    for source, stamp, values in source_messages(path, spec):
+    for source, stamp, values in source_messages(path, spec, damaged):
         for closed, sample in cutter.push(source, stamp, values):
             if closed is not None:
                 if closed.ok and buf:
@@ -164,7 +172,7 @@ def bag_steps(
         track = None if file_label is not None else read_label_track(bag, label_topic)
         if require_labels and file_label is None and track is None:
             raise BagError(f"{bag}: no label (not in labels.yaml, no {label_topic} topic)")
-        steps, cutter = cut_steps(bag, spec, seg, degraded)
+        steps, cutter = cut_steps(bag, spec, seg, degraded, out.report.damaged_messages)
     except BagError as e:
         out.report.skipped_bags[name] = str(e)
         return out
@@ -226,6 +234,7 @@ def merge_examples(channels: tuple[str, ...], parts: list[Examples]) -> Examples
         out.report.dropped_samples.update(part.report.dropped_samples)
         out.report.skipped_bags.update(part.report.skipped_bags)
         out.report.off_rate_bags.update(part.report.off_rate_bags)
+        out.report.damaged_messages.update(part.report.damaged_messages)
     return out
 
 
@@ -235,24 +244,30 @@ def examples_to_json(e: Examples) -> dict:
     return {"x": list(e.x), "labels": e.labels, "groups": e.groups, "recordings": e.recordings,
             "spans": [list(s) for s in e.spans], "channels": list(e.channels), "skipped_steps": dict(r.skipped_steps),
             "dropped_samples": dict(r.dropped_samples), "skipped_bags": r.skipped_bags,
-            "off_rate_bags": r.off_rate_bags}  # fmt: skip
+            "off_rate_bags": r.off_rate_bags, "damaged_messages": dict(r.damaged_messages)}  # fmt: skip
 
 
 def examples_from_json(d: dict) -> Examples:
     report = LoadReport(
-        Counter(d["skipped_steps"]), Counter(d["dropped_samples"]), dict(d["skipped_bags"]), dict(d["off_rate_bags"])
+        Counter(d["skipped_steps"]),
+        Counter(d["dropped_samples"]),
+        dict(d["skipped_bags"]),
+        dict(d["off_rate_bags"]),
+        Counter(d.get("damaged_messages", {})),
     )
     spans = [(float(a), float(b)) for a, b in d["spans"]]
     return Examples(list(d["x"]), d["labels"], d["groups"], d["recordings"], spans, tuple(d["channels"]), report)
 
 
-def fuse_bag(path: str | Path, spec: InputSpec) -> tuple[np.ndarray, np.ndarray, Fuser]:
+def fuse_bag(
+    path: str | Path, spec: InputSpec, damaged: Counter[str] | None = None
+) -> tuple[np.ndarray, np.ndarray, Fuser]:
     """All fused samples of a bag as (stamps, samples), and the fuser (its drop, off-clock and rate
-    figures)."""
+    figures); the records that cannot be decoded counted in ``damaged``."""
     check_topics(path, spec)
     fuser = Fuser(spec)
     ts, xs = [], []
-    for source, stamp, values in source_messages(path, spec):
+    for source, stamp, values in source_messages(path, spec, damaged):
         for t, x in fuser.push(source, stamp, values):
             ts.append(t)
             xs.append(x)

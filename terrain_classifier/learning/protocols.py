@@ -67,7 +67,7 @@ def _partitions(
                 if track is None or len(set(track.labels)) != 1:
                     raise BagError(f"{bag}: the partition protocol needs one label per bag (labels.yaml)")
                 label = track.labels[0]
-            ts, xs, fuser = fuse_bag(bag, spec)
+            ts, xs, fuser = fuse_bag(bag, spec, report.damaged_messages)
         except BagError as e:
             report.skipped_bags[str(bag)] = str(e)
             continue

@@ -22,6 +22,7 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Iterable
+from dataclasses import dataclass
 from traceback import format_exc
 from typing import Any
 
@@ -44,6 +45,7 @@ from ..core.inputs import InputSpec
 from ..core.modelfile import PRIMARY, ModelFile, load_model_file
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
+from .arguments import before_ros_args, init
 from .participant import (
     RECEIVE_BUFFER_BYTES,
     nudge,
@@ -64,6 +66,69 @@ NODE_NAME = "terrain_classifier"
 # parameters read by a lifecycle transition: settable before it only (ClassifierNode._on_parameters)
 READ_AT_CONFIGURE = ("model_path", "topics", "switch_probability", "degraded", "silent_after_s", "fusion_wait_s")
 READ_AT_ACTIVATE = ("qos_depth", "reliable")
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One of the node's parameters: its default (which sets its type), what it does, its range."""
+
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    type: int | None = None  # a ParameterType, where the default does not tell it (a string array)
+
+
+PARAMETERS = (
+    Parameter("model_path", "", "model file; empty: the shipped model (read at configure)"),
+    Parameter("min_confidence", 0.0, "publish 'unknown' when the best probability is below this", 0.0, 1.0),
+    Parameter(
+        "topics",
+        [""],
+        "source=topic overrides, e.g. fl=/dyret/sensor/contact/fl; empty: the model's (read at configure)",
+        type=ParameterType.PARAMETER_STRING_ARRAY,
+    ),
+    Parameter(
+        "qos_depth", 100,
+        "subscription queue depth (messages kept per input while the node is busy; read at activate)", 1, 100_000,
+    ),
+    Parameter("reliable", False, "reliable subscriptions (default: best effort; read at activate)"),
+    Parameter(
+        "degraded", True,
+        "go on without a silent source: the model file's fallbacks, else 'unknown' steps (read at configure)",
+    ),
+    Parameter(
+        "silent_after_s", DEFAULT_SILENT_AFTER_S,
+        "a source missing this long in a step takes the models that need it out (degraded mode; read at configure)",
+        0.0, 10.0,
+    ),
+    Parameter(
+        "fusion_wait_s", DEFAULT_WAIT_S,
+        "s of stamps a sample waits for a topic that arrives late (a silent one is seen after this long); "
+        "raise it where topics lag more (a loaded machine, a bag played fast; read at configure)",
+        0.01, 30.0,
+    ),
+    Parameter(
+        "discovery_retries", 3,
+        "autostart: throwaway DDS participants, one at a time, "
+        "while an input has no publisher (Fast DDS can miss a publisher's first answer); 0: none",
+        0, 10,
+    ),
+    Parameter(
+        "discovery_retry_s", 0.3, "autostart: s to wait for every input's publisher in the graph, per look", 0.05, 10.0
+    ),
+    Parameter("diagnostics_period", 1.0, "seconds between /diagnostics", 0.05, 3600.0),
+    Parameter(
+        "switch_probability", -1.0,
+        "the terrain filter's prior that the terrain changes from one step to the next; "
+        f"-1: the model's (its estimate settings; {DEFAULT_SWITCH_PROBABILITY} for a model without; "
+        "read at configure)",
+        -1.0, 0.99,
+    ),
+)  # fmt: skip
+PARAMETER_NAMES = tuple(p.name for p in PARAMETERS)
+UNDECLARED = "parameters given that the node does not have"
 
 
 class Refused(RuntimeError):
@@ -277,64 +342,22 @@ class ClassifierNode(LifecycleNode):
         return self._state_machine.current_state[1]
 
     def _declare_parameters(self) -> None:
-        """Every parameter, with its descriptor (ranges where they apply; read-only unless it can change:
-        ``min_confidence`` live, the READ_AT_CONFIGURE and READ_AT_ACTIVATE ones before that transition)."""
-
-        def d(name: str, default: Any, description: str, **kind: Any) -> None:
-            settable = name == "min_confidence" or name in READ_AT_CONFIGURE or name in READ_AT_ACTIVATE
-            descriptor = ParameterDescriptor(description=description, read_only=not settable, **kind)
-            self.declare_parameter(name, default, descriptor)
-
-        def ranged(name: str, default: float, lo: float, hi: float, description: str) -> None:
-            """A float parameter within [lo, hi], or an integer one when ``default`` is an int."""
-            if isinstance(default, int):
-                d(name, default, description, integer_range=[IntegerRange(from_value=int(lo), to_value=int(hi))])
-            else:
-                d(name, default, description, floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])
-
-        d("model_path", "", "model file; empty: the shipped model (read at configure)")
-        ranged("min_confidence", 0.0, 0.0, 1.0, "publish 'unknown' when the best probability is below this")
-        d(
-            "topics",
-            [""],
-            "source=topic overrides, e.g. fl=/dyret/sensor/contact/fl; empty: the model's (read at configure)",
-            type=ParameterType.PARAMETER_STRING_ARRAY,
-        )
-        ranged(
-            "qos_depth", 100, 1, 100_000,
-            "subscription queue depth (messages kept per input while the node is busy; read at activate)",
-        )  # fmt: skip
-        d("reliable", False, "reliable subscriptions (default: best effort; read at activate)")
-        d(
-            "degraded",
-            True,
-            "go on without a silent source: the model file's fallbacks, else 'unknown' steps (read at configure)",
-        )
-        ranged(
-            "silent_after_s", DEFAULT_SILENT_AFTER_S, 0.0, 10.0,
-            "a source missing this long in a step takes the models that need it out (degraded mode; read at configure)",
-        )  # fmt: skip
-        ranged(
-            "fusion_wait_s", DEFAULT_WAIT_S, 0.01, 30.0,
-            "s of stamps a sample waits for a topic that arrives late (a silent one is seen after this long); "
-            "raise it where topics lag more (a loaded machine, a bag played fast; read at configure)",
-        )  # fmt: skip
-        ranged(
-            "discovery_retries", 3, 0, 10,
-            "autostart: throwaway DDS participants, one at a time, "
-            "while an input has no publisher (Fast DDS can miss a publisher's first answer); 0: none",
-        )  # fmt: skip
-        ranged(
-            "discovery_retry_s", 0.3, 0.05, 10.0,
-            "autostart: s to wait for every input's publisher in the graph, per look",
-        )  # fmt: skip
-        ranged("diagnostics_period", 1.0, 0.05, 3600.0, "seconds between /diagnostics")
-        ranged(
-            "switch_probability", -1.0, -1.0, 0.99,
-            "the terrain filter's prior that the terrain changes from one step to the next; "
-            f"-1: the model's (its estimate settings; {DEFAULT_SWITCH_PROBABILITY} for a model without; "
-            "read at configure)",
-        )  # fmt: skip
+        """Every parameter of PARAMETERS, with its descriptor (ranges where they apply; read-only
+        unless it can change: ``min_confidence`` live, the READ_AT_CONFIGURE and READ_AT_ACTIVATE ones
+        before that transition); those a parameter file gives that are none of them, warned of."""
+        for p in PARAMETERS:
+            settable = p.name == "min_confidence" or p.name in READ_AT_CONFIGURE or p.name in READ_AT_ACTIVATE
+            kind: dict[str, Any] = {"type": p.type} if p.type is not None else {}
+            if p.low is not None and isinstance(p.default, int):
+                kind["integer_range"] = [IntegerRange(from_value=int(p.low), to_value=int(p.high))]
+            elif p.low is not None:
+                kind["floating_point_range"] = [FloatingPointRange(from_value=p.low, to_value=p.high)]
+            descriptor = ParameterDescriptor(description=p.description, read_only=not settable, **kind)
+            self.declare_parameter(p.name, p.default, descriptor)
+        # a typo in a parameter file (model_pth) would leave the default in force without a word
+        self.undeclared = sorted(set(self._parameter_overrides) - set(self._parameters))
+        if self.undeclared:
+            self.get_logger().warn(f"{UNDECLARED}: {', '.join(self.undeclared)} (known: {', '.join(PARAMETER_NAMES)})")
 
     def _subscribe(self, spec: InputSpec) -> list[Any]:
         """One sensor-data subscription per input source (best effort unless ``reliable``)."""
@@ -542,6 +565,10 @@ class ClassifierNode(LifecycleNode):
         return out
 
     def _send_status(self, level: bytes, message: str, kv: list[KeyValue]) -> None:
+        if self.undeclared:  # said in every report, not only in the start-up log
+            kv = [*kv, KeyValue(key=UNDECLARED, value=", ".join(self.undeclared))]
+            level = max(level, DiagnosticStatus.WARN)
+            message += f"; {UNDECLARED}: {', '.join(self.undeclared)}"
         robot = self.model.spec.robot if self.model is not None else ""
         name = f"{self.get_fully_qualified_name().lstrip('/')}: inputs and steps"  # two robots' nodes apart
         status = DiagnosticStatus(level=level, name=name, message=message, hardware_id=robot, values=kv)
@@ -604,13 +631,38 @@ def _configure_and_activate(node: ClassifierNode, nudge_reaches_node: bool) -> N
     node.trigger_activate()
 
 
+def usage() -> str:
+    """What ``classifier_node --help`` prints: the command line and every parameter."""
+    lines = [
+        "usage: classifier_node [--no-autostart] [--ros-args -p NAME:=VALUE | --params-file FILE | -r FROM:=TO ...]",
+        "",
+        "The terrain classifier as a managed (lifecycle) node. With autostart (the default) it configures and",
+        "activates itself; --no-autostart leaves that to a lifecycle manager (ros2 lifecycle set).",
+        "",
+        "parameters:",
+    ]
+    for p in PARAMETERS:
+        shown = p.default if p.type is None else "[]"
+        bounds = f", in [{p.low:g}, {p.high:g}]" if p.low is not None else ""
+        lines.append(f"  {p.name} (default {shown!r}{bounds}): {p.description}")
+    return "\n".join(lines)
+
+
 def main(args: list[str] | None = None) -> int:
     """``classifier_node [--no-autostart] [--ros-args ...]``: with autostart (the default) the node
     configures and activates itself; without, a lifecycle manager (``ros2 lifecycle set``) does."""
     from threadpoolctl import threadpool_limits
 
     args = list(sys.argv if args is None else args)
-    autostart = "--no-autostart" not in args
+    own = before_ros_args(args)[1:]
+    if "-h" in own or "--help" in own:
+        print(usage())
+        return 0
+    unknown = [a for a in own if a not in ("--autostart", "--no-autostart")]
+    if unknown:
+        print(f"{NODE_NAME}: unknown argument {unknown[0]!r} (classifier_node --help)", file=sys.stderr)
+        return 2
+    autostart = "--no-autostart" not in own
     args = [a for a in args if a not in ("--autostart", "--no-autostart")]
     # one BLAS thread: the node's products are small (the novelty score at a step's end is one
     # 422 by 422 x 422 product, about 0.1 ms), and waking OpenBLAS's worker threads for it cost the
@@ -621,7 +673,12 @@ def main(args: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"{NODE_NAME}: {e}", file=sys.stderr)
         return 2
-    rclpy.init(args=args)
+    problem = init(args)
+    if problem:
+        print(f"{NODE_NAME}: {problem}", file=sys.stderr)
+        if profile is not None:
+            profile.unlink(missing_ok=True)
+        return 2
     node = None
     try:
         node = ClassifierNode()
