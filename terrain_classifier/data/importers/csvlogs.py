@@ -175,7 +175,7 @@ def _check_cells(log: Log, robot: Robot, columns: dict[str, str]) -> None:
             if len(bad):
                 k = bad[0]
                 raise ImportFormatError(
-                    f"{log.path}:{log.lines[k]}: column {columns[c]}: {values[k]!r} does not fit {s.msg_type} "
+                    f"{log.path}:{log.lines[k]}: column {columns[c]}: {float(values[k])!r} does not fit {s.msg_type} "
                     f"field {f} ({kind})"
                 )
 
