@@ -22,7 +22,7 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from ..core.cdr import TYPESTORE
-from ..core.inputs import IMU, JOINT_STATE, WRENCH, InputSpec, MessageDecoder
+from ..core.inputs import IMU, JOINT_STATE, WRENCH, InputSpec, MessageDecoder, topic_problem
 from ..core.names import name_problem
 from ..core.streaming import UNKNOWN
 from ..core.yamlfile import load_yaml
@@ -238,12 +238,30 @@ class open_bag:
         try:
             self.reader = AnyReader([self.path], default_typestore=TYPESTORE)
             self.reader.open()
-        except (AnyReaderError, OSError, ValueError, KeyError) as e:
-            raise BagError(f"{self.path}: cannot open bag ({e})") from e
+        except (AnyReaderError, OSError, ValueError, KeyError, TypeError, AttributeError, MemoryError) as e:
+            # MemoryError: a damaged size field asks for more bytes than there are (nothing was allocated)
+            raise BagError(f"{self.path}: cannot open bag ({type(e).__name__}: {e})") from e
+        problem = _metadata_problem(self.reader)
+        if problem:
+            self.reader.close()
+            raise BagError(f"{self.path}: cannot open bag: metadata.yaml: {problem}")
         return self.reader
 
     def __exit__(self, *_: Any) -> None:
         self.reader.close()
+
+
+def _metadata_problem(reader: AnyReader) -> str | None:
+    """What rosbags read from a bag's metadata.yaml without checking it: each topic a topic name and
+    each type a message type name, the times whole numbers."""
+    for c in reader.connections:
+        if not isinstance(c.topic, str) or topic_problem(c.topic):
+            return f"topic {c.topic!r} is not a topic name"
+        if not isinstance(c.msgtype, str) or c.msgtype.count("/") != 2:
+            return f"topic {c.topic}'s type {c.msgtype!r} is not a message type name"
+    if not all(isinstance(t, int) for t in (reader.start_time, reader.end_time)):
+        return f"start and end times {reader.start_time!r}, {reader.end_time!r} are not whole nanoseconds"
+    return None
 
 
 def read_messages(
@@ -253,28 +271,29 @@ def read_messages(
     ``raw``); a damaged bag raises BagError."""
     with open_bag(path) as reader:
         conns = [c for c in reader.connections if topics is None or c.topic in topics]
-        try:
-            for conn, ts, data in reader.messages(connections=conns):
-                try:
-                    msg = reader.deserialize(data, conn.msgtype)
-                except Exception as e:  # truncated or foreign CDR
-                    raise BagError(f"{path}: cannot decode a {conn.msgtype} message on {conn.topic} ({e})") from e
-                yield BagMessage(conn.topic, ts * 1e-9, conn.msgtype, msg, bytes(data) if raw else b"")
-        except BagError:
-            raise
-        except Exception as e:  # storage-level damage (sqlite, mcap chunk errors)
-            raise BagError(f"{path}: bag is damaged ({type(e).__name__}: {e})") from e
+        for conn, ts, data in stored(reader, path, conns):
+            try:
+                msg = reader.deserialize(data, conn.msgtype)
+            except Exception as e:  # truncated or foreign CDR
+                raise BagError(f"{path}: cannot decode a {conn.msgtype} message on {conn.topic} ({e})") from e
+            yield BagMessage(conn.topic, ts * 1e-9, conn.msgtype, msg, bytes(data) if raw else b"")
+
+
+def stored(reader: AnyReader, path: str | Path, conns: list[Any] | None = None) -> Iterator[tuple[Any, int, Any]]:
+    """``reader.messages()`` (of ``conns``, default all), storage-level damage (an mcap chunk or a sqlite3
+    page that cannot be read) raised as BagError: the bag is damaged."""
+    try:
+        yield from reader.messages(connections=conns) if conns is not None else reader.messages()
+    except Exception as e:  # OverflowError, struct.error, sqlite3.DatabaseError, zstd errors, MemoryError...
+        raise BagError(f"{path}: bag is damaged ({type(e).__name__}: {e})") from e
 
 
 def read_records(path: str | Path, topics: list[str] | tuple[str, ...] | None = None) -> Iterator[tuple[str, str, Any]]:
     """(topic, message type, CDR bytes) of the given topics in log-time order, not deserialised."""
     with open_bag(path) as reader:
         conns = [c for c in reader.connections if topics is None or c.topic in topics]
-        try:
-            for conn, _, data in reader.messages(connections=conns):
-                yield conn.topic, conn.msgtype, data
-        except Exception as e:  # storage-level damage (sqlite, mcap chunk errors)
-            raise BagError(f"{path}: bag is damaged ({type(e).__name__}: {e})") from e
+        for conn, _, data in stored(reader, path, conns):
+            yield conn.topic, conn.msgtype, data
 
 
 def deserialize(path: str | Path, topic: str, msgtype: str, data: Any) -> Any:
@@ -328,7 +347,7 @@ def copy_bag(
     with open_bag(src) as reader, BagWriter(dst, storage) as out:
         for topic, log_time, msg in extra or []:
             out.add(topic, log_time, msg)
-        for conn, ts, raw in reader.messages():
+        for conn, ts, raw in stored(reader, src):
             if not keep(conn.topic, ts * 1e-9):
                 left += 1
                 continue
@@ -346,7 +365,7 @@ def first_stamp(path: str | Path) -> tuple[float, float, float]:
     """The bag's first header stamp (of any message that has one), and its first and last log times."""
     with open_bag(path) as reader:
         start, end = reader.start_time * 1e-9, reader.end_time * 1e-9
-        for conn, _, data in reader.messages():
+        for conn, _, data in stored(reader, path):
             fields = TYPESTORE.fielddefs.get(conn.msgtype, ((), ()))[1]
             if fields and fields[0][0] == "header":
                 return to_seconds(reader.deserialize(data, conn.msgtype).header.stamp), start, end
@@ -515,6 +534,19 @@ def write_labels_file(folder: str | Path, labels: dict[str, str], robot: str) ->
     write_text_atomic(
         Path(folder) / LABELS_FILE, "# the robot that recorded these bags, and the terrain of each bag\n" + text
     )
+
+
+def labels_to_keep(out: str | Path, robot: str) -> dict[str, str]:
+    """The labels.yaml entries of a folder that new bags are added to (none for a new folder), so that
+    its labels.yaml names the bags that were there too; a folder of another robot's bags is refused."""
+    out = Path(out)
+    data = _labels_yaml(out) if out.is_dir() else {}
+    theirs = data.get("robot")
+    if theirs and theirs != robot:
+        raise BagError(
+            f"{out / LABELS_FILE}: the bags there are robot {theirs}'s, not {robot}'s: write to another --out"
+        )
+    return {str(k): v for k, v in data.get("labels", {}).items()}
 
 
 def recorded_robot(paths: list[str | Path]) -> str | None:

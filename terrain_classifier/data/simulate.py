@@ -303,14 +303,14 @@ def simulate_dataset(
     from tqdm import tqdm
 
     from ..files import staged_folder
-    from .bags import read_labels_file, refuse_taken_names, write_labels_file
+    from .bags import labels_to_keep, refuse_taken_names, write_labels_file
 
     out = Path(out)
     terrains = list(terrains or TERRAINS)
     speeds = list(speeds or SPEEDS)
     jobs = [(t, s, k) for t in terrains for s in speeds for k in range(trials)]
     refuse_taken_names(out, [f"{t}_s{s}_t{k:02d}" for t, s, k in jobs])
-    labels = read_labels_file(out) if out.is_dir() else {}  # bags added to a folder keep its labels
+    labels = labels_to_keep(out, "dyret")
     with staged_folder(out) as stage:
         for terrain, speed, k in tqdm(jobs, desc="simulate", unit="bag", disable=not progress, leave=False):
             name = f"{terrain}_s{speed}_t{k:02d}"

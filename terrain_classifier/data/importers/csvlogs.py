@@ -40,6 +40,7 @@ from ..bags import (
     first_label_problem,
     header,
     label_problem,
+    labels_to_keep,
     refuse_taken_names,
     write_labels_file,
 )
@@ -242,8 +243,8 @@ def import_csv(
             raise ImportFormatError(f"{path}: {bad}")
         logs.append(log)
     names = [str(p.relative_to(src).with_suffix("")).replace("/", "_") for p in files]
-    labels: dict[str, str] = {}
     refuse_taken_names(out, names, "import into another --out")
+    labels = labels_to_keep(out, robot.name)
     with staged_folder(out) as stage:
         for name, log in zip(names, logs):
             _write_bag(stage / name, log, robot, storage, label_topic)

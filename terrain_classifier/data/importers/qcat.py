@@ -18,7 +18,16 @@ import numpy as np
 
 from ...core.robots import robot_spec
 from ...files import staged_folder, write_text_atomic
-from ..bags import GROUND_TRUTH_TOPIC, BagWriter, header, imu_msg, refuse_taken_names, wrench_msg, write_labels_file
+from ..bags import (
+    GROUND_TRUTH_TOPIC,
+    BagWriter,
+    header,
+    imu_msg,
+    labels_to_keep,
+    refuse_taken_names,
+    wrench_msg,
+    write_labels_file,
+)
 from ..simulate import DYRET_FEET, TERRAINS, Recording
 from . import ImportFormatError, read_columns
 
@@ -74,9 +83,10 @@ def import_qcat(src: str | Path, out: str | Path, storage: str = "mcap") -> list
                 raise ImportFormatError(f"{raw_csv}: no rows for eval_id {trial}, which {imu_csv.name} has")
             names.append(f"{TERRAINS[t]}_s{s}_t{trial:02d}")
     refuse_taken_names(out, names, "import into another --out")
+    keep = labels_to_keep(out, "dyret")
     with staged_folder(out) as stage:
         labels = _write_bags(tables, stage, storage)
-        write_labels_file(stage, labels, robot="dyret")
+        write_labels_file(stage, {**keep, **labels}, robot="dyret")
     return [out / name for name in labels]
 
 

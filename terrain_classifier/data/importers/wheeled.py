@@ -24,7 +24,7 @@ from ...core.fusion import RATE_TOLERANCE  # as the loaders' and the node's `ano
 from ...core.inputs import InputSpec
 from ...core.robots import robot_spec
 from ...files import staged_folder
-from ..bags import BagWriter, imu_msg, joint_state_msg, refuse_taken_names, write_labels_file
+from ..bags import BagWriter, imu_msg, joint_state_msg, labels_to_keep, refuse_taken_names, write_labels_file
 from . import ImportFormatError, read_columns
 
 IMU_COLUMNS = ["time", "wx", "wy", "wz", "ax", "ay", "az"]
@@ -111,12 +111,13 @@ def import_wheeled(
     refuse_taken_names(out, [f"{cls.lower()}_{run}" for cls, run, _, _ in runs], "import into another --out")
     labels: dict[str, str] = {}
     husky = robot_spec(robot)  # the topics
+    keep = labels_to_keep(out, robot)
     with staged_folder(out) as stage:
         for cls, run, imu, pro in runs:
             name = f"{cls.lower()}_{run}"
             _write_run(stage / name, imu, pro, husky, storage)
             labels[name] = cls.lower()
-        write_labels_file(stage, labels, robot=robot)
+        write_labels_file(stage, {**keep, **labels}, robot=robot)
     return [out / name for name in labels]
 
 
