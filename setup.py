@@ -1,10 +1,16 @@
 """ament_python package; also installs with pip (dependencies pinned in requirements.txt)."""
 
 from glob import glob
+from xml.etree import ElementTree
 
 from setuptools import find_packages, setup
 
 PACKAGE = "terrain_classifier"
+
+
+def version() -> str:
+    """The version, kept in package.xml only (ROS reads it there; the package's __version__ from the install)."""
+    return ElementTree.parse("package.xml").getroot().findtext("version").strip()
 
 
 def pinned(path: str) -> list[str]:
@@ -15,7 +21,7 @@ def pinned(path: str) -> list[str]:
 
 setup(
     name=PACKAGE,
-    version="0.1.0",
+    version=version(),
     packages=find_packages(exclude=["test", "benchmarks"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),

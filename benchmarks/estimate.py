@@ -283,7 +283,7 @@ def main() -> None:
 
     steady = [k for k in grid if all(f["false_changes_per_100_steps"] <= MAX_FALSE_CHANGES for f in on_val[k].values())]
     best = max(steady or grid, key=rank)
-    before = (0.02, None)  # the node's filter before its unknown state (session 27)
+    before = (0.02, None)  # the node's filter before its unknown state (2026-12-21, 0c3b0fe)
     rows = dict.fromkeys([best, (best[0], None), before])
     reported = {k: {kind: figures(part, *k) for kind, part in parts["test"].items()} for k in rows}
     known = parts["test"]["known"][0][2]

@@ -13,11 +13,11 @@ node held. ``--reliable``: reliable QoS on both sides, 10,000 deep (as benchmark
 DDS tests); default: the node's sensor-data QoS (best effort), as on a robot. ``--rate``: messages
 per second per topic (5 topics); ``--pause``: seconds from the kill to the next start (0: at once,
 as a respawn). ``--before``: each node gets a profile with its participant ID only, as before
-session 13, so it also listens on shared memory. ``--announce S``: the publishers' process announces
+2026-12-17 (1f3e23a), so it also listens on shared memory. ``--announce S``: the publishers' process announces
 its participant every S seconds (Fast DDS: 3 s): how long a node that missed the publishers' first
 announcement waits for the next. ``--retries N``: the node's ``discovery_retries`` (0: no throwaway
 participant when an input has no publisher soon after start; ros/participant.nudge), with
-TERRAIN_DISCOVERY_NUDGE=1 (the default since session 15) set for it; default: the node's own (3).
+TERRAIN_DISCOVERY_NUDGE=1 (the default since 2026-12-17 (ed52829)) set for it; default: the node's own (3).
 
 The trials run in a child process, watched: a publisher blocked in publish() holds the GIL, so the
 child can say nothing. When no trial has ended for ``--watchdog`` seconds the child is killed and
@@ -41,7 +41,7 @@ TRIAL = "TRIAL "  # a line of the child's: one trial, as JSON
 
 
 def child(a: argparse.Namespace) -> None:
-    from terrain_classifier.ros.live import restart_trials
+    from restarts import restart_trials  # beside this script
 
     def report(trial: dict) -> None:
         print(TRIAL + json.dumps(trial), flush=True)
@@ -66,7 +66,7 @@ def main() -> None:
     p.add_argument("--latched", action="store_true", help="read terrain/step transient-local")
     p.add_argument("--rate", type=float, default=100.0, help="messages per second per topic")
     p.add_argument("--pause", type=float, default=1.0, help="seconds from the kill to the next start")
-    p.add_argument("--before", action="store_true", help="the node's DDS profile as before session 13")
+    p.add_argument("--before", action="store_true", help="the node's DDS profile as before 2026-12-17 (1f3e23a)")
     p.add_argument("--announce", type=float, help="the publishers' participant announcement period, s")
     p.add_argument("--retries", type=int, help="the node's discovery_retries (default: its own, 3)")
     p.add_argument("--watchdog", type=float, default=60.0, help="seconds without a trial ending: hung")

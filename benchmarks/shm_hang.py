@@ -8,7 +8,7 @@ writes JSON.
 
 ``--profile node``: the subscriber gets classifier_node's own Fast DDS profile (ros/participant.py:
 its own participant ID, UDP locators only); ``shm``: its own participant ID only, so it also
-listens on shared memory, as the node did before session 13 and as any ROS 2 node does by default.
+listens on shared memory, as the node did before 2026-12-17 (1f3e23a) and as any ROS 2 node does by default.
 The publisher's process reports each trial as it ends; a publisher blocked in publish() holds the
 GIL and reports none, so when none has come for ``--watchdog`` seconds it is counted hung
 (``publisher_hung_after``: restarts done) and the run ends. Per trial: seconds from the kill to
@@ -33,8 +33,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from restarts import id_only_profile_env  # beside this script
+
 from terrain_classifier.files import write_json
-from terrain_classifier.ros.live import id_only_profile_env, use_local_dds
+from terrain_classifier.ros.live import use_local_dds
 
 TOPICS = [f"/dyret/sensor/contact/{f}" for f in ("fl", "fr", "br", "bl")] + ["/dyret/sensor/imu"]
 

@@ -9,9 +9,9 @@ stamps are patched in place). Every ``--outage-every`` minutes of wall time one 
 with a foot (in turn fl, fr, br, bl) silent for its middle half. What the node should publish is
 known exactly: the offline replay of each segment as played (same pipeline, degraded mode). At
 ``--kill-at`` of the run the node is killed with SIGKILL and started again at once, beside the
-publishing, which goes on at the rate (before session 9 the publishing waited for the new process
+publishing, which goes on at the rate (before 2026-12-15 (be1fc36) the publishing waited for the new process
 to be up, then sent what had come due meanwhile in one burst). The results and the node's
-/diagnostics are read in a process of their own (ros/live.ResultListener; before session 10 in this
+/diagnostics are read in a process of their own (ros/live.ResultListener; before 2026-12-15 (ea1320a) in this
 one, where the publishing loop held the GIL while the reading waited).
 
 Figures: steps published against steps expected, steps lost while the node was up and while it
@@ -37,7 +37,7 @@ their sum over the run, ``major_faults``).
 ``--announce S``: the player (this process) and the listener announce their DDS participant every
 S seconds instead of Fast DDS's 3 s (ros/participant.announce_every); the node is left as it is. A
 restarted node that missed the player's first answer waits for its next announcement (docs/soak.md,
-session 13).
+2026-12-17 (1f3e23a)).
 """
 
 from __future__ import annotations

@@ -105,7 +105,7 @@ def test_change_figures() -> None:
 def test_a_walk_without_changes_has_no_delay_and_says_so(tmp_path: Path) -> None:
     """A walk on one terrain: no change to time, so no delay (NaN in the figures), which the CLI
     prints as words, not as ``nan``, and the JSON files hold as null (strict JSON has no NaN)."""
-    from terrain_classifier.cli import _delays
+    from terrain_classifier.cli.common import delays as _delays
 
     f = pooled_change_figures([change_figures(["grass"] * 6, ["grass"] * 6)])
     assert f["true_changes"] == 0 and np.isnan(f["delay_median"])

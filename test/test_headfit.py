@@ -24,7 +24,8 @@ from terrain_classifier.learning.headfit import (
     shifted_reads,
 )
 from terrain_classifier.learning.network import TerrainRNN, load_model, save_model
-from terrain_classifier.learning.training import fit, for_refit, set_normalisation, set_prototypes, successors
+from terrain_classifier.learning.normalisation import set_normalisation
+from terrain_classifier.learning.training import fit, for_refit, set_prototypes, successors
 
 
 def _steps(n_classes: int, seed: int) -> tuple[list[np.ndarray], np.ndarray, list[str]]:

@@ -33,7 +33,7 @@ def test_node_over_dds_equals_replay(tmp_path: Path, sim_time: bool) -> None:
         assert a["label"] == b["label"]
         assert a["probabilities"].keys() == b["probabilities"].keys()
         for c in a["probabilities"]:
-            # the node's log with it: a fresh-clone run (session 14) once differed by 1e-4, cause not found
+            # the node's log with it: a fresh-clone run (2026-12-17, 8068c81) once differed by 1e-4, cause not found
             assert abs(a["probabilities"][c] - b["probabilities"][c]) < 1e-5, (a, b, log[-4000:])
         # the filtered estimate (terrain/estimate) too
         assert a["estimate"] == b["estimate"] and a["steps_since_change"] == b["steps_since_change"]
@@ -55,7 +55,7 @@ def test_a_node_stalled_for_a_second_loses_no_message(tmp_path: Path) -> None:
     the bag reaches the node. With the system's default UDP receive buffer (208 KiB, about 0.1 s of
     this traffic) the kernel dropped what came in meanwhile (1,835 datagrams), reliable QoS resent it
     only at the publisher's next heartbeat (Fast DDS: 3 s), too late for the fusion, and a step was
-    lost; fresh-clone test runs lost one so (sessions 14-15). The node's profile asks for a larger
+    lost; fresh-clone test runs lost one so (2026-12-17). The node's profile asks for a larger
     buffer (ros/participant.py)."""
     import signal
     import threading
@@ -216,7 +216,7 @@ def test_a_restarted_node_loses_no_step_once_up() -> None:
     one's DDS ports, and received nothing for 1.3-2.4 s after matching in 4 of 5 restarts: a step lost
     in about half of them. The node holds no Fast DDS shared-memory port (whose owner's death can
     hang a publisher for good), and a killed node leaves no profile behind."""
-    from terrain_classifier.ros.live import restart_trials
+    from benchmarks.restarts import restart_trials
 
     trials = restart_trials(4)  # a start, then three restarts
     lost = [t["steps_lost_after_up"] for t in trials]

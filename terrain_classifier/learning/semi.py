@@ -26,8 +26,8 @@ from ..core.segmentation import SegmentationConfig
 from ..data.datasets import Examples, grouped_split
 from .config import ExperimentConfig
 from .network import StepInputs
+from .normalisation import set_normalisation
 from .trainer import batches, torch_device, train
-from .training import set_normalisation
 
 PREDICTOR_VERSION = 2  # 1: torch archive (still read, with torch); 2: safetensors
 

@@ -23,6 +23,7 @@ from .config import ExperimentConfig, FitConfig
 from .ensemble import merge
 from .headfit import refit_head
 from .network import TerrainModel, TerrainRNN
+from .normalisation import channel_stats, set_normalisation
 from .trainer import Classify, Outcome, batches, torch_device, train, train_schedule
 
 if TYPE_CHECKING:
@@ -39,29 +40,6 @@ class FitResult:
     best_epoch: int = 0
     val_accuracy: float = float("nan")
     seconds: float = 0.0
-
-
-def channel_stats(steps: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Per-channel mean and std over all samples of the training steps (a floor keeps std > 0)."""
-    x = np.concatenate(steps).astype(np.float64)
-    mean, std = x.mean(axis=0), x.std(axis=0)
-    std = np.where(std > 1e-6 * max(1.0, float(np.abs(mean).max())), std, 1.0)
-    return mean.astype(np.float32), std.astype(np.float32)
-
-
-def set_normalisation(net: nn.Module, steps: list[np.ndarray]) -> None:
-    """A network's mean, std and delta_std buffers from its training steps (causal: fixed after training)."""
-    mean, std = channel_stats(steps)
-    _, delta_std = channel_stats([np.diff(x, axis=0) for x in steps if len(x) > 1])
-    net.mean.copy_(torch.from_numpy(mean))
-    net.std.copy_(torch.from_numpy(std))
-    net.delta_std.copy_(torch.from_numpy(delta_std))
-    if getattr(net, "spectral", None) is not None:  # the front-end's features, over the training frames
-        with torch.no_grad():
-            frames = [net.frame_features(torch.from_numpy(np.ascontiguousarray(x))).numpy() for x in steps]
-        feat_mean, feat_std = channel_stats(frames)
-        net.feat_mean.copy_(torch.from_numpy(feat_mean))
-        net.feat_std.copy_(torch.from_numpy(feat_std))
 
 
 def set_band_keep(net: nn.Module, exp: ExperimentConfig) -> None:
@@ -147,7 +125,7 @@ def for_refit(
     weights 0: ``net`` trained without them); and the kernel's ``prototypes`` drawn again from
     ``steps`` in that space (with ``fit.retrain_all``, every labelled step, as the network learnt
     from). Gradient descent never sees the statistics: with them in the head from the start,
-    training lowered the held-out figures (docs/choosing.md, session 16)."""
+    training lowered the held-out figures (docs/choosing.md, 2026-12-17 (ce42328))."""
     cfg = replace(net.net, stats=stats, prototypes=prototypes if net.net.prototypes else 0)
     wide = TerrainRNN(len(net.mean), net.out.out_features, cfg)
     kept = {k: v for k, v in net.state_dict().items() if not k.startswith(("out.", "proto_"))}

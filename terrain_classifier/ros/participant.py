@@ -48,9 +48,9 @@ publisher's answer at start-up.
   buffer). While the node's process is not scheduled (a loaded machine, a page fault storm) the
   kernel drops what overflows; reliable QoS resends it only at the publisher's next heartbeat
   (Fast DDS: 3 s), too late for the fusion, and best effort never. Measured (test_node_e2e, the node
-  stopped for 1 s at 4x, session 15): 1,835 datagrams dropped, a step lost and one on the IMU
+  stopped for 1 s at 4x, 2026-12-17 (ed52829)): 1,835 datagrams dropped, a step lost and one on the IMU
   fallback with the default buffer; none dropped, every step as replay with this one. Fresh-clone
-  test runs (sessions 14-15) lost a step to it. The kernel caps the request at
+  test runs (2026-12-17) lost a step to it. The kernel caps the request at
   ``net.core.rmem_max`` (often 208 KiB on a robot's stock kernel); the node warns when it does
   (:func:`receive_buffer_cap`).
 
@@ -170,7 +170,7 @@ def _temp_profile(kind: str, xml: str) -> Path:
 def nudging(environ: MutableMapping[str, str] = os.environ) -> bool:
     """Whether the profile with ports and external locators (:func:`write_profile`) and the
     throwaway participants at start-up are on: ``TERRAIN_DISCOVERY_NUDGE`` unset or 1 (the default
-    since session 15), 0 off. Session 14 had it off by default after fresh-clone test suites lost
+    since 2026-12-17 (ed52829)), 0 off. 2026-12-17 (8068c81) had it off by default after fresh-clone test suites lost
     foot data with it on; the same failure came with it off, and was the UDP receive buffer
     (RECEIVE_BUFFER_BYTES)."""
     value = environ.get(NUDGE_SWITCH, "1")
@@ -201,7 +201,7 @@ def use_node_profile(environ: MutableMapping[str, str] = os.environ) -> Path | N
     pid = free_participant_id(domain, os.getpid() % (MAX_PARTICIPANT_ID + 1))
     if pid is None:
         return None
-    # TERRAIN_DISCOVERY_NUDGE=0: the participant ID itself set, no external locators (as in session 13)
+    # TERRAIN_DISCOVERY_NUDGE=0: the participant ID itself set, no external locators (as on 2026-12-17 (1f3e23a))
     path = (
         write_profile(domain, pid)
         if nudging(environ)

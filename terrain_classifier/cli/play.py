@@ -1,0 +1,49 @@
+"""``terrain play``: a bag published over DDS with its recorded timing."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from .common import play_rate
+
+
+def add(sub: Any) -> None:
+    pl = sub.add_parser(
+        "play",
+        help="publish a bag over DDS with its recorded timing (no ros2 bag needed)",
+        epilog="ROS arguments go last: terrain play BAG --ros-args -r /dyret/sensor/imu:=/xsens/imu (a topic remapped)",
+    )
+    pl.add_argument("bag")
+    pl.add_argument("--rate", type=play_rate, default=1.0, help="speed factor (0: as fast as possible)")
+    pl.add_argument(
+        "--clock", action="store_true", help="also publish /clock from the log times (100 times a second of wall time)"
+    )
+    pl.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import rclpy
+
+    from ..ros.arguments import init
+    from ..ros.player import play
+
+    problem = init(["terrain", *args.ros_args])  # --ros-args -r FROM:=TO: its publishers' topics remapped
+    if problem:
+        raise ValueError(problem)
+    node = rclpy.create_node("terrain_player")
+    try:
+        sent = play(node, args.bag, rate=args.rate, clock=args.clock)
+        print(f"played {sent} messages from {args.bag}")
+    except KeyboardInterrupt:
+        pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # SIGTERM: rclpy's handler shut the context down under the loop (publish then raises);
+        # stop as Ctrl-C does, without a traceback
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
