@@ -40,9 +40,9 @@ class EstimateSettings:
 
     __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
-    switch_probability: float = DEFAULT_SWITCH_PROBABILITY
+    switch_probability: float = DEFAULT_SWITCH_PROBABILITY  # prior that the terrain changes between steps, [0, 1)
     unknown_state: bool = True  # with the model's novelty check, the filter's `unknown` state, fed its flags
-    detection: float = DEFAULT_DETECTION
+    detection: float = DEFAULT_DETECTION  # P(novelty flag | unknown terrain), (0, 1)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.switch_probability < 1.0:

@@ -23,17 +23,16 @@ class NetConfig:
 
     __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
-    cell: Literal["gru", "lstm"] = "gru"
-    hidden: Annotated[int, Ge(1), Le(MAX_UNITS)] = 48
-    layers: Annotated[int, Ge(1), Le(8)] = 1
+    cell: Literal["gru", "lstm"] = "gru"  # the recurrent cell
+    hidden: Annotated[int, Ge(1), Le(MAX_UNITS)] = 48  # its units
+    layers: Annotated[int, Ge(1), Le(8)] = 1  # stacked recurrent layers
     fc: Annotated[int, Ge(0), Le(MAX_UNITS)] = 32  # 0: no fully connected layer (plain RNN)
-    dropout: Annotated[float, Ge(0), Lt(1)] = 0.1
+    dropout: Annotated[float, Ge(0), Lt(1)] = 0.1  # before the output layer, in training
     deltas: bool = True  # also feed each channel's change since the previous sample of the step
     norm: Literal["train", "causal_step", "step"] = "train"  # see normalise(); step is offline only
-    predictor_hidden: Annotated[int, Ge(0), Le(MAX_UNITS)] = (
-        0  # > 0: a pretrained predictor GRU runs first (semi-supervised)
-    )
-    predictor_layers: Annotated[int, Ge(1), Le(8)] = 1
+    # > 0: a pretrained predictor GRU runs first (semi-supervised)
+    predictor_hidden: Annotated[int, Ge(0), Le(MAX_UNITS)] = 0
+    predictor_layers: Annotated[int, Ge(1), Le(8)] = 1  # the predictor GRU's layers
     frontend: Literal["none", "stft"] = "none"  # stft: log band powers per frame (core/frontend.py)
     window: Annotated[int, Ge(4), Le(4096)] = 32  # stft: samples per frame
     hop: Annotated[int, Ge(1), Le(4096)] = 16  # stft: samples between frames (the GRU advances once per hop)
@@ -56,32 +55,16 @@ class NetConfig:
     nyquist: bool = False
 
     def __post_init__(self) -> None:
-        if self.cell not in ("gru", "lstm"):
-            raise ValueError(f"cell must be 'gru' or 'lstm', not {self.cell!r}")
-        if self.hidden < 1 or self.layers < 1 or self.fc < 0 or not 0 <= self.dropout < 1:
-            raise ValueError(f"bad network size: {self}")
-        if self.norm not in NORMS:
-            raise ValueError(f"norm must be one of {NORMS}, not {self.norm!r}")
-        if self.predictor_hidden < 0 or self.predictor_layers < 1:
-            raise ValueError(f"bad predictor size: {self}")
-        if not isinstance(self.dc, bool):  # a model file's metadata is read without the config's checks
-            raise ValueError(f"net.dc must be true or false, not {self.dc!r}")
-        if not isinstance(self.stats, bool):
-            raise ValueError(f"net.stats must be true or false, not {self.stats!r}")
-        if not isinstance(self.nyquist, bool):
-            raise ValueError(f"net.nyquist must be true or false, not {self.nyquist!r}")
+        """The relations between fields (each field's type and bounds are the pydantic model's: the
+        experiment config and a model file's metadata are read through it, core/schema.py)."""
         if self.nyquist and self.frontend == "none":
             raise ValueError("net.nyquist leaves out bands of the front-end's frames: it needs net.frontend stft")
         if self.stats and self.pool == "none":
             raise ValueError(
                 "net.stats are read beside the step's pooled frame features: it needs net.pool mean or logmean"
             )
-        if self.pool not in ("none", "mean", "logmean"):
-            raise ValueError(f"net.pool must be 'none', 'mean' or 'logmean', not {self.pool!r}")
         if self.pool != "none" and self.frontend == "none":
             raise ValueError(f"net.pool {self.pool} averages the front-end's frames: it needs net.frontend stft")
-        if self.prototypes < 0:
-            raise ValueError(f"net.prototypes must be 0 (none) or more, not {self.prototypes}")
         if self.prototypes and self.pool == "none":
             raise ValueError(
                 f"net.prototypes {self.prototypes} compares the step's pooled frame features: it needs net.pool "
@@ -127,5 +110,4 @@ class NetConfig:
         return self.hidden + (self.pooled_features(n_features, n_inputs) if self.pool != "none" else 0)
 
 
-NORMS = ("train", "causal_step", "step")
 STEP_EPS = 1e-4  # floor of a step's variance in training-normalised units: a flat channel stays 0

@@ -35,20 +35,18 @@ class SegmentationConfig:
 
     __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
-    mode: Literal["contact", "fixed"] = "contact"
-    channel: str = "fl_force_z"
-    on_threshold: float = 15.0
-    off_threshold: float = 6.0
-    # a step (or window) is seconds long: above MAX_STEP_S it is no gait step, and its buffer would be large
-    min_duration_s: Annotated[float, Gt(0), Le(MAX_STEP_S)] = 1.5
-    max_duration_s: Annotated[float, Gt(0), Le(MAX_STEP_S)] = 12.0
+    # (every length is at most MAX_STEP_S: above that it is no gait step, and its buffer would be large)
+    mode: Literal["contact", "fixed"] = "contact"  # contact: a step per touchdown of a reference foot; fixed: windows
+    channel: str = "fl_force_z"  # contact mode: the reference foot's normal force channel
+    on_threshold: float = 15.0  # contact mode: touchdown when the force rises above this
+    off_threshold: float = 6.0  # contact mode: ...after it stayed below this for min_swing_s (hysteresis)
+    min_duration_s: Annotated[float, Gt(0), Le(MAX_STEP_S)] = 1.5  # shorter steps are skipped (counted)
+    max_duration_s: Annotated[float, Gt(0), Le(MAX_STEP_S)] = 12.0  # longer steps are skipped (counted)
     period_s: Annotated[float, Gt(0), Le(MAX_STEP_S)] = 2.0  # fixed mode: window length
-    max_gap_s: Annotated[float, Gt(0), Le(MAX_STEP_S)] = (
-        0.1  # a longer gap between samples inside a step skips the step
-    )
-    min_swing_s: Annotated[float, Ge(0), Le(MAX_STEP_S)] = (
-        0.1  # the foot must stay below off_threshold this long to re-arm
-    )
+    # a longer gap between samples inside a step skips the step
+    max_gap_s: Annotated[float, Gt(0), Le(MAX_STEP_S)] = 0.1
+    # the foot must stay below off_threshold this long to re-arm
+    min_swing_s: Annotated[float, Ge(0), Le(MAX_STEP_S)] = 0.1
     # degraded mode: the reference channels in order while ``channel``'s source is silent
     fallback_channels: tuple[str, ...] = ()
 

@@ -62,19 +62,18 @@ class DataConfig:
 class FitConfig:
     __pydantic_config__ = CHECKED  # unknown keys, NaN and infinities are errors when a file is read
 
-    lr: Annotated[float, Gt(0), Le(1)] = 5e-3
-    batch_size: Annotated[int, Ge(1), Le(65_536)] = 64
+    lr: Annotated[float, Gt(0), Le(1)] = 5e-3  # Adam's learning rate
+    batch_size: Annotated[int, Ge(1), Le(65_536)] = 64  # steps per batch
     l2: Annotated[float, Ge(0), Le(1)] = 1e-4  # on weights (not biases), as in the paper
-    max_epochs: Annotated[int, Ge(1), Le(100_000)] = 40
+    max_epochs: Annotated[int, Ge(1), Le(100_000)] = 40  # at most; early stopping by patience
     patience: Annotated[int, Ge(1), Le(100_000)] = 15  # epochs without validation improvement before stopping
-    lr_drop_patience: Annotated[int, Ge(0), Le(100_000)] = (
-        5  # epochs without improvement before the learning rate drops
-    )
-    lr_drop_factor: Annotated[float, Gt(0), Lt(1)] = 0.2
-    min_lr: Annotated[float, Ge(0), Le(1)] = 5e-5
+    # epochs without improvement before the learning rate drops
+    lr_drop_patience: Annotated[int, Ge(0), Le(100_000)] = 5
+    lr_drop_factor: Annotated[float, Gt(0), Lt(1)] = 0.2  # the learning rate's factor at each drop
+    min_lr: Annotated[float, Ge(0), Le(1)] = 5e-5  # the drops stop here
     val_fraction: Annotated[float, Gt(0), Le(0.5)] = 0.2  # of the training groups, for model selection
     grad_clip: Annotated[float, Ge(0), Le(1e6)] = 1.0  # 0: no clipping
-    seed: Annotated[int, Ge(0), Le(2**32 - 1)] = 0
+    seed: Annotated[int, Ge(0), Le(2**32 - 1)] = 0  # weights, batches, augmentation and the validation split
     threads: Annotated[int, Ge(0), Le(1024)] = 0  # torch threads; 0 keeps torch's default
     device: Literal["auto", "cpu", "cuda"] = "auto"  # auto: CUDA when present
     augment_gain: Annotated[float, Ge(0), Le(1)] = 0.0  # sigma of a log-normal gain per channel and example
@@ -348,9 +347,14 @@ def load_experiment(
 ) -> ExperimentConfig:
     """The config of ``path`` (default: the shipped config of ``robot``), with ``overrides`` applied.
 
-    Installed without the config folder, the built-in defaults stand in for the shipped file."""
+    The shipped configs are the one source of the defaults: installed without them, a run without
+    ``path`` is refused (the typed models' defaults are what a model file written before a key
+    existed means by its absence, not an experiment)."""
     p = Path(path) if path else default_config_path(robot or "dyret")
-    raw = read_config_file(p) if p is not None else {}
+    if p is None:
+        wanted = ROBOT_CONFIGS.get(robot or "dyret", OTHER_ROBOTS_CONFIG)
+        raise ConfigError(f"no --config given and the shipped {wanted} is not installed: pass --config FILE")
+    raw = read_config_file(p)
     if robot:
         raw = apply_overrides(raw, [f"data.robot={robot}"])
     return validate(apply_overrides(raw, overrides or []), "config")
