@@ -1,63 +1,11 @@
 """The classifier node's own Fast DDS profile (Fast DDS is ROS 2's default RMW): unicast ports of
-its own, UDP, not shared memory, with a receive buffer for bursts; and how the node makes sure it has heard every
-publisher's answer at start-up.
+its own (a restarted node does not inherit a killed one's), UDP only (a publisher cannot hang on a
+dead node's shared-memory port, eProsima/Fast-DDS#6485), a 4 MiB receive buffer for bursts, and a
+throwaway participant at start-up so that every publisher's first answer reaches the node.
 
-- **Ports of its own.** Fast DDS gives a new participant the lowest free participant ID, and with it
-  its unicast ports. A node killed and started again at once (a crash and a launch respawn) so
-  takes the killed participant's ports, while every publisher still holds the killed participant
-  until its lease runs out (20 s by default). Measured (benchmarks/restart.py, best effort,
-  2026-12-14): the new node then received nothing for 1.3-2.4 s after both sides had matched in 4
-  of 5 restarts; with ports of its own, its first message came 1-8 ms after the match in 5 of 5.
-  So the node takes a free participant ID picked by its process ID: its locators name that ID's
-  ports and the ID itself is left to Fast DDS (which also opens its own pick's discovery port;
-  with ``TERRAIN_DISCOVERY_NUDGE=0`` the profile sets the ID instead): a profile that sets the ID
-  allows one participant per process ("Error generating GUID for participant"), and the node then
-  makes a throwaway participant beside its own (below).
-- **No shared-memory listening ports.** With Fast DDS 2.14 (Jazzy) a publisher whose subscriber is
-  killed (SIGKILL, a crash, the OOM killer) while it sends to that subscriber's shared-memory port
-  can block in publish() for good: the stack is SharedMemManager::Port::try_push ->
-  regenerate_port -> a lock it never gets (eProsima/Fast-DDS#6485). Measured (benchmarks/
-  shm_hang.py, 2026-12-17): a publisher of 5 topics at 1,000 messages/s each hung for good after 7
-  restarts of a subscriber listening on shared memory in one of two runs (16 in the other), and
-  ran 16 of 16 in both runs with this profile's subscriber. A robot's sensor drivers must
-  not hang because the classifier crashed, so the node lists only UDPv4 unicast locators (any
-  interface: its discovery range is unchanged) and names its one transport, UDPv4 (below): Fast
-  DDS then opens no shared-memory port for it, publishers send to it over UDP, and it sends over
-  UDP too. Given unicast locators, Fast DDS no longer adds its default
-  multicast discovery locator, so the profile lists that too (239.255.0.1, the port left to Fast
-  DDS): without it the node discovered nothing under SUBNET discovery, a robot's default
-  (test_participant checks it; under LOCALHOST the RMW drops multicast itself).
-- **A publisher's first answer.** Fast DDS 2.14 announces a new participant before it starts to
-  receive (RTPSParticipantImpl::enable: the builtin protocols, then the receivers;
-  ReceiverResource drops a datagram that comes in between), and a publisher answers a participant
-  it has not seen with its own announcement once, at once. When that answer comes too soon the
-  node learns of the publisher only at the publisher's next periodic announcement, up to 3 s
-  later (packet captures, 2026-12-17: in about a third of restarts beside a publisher at 5,000
-  messages/s). The node cannot ask again, but a new participant is answered again, at every
-  locator it announces: so the profile also lists the node's discovery port as an external
-  locator, and a throwaway participant made in the node's process once the node listens
-  (:func:`nudge`; node.py makes one while an input has no publisher, ``discovery_retries``) gets
-  every publisher's answer sent to the node too. On by default (:func:`nudging`). Measured
-  (benchmarks/restart.py --trials 12 --rate 1000 --pause 0, 2026-12-17, two alternating pairs):
-  inputs matched over 1.3 s after process start in 9 of 24 restarts without it (worst 3.61 s), 0
-  of 24 with it (worst 1.21 s).
-
-- **A receive buffer for bursts.** The profile asks for a UDP receive buffer of
-  ``RECEIVE_BUFFER_BYTES`` (4 MiB) on each of the node's sockets, where the system's default is 208
-  KiB: about 0.1 s of a bag played at 4x (2,000 small messages/s, each taking about 1 KiB of
-  buffer). While the node's process is not scheduled (a loaded machine, a page fault storm) the
-  kernel drops what overflows; reliable QoS resends it only at the publisher's next heartbeat
-  (Fast DDS: 3 s), too late for the fusion, and best effort never. Measured (test_node_e2e, the node
-  stopped for 1 s at 4x, 2026-12-17 (ed52829)): 1,835 datagrams dropped, a step lost and one on the IMU
-  fallback with the default buffer; none dropped, every step as replay with this one. Fresh-clone
-  test runs (2026-12-17) lost a step to it. The kernel caps the request at
-  ``net.core.rmem_max`` (often 208 KiB on a robot's stock kernel); the node warns when it does
-  (:func:`receive_buffer_cap`).
-
-The profile is written at start-up and deleted once the participant exists (the node deletes it
-again at exit), so a killed node leaves none behind. ``TERRAIN_OWN_PARTICIPANT_ID=0`` in the node's
-environment turns the profile off. A user's own Fast DDS profile (the environment's profile file,
-or DEFAULT_FASTRTPS_PROFILES.xml in the working directory) and other RMWs are left alone.
+Written at start-up and deleted once the participant exists; ``TERRAIN_OWN_PARTICIPANT_ID=0`` turns
+it off, and a user's own Fast DDS profile and other RMWs are left alone. Why each part, and what was
+measured: docs/node.md, "The node's Fast DDS profile".
 """
 
 from __future__ import annotations
