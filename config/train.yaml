@@ -37,14 +37,12 @@ fit:
   threads: 0
   device: auto              # auto (CUDA when present) | cpu | cuda
   augment_gain: 0.15        # sigma of a random log-normal gain per channel and example (0: off)
-  augment_shift: 0.0        # probability of reading a step shifted into the next (for fixed windows; 0: off)
   ensemble: 1               # networks from seeds seed, seed + 1, ... merged into one (mean logits); 3 tied on inner folds at 3x the cost (docs/choosing.md)
   head_refit: false         # true: the linear head fitted again to convergence after training (learning/headfit.py); 99.60 against 99.74 % on inner folds, so not taken (docs/choosing.md)
   refit_inputs: all         # kernel: the refit as a kernel logistic regression (needs head_refit and net.prototypes, which this config does not take)
   refit_shifts: 0           # n more refit rows per step read into its back-to-back successor (needs head_refit; config/vulpi.yaml takes 3)
   refit_cv_prototypes: all  # training: the refit's C folds without the held-out steps' own prototypes (needs head_refit and net.prototypes)
   retrain_all: false        # true: each network trained again on the training and validation steps for the epochs early stopping chose; a tie on inner folds, 99.74 both (docs/choosing.md)
-  frame_loss: 0.0           # weight of the loss after every RNN update of a step (each frame told its class); 0: the step's end only (README)
   novelty_quantile: 0.99    # a step whose novelty score is above this quantile is published `unknown` (core/novelty.py)
   novelty_inputs: auto      # what the score reads: the GRU's state and the step's mean frame features with the front-end
   novelty_threshold: validation  # the quantile of the validation split's scores (about 170 steps here); crossfit: of every step's, under statistics fitted without its recording (config/vulpi.yaml takes it, README)

@@ -39,14 +39,12 @@ fit:
   threads: 0
   device: auto
   augment_gain: 0.0
-  augment_shift: 0.0        # probability of reading a window shifted into the next one of its run
   ensemble: 3               # LSTMs from seeds 0, 1, 2 merged into one (their mean logits); chosen on inner validation folds (docs/choosing.md)
   head_refit: true          # the linear + kernel head fitted again to convergence (L2 logistic regression, C by a grouped 3-fold); chosen on inner validation folds (docs/choosing.md)
   refit_inputs: kernel      # that refit as a kernel logistic regression (the raw similarities, the state at scale 0.01 beside them); chosen on inner validation folds (docs/choosing.md)
   refit_shifts: 3           # and each fixed window read again at 1/4, 1/2 and 3/4 into the next one of its run, as more rows of that refit; chosen on inner validation folds (docs/choosing.md)
   refit_cv_prototypes: training  # the refit's C folds score each held-out step without its own prototype (a new recording has none); with net.nyquist, chosen on inner validation folds (docs/choosing.md)
   retrain_all: true         # each network trained again on the training and validation steps, for the epochs early stopping chose; with net.stats, chosen on inner validation folds (docs/choosing.md)
-  frame_loss: 0.0           # weight of the loss after every RNN update of a step (each frame told its class); 0: the step's end only (README)
   novelty_quantile: 0.95    # with novelty_threshold crossfit: about 5 % of a new recording's known-terrain steps may be flagged unknown
   novelty_threshold: crossfit  # the unknown threshold from every step's score under statistics fitted without its recording; validation (25 windows here) flagged 7.8 % of held-out runs' known windows, 23 % on one (inner folds, README)
 estimate:                   # how the node filters this model's windows into terrain/estimate (kept in the model file)

@@ -133,8 +133,7 @@ def test_retrain_phases_repeat_what_fe_and_fine_tuning_chose(predictor_and_data)
     net = build_net(len(CHANNELS), len(data.classes), exp, res.predictor)
     pre = {k: v.clone() for k, v in res.predictor.net.rnn.state_dict().items()}
     for phases, moves in (([([0.01], False)], False), ([([0.01], False), ([0.01], True)], True)):
-        again = _retrained(net, len(CHANNELS), len(data.classes), exp, exp.fit, phases, xs, y, split, None,
-                           res.predictor)  # fmt: skip
+        again = _retrained(net, len(CHANNELS), len(data.classes), exp, exp.fit, phases, xs, y, split, res.predictor)
         assert any(not torch.equal(again.pre.state_dict()[k], v) for k, v in pre.items()) == moves
         assert not any(p.requires_grad for p in again.pre.parameters())
 

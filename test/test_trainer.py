@@ -15,8 +15,8 @@ from terrain_classifier.core.netconfig import NetConfig
 from terrain_classifier.data.datasets import grouped_split, load_steps
 from terrain_classifier.learning.config import DataConfig, ExperimentConfig, FitConfig, load_experiment
 from terrain_classifier.learning.network import TerrainRNN
-from terrain_classifier.learning.trainer import frame_loss, train, train_schedule
-from terrain_classifier.learning.training import fit, set_prototypes
+from terrain_classifier.learning.trainer import train, train_schedule
+from terrain_classifier.learning.training import fit
 
 
 @dataclass
@@ -127,14 +127,10 @@ def test_retrain_all_draws_the_prototypes_from_every_labelled_step(small_dataset
         stream.reset()
 
 
-@pytest.mark.parametrize(
-    "augment",
-    [{"augment_gain": 0.1}, {"augment_shift": 0.5}, {"frame_loss": 0.5}],
-    ids=["gain", "shift", "frame-loss"],
-)
+@pytest.mark.parametrize("augment", [{"augment_gain": 0.1}], ids=["gain"])
 def test_same_seed_same_data_same_model(small_dataset: Path, augment: dict) -> None:
-    """Each augmentation draws from the run's seed: the same seed gives the same model, another seed
-    another, and the augmentation (or the per-frame loss) changes what was learnt."""
+    """The augmentation draws from the run's seed: the same seed gives the same model, another seed
+    another, and the augmentation changes what was learnt."""
     exp = ExperimentConfig(net=NetConfig(hidden=6, fc=4), fit=FitConfig(max_epochs=2, batch_size=16, **augment))
     data = load_steps([small_dataset], exp.spec, exp.segmentation)
     a, b = (fit(data, exp, progress=False).model.net.state_dict() for _ in range(2))
@@ -144,33 +140,6 @@ def test_same_seed_same_data_same_model(small_dataset: Path, augment: dict) -> N
     off = replace(exp, fit=replace(exp.fit, **{k: 0.0 for k in augment}))
     plain = fit(data, off, progress=False).model.net.state_dict()
     assert not all(torch.allclose(a[k], plain[k], atol=1e-6, rtol=0) for k in a)
-
-
-@pytest.mark.parametrize("pool,prototypes", [("none", 0), ("mean", 0), ("logmean", 0), ("logmean", 3)])
-@pytest.mark.parametrize("cell", ["gru", "lstm"])
-def test_frame_logits_are_the_results_of_the_step_cut_after_each_update(cell: str, pool: str, prototypes: int) -> None:
-    """fit.frame_loss trains on the result after every RNN update of a step: each valid entry is what
-    the step cut there would give (its last: the step's own result), padding is masked, and at
-    weight 0 the loss is the plain cross-entropy of the step's result (with the kernel head too)."""
-    torch.manual_seed(0)
-    cfg = NetConfig(frontend="stft", window=16, hop=8, bands=4, pool=pool, cell=cell, hidden=6, fc=4,
-                    prototypes=prototypes)  # fmt: skip
-    net = TerrainRNN(5, 3, cfg).eval()
-    steps = [torch.randn(n, 5) for n in (40, 90, 16)]
-    if prototypes:  # the three steps, and kernel weights far from 0
-        set_prototypes(net, [s.numpy() for s in steps], seed=0)
-        with torch.no_grad():
-            net.proto_out.weight.normal_(std=1.0)
-    with torch.no_grad():
-        logits, mask = net.frame_logits(steps)
-        assert mask.sum(1).tolist() == [4, 10, 1]
-        torch.testing.assert_close(logits[torch.arange(3), mask.sum(1) - 1], net(steps), atol=1e-6, rtol=0)
-        for k in (1, 5):  # the step cut after its k-th frame
-            torch.testing.assert_close(logits[1, k - 1], net([steps[1][: 16 + (k - 1) * 8]])[0], atol=1e-6, rtol=0)
-        y = torch.tensor([0, 2, 1])
-        plain = nn.functional.cross_entropy(net(steps), y)
-        torch.testing.assert_close(frame_loss(net, steps, y, 0.0), plain, atol=1e-6, rtol=0)
-        assert not torch.isclose(frame_loss(net, steps, y, 1.0), plain)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -192,37 +161,6 @@ def test_grouped_split_keeps_each_recording_on_one_side(seed: int) -> None:
     assert not {one[i] for i in a} & {one[i] for i in b}
     with pytest.raises(ValueError, match="at least two recordings"):
         grouped_split(["x", "x"], 0.2, seed)
-
-
-def test_shift_augmentation_reads_into_the_next_window_of_the_recording() -> None:
-    """fit.augment_shift: an example's successor is the back-to-back window of its recording and
-    class in the training set (none across recordings, classes, gaps or overlaps); a shifted example
-    keeps its length and is the two windows' samples from the offset on."""
-    from terrain_classifier.data.datasets import Examples
-    from terrain_classifier.learning.trainer import _shifted
-    from terrain_classifier.learning.training import successors
-
-    ex = Examples.empty(("a",))
-    for rec, label, span in [
-        ("r1", "grass", (0.0, 1.68)),
-        ("r1", "grass", (1.7, 3.38)),  # after 0 (one sample later)
-        ("r1", "sand", (3.4, 5.08)),  # another class: 1 has no successor
-        ("r2", "grass", (5.1, 6.78)),  # another recording: 2 has none
-        ("r2", "grass", (6.0, 7.68)),  # overlaps 3: none
-        ("r2", "grass", (9.0, 10.68)),  # a gap: 4 has none
-    ]:
-        ex.append(np.zeros((85, 1), np.float32), label, rec, span)
-    assert successors(ex, np.arange(6)).tolist() == [1, -1, -1, -1, -1, -1]
-    assert successors(ex, np.array([0, 2, 3])).tolist() == [-1] * 6  # 1 is not in the training set
-    xs = [torch.arange(5.0).reshape(5, 1), torch.arange(10.0, 17.0).reshape(7, 1)]
-    gen = torch.Generator().manual_seed(0)
-    for _ in range(20):
-        (x,) = _shifted([xs[0]], [1], xs, 1.0, gen)
-        o = int(x[0, 0])  # the offset: the first sample kept
-        assert len(x) == 5 and 1 <= o <= 4
-        assert x[:, 0].tolist() == [*range(o, 5), *[10.0 + k for k in range(o)]]
-    assert _shifted([xs[0]], [-1], xs, 1.0, gen)[0] is xs[0]  # no successor: as it was
-    assert _shifted([xs[0]], [1], xs, 0.0, gen)[0] is xs[0]  # p 0: as it was
 
 
 @pytest.mark.parametrize("pool", ["mean", "logmean"])

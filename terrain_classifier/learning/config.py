@@ -77,12 +77,6 @@ class FitConfig:
     threads: Annotated[int, Ge(0), Le(1024)] = 0  # torch threads; 0 keeps torch's default
     device: Literal["auto", "cpu", "cuda"] = "auto"  # auto: CUDA when present
     augment_gain: Annotated[float, Ge(0), Le(1)] = 0.0  # sigma of a log-normal gain per channel and example
-    # probability that a training example is read shifted by a random offset into the next example of
-    # its recording (back-to-back windows of one class: a wheeled robot's fixed windows); 0: off
-    augment_shift: Annotated[float, Ge(0), Le(1)] = 0.0
-    # weight of the loss of the result after every RNN update of a step (each frame told the step's
-    # class) against the loss of the step's end result alone; 0: the end only
-    frame_loss: Annotated[float, Ge(0), Le(1)] = 0.0
     # networks trained from seeds seed, seed + 1, ... on the same data and merged into one whose
     # logits are their mean (learning/ensemble.py; supervised training only); 1: one network
     ensemble: Annotated[int, Ge(1), Le(16)] = 1
@@ -115,6 +109,10 @@ class FitConfig:
     # statistics fitted without its recording (a grouped 5-fold; needs 3 or more recordings)
     novelty_threshold: Literal["validation", "crossfit"] = "validation"
 
+
+# keys that tied on inner folds, were never taken by a shipped config, and were taken out of the code
+# (CHANGELOG 0.3.0): a file that gives one at the value where it did nothing still reads
+RETIRED = {"fit.augment_shift": 0.0, "fit.frame_loss": 0.0}
 
 SECTIONS = {
     "data": DataConfig,
@@ -230,7 +228,14 @@ def validate(raw: dict[str, Any], source: str) -> ExperimentConfig:
     for name, value in raw.items():
         if value is not None and not isinstance(value, dict):
             raise ConfigError(f"{source}: section {name} must be a mapping of keys, not {value!r}")
-    sections = {k: v for k, v in raw.items() if v is not None}
+    sections = {k: dict(v) for k, v in raw.items() if v is not None}
+    for key, off in RETIRED.items():  # a config (or a model file's) from before: read at its no-op value only
+        section, name = key.split(".")
+        if name in sections.get(section, {}) and sections[section].pop(name) != off:
+            raise ConfigError(
+                f"{source}: {key} was retired in 0.3.0 (it tied on inner folds: docs/results/choosing.md); "
+                f"leave it out (it is read only at {off}, where it did nothing)"
+            )
     robot = (sections.get("data") or {}).get("robot", DataConfig.robot)
     try:  # the robot file's segmentation is the default; the config's segmentation keys override it
         defaults = load_robot(str(robot)).segmentation

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
-from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence, pad_sequence
+from torch.nn.utils.rnn import pack_padded_sequence, pad_sequence
 
 from ..core import frontend
 from ..core.inputs import InputSpec
@@ -264,24 +264,6 @@ class TerrainRNN(StepInputs):
 
     def forward(self, steps: list[torch.Tensor]) -> torch.Tensor:
         return self.head(self.head_input(steps))
-
-    def frame_logits(self, steps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """Logits from the state after every RNN update of each step (batch, updates, classes), and
-        the mask of the valid ones (batch, updates): what the result would be had the step ended
-        there. With a ``pool`` the head reads the pooled features of the frames so far, as the
-        streaming RNN does. Training only (``fit.frame_loss``); the last valid entry is :meth:`forward`."""
-        if self.net.stats:  # training runs without them (training.for_refit adds them for the refit)
-            raise ValueError("frame_logits is for training, which runs without net.stats")
-        x, lengths = self._padded([self.features(s) for s in steps])
-        out, _ = self.rnn(self._packed(x, lengths))
-        h, _ = pad_packed_sequence(out, batch_first=True, total_length=x.shape[1])  # (B, T, hidden)
-        mask = torch.arange(x.shape[1])[None, :] < lengths[:, None]
-        if self.net.pool == "mean":
-            counts = torch.arange(1, x.shape[1] + 1, dtype=x.dtype, device=x.device)[None, :, None]
-            h = torch.cat([h, torch.cumsum(x, dim=1) / counts], dim=2)
-        elif self.net.pool == "logmean":
-            h = torch.cat([h, pad_sequence(self._running_logmean(steps), batch_first=True)], dim=2)
-        return self.head(h), mask.to(h.device)
 
 
 @dataclass

@@ -90,7 +90,6 @@ def _epoch(
     cfg: FitConfig,
     opt: torch.optim.Optimizer,
     gen: torch.Generator,
-    successors: np.ndarray | None = None,
 ) -> float:
     """One pass over the training examples in ``order``; the mean training loss."""
     params = [p for p in net.parameters() if p.requires_grad]
@@ -98,8 +97,6 @@ def _epoch(
     for b in range(0, len(order), cfg.batch_size):
         idx = order[b : b + cfg.batch_size]
         batch = [xs[i] for i in idx]
-        if cfg.augment_shift and successors is not None:  # where a fixed window happens to start
-            batch = _shifted(batch, [successors[i] for i in idx], xs, cfg.augment_shift, gen)
         if cfg.augment_gain:  # trial-to-trial sensor and terrain amplitude variation
             gains = torch.exp(cfg.augment_gain * torch.randn(len(idx), batch[0].shape[1], generator=gen))
             batch = [x * g for x, g in zip(batch, gains.to(batch[0].device))]
@@ -111,22 +108,6 @@ def _epoch(
         opt.step()
         total += float(loss.detach()) * len(idx)
     return total / max(len(order), 1)
-
-
-def _shifted(
-    batch: list[torch.Tensor], nexts: list[int], xs: list[torch.Tensor], p: float, gen: torch.Generator
-) -> list[torch.Tensor]:
-    """Each example, with probability ``p`` and where it has a successor (the next window of its
-    recording, same class, in the training set), read from a random offset into that successor:
-    the same length, samples the windows cut apart."""
-    draws, offsets = torch.rand(len(batch), generator=gen), torch.rand(len(batch), generator=gen)
-    out = []
-    for x, nxt, d, u in zip(batch, nexts, draws.tolist(), offsets.tolist()):
-        room = min(len(x) - 1, len(xs[nxt])) if nxt >= 0 else 0
-        if d < p and room >= 1:
-            x = read_into(x, xs[nxt], 1 + int(u * room))  # offset 1 .. room
-        out.append(x)
-    return out
 
 
 Window = TypeVar("Window", torch.Tensor, np.ndarray)
@@ -149,13 +130,11 @@ def train(
     lr: float | None = None,
     desc: str = "train",
     progress: bool = True,
-    successors: np.ndarray | None = None,
 ) -> Outcome:
     """Train ``net``'s trainable parameters on ``xs[split[0]]``, select on ``xs[split[1]]``.
 
     ``y`` holds one target per example (class indices), or None for a self-supervised objective. The
-    net is left in its last state; the best state is in the returned :class:`Outcome`. ``successors``
-    (per example, the index of the next window of its recording, or -1) feeds ``cfg.augment_shift``."""
+    net is left in its last state; the best state is in the returned :class:`Outcome`."""
     lr = cfg.lr if lr is None else lr
     train_idx, val_idx = split
     opt, rng, gen = _start(net, cfg, lr)
@@ -168,7 +147,7 @@ def train(
     bar = tqdm(range(1, cfg.max_epochs + 1), desc=desc, unit="epoch", disable=not progress, leave=False)
     for epoch in bar:
         _train_mode(net)
-        train_loss = _epoch(net, objective, xs, y, rng.permutation(train_idx), cfg, opt, gen, successors)
+        train_loss = _epoch(net, objective, xs, y, rng.permutation(train_idx), cfg, opt, gen)
         with torch.no_grad():
             net.eval()
             figures = objective.validate(net, xva, yva)
@@ -193,7 +172,6 @@ def train_schedule(
     idx: np.ndarray,
     cfg: FitConfig,
     lrs: list[float],
-    successors: np.ndarray | None = None,
 ) -> None:
     """Train ``net`` on ``xs[idx]`` for ``len(lrs)`` epochs, epoch k at learning rate ``lrs[k]``: a
     schedule another run chose on its validation split (fit.retrain_all), no selection here."""
@@ -202,7 +180,7 @@ def train_schedule(
         for group in opt.param_groups:
             group["lr"] = lr
         _train_mode(net)
-        _epoch(net, objective, xs, y, rng.permutation(idx), cfg, opt, gen, successors)
+        _epoch(net, objective, xs, y, rng.permutation(idx), cfg, opt, gen)
     net.eval()
 
 
@@ -215,31 +193,16 @@ def l2_penalty(net: nn.Module) -> torch.Tensor:
     return sum((p**2).sum() for n, p in net.named_parameters() if "weight" in n and p.requires_grad)  # type: ignore[return-value]
 
 
-def frame_loss(net: nn.Module, xs: list[torch.Tensor], y: torch.Tensor, weight: float) -> torch.Tensor:
-    """(1 - weight) x the cross-entropy of each step's result + weight x the mean cross-entropy of the
-    results after every RNN update of it (each step's updates averaged, then the steps): every frame
-    of a step is told the step's class, many more signals per example than one at its end."""
-    logits, mask = net.frame_logits(xs)
-    per = nn.functional.cross_entropy(logits.transpose(1, 2), y[:, None].expand(mask.shape), reduction="none")
-    m = mask.to(per.dtype)
-    mean_frames = ((per * m).sum(1) / m.sum(1)).mean()
-    last = mask.sum(1) - 1
-    final = per[torch.arange(len(xs)), last].mean()
-    return (1.0 - weight) * final + weight * mean_frames
-
-
 @dataclass
 class Classify:
     """Cross-entropy (+ L2) on class indices; selection by validation accuracy, then loss."""
 
     l2: float = 0.0
     mode: Literal["max", "min"] = "max"
-    frame_loss: float = 0.0  # weight of the mean loss over every RNN update of a step (fit.frame_loss)
 
     def loss(self, net: nn.Module, xs: list[torch.Tensor], y: torch.Tensor | None) -> torch.Tensor:
         assert y is not None
-        plain = not self.frame_loss
-        loss = nn.functional.cross_entropy(net(xs), y) if plain else frame_loss(net, xs, y, self.frame_loss)
+        loss = nn.functional.cross_entropy(net(xs), y)
         return loss + self.l2 * l2_penalty(net) if self.l2 else loss
 
     def validate(self, net: nn.Module, xs: list[torch.Tensor], y: torch.Tensor | None) -> dict[str, float]:

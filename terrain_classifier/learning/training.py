@@ -72,7 +72,7 @@ def set_prototypes(net: TerrainRNN, steps: list[np.ndarray], seed: int) -> np.nd
 
 def _objective(cfg: FitConfig) -> Classify:
     """The supervised objective of a member's runs (the first, and fit.retrain_all's again)."""
-    return Classify(cfg.l2, frame_loss=cfg.frame_loss)
+    return Classify(cfg.l2)
 
 
 def _phases(cfg: FitConfig, first: Outcome, best: Outcome, ft_lr: float) -> list[tuple[list[float], bool]]:
@@ -98,7 +98,6 @@ def _retrained(
     xs: list[torch.Tensor],
     y: torch.Tensor,
     split: tuple[np.ndarray, np.ndarray],
-    nexts: np.ndarray | None,
     predictor: Predictor | None,
 ) -> TerrainRNN:
     """``fit.retrain_all``: a network of ``net``'s seed and buffers (normalisation, prototypes; on a
@@ -111,7 +110,7 @@ def _retrained(
     for lrs, predictor_trainable in phases:
         if again.pre is not None:
             again.pre.requires_grad_(predictor_trainable)
-        train_schedule(again, _objective(cfg), xs, y, np.concatenate(split), cfg, lrs, nexts)
+        train_schedule(again, _objective(cfg), xs, y, np.concatenate(split), cfg, lrs)
     if again.pre is not None:
         again.pre.requires_grad_(False)
     return again.to("cpu").eval()
@@ -322,6 +321,162 @@ def _fine_tune(
     return best, stage
 
 
+@dataclass
+class _Prepared:
+    """The labelled steps as the training stages read them: numpy for the statistics and the refit,
+    tensors on the training device for the networks."""
+
+    xs_np: list[np.ndarray]
+    labels: list[str]
+    groups: list[str]
+    split: tuple[np.ndarray, np.ndarray]  # (training, validation) indices
+    nexts: np.ndarray  # each step's back-to-back successor in its recording and side of the split, or -1
+    classes: list[str]
+    device: torch.device
+    xs: list[torch.Tensor]
+    y: torch.Tensor
+
+    @property
+    def val(self) -> tuple[list[torch.Tensor], torch.Tensor]:
+        return [self.xs[i].cpu() for i in self.split[1]], self.y.cpu()[self.split[1]]
+
+
+@dataclass
+class _Member:
+    net: TerrainRNN
+    best: Outcome
+    stages: dict[str, Any]
+
+
+def _check_request(exp: ExperimentConfig, predictor: Predictor | None, mode: Mode) -> None:
+    """A mode, predictor and config that go together, refused before any data is read."""
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {', '.join(MODES)}, not {mode!r}")
+    if (predictor is None) != (mode == "supervised"):
+        raise ValueError("modes fe and fe-ft need a predictor; supervised takes none")
+    supervised_only = {  # every one named at once (config/vulpi.yaml sets both), not one per run
+        "fit.ensemble=1": exp.fit.ensemble > 1,  # a predictor's stack is not merged
+        "net.nyquist=false": exp.net.nyquist,  # the predictor's front-end reads every band
+    }
+    if predictor is not None and any(supervised_only.values()):
+        sets = " ".join(f"--set {k}" for k, on in supervised_only.items() if on)
+        raise ValueError(f"mode {mode} trains one network on a predictor's stack; set for it: {sets}")
+    if predictor is not None:
+        check_predictor(predictor, exp)
+
+
+def _prepare(examples: Examples, val: Examples | None, exp: ExperimentConfig, classes: list[str] | None) -> _Prepared:
+    """Stage 1: the training and validation steps, their classes, on the training device."""
+    xs_np, labels, groups, split, nexts = _examples(examples, val, exp)
+    check_crossfit(exp.fit, groups)
+    classes = sorted(set(labels)) if classes is None else list(classes)
+    if len(classes) < 2:  # a one-class model would publish that class, probability 1, on any ground
+        raise ValueError(f"a terrain classifier needs labelled steps of at least two terrains; found {classes}")
+    if set(labels) - set(classes):
+        raise ValueError(f"labels {sorted(set(labels) - set(classes))} are not among the classes {classes}")
+    device = torch_device(exp.fit)
+    xs = [torch.from_numpy(np.ascontiguousarray(x)).to(device) for x in xs_np]
+    y = torch.tensor([classes.index(lab) for lab in labels]).to(device)
+    return _Prepared(xs_np, labels, groups, split, nexts, classes, device, xs, y)
+
+
+def _train_members(
+    data: _Prepared, exp: ExperimentConfig, predictor: Predictor | None, mode: Mode, progress: bool
+) -> tuple[list[_Member], list[TerrainRNN], np.ndarray | None]:
+    """Stage 2: each network of the ensemble trained (and fine-tuned, and retrained on every step
+    with ``fit.retrain_all``); with retrain_all, each as early stopping chose it too; the
+    prototypes' steps."""
+    cfg, split = exp.fit, data.split
+    members: list[_Member] = []
+    proto_steps = None  # per prototype, its step's position among the steps the refit reads
+    chosen: list[TerrainRNN] = []  # fit.retrain_all: each member as early stopping chose it
+    if exp.net.prototypes > len(split[0]):  # a kernel head on every training window when there are fewer
+        exp_net = replace(exp, net=replace(exp.net, prototypes=len(split[0])))
+    else:
+        exp_net = exp
+    exp_net = replace(exp_net, net=replace(exp_net.net, stats=False))  # added after training: for_refit
+    for k in range(cfg.ensemble):  # member k: seed + k (its initial weights, batch order, augmentation)
+        member_cfg = replace(cfg, seed=cfg.seed + k)
+        torch.manual_seed(member_cfg.seed)
+        net = build_net(len(exp.channels), len(data.classes), exp_net, predictor)
+        if predictor is None and not members:
+            set_band_keep(net, exp)
+            set_normalisation(net, [data.xs_np[i] for i in split[0]])
+        elif predictor is None:  # the same training steps: the first member's statistics
+            net.load_state_dict({n: b for n, b in members[0].net.named_buffers()}, strict=False)
+        if net.proto_out is not None and not members:  # shared by every member (the first's buffers)
+            proto_steps = set_prototypes(net, [data.xs_np[i] for i in split[0]], cfg.seed)
+        net.to(data.device)
+
+        def run(lr: float, desc: str, net: TerrainRNN = net, member_cfg: FitConfig = member_cfg) -> Outcome:
+            return train(net, _objective(member_cfg), data.xs, data.y, split, member_cfg, lr=lr, desc=desc,
+                         progress=progress)  # fmt: skip
+
+        best = first = run(cfg.lr, "train")
+        stages = {"first": {"best_epoch": first.epoch, "val_accuracy": first.monitor, "epochs": len(first.history)}}
+        if mode == "fe-ft":
+            best, stages["fine_tune"] = _fine_tune(net, first, run, exp)
+        net.load_state_dict(best.state)
+        if cfg.retrain_all:  # again from the same start, on every labelled step
+            chosen.append(net.to("cpu").eval())
+            phases = _phases(member_cfg, first, best, cfg.lr * exp.fit.ft_lr_factor)
+            net = _retrained(net, len(exp.channels), len(data.classes), exp_net, member_cfg, phases, data.xs, data.y,
+                             split, predictor)  # fmt: skip
+            stages["retrain_all"] = {
+                "epochs": sum(len(lrs) for lrs, _ in phases),
+                "steps": len(split[0]) + len(split[1]),
+            }
+            if len(phases) > 1:  # FE+FT: of which the predictor trainable
+                stages["retrain_all"]["fine_tune_epochs"] = len(phases[1][0])
+        members.append(_Member(net.to("cpu").eval(), best, stages))
+    return members, chosen, proto_steps
+
+
+def _merged(members: list[_Member], chosen: list[TerrainRNN], data: _Prepared) -> tuple[_Member, float | None]:
+    """Stage 3: the ensemble's members merged into one network (its validation accuracy), and with
+    retrain_all the validation accuracy of the networks before they saw the validation split."""
+    val_x, val_y = data.val
+    held_out = None
+    if chosen:
+        with torch.no_grad():
+            held_out = Classify().validate(merge(chosen), val_x, val_y)["val_accuracy"]
+    if len(members) == 1:
+        return members[0], held_out
+    net = merge([m.net for m in members])
+    with torch.no_grad():
+        merged_val = Classify().validate(net, val_x, val_y)["val_accuracy"]
+    stages = {"members": [m.stages for m in members], "merged_val_accuracy": merged_val}
+    best = members[0].best
+    return _Member(net, Outcome(net.state_dict(), merged_val, best.epoch, best.history), stages), held_out
+
+
+def _refitted(
+    model: _Member, data: _Prepared, exp: ExperimentConfig, proto_steps: np.ndarray | None, held_out: float | None
+) -> _Member:
+    """Stage 4: the step statistics and prototypes for the refit, the head refitted to convergence
+    (``fit.head_refit``, learning/headfit.py), and the validation figure that stands."""
+    cfg, split = exp.fit, data.split
+    net, best, stages = model.net, model.best, model.stages
+    seen = np.concatenate(split) if cfg.retrain_all else split[0]  # the steps the network trained on
+    seen_x = [data.xs_np[i] for i in seen]
+    if exp.net.stats or (cfg.retrain_all and cfg.head_refit and exp.net.prototypes):  # for the refit below
+        net, proto_steps = for_refit(net, seen_x, cfg.seed, exp.net.stats, min(exp.net.prototypes, len(seen)))
+    if cfg.head_refit:  # the head to convergence on the training steps (learning/headfit.py)
+        seen_y, seen_groups = data.y.cpu().numpy()[seen], [data.groups[i] for i in seen]
+        at = {int(i): p for p, i in enumerate(seen)}  # successors as positions in seen_x
+        seen_nexts = np.array([at.get(int(data.nexts[i]), -1) for i in seen])
+        refit = refit_head(net, seen_x, seen_y, seen_groups, cfg.seed, cfg.refit_inputs, seen_nexts, cfg.refit_shifts,
+                           proto_steps, cfg.refit_cv_prototypes)  # fmt: skip
+        with torch.no_grad():
+            refit["val_accuracy"] = Classify().validate(net, *data.val)["val_accuracy"]
+        stages["head_refit"] = refit
+        best = Outcome(net.state_dict(), refit["val_accuracy"], best.epoch, best.history)
+    if held_out is not None:  # the split is in the training data now: its figure is the one before
+        stages["retrain_all_val_accuracy_before"] = held_out
+        best = Outcome(net.state_dict(), held_out, best.epoch, best.history)
+    return _Member(net, best, stages)
+
+
 def fit(
     examples: Examples,
     exp: ExperimentConfig,
@@ -336,116 +491,28 @@ def fit(
     """Train a classifier on labelled ``examples`` and return the best model (by validation accuracy).
 
     ``val``: the validation examples; without it, ``fit.val_fraction`` of the groups is held out.
-    ``mode`` fe / fe-ft need a ``predictor`` (from :func:`semi.pretrain`); supervised takes none."""
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {', '.join(MODES)}, not {mode!r}")
-    if (predictor is None) != (mode == "supervised"):
-        raise ValueError("modes fe and fe-ft need a predictor; supervised takes none")
-    started, cfg = time.perf_counter(), exp.fit
-    supervised_only = {  # every one named at once (config/vulpi.yaml sets both), not one per run
-        "fit.ensemble=1": cfg.ensemble > 1,  # a predictor's stack is not merged
-        "net.nyquist=false": exp.net.nyquist,  # the predictor's front-end reads every band
-    }
-    if predictor is not None and any(supervised_only.values()):
-        sets = " ".join(f"--set {k}" for k, on in supervised_only.items() if on)
-        raise ValueError(f"mode {mode} trains one network on a predictor's stack; set for it: {sets}")
-    if predictor is not None:
-        check_predictor(predictor, exp)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    xs_np, labels, groups, split, nexts = _examples(examples, val, exp)
-    check_crossfit(cfg, groups)
-    train_nexts = None  # fit.augment_shift reads the training split's successors only
-    if cfg.augment_shift:
-        train_nexts = np.where(np.isin(np.arange(len(nexts)), split[0]), nexts, -1)
-    classes = sorted(set(labels)) if classes is None else list(classes)
-    if len(classes) < 2:  # a one-class model would publish that class, probability 1, on any ground
-        raise ValueError(f"a terrain classifier needs labelled steps of at least two terrains; found {classes}")
-    if set(labels) - set(classes):
-        raise ValueError(f"labels {sorted(set(labels) - set(classes))} are not among the classes {classes}")
-    device = torch_device(cfg)
-    xs = [torch.from_numpy(np.ascontiguousarray(x)).to(device) for x in xs_np]
-    y = torch.tensor([classes.index(lab) for lab in labels]).to(device)
-    members: list[tuple[TerrainRNN, Outcome, dict[str, Any]]] = []
-    proto_steps = None  # per prototype, its step's position among the steps the refit reads
-    chosen: list[TerrainRNN] = []  # fit.retrain_all: each member as early stopping chose it
-    if exp.net.prototypes > len(split[0]):  # a kernel head on every training window when there are fewer
-        exp_net = replace(exp, net=replace(exp.net, prototypes=len(split[0])))
-    else:
-        exp_net = exp
-    exp_net = replace(exp_net, net=replace(exp_net.net, stats=False))  # added after training: for_refit
-    for k in range(cfg.ensemble):  # member k: seed + k (its initial weights, batch order, augmentation)
-        member_cfg = replace(cfg, seed=cfg.seed + k)
-        torch.manual_seed(member_cfg.seed)
-        net = build_net(len(exp.channels), len(classes), exp_net, predictor)
-        if predictor is None and not members:
-            set_band_keep(net, exp)
-            set_normalisation(net, [xs_np[i] for i in split[0]])
-        elif predictor is None:  # the same training steps: the first member's statistics
-            net.load_state_dict({n: b for n, b in members[0][0].named_buffers()}, strict=False)
-        if net.proto_out is not None and not members:  # shared by every member (the first's buffers)
-            proto_steps = set_prototypes(net, [xs_np[i] for i in split[0]], cfg.seed)
-        net.to(device)
-
-        def run(lr: float, desc: str, net: TerrainRNN = net, member_cfg: FitConfig = member_cfg) -> Outcome:
-            return train(net, _objective(member_cfg), xs, y, split, member_cfg, lr=lr, desc=desc, progress=progress,
-                         successors=train_nexts)  # fmt: skip
-
-        best = first = run(cfg.lr, "train")
-        stages = {"first": {"best_epoch": first.epoch, "val_accuracy": first.monitor, "epochs": len(first.history)}}
-        if mode == "fe-ft":
-            best, stages["fine_tune"] = _fine_tune(net, first, run, exp)
-        net.load_state_dict(best.state)
-        if cfg.retrain_all:  # again from the same start, on every labelled step
-            chosen.append(net.to("cpu").eval())
-            phases = _phases(member_cfg, first, best, cfg.lr * exp.fit.ft_lr_factor)
-            net = _retrained(net, len(exp.channels), len(classes), exp_net, member_cfg, phases, xs, y, split,
-                             train_nexts, predictor)  # fmt: skip
-            stages["retrain_all"] = {
-                "epochs": sum(len(lrs) for lrs, _ in phases),
-                "steps": len(split[0]) + len(split[1]),
-            }
-            if len(phases) > 1:  # FE+FT: of which the predictor trainable
-                stages["retrain_all"]["fine_tune_epochs"] = len(phases[1][0])
-        members.append((net.to("cpu").eval(), best, stages))
-    net, best, stages = members[0]
-    val_x, val_y = [xs[i].cpu() for i in split[1]], y.cpu()[split[1]]
-    held_out = None  # with retrain_all: the validation accuracy of the networks before they saw the split
-    if chosen:
-        with torch.no_grad():
-            held_out = Classify().validate(merge(chosen), val_x, val_y)["val_accuracy"]
-    if len(members) > 1:
-        net = merge([m[0] for m in members])
-        with torch.no_grad():
-            merged_val = Classify().validate(net, val_x, val_y)["val_accuracy"]
-        stages = {"members": [m[2] for m in members], "merged_val_accuracy": merged_val}
-        best = Outcome(net.state_dict(), merged_val, best.epoch, best.history)
-    seen = np.concatenate(split) if cfg.retrain_all else split[0]  # the steps the network trained on
-    seen_x = [xs_np[i] for i in seen]
-    if exp.net.stats or (cfg.retrain_all and cfg.head_refit and exp.net.prototypes):  # for the refit below
-        net, proto_steps = for_refit(net, seen_x, cfg.seed, exp.net.stats, min(exp.net.prototypes, len(seen)))
-    if cfg.head_refit:  # the head to convergence on the training steps (learning/headfit.py)
-        seen_y, seen_groups = y.cpu().numpy()[seen], [groups[i] for i in seen]
-        at = {int(i): p for p, i in enumerate(seen)}  # successors as positions in seen_x
-        seen_nexts = np.array([at.get(int(nexts[i]), -1) for i in seen])
-        refit = refit_head(net, seen_x, seen_y, seen_groups, cfg.seed, cfg.refit_inputs, seen_nexts, cfg.refit_shifts,
-                           proto_steps, cfg.refit_cv_prototypes)  # fmt: skip
-        with torch.no_grad():
-            refit["val_accuracy"] = Classify().validate(net, val_x, val_y)["val_accuracy"]
-        stages["head_refit"] = refit
-        best = Outcome(net.state_dict(), refit["val_accuracy"], best.epoch, best.history)
-    if held_out is not None:  # the split is in the training data now: its figure is the one before
-        stages["retrain_all_val_accuracy_before"] = held_out
-        best = Outcome(net.state_dict(), held_out, best.epoch, best.history)
-    novelty, thresholds = fit_novelty(net, xs_np, y.cpu().numpy(), groups, split, cfg, exp.novelty_inputs)
+    ``mode`` fe / fe-ft need a ``predictor`` (from :func:`semi.pretrain`); supervised takes none.
+    The stages, in order: prepare the steps, train the members, merge them, refit the head, fit
+    the novelty check; the model file records what each did (``training.stages``)."""
+    _check_request(exp, predictor, mode)
+    started = time.perf_counter()
+    if exp.fit.threads:
+        torch.set_num_threads(exp.fit.threads)
+    data = _prepare(examples, val, exp, classes)
+    members, chosen, proto_steps = _train_members(data, exp, predictor, mode, progress)
+    model, held_out = _merged(members, chosen, data)
+    model = _refitted(model, data, exp, proto_steps, held_out)
+    net, best, stages = model.net, model.best, model.stages
+    novelty, thresholds = fit_novelty(net, data.xs_np, data.y.cpu().numpy(), data.groups, data.split, exp.fit,
+                                      exp.novelty_inputs)  # fmt: skip
     stages["novelty_thresholds"] = thresholds  # what each fit.novelty_threshold would give (terrain info)
     recordings = sorted(set(examples.recordings) | set(val.recordings if val is not None else []))
-    training = {"device": str(device), "mode": mode, "stages": stages, "best_epoch": best.epoch}
+    training = {"device": str(data.device), "mode": mode, "stages": stages, "best_epoch": best.epoch}
     training |= {"epochs_run": len(best.history), "val_accuracy": best.monitor, "recordings": recordings}
-    training |= {"train_steps": len(split[0]), "val_steps": len(split[1])}
+    training |= {"train_steps": len(data.split[0]), "val_steps": len(data.split[1])}
     meta = {"experiment": exp.to_dict(), "training": training, "provenance": provenance or {}}
-    model = TerrainModel(net, classes, exp.spec, exp.channels, exp.segmentation, meta, novelty)
-    return FitResult(model, best.history, best.epoch, best.monitor, time.perf_counter() - started)
+    result = TerrainModel(net, data.classes, exp.spec, exp.channels, exp.segmentation, meta, novelty)
+    return FitResult(result, best.history, best.epoch, best.monitor, time.perf_counter() - started)
 
 
 def check_fallbacks(exp: ExperimentConfig, subsets: list[str]) -> None:
