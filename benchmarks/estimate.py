@@ -16,7 +16,7 @@ The settings are the switching prior and the detection rate of the filter's unkn
 (P(novelty flag | unknown terrain); "off": no unknown state, each step's probabilities alone, the
 filter before it had one). They are chosen on validation walks (--val-seeds) and reported on other
 walks (--seeds): among the settings with at most MAX_FALSE_CHANGES false changes per 100 steps on
-each kind of walk (the README's target for the estimate; all settings if none has), the highest
+each kind of walk (the estimate's target, README "Status"; all settings if none has), the highest
 mean filtered accuracy over the kinds of walk, ties to fewer false changes, then the shorter delay.
 --cache FILE keeps the replayed steps (the slow part: 6 models trained with --novel), so that a
 second run only filters.

@@ -36,7 +36,7 @@ their sum over the run, ``major_faults``).
 
 ``--announce S``: the player (this process) and the listener announce their DDS participant every
 S seconds instead of Fast DDS's 3 s (ros/participant.announce_every); the node is left as it is. A
-restarted node that missed the player's first answer waits for its next announcement (docs/soak.md,
+restarted node that missed the player's first answer waits for its next announcement (docs/results/soak.md,
 2026-12-17 (1f3e23a)).
 """
 

@@ -4,7 +4,7 @@
 # namespace:=): a key `terrain_classifier` would match /terrain_classifier only, and a namespaced node
 # would start on the defaults without a word. At run time (ros2 param set): min_confidence at once; what
 # configure reads (model_path, topics, switch_probability, degraded, silent_after_s, fusion_wait_s) in the
-# unconfigured state only, qos_depth and reliable while not active (README, "The node").
+# unconfigured state only, qos_depth and reliable while not active (docs/node.md).
 /**:
   ros__parameters:
     model_path: ""              # empty: the model shipped in models/

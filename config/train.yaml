@@ -9,17 +9,17 @@ net:
   cell: gru                 # gru | lstm
   hidden: 48
   layers: 1
-  fc: 0                     # units of a fully connected tanh layer; 0: none, the head is linear (chosen on inner validation folds, docs/choosing.md)
+  fc: 0                     # units of a fully connected tanh layer; 0: none, the head is linear (chosen on inner validation folds, docs/results/choosing.md)
   dropout: 0.3
   deltas: true              # also feed per-sample changes (helps the RNN see vibration frequency)
   norm: train               # train (training-set statistics) | causal_step (+ the step's running stats) | step (offline only)
   frontend: stft            # stft: the GRU reads log band powers of a frame every hop samples | none: every sample (the paper's)
-  window: 64                # stft: samples per frame (0.64 s; chosen on validation splits of training folds, docs/choosing.md)
+  window: 64                # stft: samples per frame (0.64 s; chosen on validation splits of training folds, docs/results/choosing.md)
   hop: 32                   # stft: samples between frames: the GRU advances once per hop
   bands: 16                 # stft: frequency bands per channel (equal width above DC), plus the frame's mean
-  dc: false                 # stft: true: the DC bin's power (the frame's mean removed) as one more band; 99.71 against 99.74 % on inner folds, so not taken (docs/choosing.md)
-  pool: logmean             # none | mean | logmean: the head also reads the log of the step's mean band powers (Welch's estimate; chosen on inner validation folds, docs/choosing.md)
-  prototypes: 0             # > 0: and scores them through an RBF kernel against that many training steps; 512 tied on inner folds (99.71 against 99.74 %), so not taken (docs/choosing.md)
+  dc: false                 # stft: true: the DC bin's power (the frame's mean removed) as one more band; 99.71 against 99.74 % on inner folds, so not taken (docs/results/choosing.md)
+  pool: logmean             # none | mean | logmean: the head also reads the log of the step's mean band powers (Welch's estimate; chosen on inner validation folds, docs/results/choosing.md)
+  prototypes: 0             # > 0: and scores them through an RBF kernel against that many training steps; 512 tied on inner folds (99.71 against 99.74 %), so not taken (docs/results/choosing.md)
   stats: false              # true: the step's statistics beside the pool, learnt by fit.head_refit (which this config does not take)
   nyquist: false            # true: no band above a slower source's Nyquist (a robot-file rate_hz); DyRET's sources all run at the fused 100 Hz
 fit:
@@ -37,16 +37,16 @@ fit:
   threads: 0
   device: auto              # auto (CUDA when present) | cpu | cuda
   augment_gain: 0.15        # sigma of a random log-normal gain per channel and example (0: off)
-  ensemble: 1               # networks from seeds seed, seed + 1, ... merged into one (mean logits); 3 tied on inner folds at 3x the cost (docs/choosing.md)
-  head_refit: false         # true: the linear head fitted again to convergence after training (learning/headfit.py); 99.60 against 99.74 % on inner folds, so not taken (docs/choosing.md)
+  ensemble: 1               # networks from seeds seed, seed + 1, ... merged into one (mean logits); 3 tied on inner folds at 3x the cost (docs/results/choosing.md)
+  head_refit: false         # true: the linear head fitted again to convergence after training (learning/headfit.py); 99.60 against 99.74 % on inner folds, so not taken (docs/results/choosing.md)
   refit_inputs: all         # kernel: the refit as a kernel logistic regression (needs head_refit and net.prototypes, which this config does not take)
   refit_shifts: 0           # n more refit rows per step read into its back-to-back successor (needs head_refit; config/vulpi.yaml takes 3)
   refit_cv_prototypes: all  # training: the refit's C folds without the held-out steps' own prototypes (needs head_refit and net.prototypes)
-  retrain_all: false        # true: each network trained again on the training and validation steps for the epochs early stopping chose; a tie on inner folds, 99.74 both (docs/choosing.md)
+  retrain_all: false        # true: each network trained again on the training and validation steps for the epochs early stopping chose; a tie on inner folds, 99.74 both (docs/results/choosing.md)
   novelty_quantile: 0.99    # a step whose novelty score is above this quantile is published `unknown` (core/novelty.py)
   novelty_inputs: auto      # what the score reads: the GRU's state and the step's mean frame features with the front-end
-  novelty_threshold: validation  # the quantile of the validation split's scores (about 170 steps here); crossfit: of every step's, under statistics fitted without its recording (config/vulpi.yaml takes it, README)
+  novelty_threshold: validation  # the quantile of the validation split's scores (about 170 steps here); crossfit: of every step's, under statistics fitted without its recording (config/vulpi.yaml takes it, docs/estimate.md)
 estimate:                   # how the node filters this model's steps into terrain/estimate (kept in the model file)
-  switch_probability: 0.3   # prior that the terrain changes from one step to the next; with the unknown state below, chosen on simulated validation walks (benchmarks/estimate.py, README)
+  switch_probability: 0.3   # prior that the terrain changes from one step to the next; with the unknown state below, chosen on simulated validation walks (benchmarks/estimate.py, docs/estimate.md)
   unknown_state: true       # the filter's `unknown` state, fed the novelty check's flags
   detection: 0.5            # P(flag | a terrain the model does not know)

@@ -1,5 +1,5 @@
 """The terrain estimate: the filter holds through one noisy step, follows a real change within a
-step, and the change figures count delays and false changes as the README defines them."""
+step, and the change figures count delays and false changes as docs/estimate.md defines them."""
 
 from __future__ import annotations
 

@@ -49,4 +49,4 @@ segmentation:               # the default step cutting (an experiment config's s
   min_duration_s: 1.5       # shorter steps are skipped (counted)
   max_duration_s: 12.0      # longer steps are skipped (counted)
   period_s: 2.0             # fixed mode only
-  max_gap_s: 1.0            # a longer gap between samples inside a step skips the step (every source lost beyond the hold: benchmarks/degraded.py stall_all, README)
+  max_gap_s: 1.0            # a longer gap between samples inside a step skips the step (every source lost beyond the hold: benchmarks/degraded.py stall_all, docs/node.md)

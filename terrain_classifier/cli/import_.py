@@ -24,9 +24,7 @@ def add(sub: Any) -> None:
     )
     im.add_argument("src", help="the dataset's folder as downloaded (csv: every *.csv under it is one bag)")
     im.add_argument("--robot", metavar="NAME|FILE", help="csv: the robot file the bags are for")
-    im.add_argument(
-        "--columns", metavar="MAP.yaml", help="csv: time, channel and label columns (README: Importing CSV logs)"
-    )
+    im.add_argument("--columns", metavar="MAP.yaml", help="csv: time, channel and label columns (docs/robots.md)")
     im.add_argument(
         "--label-topic",
         type=topic_name,

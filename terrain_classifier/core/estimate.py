@@ -28,7 +28,7 @@ from .schema import CHECKED
 
 LIKELIHOOD_FLOOR = 1e-6  # no single step may rule a class out for good
 DEFAULT_SWITCH_PROBABILITY = 0.3  # chosen on validation walks with DEFAULT_DETECTION (benchmarks/estimate.py)
-DEFAULT_DETECTION = 0.5  # P(novelty flag | unknown terrain): the same choice (README, "The terrain estimate")
+DEFAULT_DETECTION = 0.5  # P(novelty flag | unknown terrain): the same choice (docs/estimate.md)
 UNKNOWN = "unknown"  # the estimate's (and a step's) label for a terrain the model does not know
 
 

@@ -2,7 +2,7 @@
 
 What is scored (``inputs``): the RNN's state at the step's end and, with the front-end, the step's
 mean of the (normalised) frame features beside it (``state+frames``; chosen on a validation set,
-see the README), or those frame features alone (``frames``: nothing learnt in them, so the
+see docs/estimate.md), or those frame features alone (``frames``: nothing learnt in them, so the
 validation steps that set the threshold are held out even when ``fit.retrain_all`` trained the
 network on them). The score is the squared Mahalanobis distance to the nearest class mean, with one
 covariance pooled over the classes (fitted on the training steps, stored in the model file). A step

@@ -102,7 +102,7 @@ class FitConfig:
     novelty_quantile: Annotated[float, Gt(0), Lt(1)] = 0.99  # of validation novelty scores: the unknown threshold
     # what the novelty score reads (core/novelty.py); auto: the state and the mean frame features with a
     # front-end, the state alone without one; frames: the mean frame features alone (nothing learnt: a
-    # held-out threshold with retrain_all too; fewer known steps flagged, fewer novel ones, README)
+    # held-out threshold with retrain_all too; fewer known steps flagged, fewer novel ones, docs/estimate.md)
     novelty_inputs: Literal["auto", NoveltyInputs] = "auto"
     # where that quantile is taken: the validation split's scores (about 25 steps on Vulpi grouped, so
     # the 0.99 quantile is about their largest), or crossfit: every labelled step's score under

@@ -12,7 +12,7 @@ are unchanged.
 ``fit.refit_inputs: kernel`` fits a kernel logistic regression instead: the kernel similarities as
 they are and the state, standardised, at a small scale beside them. On Vulpi's inner folds the
 standardised pooled features and similarities let the linear part overfit a few hundred windows,
-where the kernel alone, as the RBF SVM baseline uses it, did not (docs/choosing.md).
+where the kernel alone, as the RBF SVM baseline uses it, did not (docs/results/choosing.md).
 
 ``fit.refit_shifts: n`` gives the regression more rows than there are steps: each labelled step that
 has a back-to-back successor (a wheeled robot's fixed windows) read again at n offsets into it, with
@@ -22,7 +22,7 @@ recording also holds. The prototypes stay the steps themselves.
 ``fit.refit_cv_prototypes: training``: in the grouped 3-fold that chooses C, each fold's held-out
 steps lose their own kernel similarities (the prototypes drawn from them), as a step of a new
 recording has no prototype of its own; with ``all`` a held-out step meets itself, at similarity 1,
-so the folds score C on steps less new than a new recording's (docs/choosing.md).
+so the folds score C on steps less new than a new recording's (docs/results/choosing.md).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from .trainer import batches, read_into
 C_GRID = (0.1, 1.0, 10.0)  # inverse L2 weights tried (scikit-learn's C, on standardised inputs)
 KERNEL_C_GRID = (0.01, 0.1, 1.0, 10.0, 100.0)  # refit_inputs kernel: C tried (raw similarities)
 # refit_inputs kernel: the standardised state's scale beside the raw kernel similarities, i.e. an L2
-# weight on the state's weights 1 / scale^2 times the kernel's (chosen on Vulpi's inner folds, docs/choosing.md)
+# weight on the state's weights 1 / scale^2 times the kernel's (chosen on Vulpi's inner folds, docs/results/choosing.md)
 STATE_SCALE = 0.01
 REFIT_INPUTS = get_args(RefitInputs)
 CV_PROTOTYPES = get_args(RefitCvPrototypes)

@@ -179,7 +179,7 @@ class TerrainRNN(StepInputs):
         """RBF kernel of pooled frame features (..., features) with every prototype (..., prototypes):
         exp(-|z - p|^2 / features), z and p standardised by the training windows' pooled features
         (scikit-learn's ``gamma='scale'`` on standardised inputs). The kernel, not the linear head, is
-        what lets a classifier of a few hundred windows draw the RBF SVM's boundaries (docs/choosing.md)."""
+        what lets a classifier of a few hundred windows draw the RBF SVM's boundaries (docs/results/choosing.md)."""
         z = (pooled - self.proto_mean) / self.proto_std
         p = self.proto_points
         d2 = (z * z).sum(-1, keepdim=True) - 2.0 * z @ p.T + (p * p).sum(-1)

@@ -124,7 +124,7 @@ def for_refit(
     weights 0: ``net`` trained without them); and the kernel's ``prototypes`` drawn again from
     ``steps`` in that space (with ``fit.retrain_all``, every labelled step, as the network learnt
     from). Gradient descent never sees the statistics: with them in the head from the start,
-    training lowered the held-out figures (docs/choosing.md, 2026-12-17 (ce42328))."""
+    training lowered the held-out figures (docs/results/choosing.md, 2026-12-17 (ce42328))."""
     cfg = replace(net.net, stats=stats, prototypes=prototypes if net.net.prototypes else 0)
     wide = TerrainRNN(len(net.mean), net.out.out_features, cfg)
     kept = {k: v for k, v in net.state_dict().items() if not k.startswith(("out.", "proto_"))}
