@@ -10,11 +10,12 @@ import signal
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, MutableMapping
 from pathlib import Path
 from typing import Any
 
 from terrain_classifier.ros.live import NodeProcess, Spinner, node_sees_publishers, use_local_dds
+from terrain_classifier.ros.participant import PROFILE_VARS, temp_profile
 
 # the node's Fast DDS profile before 2026-12-17 (1f3e23a): its own participant ID, every transport's locators
 PROFILE_ID_ONLY = """<?xml version="1.0" encoding="UTF-8" ?>
@@ -24,6 +25,31 @@ PROFILE_ID_ONLY = """<?xml version="1.0" encoding="UTF-8" ?>
   </participant>
 </profiles>
 """
+
+
+# A publisher's (or any participant's) participant announcement period, for benchmarks and for a
+# robot's own processes: how long a participant that missed another's first announcement waits.
+ANNOUNCE_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com">
+  <participant profile_name="announce" is_default_profile="true">
+    <rtps><builtin><discovery_config>
+      <leaseAnnouncement><sec>{sec}</sec><nanosec>{nanosec}</nanosec></leaseAnnouncement>
+    </discovery_config></builtin></rtps>
+  </participant>
+</profiles>
+"""
+
+
+def announce_every(seconds: float, environ: MutableMapping[str, str] = os.environ) -> Path:
+    """Point Fast DDS at a profile announcing this process's participant every ``seconds`` (Fast DDS:
+    3 s) instead; call it before the process's first node. Returns the profile (the caller deletes it)."""
+    if not 0.05 <= seconds <= 3600:
+        raise ValueError(f"announcement period {seconds} s: allowed are 0.05 to 3600 s")
+    sec, nanosec = divmod(round(seconds * 1e9), 1_000_000_000)
+    path = temp_profile("announce", ANNOUNCE_PROFILE.format(sec=sec, nanosec=nanosec))
+    for v in PROFILE_VARS:
+        environ[v] = str(path)
+    return path
 
 
 def id_only_profile_env(env: dict[str, str], path: Path, start: int) -> dict[str, str]:
@@ -73,7 +99,7 @@ def restart_trials(
     TERRAIN_DISCOVERY_NUDGE=1 set for it (None: neither; the node's defaults, on and 3)."""
     from terrain_classifier.resources import default_model_path
     from terrain_classifier.ros.node import parse_step_status
-    from terrain_classifier.ros.participant import NUDGE_SWITCH, PROFILE_VARS, announce_every
+    from terrain_classifier.ros.participant import NUDGE_SWITCH, PROFILE_VARS
 
     min_swing_s = 0.1  # the segmenter's default: the foot must be seen up this long before a touchdown
     env = use_local_dds()  # the nodes' environment: without this probe's profile below

@@ -35,7 +35,7 @@ the page faults of the node, the listener and the player per minute (``faults_by
 their sum over the run, ``major_faults``).
 
 ``--announce S``: the player (this process) and the listener announce their DDS participant every
-S seconds instead of Fast DDS's 3 s (ros/participant.announce_every); the node is left as it is. A
+S seconds instead of Fast DDS's 3 s (benchmarks/restarts.announce_every); the node is left as it is. A
 restarted node that missed the player's first answer waits for its next announcement (docs/results/soak.md,
 2026-12-17 (1f3e23a)).
 """
@@ -54,6 +54,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from restarts import announce_every  # beside this script
 
 from terrain_classifier.core.modelfile import load_model_file
 from terrain_classifier.data.bags import open_bag
@@ -61,7 +62,7 @@ from terrain_classifier.data.simulate import TERRAINS, simulate, write_bag
 from terrain_classifier.files import write_json
 from terrain_classifier.resources import default_model_path
 from terrain_classifier.ros.live import QUEUE_DEPTH, NodeProcess, ResultListener, Spinner, use_local_dds
-from terrain_classifier.ros.participant import PROFILE_VARS, announce_every
+from terrain_classifier.ros.participant import PROFILE_VARS
 
 FEET = ("fl", "fr", "br", "bl")
 STALL_S = 0.02  # a publish() call this slow is noted (publish_stalls): the player itself held up

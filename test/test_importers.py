@@ -14,12 +14,37 @@ from terrain_classifier.core.segmentation import SegmentationConfig
 from terrain_classifier.data.bags import read_label_track, read_labels_file, read_messages, recorded_robot
 from terrain_classifier.data.datasets import load_steps
 from terrain_classifier.data.importers import ImportFormatError
-from terrain_classifier.data.importers.qcat import import_qcat, write_qcat_csv
+from terrain_classifier.data.importers.qcat import FORCE_COLUMNS, IMU_COLUMNS, import_qcat
 from terrain_classifier.data.importers.wheeled import import_wheeled
-from terrain_classifier.data.simulate import simulate
+from terrain_classifier.data.simulate import DYRET_FEET, TERRAINS, Recording, simulate
+from terrain_classifier.files import write_text_atomic
 from terrain_classifier.learning.config import experiment_for
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
+
+
+def write_qcat_csv(folder: str | Path, terrain: str, speed: int, trials: list[Recording]) -> tuple[Path, Path]:
+    """Simulated trials in the QCAT CSV layout: the importer's test input."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    t = TERRAINS.index(terrain)
+    imu_path = folder / f"{t}_{speed}_legSensors_imu.csv"
+    raw_path = folder / f"{t}_{speed}_legSensors_raw.csv"
+    imu_rows, raw_rows = [], []
+    for trial, rec in enumerate(trials):
+        t0 = rec.imu_t[0]
+        for ts, v in zip(rec.imu_t, rec.imu):
+            imu_rows.append([1000 * (ts - t0), trial, *v[4:7], *v[7:10], *v[:4]])
+        n = min(len(rec.foot_t[f]) for f in DYRET_FEET)
+        for k in range(n):
+            raw_rows.append(
+                [1000 * (rec.foot_t["fl"][k] - t0), trial, *[x for f in DYRET_FEET for x in rec.foot[f][k]]]
+            )
+    for path, cols, rows in ((imu_path, IMU_COLUMNS, imu_rows), (raw_path, FORCE_COLUMNS, raw_rows)):
+        lines = [", ".join(cols)]  # QCAT's headers carry spaces after the commas
+        lines += [",".join(f"{x:.9g}" if i != 1 else str(int(x)) for i, x in enumerate(r)) for r in rows]
+        write_text_atomic(path, "\n".join(lines) + "\n")
+    return imu_path, raw_path
 
 
 def test_qcat_round_trip(tmp_path: Path) -> None:

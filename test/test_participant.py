@@ -12,12 +12,12 @@ from xml.etree import ElementTree
 
 import pytest
 
+from benchmarks.restarts import announce_every
 from terrain_classifier.ros.participant import (
     NUDGE_SWITCH,
     PROFILE_VARS,
     RECEIVE_BUFFER_BYTES,
     SWITCH,
-    announce_every,
     free_participant_id,
     participant_ports,
     receive_buffer_cap,

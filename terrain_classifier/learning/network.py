@@ -9,6 +9,8 @@ network in numpy from the model file (core/modelfile.py, core/streaming.py); tor
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -113,6 +115,7 @@ class StepInputs(nn.Module):
         self.register_buffer("mean", torch.zeros(n_inputs))
         self.register_buffer("std", torch.ones(n_inputs))
         self.register_buffer("delta_std", torch.ones(n_inputs))
+        self._kept: dict[int, tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]] = {}  # frames_kept
 
     def samples(self, step: torch.Tensor) -> torch.Tensor:
         """A step's samples in the training statistics' units: what the front-end and the step
@@ -122,7 +125,26 @@ class StepInputs(nn.Module):
     def frame_parts(self, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Each frame's band powers and channel means (SpectralFrontend.parts) of a step's samples."""
         assert self.spectral is not None
+        kept = self._kept.get(id(step))
+        if kept is not None and kept[0] is step:
+            return kept[1]
         return self.spectral.parts(self.samples(step))
+
+    @contextlib.contextmanager
+    def frames_kept(self, steps: list[torch.Tensor]) -> Iterator[None]:
+        """While the block runs (training), each of ``steps``' frame parts computed once, not in every
+        epoch: the front-end and the samples' statistics are fixed buffers, so they are the same
+        values to the last bit. A step the block makes anew (a gain-augmented copy) is computed as
+        before. Nothing is kept after the block."""
+        if self.spectral is None:
+            yield
+            return
+        with torch.no_grad():
+            self._kept = {id(s): (s, self.spectral.parts(self.samples(s))) for s in steps}
+        try:
+            yield
+        finally:
+            self._kept = {}
 
     def frame_features(self, step: torch.Tensor) -> torch.Tensor:
         """The front-end's features of a step's frames (frames, features), before their normalisation."""

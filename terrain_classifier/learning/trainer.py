@@ -8,6 +8,7 @@ Supervised fitting, FE, FE+FT and predictor pretraining all run it; they differ 
 
 from __future__ import annotations
 
+import contextlib
 import copy
 from dataclasses import dataclass, field
 from typing import Literal, Protocol, TypeVar
@@ -145,21 +146,22 @@ def train(
     best: dict[str, float] | None = None
     out = Outcome(copy.deepcopy(net.state_dict()), float("nan"), 0)
     bar = tqdm(range(1, cfg.max_epochs + 1), desc=desc, unit="epoch", disable=not progress, leave=False)
-    for epoch in bar:
-        _train_mode(net)
-        train_loss = _epoch(net, objective, xs, y, rng.permutation(train_idx), cfg, opt, gen)
-        with torch.no_grad():
-            net.eval()
-            figures = objective.validate(net, xva, yva)
-        sched.step(figures["monitor"])
-        lr_now = opt.param_groups[0]["lr"]
-        out.history.append({"epoch": epoch, "train_loss": train_loss, **figures, "lr": lr_now})
-        bar.set_postfix(loss=f"{train_loss:.3f}", val=f"{figures['monitor']:.4f}", lr=f"{lr_now:.1e}")
-        if _better(figures, best, objective.mode):
-            best = figures
-            out.state, out.monitor, out.epoch = copy.deepcopy(net.state_dict()), figures["monitor"], epoch
-        if epoch - out.epoch >= cfg.patience:
-            break
+    with _frames_kept(net, xs):
+        for epoch in bar:
+            _train_mode(net)
+            train_loss = _epoch(net, objective, xs, y, rng.permutation(train_idx), cfg, opt, gen)
+            with torch.no_grad():
+                net.eval()
+                figures = objective.validate(net, xva, yva)
+            sched.step(figures["monitor"])
+            lr_now = opt.param_groups[0]["lr"]
+            out.history.append({"epoch": epoch, "train_loss": train_loss, **figures, "lr": lr_now})
+            bar.set_postfix(loss=f"{train_loss:.3f}", val=f"{figures['monitor']:.4f}", lr=f"{lr_now:.1e}")
+            if _better(figures, best, objective.mode):
+                best = figures
+                out.state, out.monitor, out.epoch = copy.deepcopy(net.state_dict()), figures["monitor"], epoch
+            if epoch - out.epoch >= cfg.patience:
+                break
     bar.close()
     return out
 
@@ -176,12 +178,20 @@ def train_schedule(
     """Train ``net`` on ``xs[idx]`` for ``len(lrs)`` epochs, epoch k at learning rate ``lrs[k]``: a
     schedule another run chose on its validation split (fit.retrain_all), no selection here."""
     opt, rng, gen = _start(net, cfg, lrs[0] if lrs else cfg.lr)
-    for lr in lrs:
-        for group in opt.param_groups:
-            group["lr"] = lr
-        _train_mode(net)
-        _epoch(net, objective, xs, y, rng.permutation(idx), cfg, opt, gen)
+    with _frames_kept(net, xs):
+        for lr in lrs:
+            for group in opt.param_groups:
+                group["lr"] = lr
+            _train_mode(net)
+            _epoch(net, objective, xs, y, rng.permutation(idx), cfg, opt, gen)
     net.eval()
+
+
+def _frames_kept(net: nn.Module, xs: list[torch.Tensor]) -> contextlib.AbstractContextManager:
+    """The examples' front-end frames computed once for the run (StepInputs.frames_kept), where the
+    network has a front-end (the predictor's, a classifier's)."""
+    keep = getattr(net, "frames_kept", None)
+    return keep(xs) if keep is not None else contextlib.nullcontext()
 
 
 def batches(xs: list[torch.Tensor], size: int = VAL_BATCH) -> list[list[torch.Tensor]]:

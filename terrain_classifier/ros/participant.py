@@ -104,10 +104,10 @@ def write_profile(domain: int, pid: int, external: bool = True) -> Path:
 def _node_profile(participant: str = "", user: str = "", meta: str = "", external: str = "") -> Path:
     """PROFILE with its slots filled, in a new temporary file (the caller deletes it)."""
     xml = PROFILE.format(participant=participant, user=user, meta=meta, external=external, buffer=RECEIVE_BUFFER_BYTES)
-    return _temp_profile("dds", xml)
+    return temp_profile("dds", xml)
 
 
-def _temp_profile(kind: str, xml: str) -> Path:
+def temp_profile(kind: str, xml: str) -> Path:
     """``xml`` in a new temporary file of its own (the caller deletes it)."""
     fd, name = tempfile.mkstemp(prefix=f"terrain_classifier_{kind}_", suffix=".xml")
     with os.fdopen(fd, "w") as f:
@@ -168,31 +168,6 @@ def receive_buffer_cap(path: Path | None = None) -> int | None:
     except (OSError, ValueError, IndexError):
         return None
     return cap if cap < RECEIVE_BUFFER_BYTES else None
-
-
-# A publisher's (or any participant's) participant announcement period, for benchmarks and for a
-# robot's own processes: how long a participant that missed another's first announcement waits.
-ANNOUNCE_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com">
-  <participant profile_name="announce" is_default_profile="true">
-    <rtps><builtin><discovery_config>
-      <leaseAnnouncement><sec>{sec}</sec><nanosec>{nanosec}</nanosec></leaseAnnouncement>
-    </discovery_config></builtin></rtps>
-  </participant>
-</profiles>
-"""
-
-
-def announce_every(seconds: float, environ: MutableMapping[str, str] = os.environ) -> Path:
-    """Point Fast DDS at a profile announcing this process's participant every ``seconds`` (Fast DDS:
-    3 s) instead; call it before the process's first node. Returns the profile (the caller deletes it)."""
-    if not 0.05 <= seconds <= 3600:
-        raise ValueError(f"announcement period {seconds} s: allowed are 0.05 to 3600 s")
-    sec, nanosec = divmod(round(seconds * 1e9), 1_000_000_000)
-    path = _temp_profile("announce", ANNOUNCE_PROFILE.format(sec=sec, nanosec=nanosec))
-    for v in PROFILE_VARS:
-        environ[v] = str(path)
-    return path
 
 
 def ipv4_addresses() -> list[str]:

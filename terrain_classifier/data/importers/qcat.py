@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from ...core.robots import robot_spec
-from ...files import staged_folder, write_text_atomic
+from ...files import staged_folder
 from ..bags import (
     GROUND_TRUTH_TOPIC,
     BagWriter,
@@ -28,7 +28,7 @@ from ..bags import (
     wrench_msg,
     write_labels_file,
 )
-from ..simulate import DYRET_FEET, TERRAINS, Recording
+from ..simulate import DYRET_FEET, TERRAINS
 from . import ImportFormatError, read_columns
 
 IMU_COLUMNS = [
@@ -119,27 +119,3 @@ def _write_bags(tables: list[tuple[Any, ...]], out: Path, storage: str) -> dict[
                     bag.add(GROUND_TRUTH_TOPIC, float(b), header(float(b), terrain))
             labels[name] = terrain
     return labels
-
-
-def write_qcat_csv(folder: str | Path, terrain: str, speed: int, trials: list[Recording]) -> tuple[Path, Path]:
-    """Write simulated trials in the QCAT CSV layout (the importer's test input)."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    t = TERRAINS.index(terrain)
-    imu_path = folder / f"{t}_{speed}_legSensors_imu.csv"
-    raw_path = folder / f"{t}_{speed}_legSensors_raw.csv"
-    imu_rows, raw_rows = [], []
-    for trial, rec in enumerate(trials):
-        t0 = rec.imu_t[0]
-        for ts, v in zip(rec.imu_t, rec.imu):
-            imu_rows.append([1000 * (ts - t0), trial, *v[4:7], *v[7:10], *v[:4]])
-        n = min(len(rec.foot_t[f]) for f in DYRET_FEET)
-        for k in range(n):
-            raw_rows.append(
-                [1000 * (rec.foot_t["fl"][k] - t0), trial, *[x for f in DYRET_FEET for x in rec.foot[f][k]]]
-            )
-    for path, cols, rows in ((imu_path, IMU_COLUMNS, imu_rows), (raw_path, FORCE_COLUMNS, raw_rows)):
-        lines = [", ".join(cols)]  # QCAT's headers carry spaces after the commas
-        lines += [",".join(f"{x:.9g}" if i != 1 else str(int(x)) for i, x in enumerate(r)) for r in rows]
-        write_text_atomic(path, "\n".join(lines) + "\n")
-    return imu_path, raw_path

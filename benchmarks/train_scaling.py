@@ -1,0 +1,78 @@
+"""Training time against data size: config/train.yaml's RNN trained on simulated DyRET data at 1x,
+4x and 16x a base set, the epochs fixed (no early stop), so the time per epoch is what grows; and
+the profile's top entries at the largest size (cProfile, by own time).
+
+    python benchmarks/train_scaling.py [--sizes 1,4,16] [--trials 2] [--epochs 5] [--json FILE]
+
+Prints one line per size (examples, seconds, seconds per epoch, ratio to 1x) and writes them with
+the profile to --json. The target (issue: a new robot in an afternoon): training time at 16x the
+data at most 16x the time at 1x.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import pstats
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from terrain_classifier.data.datasets import load_steps
+from terrain_classifier.data.simulate import simulate_dataset
+from terrain_classifier.learning.config import load_experiment
+from terrain_classifier.learning.training import fit
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", default="1,4,16", help="multiples of the base set (default 1,4,16)")
+    p.add_argument("--trials", type=int, default=2, help="base set: trials per terrain (6 terrains, speed 5)")
+    p.add_argument("--epochs", type=int, default=5)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--json", type=Path)
+    args = p.parse_args()
+    sizes = [int(s) for s in args.sizes.split(",")]
+    exp = load_experiment()  # config/train.yaml
+    exp = replace(exp, fit=replace(exp.fit, max_epochs=args.epochs, patience=args.epochs + 1, threads=args.threads))
+    rows, profile = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for size in sizes:
+            data_dir = Path(tmp) / f"x{size}"
+            simulate_dataset(data_dir, None, [5], trials=args.trials * size, steps=4, seed=size, progress=False)
+            data = load_steps([data_dir], exp.spec, exp.segmentation, exp.data.label_topic)
+            prof = cProfile.Profile() if size == sizes[-1] else None
+            started = time.perf_counter()
+            if prof is not None:
+                prof.enable()
+            result = fit(data, exp, progress=False)
+            if prof is not None:
+                prof.disable()
+            seconds = time.perf_counter() - started
+            epochs = len(result.history)
+            rows.append({"size": size, "examples": len(data), "seconds": seconds, "epochs": epochs,
+                         "seconds_per_epoch": seconds / epochs})  # fmt: skip
+            print(f"{size:>3}x: {len(data)} examples, {seconds:.1f} s, {seconds / epochs:.2f} s per epoch")
+            if prof is not None:
+                stats = pstats.Stats(prof).sort_stats("tottime")
+                for (file, line, name), (_, calls, own, cum, _) in list(stats.stats.items()):
+                    profile.append({"function": f"{Path(file).name}:{line}:{name}", "calls": calls, "own_s": own,
+                                    "cumulative_s": cum})  # fmt: skip
+                profile = sorted(profile, key=lambda r: -r["own_s"])[:12]
+    base = rows[0]["seconds"]
+    for r in rows:
+        r["ratio_to_1x"] = r["seconds"] / base
+        r["data_ratio"] = r["examples"] / rows[0]["examples"]
+    last = rows[-1]
+    print(f"{last['size']}x the data: {last['ratio_to_1x']:.2f}x the time (target <= {last['data_ratio']:.1f}x)")
+    print("profile at the largest size, by own time:")
+    for r in profile[:8]:
+        print(f"  {r['own_s']:7.2f} s  {r['calls']:>8}  {r['function']}")
+    if args.json:
+        args.json.write_text(json.dumps({"sizes": rows, "profile": profile, "epochs": args.epochs}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
