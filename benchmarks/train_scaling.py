@@ -29,7 +29,7 @@ from terrain_classifier.learning.training import fit
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", default="1,4,16", help="multiples of the base set (default 1,4,16)")
-    p.add_argument("--trials", type=int, default=2, help="base set: trials per terrain (6 terrains, speed 5)")
+    p.add_argument("--trials", type=int, default=4, help="base set: trials per terrain (6 terrains, speed 5)")
     p.add_argument("--epochs", type=int, default=5)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--json", type=Path)
@@ -39,6 +39,9 @@ def main() -> None:
     exp = replace(exp, fit=replace(exp.fit, max_epochs=args.epochs, patience=args.epochs + 1, threads=args.threads))
     rows, profile = [], []
     with tempfile.TemporaryDirectory() as tmp:
+        warm = Path(tmp) / "warm-up"  # torch's first calls (its kernels, the thread pool) timed in no size
+        simulate_dataset(warm, None, [5], trials=1, steps=4, seed=99, progress=False)
+        fit(load_steps([warm], exp.spec, exp.segmentation, exp.data.label_topic), exp, progress=False)
         for size in sizes:
             data_dir = Path(tmp) / f"x{size}"
             simulate_dataset(data_dir, None, [5], trials=args.trials * size, steps=4, seed=size, progress=False)

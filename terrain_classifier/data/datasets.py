@@ -288,7 +288,8 @@ def grouped_split(
         raise ValueError("a grouped split needs at least two recordings")
     y = np.zeros(len(groups)) if labels is None else np.asarray(labels, dtype=object)
     k = max(2, min(n_groups, round(1 / fraction)))
-    if min(Counter(y.tolist()).values()) >= 2:
+    counts = Counter(y.tolist()).values()
+    if min(counts) >= 2 and max(counts) >= k:  # StratifiedGroupKFold refuses when every class has fewer than k
         splitter = StratifiedGroupKFold(n_splits=k, shuffle=True, random_state=seed)
     else:
         splitter = GroupShuffleSplit(n_splits=1, test_size=fraction, random_state=seed)
