@@ -98,7 +98,7 @@ def restart_trials(
     called with each trial as it ends; ``discovery_retries``: the node's parameter, with
     TERRAIN_DISCOVERY_NUDGE=1 set for it (None: neither; the node's defaults, on and 3)."""
     from terrain_classifier.resources import default_model_path
-    from terrain_classifier.ros.node import parse_step_status
+    from terrain_classifier.ros.messages import parse_step_status
     from terrain_classifier.ros.participant import NUDGE_SWITCH, PROFILE_VARS
 
     min_swing_s = 0.1  # the segmenter's default: the foot must be seen up this long before a touchdown

@@ -17,7 +17,7 @@ from terrain_classifier.learning.config import load_experiment
 from terrain_classifier.learning.network import save_model
 from terrain_classifier.learning.training import fit, fit_fallbacks
 from terrain_classifier.replay import replay
-from terrain_classifier.ros.node import parse_step_status, step_status
+from terrain_classifier.ros.messages import parse_step_status, step_status
 
 FOOT_BR, IMU = "/dyret/sensor/contact/br", "/dyret/sensor/imu"
 DEAD = (1009.0, 1021.0)  # s of log time: about three steps of the walk

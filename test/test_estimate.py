@@ -147,7 +147,7 @@ def test_an_unknown_estimate_is_published_at_warn_and_its_change_named() -> None
 
     from terrain_classifier.core.estimate import Estimate
     from terrain_classifier.core.streaming import StepResult
-    from terrain_classifier.ros.node import estimate_statuses, parse_estimate_status
+    from terrain_classifier.ros.messages import estimate_statuses, parse_estimate_status
 
     def result(e: Estimate) -> StepResult:
         return StepResult(1.0, 2.5, 150, "unknown", 0.9, {"grass": 0.9, "sand": 0.1}, estimate=e)

@@ -116,7 +116,7 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
     from rclpy.parameter import Parameter
 
     from terrain_classifier.ros.live import NodeProcess, Spinner, use_local_dds
-    from terrain_classifier.ros.node import parse_step_status
+    from terrain_classifier.ros.messages import parse_step_status
     from terrain_classifier.ros.player import play
 
     bag = simulate_walk(tmp_path / "walk", ["grass", "sand"], 3, speed=5, seed=77)
@@ -236,7 +236,7 @@ def test_result_listener_reads_steps_and_diagnostics_in_its_own_process() -> Non
 
     from terrain_classifier.core.streaming import StepResult
     from terrain_classifier.ros.live import NODE_NAME, ResultListener, use_local_dds
-    from terrain_classifier.ros.node import parse_step_status, step_status
+    from terrain_classifier.ros.messages import parse_step_status, step_status
 
     env = use_local_dds()
     listener = ResultListener(env, diagnostics=True)

@@ -136,7 +136,7 @@ def _listen(depth: int, diagnostics: bool) -> None:
     from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    from .node import parse_step_status
+    from .messages import parse_step_status
 
     rclpy.init()
     node = rclpy.create_node("terrain_result_listener")
@@ -268,7 +268,7 @@ def run_live(
     from rclpy.executors import SingleThreadedExecutor
 
     from ..core.modelfile import load_model_file
-    from .node import parse_estimate_status, parse_step_status
+    from .messages import parse_estimate_status, parse_step_status
     from .player import play
 
     # reliable, with queues deep enough (about 12 s of the bag at 8x) that a busy machine cannot
