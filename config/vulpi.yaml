@@ -19,7 +19,7 @@ net:
   window: 32                # 0.64 s at 50 Hz
   hop: 16
   bands: 16
-  dc: true                  # the DC bin's power (the frame's mean removed) as one more band; a tie in 2026-12-18, 92171eb and 2026-12-18, 95df030, taken on 2026-12-18 (a98c5c2) on top of fit.refit_shifts (inner folds, docs/results/choosing.md)
+  dc: true                  # the DC bin's power (the frame's mean removed) as one more band; taken on inner validation folds with fit.refit_shifts (docs/results/choosing.md)
   pool: logmean             # the head also reads the log of the window's mean band powers (Welch's estimate); with fc 0 and dropout 0.3, chosen on inner validation folds (docs/results/choosing.md)
   prototypes: 512           # and scores them through an RBF kernel against 512 training windows (a learnt weight per window and class); with l2 0.0003, chosen on inner validation folds (docs/results/choosing.md)
   stats: true               # the step's statistics (mean, std, min, max, skewness, kurtosis per channel) beside the pool, learnt by the refit; with fit.retrain_all, chosen on inner validation folds (docs/results/choosing.md)
