@@ -42,6 +42,15 @@ def run(argv: list[str]) -> int:
         return int(e.code or 0)
 
 
+def _csv_inputs(root: Path) -> tuple[Path, Path, Path]:
+    """A robot file (test_robots' quadruped), its columns map, and a folder of one CSV log of grass."""
+    robot, columns, logs = root / "quad.yaml", root / "columns.yaml", root / "logs"
+    robot.write_text(yaml.safe_dump(QUAD, sort_keys=False))
+    columns.write_text(yaml.safe_dump({**COLUMNS, "label": {"folder": True}}))
+    _write_log(logs / "grass" / "a.csv", ["grass"] * 2, 1, False)
+    return robot, columns, logs
+
+
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """One of each kind of input a command reads, in a folder of its own."""
@@ -58,12 +67,7 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     shutil.copy(MODEL, model)
     predictor = root / "predictor.safetensors"
     assert main(["pretrain", str(data), "--out", str(predictor), "--epochs", "1", "--hidden", "4", "--quiet"]) == 0
-    quad = root / "quad.yaml"
-    quad.write_text(yaml.safe_dump(QUAD, sort_keys=False))
-    columns = root / "columns.yaml"
-    columns.write_text(yaml.safe_dump({**COLUMNS, "label": {"folder": True}}))
-    logs = root / "logs"
-    _write_log(logs / "grass" / "a.csv", ["grass"] * 2, 1, False)
+    quad, columns, logs = _csv_inputs(root)
     bag = data / "grass_s5_t00"
     return {
         "data": data,
@@ -146,12 +150,7 @@ def test_a_csv_import_that_fails_on_its_last_file_leaves_nothing(tmp_path: Path,
     """A time of 1e30 in the last row of the second file: one line naming the file and row, exit 2,
     nothing at --out (it was a struct.error traceback with the first bag written and no labels.yaml,
     and a rerun refused because the output existed)."""
-    robot = tmp_path / "quad.yaml"
-    robot.write_text(yaml.safe_dump(QUAD, sort_keys=False))
-    columns = tmp_path / "columns.yaml"
-    columns.write_text(yaml.safe_dump({**COLUMNS, "label": {"folder": True}}))
-    logs = tmp_path / "logs"
-    _write_log(logs / "grass" / "a.csv", ["grass"] * 2, 1, False)
+    robot, columns, logs = _csv_inputs(tmp_path)
     _write_log(logs / "grass" / "b.csv", ["grass"] * 2, 2, False)
     good = (logs / "grass" / "b.csv").read_text().splitlines()
     last = good[-1].split(",")
