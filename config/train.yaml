@@ -1,4 +1,5 @@
-# Training settings for `terrain train` (every key can be overridden: --set section.key=value).
+# The experiment's defaults: every key of every section (segmentation: the robot file's). A config file
+# without a `base` is read over this one; any key can be overridden: --set section.key=value.
 data:
   robot: dyret              # config/robots/dyret.yaml (4 feet + IMU, 100 Hz); a name there or a robot FILE
   sensors: all              # all | imu | force4 | force1, or a list of channel names
@@ -22,6 +23,8 @@ net:
   prototypes: 0             # > 0: and scores them through an RBF kernel against that many training steps; 512 tied on inner folds (99.71 against 99.74 %), so not taken (docs/results/choosing.md)
   stats: false              # true: the step's statistics beside the pool, learnt by fit.head_refit (which this config does not take)
   nyquist: false            # true: no band above a slower source's Nyquist (a robot-file rate_hz); DyRET's sources all run at the fused 100 Hz
+  predictor_hidden: 0        # > 0: a pretrained predictor GRU runs first (semi-supervised; terrain train --predictor sets it)
+  predictor_layers: 1        # the predictor GRU's layers
 fit:
   lr: 0.005
   batch_size: 64
@@ -43,6 +46,7 @@ fit:
   refit_shifts: 0           # n more refit rows per step read into its back-to-back successor (needs head_refit; config/vulpi.yaml takes 3)
   refit_cv_prototypes: all  # training: the refit's C folds without the held-out steps' own prototypes (needs head_refit and net.prototypes)
   retrain_all: false        # true: each network trained again on the training and validation steps for the epochs early stopping chose; a tie on inner folds, 99.74 both (docs/results/choosing.md)
+  ft_lr_factor: 0.1         # FE+FT (semi-supervised): the fine-tuning learning rate as a fraction of lr
   novelty_quantile: 0.99    # a step whose novelty score is above this quantile is published `unknown` (core/novelty.py)
   novelty_inputs: auto      # what the score reads: the GRU's state and the step's mean frame features with the front-end
   novelty_threshold: validation  # the quantile of the validation split's scores (about 170 steps here); crossfit: of every step's, under statistics fitted without its recording (config/vulpi.yaml takes it, docs/estimate.md)

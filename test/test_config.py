@@ -365,3 +365,21 @@ def test_ros_args_are_refused_outside_terrain_play(small_dataset: Path, capsys) 
     they are refused in one line."""
     assert main(["replay", str(small_dataset), "--ros-args", "-r", "/a:=/b"]) == 2
     assert capsys.readouterr().err.strip() == "terrain replay: error: --ros-args go with terrain play only"
+
+
+def test_the_shipped_defaults_set_every_key_and_a_config_without_a_base_reads_over_them(tmp_path: Path) -> None:
+    """config/train.yaml is the one source of the experiment's defaults: it sets every key of every
+    section but segmentation (the robot file's), so no experiment takes a value from the code; a
+    config file without a base is read over it (it was read over the code's defaults, a per-sample
+    GRU where the shipped config runs the front-end)."""
+    from dataclasses import fields
+
+    from terrain_classifier.learning.config import SECTIONS, read_config_file
+
+    shipped = read_config_file(CONFIG / "train.yaml")
+    unset = [f"{s}.{f.name}" for s, cls in SECTIONS.items() if s != "segmentation" for f in fields(cls)
+             if f.name not in (shipped.get(s) or {})]  # fmt: skip
+    assert unset == []
+    (tmp_path / "mine.yaml").write_text("net:\n  hidden: 24\n")
+    train = load_experiment(CONFIG / "train.yaml")
+    assert load_experiment(tmp_path / "mine.yaml") == replace(train, net=replace(train.net, hidden=24))

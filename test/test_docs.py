@@ -10,7 +10,7 @@ import inspect
 import re
 import sys
 import typing
-from dataclasses import MISSING, fields
+from dataclasses import fields
 from pathlib import Path
 
 import annotated_types as at
@@ -62,20 +62,16 @@ def _value(v: object) -> str:
 def render() -> str:
     shipped = {name: read_config_file(ROOT / "config" / name) for name in SHIPPED}
     rows = [
-        "| key | type | default | " + " | ".join(SHIPPED) + " | what |",
-        "|---|---|---|" + "---|" * len(SHIPPED) + "---|",
+        "| key | type | " + " | ".join(SHIPPED) + " | what |",
+        "|---|---|" + "---|" * len(SHIPPED) + "---|",
     ]
     for section, cls in SECTIONS.items():
         hints, notes = typing.get_type_hints(cls, include_extras=True), _comments(cls)
         for f in fields(cls):
-            default = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
             given = [_value((shipped[n].get(section) or {}).get(f.name)) for n in SHIPPED]
+            kind = _kind(hints[f.name]).replace(" | ", " \\| ")
             note = notes.get(f.name, "").replace("|", "\\|")
-            rows.append(
-                f"| `{section}.{f.name}` | {_kind(hints[f.name])} | {_value(default)} | "
-                + " | ".join(given)
-                + f" | {note} |"
-            )
+            rows.append("| " + " | ".join([f"`{section}.{f.name}`", kind, *given, note]) + " |")
     return "\n".join([BEGIN, *rows, END])
 
 

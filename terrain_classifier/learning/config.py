@@ -31,7 +31,10 @@ from ..resources import find_shared
 
 # the config each shipped robot's data is read with when no --config is given; any other robot (a robot
 # FILE) gets DyRET's, the front-end GRU that trains in minutes, with its own robot file's segmentation
-ROBOT_CONFIGS = {"dyret": "config/train.yaml", "husky": "config/vulpi.yaml", "husky_borealtc": "config/borealtc.yaml"}
+# the experiment's defaults, the one place they are set: every key of every section but segmentation
+# (a robot file's); a config file without a base is read over it (test_config checks it is complete)
+DEFAULTS = "config/train.yaml"
+ROBOT_CONFIGS = {"dyret": DEFAULTS, "husky": "config/vulpi.yaml", "husky_borealtc": "config/borealtc.yaml"}
 OTHER_ROBOTS_CONFIG = ROBOT_CONFIGS["dyret"]
 
 
@@ -278,7 +281,9 @@ def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str
 
     A YAML file may name a ``base`` config (a path relative to its own folder): the file's keys then
     override the base's, section by section, so a config for a robot like another one holds only
-    what differs (config/borealtc.yaml: config/vulpi.yaml at the BorealTC Husky's rates)."""
+    what differs (config/borealtc.yaml: config/vulpi.yaml at the BorealTC Husky's rates). A file
+    without one is read over the shipped defaults (DEFAULTS, config/train.yaml), so no key of an
+    experiment comes from anywhere else."""
     p = Path(path)
     if not p.is_file():
         where = f" (the base of {_seen[-1]})" if _seen else ""
@@ -299,12 +304,20 @@ def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str
     data = raw.get("data")
     if isinstance(data, dict) and isinstance(data.get("robot"), str) and is_robot_file(data["robot"]):
         data["robot"] = str(p.parent / data["robot"])  # a robot file beside the config (absolute stays as it is)
-    if "base" not in raw:
-        return raw
-    base = raw.pop("base")
-    if not isinstance(base, str) or not base.strip() or Path(base).suffix not in (".yaml", ".yml"):
-        raise ConfigError(f"{p}: base must name a YAML config file (a path relative to {p.parent}), not {base!r}")
-    base_path = (p.parent / base).resolve()
+    if "base" not in raw:  # every file's chain of bases ends in the shipped defaults (DEFAULTS)
+        defaults = find_shared(DEFAULTS)
+        if defaults is None:
+            raise ConfigError(
+                f"{p}: the shipped {DEFAULTS} (what a config without a base is read over) is not installed"
+            )
+        if defaults.resolve() == p.resolve():
+            return raw
+        base_path = defaults.resolve()
+    else:
+        base = raw.pop("base")
+        if not isinstance(base, str) or not base.strip() or Path(base).suffix not in (".yaml", ".yml"):
+            raise ConfigError(f"{p}: base must name a YAML config file (a path relative to {p.parent}), not {base!r}")
+        base_path = (p.parent / base).resolve()
     if base_path in (*_seen, p.resolve()):
         chain = " -> ".join(f.name for f in (*_seen, p.resolve(), base_path))
         raise ConfigError(f"{p}: base {base} makes a loop of bases ({chain})")
