@@ -15,7 +15,7 @@ from . import convert, evaluate, import_, info, label, play, pretrain, replay, s
 
 # the options that name what a command reads and what it writes (the output guard compares them)
 INPUT_OPTIONS = ("data", "bags", "bag", "src", "model", "config", "robot", "predictor", "columns", "walks", "novelty")
-OUTPUT_OPTIONS = ("out", "json", "report", "cache")
+OUTPUT_OPTIONS = ("out", "json", "report", "cache", "plot")
 
 
 def _outputs(args: argparse.Namespace) -> dict[str, str]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
 
 from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
@@ -24,6 +25,12 @@ def add(sub: Any) -> None:
         f"model's, from its training config's estimate section; {DEFAULT_SWITCH_PROBABILITY} for a model without)",
     )
     r.add_argument("--json", type=out_file, help="also write the steps and accuracy to this JSON file")
+    r.add_argument(
+        "--plot",
+        type=out_file,
+        metavar="FILE.png",
+        help="one bag: its signals, the truth, each step's class and the estimate on one time axis (needs matplotlib)",
+    )
     r.set_defaults(func=run)
 
 
@@ -31,6 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from ..replay import format_step, replay
 
     model = _model(args.model)
+    bag = _plot_bag(args.bags) if args.plot else None
     report = replay(model, args.bags, args.min_confidence, args.switch_probability)
     for s in report.steps:
         print(format_step(s))
@@ -46,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
         print(line, file=sys.stderr)
     if args.json:
         write_json(args.json, report.to_dict())
+    if bag is not None:
+        print(f"figure: {_plot(args.plot, bag, model, report)}")
     if report.scored:
         e = report.estimate_figures()
         found = e["true_changes"] - e["missed_changes"]
@@ -73,3 +83,25 @@ def _model(path: str | None):
     if path is None:
         raise ModelFileError("no --model given and no shipped model found")
     return load_model_file(path)
+
+
+def _plot_bag(bags: list[str]) -> Path:
+    """The one recording --plot draws (with matplotlib, the offline tools' library), checked before the replay."""
+    from ..data.bags import find_bags
+
+    found = find_bags(bags)
+    if len(found) != 1:
+        raise ValueError(f"--plot draws one bag; {len(found)} were given: replay one bag with it")
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise ValueError("--plot needs matplotlib (requirements.txt: the offline tools)") from None
+    return found[0][0]
+
+
+def _plot(path: str, bag: Path, model: Any, report: Any) -> Path:
+    from ..data.datasets import fuse_bag
+    from ..learning.figures import replay_png
+
+    stamps, samples, _ = fuse_bag(bag, model.spec)
+    return replay_png(path, str(bag), stamps, samples, model.spec.channels, report.steps, list(model.classes))

@@ -124,3 +124,39 @@ def label_fraction_png(path: str | Path, rows: list[dict[str, Any]], title: str 
     fig.tight_layout()
     _save(fig, path)
     return Path(path)
+
+
+def replay_png(path: str | Path, bag: str, stamps: np.ndarray, samples: np.ndarray, channels: tuple[str, ...],
+               steps: list[dict[str, Any]], classes: list[str]) -> Path:  # fmt: skip
+    """``terrain replay --plot``: one recording on one time axis (header-stamp seconds from its first
+    sample): its fused signals (each channel standardised, offset in turn), the truth and each step's
+    class as coloured spans, and the step's probability beside the filtered estimate's."""
+    plt = _pyplot()
+    t0 = float(stamps[0]) if len(stamps) else 0.0
+    fig, (sig, cls, prob) = plt.subplots(3, 1, figsize=(11, 7), sharex=True, height_ratios=(3, 1.4, 1.2))
+    z = (samples - np.nanmean(samples, 0)) / np.where(np.nanstd(samples, 0) > 0, np.nanstd(samples, 0), 1.0)
+    for k, name in enumerate(channels):
+        sig.plot(stamps - t0, z[:, k] + 4 * k, lw=0.5)
+        sig.text(0, 4 * k, name, fontsize=6, va="center", ha="right")
+    sig.set_yticks([])
+    sig.set_title(f"{bag}: signals (standardised)")
+    names = [*classes, *sorted({s["truth"] for s in steps if s["truth"]} - set(classes)), "unknown"]
+    colour = {c: plt.cm.tab10(i % 10) for i, c in enumerate(names)}
+    for row, key in ((1, "truth"), (0, "label"), (-1, "estimate")):
+        for s in steps:
+            value = s[key]
+            if value:
+                cls.barh(row, s["end"] - s["start"], left=s["start"] - t0, color=colour[value], height=0.8)
+    cls.set_yticks([1, 0, -1], ["truth", "step", "estimate"])
+    cls.legend(handles=[plt.Rectangle((0, 0), 1, 1, color=colour[c]) for c in names], labels=names,
+               fontsize=7, ncol=len(names), loc="upper center", bbox_to_anchor=(0.5, 1.35))  # fmt: skip
+    ends = [s["end"] - t0 for s in steps]
+    prob.step(ends, [s["probability"] for s in steps], where="pre", label="step's class")
+    prob.step(ends, [s["estimate_probability"] for s in steps], where="pre", label="estimate")
+    prob.set_ylim(0, 1.05)
+    prob.set_ylabel("probability")
+    prob.set_xlabel("s from the first sample")
+    prob.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    _save(fig, path)
+    return Path(path)
