@@ -57,9 +57,8 @@ class SourceEntry:
     msg_type: Name
     fields: tuple[Name, ...]
     channels: tuple[Name, ...]
-    rate_hz: Annotated[float, Gt(0), Le(MAX_RATE_HZ)] | None = (
-        None  # where slower than sample_rate_hz: held between messages
-    )
+    # where slower than sample_rate_hz: held between messages
+    rate_hz: Annotated[float, Gt(0), Le(MAX_RATE_HZ)] | None = None
 
 
 @dataclass(frozen=True)
