@@ -301,9 +301,9 @@ def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str
         raise ConfigError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{p}: expected a mapping of sections {list(SECTIONS)}, found {type(raw).__name__}")
-    data = raw.get("data")
-    if isinstance(data, dict) and isinstance(data.get("robot"), str) and is_robot_file(data["robot"]):
-        data["robot"] = str(p.parent / data["robot"])  # a robot file beside the config (absolute stays as it is)
+    robot_file = _robot_file_named(raw, p)
+    if robot_file is not None:
+        raw["data"]["robot"] = str(robot_file)
     if "base" not in raw:  # every file's chain of bases ends in the shipped defaults (DEFAULTS)
         defaults = find_shared(DEFAULTS)
         if defaults is None:
@@ -333,8 +333,9 @@ def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str
 
 
 def config_files(path: str | Path) -> list[Path]:
-    """The files a YAML config reads: itself, its chain of bases, and each robot file they name (not
-    checked: what cannot be read is refused when the config is loaded); a model file alone."""
+    """The files a YAML config reads: itself, its chain of bases (ending in the shipped defaults), and
+    each robot file they name (not checked: what cannot be read is refused when the config is
+    loaded); a model file alone."""
     files, p = [], Path(path)
     while p.is_file() and p not in files:
         files.append(p)
@@ -344,14 +345,25 @@ def config_files(path: str | Path) -> list[Path]:
             raw = load_yaml(p.read_text()) or {}
         except (yaml.YAMLError, OSError, UnicodeDecodeError):
             break
-        data = raw.get("data") if isinstance(raw, dict) else None
-        if isinstance(data, dict) and isinstance(data.get("robot"), str) and is_robot_file(data["robot"]):
-            files.append(p.parent / data["robot"])
+        robot_file = _robot_file_named(raw, p)
+        files += [robot_file] if robot_file is not None else []
         base = raw.get("base") if isinstance(raw, dict) else None
-        if not isinstance(base, str):
+        if isinstance(base, str):
+            p = p.parent / base
+        elif (defaults := find_shared(DEFAULTS)) is not None and defaults.resolve() != p.resolve():
+            p = defaults  # what a config without a base is read over
+        else:
             break
-        p = p.parent / base
     return files
+
+
+def _robot_file_named(raw: Any, config: Path) -> Path | None:
+    """The robot file a config's ``data.robot`` names, read relative to the config (an absolute path
+    stays as it is); None when it names a shipped robot, or none."""
+    data = raw.get("data") if isinstance(raw, dict) else None
+    if isinstance(data, dict) and isinstance(data.get("robot"), str) and is_robot_file(data["robot"]):
+        return config.parent / data["robot"]
+    return None
 
 
 def default_config_path(robot: str = "dyret") -> Path | None:
