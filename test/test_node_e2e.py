@@ -459,22 +459,29 @@ def test_a_remapped_input_is_looked_up_and_reported_by_its_new_name() -> None:
         rclpy.try_shutdown(context=other)
 
 
-def test_terrain_play_stops_cleanly_on_sigterm(tmp_path: Path) -> None:
-    """`terrain play` killed with SIGTERM (as a launch file or a supervisor stops it) exits 0
-    without a traceback; it used to die in publish() on the context rclpy's handler had shut down."""
+@pytest.mark.parametrize("signame, after_s", [("SIGTERM", 8.0), ("SIGINT", 1.0)])
+def test_terrain_play_stops_cleanly_on_a_signal(tmp_path: Path, signame: str, after_s: float) -> None:
+    """`terrain play` stopped by SIGTERM (as a launch file or a supervisor stops it) in its publishing
+    loop, or by Ctrl-C while it waits for subscribers, exits 0 at once, saying how far it got, without
+    a traceback; it used to die in publish() on the context rclpy's handler had shut down."""
     import signal
     import time
 
     from terrain_classifier.ros.live import local_dds_env
 
-    walk = simulate_walk(tmp_path / "walk", ["grass"], 4, speed=5, seed=9)
+    walk = simulate_walk(tmp_path / "walk", ["grass"], 8, speed=5, seed=9)
     cmd = [sys.executable, "-m", "terrain_classifier.cli", "play", str(walk), "--rate", "1"]
     proc = subprocess.Popen(cmd, env=local_dds_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(8.0)  # past its wait for subscribers (5 s, none come) and into the publishing loop
+    time.sleep(after_s)  # 8 s: past its wait for subscribers (5 s, none come), into the publishing loop
     assert proc.poll() is None, proc.communicate()
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(getattr(signal, signame))
+    sent = time.monotonic()
     out, err = proc.communicate(timeout=20)
+    took = time.monotonic() - sent
     assert proc.returncode == 0 and "Traceback" not in err, err
+    assert out.startswith("stopped after ") and took < 5.0, (out, took)
+    if after_s < 5.0:
+        assert out.startswith("stopped after 0 messages"), out
 
 
 @pytest.mark.parametrize(

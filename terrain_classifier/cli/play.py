@@ -25,25 +25,26 @@ def add(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     import rclpy
 
-    from ..ros.arguments import init
+    from ..ros.arguments import init, signalled
     from ..ros.player import play
 
     problem = init(["terrain", *args.ros_args])  # --ros-args -r FROM:=TO: its publishers' topics remapped
     if problem:
         raise ValueError(problem)
-    node = rclpy.create_node("terrain_player")
+    node = None
+    sent = 0
     try:
+        node = rclpy.create_node("terrain_player")
         sent = play(node, args.bag, rate=args.rate, clock=args.clock)
-        print(f"played {sent} messages from {args.bag}")
-    except KeyboardInterrupt:
-        pass
     except Exception:
-        if rclpy.ok():
+        if rclpy.ok() and not signalled():
             raise
-        # SIGTERM: rclpy's handler shut the context down under the loop (publish then raises);
-        # stop as Ctrl-C does, without a traceback
+        # Ctrl-C or SIGTERM: rclpy's handler shut the context down under the loop (a publish, or
+        # making the node, then raises); the stop asked for, without a traceback
     finally:
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+    print(f"{'stopped after' if signalled() else 'played'} {sent} messages from {args.bag}")
     return 0

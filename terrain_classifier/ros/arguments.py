@@ -1,9 +1,12 @@
 """ROS arguments (``--ros-args ...``) as the node and ``terrain play`` take them: rclpy's refusal of
-one (a parameter file that is missing or not YAML, a remapping rule it cannot parse) in one line."""
+one (a parameter file that is missing or not YAML, a remapping rule it cannot parse) in one line;
+and Ctrl-C or SIGTERM as a request to stop, never an exception raised wherever the interpreter is."""
 
 from __future__ import annotations
 
 import re
+import signal
+from types import FrameType
 
 import rclpy
 from rclpy.impl.implementation_singleton import rclpy_implementation
@@ -18,8 +21,29 @@ def argument_problem(e: BaseException) -> str:
     return " ".join(text.split())
 
 
+_signalled: list[int] = []
+
+
+def _note(signum: int, frame: FrameType | None) -> None:
+    _signalled.append(signum)
+
+
+def signalled() -> bool:
+    """Whether SIGINT or SIGTERM arrived since :func:`init`."""
+    return bool(_signalled)
+
+
 def init(args: list[str]) -> str | None:
-    """``rclpy.init(args=args)``; None, or why rcl refused the arguments."""
+    """``rclpy.init(args=args)``; None, or why rcl refused the arguments.
+
+    rclpy's own handler for SIGINT and SIGTERM shuts the context down (a spinning executor then
+    raises ExternalShutdownException, a publish a RuntimeError) and then calls the handler that was
+    there before it. Python's default for SIGINT raises KeyboardInterrupt at whatever line runs next,
+    inside a message callback or a ``__del__`` of rclpy's ("Exception ignored ... KeyboardInterrupt"
+    and a traceback on stderr: one of six SIGINTs into the node under a flood of its inputs, in a CI
+    run of bef1d63 on 2026-12-22); the handler put there instead only notes the signal."""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _note)
     try:
         rclpy.init(args=args)
     except RCLError as e:

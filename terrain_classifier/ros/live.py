@@ -136,9 +136,10 @@ def _listen(depth: int, diagnostics: bool) -> None:
     from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+    from .arguments import init
     from .messages import parse_step_status
 
-    rclpy.init()
+    init([])  # a signal stops the spin below, never a KeyboardInterrupt inside a callback
     node = rclpy.create_node("terrain_result_listener")
 
     def on_step(msg: DiagnosticStatus) -> None:

@@ -45,7 +45,7 @@ from ..core.inputs import InputSpec
 from ..core.modelfile import PRIMARY, ModelFile, load_model_file
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
-from .arguments import before_ros_args, init
+from .arguments import before_ros_args, init, signalled
 from .messages import estimate_statuses, step_status
 from .participant import (
     RECEIVE_BUFFER_BYTES,
@@ -582,6 +582,18 @@ def usage() -> str:
     return "\n".join(lines)
 
 
+def _stopping() -> bool:
+    """Whether an exception is the stop that was asked for: a signal arrived, or the context is going
+    down. Ctrl-C under load: rclpy can fail to convert a message it was taking while the signal shuts
+    the context down ("Unable to convert call argument '0' to Python object": 3 of 15 SIGINTs into a
+    bare subscriber under a flood, ros/joint_state_publisher#117), the context sometimes still up a
+    moment when it is raised. With neither within 0.5 s, it is a bug: its traceback, exit 1."""
+    deadline = time.monotonic() + 0.5
+    while rclpy.ok() and not signalled() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return signalled() or not rclpy.ok()
+
+
 def main(args: list[str] | None = None) -> int:
     """``classifier_node [--no-autostart] [--ros-args ...]``: with autostart (the default) the node
     configures and activates itself; without, a lifecycle manager (``ros2 lifecycle set``) does."""
@@ -629,24 +641,15 @@ def main(args: list[str] | None = None) -> int:
             _configure_and_activate(node, nudge_reaches_node=profile is not None and nudging())
         executor = make_executor()
         executor.add_node(node)
-        try:
-            executor.spin()
-        except RuntimeError:
-            # Ctrl-C under load: rclpy can fail to convert a message it was taking while the signal
-            # shuts the context down ("Unable to convert call argument '0' to Python object": 3 of 15
-            # SIGINTs into a bare subscriber under a flood, ros/joint_state_publisher#117), the
-            # context sometimes still up a moment when it is raised; that is the shutdown asked for.
-            # With the context still up after that moment, it is a bug: its traceback, exit 1.
-            deadline = time.monotonic() + 0.5
-            while rclpy.ok() and time.monotonic() < deadline:
-                time.sleep(0.01)
-            if rclpy.ok():
-                raise
-    except (KeyboardInterrupt, ExternalShutdownException):
+        executor.spin()
+    except ExternalShutdownException:  # SIGINT or SIGTERM: rclpy shut the context down (ros/arguments.py)
         pass
-    except REFUSALS as e:  # a refused model, a bad parameter: say why in one line, exit 2 (a bug: traceback, 1)
-        print(f"{NODE_NAME}: {e}", file=sys.stderr)
-        return 2
+    except Exception as e:
+        if isinstance(e, REFUSALS) and not signalled():  # a refused model, a bad parameter: one line, exit 2
+            print(f"{NODE_NAME}: {e}", file=sys.stderr)
+            return 2
+        if not _stopping():  # a bug: its traceback, exit 1
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -9,7 +9,6 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -61,9 +60,10 @@ def play(
                 raise BagError(f"{bag}: cannot publish {c.msgtype} on {c.topic}: {e}") from e
         clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
         awaited = [pubs[c.id] for c in conns if wait_for is None or c.topic in wait_for]
-        _wait_for_subscribers(awaited)
+        up = node.context.ok  # False once a signal shut the context down: stop at the next message
+        _wait_until(lambda: not up() or all(p.get_subscription_count() > 0 for p in awaited), 5.0)
         if ready is not None:
-            _wait_until(ready, 10.0)
+            _wait_until(lambda: not up() or ready(), 10.0)
             time.sleep(after_ready_s)
         elif awaited:
             time.sleep(settle_s)  # a reader can lag in knowing the writer: give it a moment
@@ -72,29 +72,34 @@ def play(
         next_clock = 0
         clock_step_ns = int(1e9 * max(rate, 1e-9) / clock_hz) if rate > 0 else int(1e9 / clock_hz)
         for conn, ts, raw in reader.messages(connections=conns):
+            if not up():
+                break
             if start_log is None:
                 start_log = ts
             if rate > 0:
                 due = start_wall + (ts - start_log) * 1e-9 / rate
                 delay = due - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+                while delay > 0 and up():  # a gap in the bag is slept in pieces: a signal ends it
+                    time.sleep(min(delay, 0.1))
+                    delay = due - time.monotonic()
+                if not up():
+                    break
             if clock_pub is not None and ts >= next_clock:  # /clock at clock_hz of wall time, like ros2 bag play
                 msg = Clock()
                 msg.clock.sec, msg.clock.nanosec = divmod(ts, 1_000_000_000)
                 clock_pub.publish(msg)
                 next_clock = ts + clock_step_ns
-            pubs[conn.id].publish(bytes(raw))
+            try:
+                pubs[conn.id].publish(bytes(raw))
+            except Exception:  # RCLError: a signal shut the context down between the check and here
+                if up():
+                    raise
+                break
             sent += 1
         for pub in [*pubs.values(), clock_pub]:
             if pub is not None:
                 node.destroy_publisher(pub)
     return sent
-
-
-def _wait_for_subscribers(pubs: list[Any], timeout: float = 5.0) -> None:
-    """Give discovery a moment so the first messages are not lost."""
-    _wait_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), timeout)
 
 
 def _wait_until(condition: Callable[[], bool], timeout: float) -> None:
