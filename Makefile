@@ -1,5 +1,6 @@
 # Two commands on a fresh machine: `make demo` (the main job) and `make test`.
-# Each creates and fills .venv on first use from requirements.txt (the one place versions are pinned).
+# Each creates and fills .venv on first use from requirements.txt (the one place versions are pinned)
+# and builds the node's messages (terrain_classifier_msgs) into it (tools/build_msgs.py).
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -8,10 +9,13 @@ OUT ?= out
 
 .PHONY: demo test lint format venv clean
 
-$(STAMP): requirements.txt requirements-runtime.txt requirements-ray.txt setup.py
+MSGS := $(wildcard terrain_classifier_msgs/msg/*.msg) terrain_classifier_msgs/CMakeLists.txt terrain_classifier_msgs/package.xml
+
+$(STAMP): requirements.txt requirements-runtime.txt requirements-ray.txt requirements-msgs.txt setup.py $(MSGS)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt
+	$(PY) tools/build_msgs.py
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 

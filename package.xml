@@ -14,6 +14,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
+  <!-- the node's messages: terrain_classifier_msgs/, in this repository -->
+  <exec_depend>terrain_classifier_msgs</exec_depend>
   <!-- launch/classifier.launch.py -->
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>

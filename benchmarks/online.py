@@ -307,27 +307,25 @@ def latencies_ms(
 
 ECHO = """
 import sys, rclpy
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import Imu
+from terrain_classifier.ros.messages import stamp
+from terrain_classifier_msgs.msg import TerrainStep
 rclpy.init()
 node = rclpy.create_node("terrain_bench_echo")
 depth, classes, ends = int(sys.argv[1]), sys.argv[2].split(","), sys.argv[3]
 steps = {int(i): (s, e) for i, s, e in (x.split(":") for x in ends.split(","))}
-pub = node.create_publisher(DiagnosticStatus, "terrain/step", 10)
+pub = node.create_publisher(TerrainStep, "terrain/step", 10)
 count = [0]
 def cb(_raw):
     i = count[0]
     count[0] += 1
     if i in steps:
-        start, end = steps[i]
-        kv = {"class": classes[0], "probability": "1.0", "start": start, "end": end, "samples": "0",
-              "novelty": "0.0", "model": "primary", "degraded": "false", "missing": ""}
-        kv.update({f"p/{c}": "0.0" for c in classes})
-        values = [KeyValue(key=k, value=v) for k, v in kv.items()]
-        pub.publish(DiagnosticStatus(name="terrain_classifier/step", message="echo", values=values))
+        start, end = (float(t) for t in steps[i])
+        pub.publish(TerrainStep(start=stamp(start), end=stamp(end), terrain=classes[0], probability=1.0,
+                                classes=classes, probabilities=[0.0] * len(classes), model="primary"))
 qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
 subs = [node.create_subscription(Imu if t.endswith("imu") else WrenchStamped, t, cb, qos, raw=True)
         for t in sys.argv[4:]]

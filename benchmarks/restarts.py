@@ -98,19 +98,20 @@ def restart_trials(
     called with each trial as it ends; ``discovery_retries``: the node's parameter, with
     TERRAIN_DISCOVERY_NUDGE=1 set for it (None: neither; the node's defaults, on and 3)."""
     from terrain_classifier.resources import default_model_path
-    from terrain_classifier.ros.messages import parse_step_status
+    from terrain_classifier.ros.messages import step_values
     from terrain_classifier.ros.participant import NUDGE_SWITCH, PROFILE_VARS
 
     min_swing_s = 0.1  # the segmenter's default: the foot must be seen up this long before a touchdown
     env = use_local_dds()  # the nodes' environment: without this probe's profile below
     announce = announce_every(announce_s) if announce_s is not None else None
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import WrenchStamped
     from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu
+
+    from terrain_classifier_msgs.msg import TerrainStep
 
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -138,9 +139,9 @@ def restart_trials(
             result_matched.append(time.monotonic())
 
     node.create_subscription(
-        DiagnosticStatus,
+        TerrainStep,
         "terrain/step",
-        lambda m: starts.append(parse_step_status(m)["start"]),
+        lambda m: starts.append(step_values(m)["start"]),
         QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE),
         event_callbacks=SubscriptionEventCallbacks(matched=on_result_match),
     )

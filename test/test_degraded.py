@@ -17,7 +17,7 @@ from terrain_classifier.learning.config import load_experiment
 from terrain_classifier.learning.network import save_model
 from terrain_classifier.learning.training import fit, fit_fallbacks
 from terrain_classifier.replay import replay
-from terrain_classifier.ros.messages import parse_step_status, step_status
+from terrain_classifier.ros.messages import step_message, step_values
 
 FOOT_BR, IMU = "/dyret/sensor/contact/br", "/dyret/sensor/imu"
 DEAD = (1009.0, 1021.0)  # s of log time: about three steps of the walk
@@ -83,8 +83,9 @@ def test_without_a_usable_model_steps_come_as_unknown(models: tuple[Path, Path],
     unknown = [s for s in broken if s["model"] == "none"]
     assert unknown and all(s["label"] == "unknown" and s["degraded"] for s in unknown)
     assert all(abs(p - 1 / 3) < 1e-12 for s in unknown for p in s["probabilities"].values())
-    status = parse_step_status(step_status(_result(unknown[0]), model.classes))
-    assert status["model"] == "none" and status["degraded"] and status["missing"] == ["br"]
+    msg = step_message(_result(unknown[0]), model.classes, model.spec.robot)
+    assert msg.model == "none" and msg.degraded and list(msg.silent) == ["br"] and msg.terrain == "unknown"
+    assert step_values(msg)["probabilities"] == unknown[0]["probabilities"]
 
 
 def _result(d: dict):

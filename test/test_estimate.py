@@ -140,25 +140,28 @@ def test_the_estimate_benchmark_runs_on_the_shipped_model(tmp_path: Path) -> Non
     assert again.returncode == 0 and json.loads(out.read_text())["reported"] == d["reported"]  # from the cache
 
 
-def test_an_unknown_estimate_is_published_at_warn_and_its_change_named() -> None:
-    """terrain/estimate at WARN when it says unknown (as terrain/step's unknown steps), OK otherwise;
-    the change into unknown is a terrain/change message like any other."""
-    from diagnostic_msgs.msg import DiagnosticStatus
-
+def test_an_unknown_estimate_and_its_change_are_stamped_messages() -> None:
+    """terrain/estimate carries the estimate (unknown included) stamped with the step's end and the
+    robot's name; the change into unknown is a terrain/change message like any other, none without."""
     from terrain_classifier.core.estimate import Estimate
     from terrain_classifier.core.streaming import StepResult
-    from terrain_classifier.ros.messages import estimate_statuses, parse_estimate_status
+    from terrain_classifier.ros.messages import estimate_messages, estimate_values
 
     def result(e: Estimate) -> StepResult:
         return StepResult(1.0, 2.5, 150, "unknown", 0.9, {"grass": 0.9, "sand": 0.1}, estimate=e)
 
-    status, change = estimate_statuses(result(Estimate(UNKNOWN, 0.8, 0, changed_from="grass")))
-    assert status.level == DiagnosticStatus.WARN and status.message == UNKNOWN
-    assert change is not None and change.message == "grass -> unknown"
-    assert parse_estimate_status(status) == ((1.0, 2.5), {"estimate": UNKNOWN, "estimate_probability": 0.8,
-                                                           "steps_since_change": 0})  # fmt: skip
-    known, none = estimate_statuses(result(Estimate("grass", 0.95, 3)))
-    assert known.level == DiagnosticStatus.OK and none is None
+    estimate, change = estimate_messages(result(Estimate(UNKNOWN, 0.8, 0, changed_from="grass")), "dyret")
+    assert (estimate.header.stamp.sec, estimate.header.stamp.nanosec, estimate.header.frame_id) == (
+        2,
+        500_000_000,
+        "dyret",
+    )
+    assert change is not None and (change.previous, change.terrain) == ("grass", UNKNOWN)
+    assert change.header == estimate.header and (change.start.sec, change.start.nanosec) == (1, 0)
+    assert estimate_values(estimate) == ((1.0, 2.5), {"estimate": UNKNOWN, "estimate_probability": 0.8,
+                                                      "steps_since_change": 0})  # fmt: skip
+    known, none = estimate_messages(result(Estimate("grass", 0.95, 3)), "dyret")
+    assert known.terrain == "grass" and known.steps_since_change == 3 and none is None
 
 
 def test_the_filter_is_the_hmm_forward_pass() -> None:

@@ -29,8 +29,9 @@ def test_node_over_dds_equals_replay(tmp_path: Path, sim_time: bool) -> None:
     live, log = run_live(bag, MODEL, rate=4.0, node_params=params, clock=sim_time)
     assert len(live) == len(offline.steps) >= 10, log
     for a, b in zip(live, offline.steps):
-        assert a["start"] == b["start"] and a["end"] == b["end"] and a["samples"] == b["samples"]
-        assert a["label"] == b["label"]
+        # terrain_classifier_msgs/TerrainStep: stamped with the step's end in the data's time, to the ns
+        assert abs(a["start"] - b["start"]) < 1e-9 and abs(a["end"] - b["end"]) < 1e-9 and a["stamp"] == a["end"]
+        assert a["samples"] == b["samples"] and a["label"] == b["label"]
         assert a["probabilities"].keys() == b["probabilities"].keys()
         for c in a["probabilities"]:
             # the node's log with it: a fresh-clone run (2026-12-17, 8068c81) once differed by 1e-4, cause not found
@@ -108,7 +109,7 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
     import time
 
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from diagnostic_msgs.msg import DiagnosticArray
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState, GetState
     from rcl_interfaces.srv import SetParameters
@@ -116,8 +117,9 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
     from rclpy.parameter import Parameter
 
     from terrain_classifier.ros.live import NodeProcess, Spinner, use_local_dds
-    from terrain_classifier.ros.messages import parse_step_status
+    from terrain_classifier.ros.messages import step_values
     from terrain_classifier.ros.player import play
+    from terrain_classifier_msgs.msg import TerrainStep
 
     bag = simulate_walk(tmp_path / "walk", ["grass", "sand"], 3, speed=5, seed=77)
     offline = replay_bag(load_model_file(MODEL), bag).steps
@@ -129,7 +131,7 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
     spinner: Spinner | None = None
     try:
         node = rclpy.create_node("lifecycle_test", context=context)
-        steps: list[DiagnosticStatus] = []
+        steps: list[TerrainStep] = []
         states: list[str] = []
         files: list[str] = []
 
@@ -137,7 +139,7 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
             states.extend(v.value for v in m.status[0].values if v.key == "state")
             files.extend(v.value for v in m.status[0].values if v.key == "model file")
 
-        node.create_subscription(DiagnosticStatus, "terrain/step", steps.append, 1000)
+        node.create_subscription(TerrainStep, "terrain/step", steps.append, 1000)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
@@ -170,7 +172,7 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
         while len(steps) < expected and time.monotonic() < deadline:
             time.sleep(0.1)
         time.sleep(1.0)
-        got = [parse_step_status(s)["start"] for s in steps]
+        got = [step_values(s)["start"] for s in steps]
         assert len(steps) == expected >= 4, (got, [s["start"] for s in offline], proc.output[-5:])
         assert transition(Transition.TRANSITION_DEACTIVATE) and state() == "inactive"
         other = tmp_path / "retrained.safetensors"
@@ -236,7 +238,8 @@ def test_result_listener_reads_steps_and_diagnostics_in_its_own_process() -> Non
 
     from terrain_classifier.core.streaming import StepResult
     from terrain_classifier.ros.live import NODE_NAME, ResultListener, use_local_dds
-    from terrain_classifier.ros.messages import parse_step_status, step_status
+    from terrain_classifier.ros.messages import step_message, step_values
+    from terrain_classifier_msgs.msg import TerrainStep
 
     env = use_local_dds()
     listener = ResultListener(env, diagnostics=True)
@@ -244,7 +247,7 @@ def test_result_listener_reads_steps_and_diagnostics_in_its_own_process() -> Non
     rclpy.init(context=context)
     try:
         node = rclpy.create_node("listener_test", context=context)
-        steps = node.create_publisher(DiagnosticStatus, "terrain/step", 10)
+        steps = node.create_publisher(TerrainStep, "terrain/step", 10)
         diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         deadline = time.monotonic() + 30
         while steps.get_subscription_count() == 0 or diagnostics.get_subscription_count() == 0:
@@ -253,7 +256,7 @@ def test_result_listener_reads_steps_and_diagnostics_in_its_own_process() -> Non
         time.sleep(0.5)  # the listener's side of the match
         probabilities = {"grass": 0.25, "sand": 0.75}
         result = StepResult(1.5, 3.25, 200, "sand", 0.75, probabilities, model="imu", missing=("br",))
-        status = step_status(result, ["grass", "sand"])
+        status = step_message(result, ["grass", "sand"], "dyret")
         ours = DiagnosticStatus(name=f"{NODE_NAME}: inputs and steps", values=[KeyValue(key="state", value="active")])
         other = DiagnosticStatus(name="some_driver", values=[KeyValue(key="state", value="x")])
         sent = time.monotonic()
@@ -268,7 +271,7 @@ def test_result_listener_reads_steps_and_diagnostics_in_its_own_process() -> Non
     assert len(listener.steps) == 1 and len(listener.diagnostics) == 1, (listener.steps, listener.diagnostics)
     got = dict(listener.steps[0])
     assert sent < got.pop("received") < back
-    expected = parse_step_status(status)
+    expected = step_values(status)
     assert math.isnan(got.pop("novelty")) and math.isnan(expected.pop("novelty"))  # no score: NaN both sides
     assert got == expected and got["missing"] == ["br"] and got["model"] == "imu"
     t, values = listener.diagnostics[0]
@@ -682,7 +685,8 @@ def test_a_wheeled_robot_over_dds_equals_replay(tmp_path: Path) -> None:
     live, log = run_live(bag, model, rate=8.0)
     assert len(live) == len(offline) >= 5, log
     for a, b in zip(live, offline):
-        assert (a["start"], a["end"], a["samples"], a["label"]) == (b["start"], b["end"], b["samples"], b["label"])
+        assert abs(a["start"] - b["start"]) < 1e-9 and abs(a["end"] - b["end"]) < 1e-9 and a["stamp"] == a["end"]
+        assert (a["samples"], a["label"]) == (b["samples"], b["label"])
         for c in a["probabilities"]:
             assert abs(a["probabilities"][c] - b["probabilities"][c]) < 1e-5, (a, b, log[-4000:])
     _ctrl_c_under_a_flood(model, trials=6)

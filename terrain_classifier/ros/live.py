@@ -51,10 +51,21 @@ def interrupt(proc: subprocess.Popen[str], timeout: float) -> int:
 
 
 class NodeProcess:
-    """classifier_node in its own process, stopped with SIGINT (as Ctrl-C would)."""
+    """classifier_node in its own process, stopped with SIGINT (as Ctrl-C would): this package's
+    (``python -m terrain_classifier.ros.node``), or ``command`` (an installed ``classifier_node``),
+    with ``params_file`` and then ``params``."""
 
-    def __init__(self, env: dict[str, str], params: dict[str, Any], args: tuple[str, ...] = ()) -> None:
-        cmd = [sys.executable, "-m", "terrain_classifier.ros.node", *args, "--ros-args"]
+    def __init__(
+        self,
+        env: dict[str, str],
+        params: dict[str, Any],
+        args: tuple[str, ...] = (),
+        command: list[str] | None = None,
+        params_file: str | Path | None = None,
+    ) -> None:
+        cmd = [*(command or [sys.executable, "-m", "terrain_classifier.ros.node"]), *args, "--ros-args"]
+        if params_file is not None:
+            cmd += ["--params-file", str(params_file)]
         for k, v in params.items():
             value = str(v).lower() if isinstance(v, bool) else str(v)
             cmd += ["-p", f"{k}:={value}"]
@@ -132,19 +143,21 @@ def _listen(depth: int, diagnostics: bool) -> None:
     import json
 
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+    from terrain_classifier_msgs.msg import TerrainStep
+
     from .arguments import init
-    from .messages import parse_step_status
+    from .messages import step_values
 
     init([])  # a signal stops the spin below, never a KeyboardInterrupt inside a callback
     node = rclpy.create_node("terrain_result_listener")
 
-    def on_step(msg: DiagnosticStatus) -> None:
+    def on_step(msg: TerrainStep) -> None:
         t = time.monotonic()
-        print(json.dumps({"step": parse_step_status(msg), "t": t}), flush=True)
+        print(json.dumps({"step": step_values(msg), "t": t}), flush=True)
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
         t = time.monotonic()
@@ -155,7 +168,7 @@ def _listen(depth: int, diagnostics: bool) -> None:
         print(json.dumps({"matched": int(info.current_count), "t": time.monotonic()}), flush=True)
 
     events = SubscriptionEventCallbacks(matched=on_matched)
-    node.create_subscription(DiagnosticStatus, "terrain/step", on_step, depth, event_callbacks=events)
+    node.create_subscription(TerrainStep, "terrain/step", on_step, depth, event_callbacks=events)
     if diagnostics:
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
     print("ready", flush=True)
@@ -174,7 +187,7 @@ class ResultListener:
     """The node's results (and, with ``diagnostics``, its /diagnostics) read in a process of its own,
     as a consumer on the robot would: each stamped when it arrived there (CLOCK_MONOTONIC, the same
     clock in every process), so a player holding this process's GIL cannot delay the reading.
-    ``steps``: parse_step_status dicts with ``received``; ``diagnostics``: (arrival, values);
+    ``steps``: step_values dicts with ``received``; ``diagnostics``: (arrival, values);
     ``matched``: publishers of ``terrain/step`` matched on the listener's side."""
 
     def __init__(self, env: dict[str, str], depth: int = QUEUE_DEPTH, diagnostics: bool = False) -> None:
@@ -258,18 +271,24 @@ def run_live(
     timeout_s: float = 300.0,
     clock: bool = False,
     on_active: Callable[[subprocess.Popen[str]], None] | None = None,
+    node_command: list[str] | None = None,
+    node_env: dict[str, str] | None = None,
+    params_file: str | Path | None = None,
 ) -> tuple[list[dict[str, Any]], list[str]]:
     """Play ``bag`` to a fresh classifier_node; return the step results it published (with the
     estimate published for each step), and its log.
     With ``clock`` the player also publishes /clock (for a node with use_sim_time); ``on_active`` is
-    given the node's process once it is active, before the bag is played (a test that signals it)."""
-    env = use_local_dds()
+    given the node's process once it is active, before the bag is played (a test that signals it).
+    ``node_command``, ``node_env`` (over this process's) and ``params_file``: an installed node, as
+    a ROS install starts it (NodeProcess)."""
+    env = {**use_local_dds(), **(node_env or {})}
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.executors import SingleThreadedExecutor
 
+    from terrain_classifier_msgs.msg import TerrainEstimate, TerrainStep
+
     from ..core.modelfile import load_model_file
-    from .messages import parse_estimate_status, parse_step_status
+    from .messages import estimate_values, step_values
     from .player import play
 
     # reliable, with queues deep enough (about 12 s of the bag at 8x) that a busy machine cannot
@@ -278,7 +297,7 @@ def run_live(
     # topic that late (a fresh-clone run saw two feet 3.8 s of samples 'missing' at 0.5 s)
     params = {"model_path": str(model_path), "reliable": True, "qos_depth": QUEUE_DEPTH, "fusion_wait_s": LIVE_WAIT_S}
     params.update(node_params or {})
-    node_proc = NodeProcess(env, params)
+    node_proc = NodeProcess(env, params, command=node_command, params_file=params_file)
     context = rclpy.Context()
     rclpy.init(context=context)
     results: list[dict[str, Any]] = []
@@ -288,8 +307,8 @@ def run_live(
     try:
         node = rclpy.create_node("terrain_live_driver", context=context)
 
-        def on_step(msg: DiagnosticStatus) -> None:
-            r = parse_step_status(msg)
+        def on_step(msg: TerrainStep) -> None:
+            r = step_values(msg)
             r["received"] = time.monotonic()
             results.append(r)
             last[0] = time.monotonic()
@@ -297,9 +316,9 @@ def run_live(
                 on_result(r)
 
         estimates: dict[tuple[float, float], dict[str, Any]] = {}
-        node.create_subscription(DiagnosticStatus, "terrain/step", on_step, 1000)
+        node.create_subscription(TerrainStep, "terrain/step", on_step, 1000)
         node.create_subscription(
-            DiagnosticStatus, "terrain/estimate", lambda m: estimates.update([parse_estimate_status(m)]), 1000
+            TerrainEstimate, "terrain/estimate", lambda m: estimates.update([estimate_values(m)]), 1000
         )
         topics = list(load_model_file(model_path).spec.topics)
         ready = node_sees_publishers(node, topics, diagnostics)

@@ -1,79 +1,91 @@
-"""The node's results as ROS messages and back: a step's ``terrain/step`` record, the
-``terrain/estimate`` and ``terrain/change`` records (diagnostic_msgs/DiagnosticStatus, every value
-as text under a key), and the readers consumers and tests use to get the numbers back."""
+"""The node's results as terrain_classifier_msgs messages and back: a step's ``terrain/step``
+(TerrainStep), the filtered ``terrain/estimate`` (TerrainEstimate) and ``terrain/change``
+(TerrainChange), each stamped with the data's time; and the readers consumers and tests use to
+get plain values back (the same dicts as ``terrain replay --json``'s steps)."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from builtin_interfaces.msg import Time
+from std_msgs.msg import Header
 
-from ..core.estimate import UNKNOWN
+from terrain_classifier_msgs.msg import TerrainChange, TerrainEstimate, TerrainStep
+
 from ..core.streaming import StepResult
 
 
-def step_status(result: StepResult, classes: list[str]) -> DiagnosticStatus:
-    values = [
-        KeyValue(key="class", value=result.label),
-        KeyValue(key="probability", value=repr(result.probability)),
-        KeyValue(key="start", value=repr(result.start)),
-        KeyValue(key="end", value=repr(result.end)),
-        KeyValue(key="samples", value=str(result.samples)),
-        KeyValue(key="novelty", value=repr(result.novelty)),
-        KeyValue(key="model", value=result.model),
-        KeyValue(key="degraded", value=str(result.degraded).lower()),
-        KeyValue(key="missing", value=",".join(result.missing)),
-    ]
-    values += [KeyValue(key=f"p/{c}", value=repr(result.probabilities[c])) for c in classes]
-    level = DiagnosticStatus.OK if result.label != UNKNOWN and not result.degraded else DiagnosticStatus.WARN
-    return DiagnosticStatus(level=level, name="terrain_classifier/step", message=result.label, values=values)
+def stamp(t: float) -> Time:
+    """Seconds (a step's start or end, from the sensors' header stamps) as a ROS time."""
+    ns = round(t * 1e9)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def estimate_statuses(result: StepResult) -> tuple[DiagnosticStatus, DiagnosticStatus | None]:
-    """The ``terrain/estimate`` message of a step, and its ``terrain/change`` message if it changed."""
-    e = result.estimate
-    assert e is not None
-    span = [KeyValue(key="start", value=repr(result.start)), KeyValue(key="end", value=repr(result.end))]
-    values = [
-        KeyValue(key="class", value=e.label),
-        KeyValue(key="probability", value=repr(e.probability)),
-        KeyValue(key="steps_since_change", value=str(e.steps_since_change)),
-        *span,
-    ]
-    level = DiagnosticStatus.WARN if e.label == UNKNOWN else DiagnosticStatus.OK  # as terrain/step's
-    estimate = DiagnosticStatus(level=level, name="terrain_classifier/estimate", message=e.label, values=values)
-    if not e.changed_from:
-        return estimate, None
-    values = [KeyValue(key="from", value=e.changed_from), KeyValue(key="to", value=e.label), *span]
-    message = f"{e.changed_from} -> {e.label}"
-    return estimate, DiagnosticStatus(
-        level=DiagnosticStatus.OK, name="terrain_classifier/change", message=message, values=values
+def seconds(t: Time) -> float:
+    return t.sec + t.nanosec * 1e-9
+
+
+def step_message(result: StepResult, classes: list[str], robot: str) -> TerrainStep:
+    novel = math.isfinite(result.novelty)
+    return TerrainStep(
+        header=Header(stamp=stamp(result.end), frame_id=robot),
+        start=stamp(result.start),
+        end=stamp(result.end),
+        samples=result.samples,
+        terrain=result.label,
+        probability=result.probability,
+        classes=list(classes),
+        probabilities=[result.probabilities[c] for c in classes],
+        has_novelty=novel,
+        novelty=result.novelty if novel else 0.0,
+        model=result.model,
+        degraded=result.degraded,
+        silent=list(result.missing),
     )
 
 
-def parse_step_status(status: DiagnosticStatus) -> dict[str, Any]:
-    """The content of a ``terrain/step`` message as plain values (for consumers and tests)."""
-    kv = {v.key: v.value for v in status.values}
+def estimate_messages(result: StepResult, robot: str) -> tuple[TerrainEstimate, TerrainChange | None]:
+    """The ``terrain/estimate`` message of a step, and its ``terrain/change`` message if it changed."""
+    e = result.estimate
+    assert e is not None
+    header = Header(stamp=stamp(result.end), frame_id=robot)
+    start, end = stamp(result.start), stamp(result.end)
+    estimate = TerrainEstimate(
+        header=header,
+        start=start,
+        end=end,
+        terrain=e.label,
+        probability=e.probability,
+        steps_since_change=e.steps_since_change,
+    )
+    if not e.changed_from:
+        return estimate, None
+    return estimate, TerrainChange(header=header, start=start, end=end, previous=e.changed_from, terrain=e.label)
+
+
+def step_values(msg: TerrainStep) -> dict[str, Any]:
+    """A ``terrain/step`` message as plain values (for consumers and tests)."""
     return {
-        "label": kv["class"],
-        "probability": float(kv["probability"]),
-        "start": float(kv["start"]),
-        "end": float(kv["end"]),
-        "samples": int(kv["samples"]),
-        "novelty": float(kv.get("novelty", "nan")),
-        "model": kv.get("model", ""),
-        "degraded": kv.get("degraded") == "true",
-        "missing": [m for m in kv.get("missing", "").split(",") if m],
-        "probabilities": {k[2:]: float(v) for k, v in kv.items() if k.startswith("p/")},
+        "label": msg.terrain,
+        "probability": msg.probability,
+        "start": seconds(msg.start),
+        "end": seconds(msg.end),
+        "stamp": seconds(msg.header.stamp),
+        "samples": msg.samples,
+        "novelty": msg.novelty if msg.has_novelty else float("nan"),
+        "model": msg.model,
+        "degraded": msg.degraded,
+        "missing": list(msg.silent),
+        "probabilities": dict(zip(msg.classes, msg.probabilities)),
     }
 
 
-def parse_estimate_status(status: DiagnosticStatus) -> tuple[tuple[float, float], dict[str, Any]]:
+def estimate_values(msg: TerrainEstimate) -> tuple[tuple[float, float], dict[str, Any]]:
     """A ``terrain/estimate`` message: (start, end) of the step it follows, and the estimate."""
-    kv = {v.key: v.value for v in status.values}
     estimate = {
-        "estimate": kv["class"],
-        "estimate_probability": float(kv["probability"]),
-        "steps_since_change": int(kv["steps_since_change"]),
+        "estimate": msg.terrain,
+        "estimate_probability": msg.probability,
+        "steps_since_change": msg.steps_since_change,
     }
-    return (float(kv["start"]), float(kv["end"])), estimate
+    return (seconds(msg.start), seconds(msg.end)), estimate

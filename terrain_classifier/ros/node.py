@@ -1,17 +1,16 @@
 """The rclpy node: subscriptions, parameters, publishing, diagnostics. All logic lives in the core.
 
-Publishes, for every step, the moment the message that ends it arrives:
-- ``terrain/class`` (std_msgs/String): the class name, or ``unknown`` below ``min_confidence``;
-- ``terrain/probability`` (std_msgs/Float32): its probability;
-- ``terrain/step`` (diagnostic_msgs/DiagnosticStatus): name ``terrain_classifier/step``, message =
-  class, values = ``class``, ``probability``, ``start``, ``end`` (header stamps, s), ``samples``,
-  ``novelty`` (core/novelty.py) and ``p/<class>`` for every class (all as text, full float precision);
-- ``terrain/estimate`` (diagnostic_msgs/DiagnosticStatus): name ``terrain_classifier/estimate``,
-  message = the filtered terrain (core/estimate.py; ``unknown`` after a run of steps the novelty
-  check flagged, level WARN), values ``class``, ``probability``, ``steps_since_change``, ``start``,
-  ``end`` of the step it follows;
-- ``terrain/change`` (diagnostic_msgs/DiagnosticStatus), on the step where the estimate changes:
-  name ``terrain_classifier/change``, values ``from``, ``to``, ``start``, ``end`` of that step.
+Publishes, for every step, the moment the message that ends it arrives (terrain_classifier_msgs,
+each stamped with the step's end in the sensors' time, frame_id the robot's name):
+- ``terrain/step`` (TerrainStep): the class (``unknown`` below ``min_confidence`` or when novel),
+  its probability, every class's probability, the step's start and end, novelty, the model that
+  classified it and the silent sources (degraded mode);
+- ``terrain/estimate`` (TerrainEstimate): the filtered terrain (core/estimate.py) after that step,
+  its belief and the steps since it changed;
+- ``terrain/change`` (TerrainChange), on the step where the estimate changes: previous and new;
+- ``terrain/class`` (std_msgs/String) and ``terrain/probability`` (std_msgs/Float32): the step's
+  class and probability for consumers without terrain_classifier_msgs (``ros2 topic echo``, a
+  script); no header, so use terrain/step where the time matters.
 Health goes to ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) about once a second.
 """
 
@@ -37,6 +36,8 @@ from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_policy_name_from_kind, qos_profile_sensor_data
 from std_msgs.msg import Float32, String
 
+from terrain_classifier_msgs.msg import TerrainChange, TerrainEstimate, TerrainStep
+
 from ..core import cdr
 from ..core.cdr import rclpy_layout
 from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
@@ -46,7 +47,7 @@ from ..core.modelfile import PRIMARY, ModelFile, load_model_file
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
 from .arguments import before_ros_args, init, signalled
-from .messages import estimate_statuses, step_status
+from .messages import estimate_messages, step_message
 from .participant import (
     RECEIVE_BUFFER_BYTES,
     nudge,
@@ -199,9 +200,9 @@ class ClassifierNode(LifecycleNode):
         pub = self.create_lifecycle_publisher
         self.pub_class = pub(String, "terrain/class", 10, event_callbacks=_NO_EVENTS)
         self.pub_prob = pub(Float32, "terrain/probability", 10, event_callbacks=_NO_EVENTS)
-        self.pub_step = pub(DiagnosticStatus, "terrain/step", 10, event_callbacks=_NO_EVENTS)
-        self.pub_estimate = pub(DiagnosticStatus, "terrain/estimate", 10, event_callbacks=_NO_EVENTS)
-        self.pub_change = pub(DiagnosticStatus, "terrain/change", 10, event_callbacks=_NO_EVENTS)
+        self.pub_step = pub(TerrainStep, "terrain/step", 10, event_callbacks=_NO_EVENTS)
+        self.pub_estimate = pub(TerrainEstimate, "terrain/estimate", 10, event_callbacks=_NO_EVENTS)
+        self.pub_change = pub(TerrainChange, "terrain/change", 10, event_callbacks=_NO_EVENTS)
         self._pubs = [self.pub_class, self.pub_prob, self.pub_step, self.pub_estimate, self.pub_change]
         return TransitionCallbackReturn.SUCCESS
 
@@ -405,8 +406,9 @@ class ClassifierNode(LifecycleNode):
     def _publish(self, result: StepResult) -> None:
         self.pub_class.publish(String(data=result.label))
         self.pub_prob.publish(Float32(data=result.probability))
-        self.pub_step.publish(step_status(result, self.model.classes))
-        estimate, change = estimate_statuses(result)
+        robot = self.model.spec.robot
+        self.pub_step.publish(step_message(result, self.model.classes, robot))
+        estimate, change = estimate_messages(result, robot)
         self.pub_estimate.publish(estimate)
         if change is not None:
             self.pub_change.publish(change)
