@@ -10,7 +10,15 @@ from typing import Any
 from .core.estimate import change_figures, pooled_change_figures
 from .core.modelfile import ModelFile
 from .core.streaming import StepClassifier, StepResult
-from .data.bags import GROUND_TRUTH_TOPIC, BagError, check_topics, find_bags, read_label_track, recorded_robot
+from .data.bags import (
+    GROUND_TRUTH_TOPIC,
+    BagError,
+    check_topics,
+    find_bags,
+    read_label_track,
+    recorded_robot,
+    recorded_steps,
+)
 from .data.datasets import source_messages
 
 
@@ -27,6 +35,11 @@ class ReplayReport:
     wait_s: float = 0.0
     rate_problems: list[str] = field(default_factory=list)  # bags whose clock ticks at another rate than the model's
     damaged: dict[str, int] = field(default_factory=dict)  # per topic: records that cannot be decoded, left out
+    # the node's results recorded in the bags (terrain/step), against this replay's: how many there
+    # were, how many have a step of the same start and end here, and of those how many of the same
+    # class, with the largest difference in a class's probability
+    recorded: dict[str, float] = field(default_factory=dict)
+    results: list[StepResult] = field(default_factory=list, repr=False)  # the steps as the pipeline gave them
 
     @property
     def scored(self) -> list[dict[str, Any]]:
@@ -70,6 +83,7 @@ class ReplayReport:
             "off_clock": self.off_clock,
             "rate_problems": self.rate_problems,
             "damaged": self.damaged,
+            "recorded": self.recorded,
         }
 
     def stamp_problems(self) -> list[str]:
@@ -112,6 +126,8 @@ def replay_bag(
     for r in results:
         truth = label if label is not None else (track.for_step(r.start, r.end) if track else None)
         report.steps.append({"bag": str(bag), "truth": truth, **r.to_dict()})
+    report.results += results
+    _compare_recorded(report, bag, results)
     for k, v in damaged.items():
         report.damaged[k] = report.damaged.get(k, 0) + v
     for k, v in pipeline.results.items():
@@ -136,6 +152,29 @@ def replay_bag(
             f"{bag}: {problem}: set the sensor to that rate, or use a model trained at this one"
         )
     return report
+
+
+def _compare_recorded(report: ReplayReport, bag: str | Path, results: list[StepResult]) -> None:
+    """The node's terrain/step results recorded in ``bag`` (if any) against this replay's, matched by
+    start and end to the microsecond (a TerrainStep's times are nanoseconds)."""
+    recorded, damaged = recorded_steps(bag)
+    if not recorded and not damaged:
+        return
+    ours = {(round(r.start, 6), round(r.end, 6)): r for r in results}
+    r = report.recorded
+    for k in ("steps", "matched", "same_class", "damaged"):
+        r.setdefault(k, 0)
+    r.setdefault("max_probability_difference", 0.0)
+    r["steps"] += len(recorded)
+    r["damaged"] += damaged
+    for step in recorded:
+        mine = ours.get((round(step["start"], 6), round(step["end"], 6)))
+        if mine is None:
+            continue
+        r["matched"] += 1
+        r["same_class"] += int(mine.label == step["label"])
+        diffs = [abs(p - mine.probabilities[c]) for c, p in step["probabilities"].items() if c in mine.probabilities]
+        r["max_probability_difference"] = max(r["max_probability_difference"], *diffs, 0.0)
 
 
 def replay(

@@ -9,7 +9,7 @@ from typing import Any
 
 from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
 from ..files import write_json
-from .common import delays, out_file, probability, unit_interval
+from .common import delays, out_file, out_folder, probability, unit_interval
 
 
 def add(sub: Any) -> None:
@@ -31,6 +31,13 @@ def add(sub: Any) -> None:
         metavar="FILE.png",
         help="one bag: its signals, the truth, each step's class and the estimate on one time axis (needs matplotlib)",
     )
+    r.add_argument(
+        "--out",
+        type=out_folder,
+        metavar="ANNOTATED",
+        help="one bag: write a copy of it (mcap) with the node's messages for it (terrain/step, terrain/estimate, "
+        "terrain/change, terrain/class, terrain/probability) at each step's end, for Foxglove or PlotJuggler",
+    )
     r.set_defaults(func=run)
 
 
@@ -39,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
 
     model = _model(args.model)
     bag = _plot_bag(args.bags) if args.plot else None
+    source = _annotated_bag(args.bags, args.out) if args.out else None
     report = replay(model, args.bags, args.min_confidence, args.switch_probability)
     for s in report.steps:
         print(format_step(s))
@@ -56,6 +64,18 @@ def run(args: argparse.Namespace) -> int:
         write_json(args.json, report.to_dict())
     if bag is not None:
         print(f"figure: {_plot(args.plot, bag, model, report)}")
+    if source is not None:
+        from ..ros.annotate import annotate
+
+        added = annotate(source, args.out, report.results, list(model.classes), model.spec.robot)
+        print(f"wrote {args.out}: {source} with {added} messages of the node on /terrain/*")
+    if report.recorded:
+        r = report.recorded
+        print(
+            f"recorded node results (terrain/step): {r['steps']}; {r['matched']} with a step of the same start and "
+            f"end here, {r['same_class']} of them the same class; largest probability difference "
+            f"{r['max_probability_difference']:.2e}" + (f"; {r['damaged']} damaged, left out" if r["damaged"] else "")
+        )
     if report.scored:
         e = report.estimate_figures()
         found = e["true_changes"] - e["missed_changes"]
@@ -96,6 +116,24 @@ def _plot_bag(bags: list[str]) -> Path:
         import matplotlib  # noqa: F401
     except ImportError:
         raise ValueError("--plot needs matplotlib (requirements.txt: the offline tools)") from None
+    return found[0][0]
+
+
+def _annotated_bag(bags: list[str], out: str) -> Path:
+    """The one recording --out copies, checked before the replay: a bag of its own, without node
+    results on the topics the copy adds."""
+    from ..data.bags import bag_topics, find_bags
+
+    found = find_bags(bags)
+    if len(found) != 1:
+        raise ValueError(f"--out copies one bag; {len(found)} were given: replay one bag with it")
+    if Path(out).exists():
+        raise ValueError(f"--out {out} exists; refusing to overwrite a bag")
+    taken = sorted(t for t in bag_topics(found[0][0]) if t.startswith("/terrain/"))
+    if taken:
+        raise ValueError(
+            f"{found[0][0]} has node results on {', '.join(taken)} already; --out adds them: copy a bag without"
+        )
     return found[0][0]
 
 

@@ -339,14 +339,18 @@ def copy_bag(
     storage: str = "mcap",
     shift_stamps: dict[str, float] | None = None,
     extra: list[tuple[str, float, Any]] | None = None,
+    extra_raw: list[tuple[str, str, float, bytes]] | None = None,
 ) -> tuple[int, int]:
     """A copy of a bag with only the messages ``keep(topic, log_time)`` accepts (a sensor that dies),
     the header stamps of the topics in ``shift_stamps`` moved by that many seconds (a sensor on
-    another clock), and the ``extra`` (topic, log time, message) added; returns (kept, left out)."""
+    another clock), and the ``extra`` (topic, log time, message) and ``extra_raw`` (topic, type,
+    log time, CDR bytes) added; returns (kept, left out)."""
     kept = left = 0
     with open_bag(src) as reader, BagWriter(dst, storage) as out:
         for topic, log_time, msg in extra or []:
             out.add(topic, log_time, msg)
+        for topic, msgtype, log_time, data in extra_raw or []:
+            out.add_raw(topic, msgtype, log_time, data)
         for conn, ts, raw in stored(reader, src):
             if not keep(conn.topic, ts * 1e-9):
                 left += 1
@@ -359,6 +363,28 @@ def copy_bag(
                 out.add_raw(conn.topic, conn.msgtype, ts * 1e-9, bytes(raw))
             kept += 1
     return kept, left
+
+
+STEP_TYPE = "terrain_classifier_msgs/msg/TerrainStep"  # classifier_node's terrain/step
+
+
+def recorded_steps(path: str | Path) -> tuple[list[dict[str, Any]], int]:
+    """The classifier_node results recorded in a bag (any topic of TerrainStep: ``ros2 bag record``
+    beside the node, or ``terrain replay --out``): start, end, class and probabilities of each; and
+    how many such records could not be decoded (left out)."""
+    steps, damaged = [], 0
+    with open_bag(path) as reader:
+        conns = [c for c in reader.connections if c.msgtype == STEP_TYPE]
+        for conn, _, data in stored(reader, path, conns) if conns else ():
+            try:
+                m = reader.deserialize(data, conn.msgtype)
+                step = {"start": to_seconds(m.start), "end": to_seconds(m.end), "label": str(m.terrain),
+                        "probabilities": {str(c): float(p) for c, p in zip(m.classes, m.probabilities)}}  # fmt: skip
+            except Exception:  # a record its own schema cannot decode: damaged
+                damaged += 1
+                continue
+            steps.append(step)
+    return steps, damaged
 
 
 def first_stamp(path: str | Path) -> tuple[float, float, float]:
