@@ -3,11 +3,12 @@
 # `/**` applies to the node under any namespace or name (`-r __ns:=/robot1`, launch/classifier.launch.py's
 # namespace:=): a key `terrain_classifier` would match /terrain_classifier only, and a namespaced node
 # would start on the defaults without a word. At run time (ros2 param set): min_confidence at once; what
-# configure reads (model_path, topics, switch_probability, degraded, silent_after_s, fusion_wait_s) in the
-# unconfigured state only, qos_depth and reliable while not active (docs/node.md).
+# configure reads (model_path, properties_path, topics, switch_probability, degraded, silent_after_s,
+# fusion_wait_s) in the unconfigured state only, qos_depth and reliable while not active (docs/node.md).
 /**:
   ros__parameters:
     model_path: ""              # empty: the model shipped in models/
+    properties_path: ""         # terrain properties table (config/terrain_properties.yaml); terrain/estimate carries their belief-weighted values
     min_confidence: 0.0         # below this probability the class is published as "unknown"
     switch_probability: -1.0    # terrain filter: prior that the terrain changes from one step to the next; -1: the model's (its training config's estimate section)
     topics: [""]                # source=topic overrides, e.g. ["imu=/xsens/imu"]; empty: the model robot's topics (DyRET: /dyret/sensor/...)

@@ -15,8 +15,8 @@ net:
   deltas: true              # also feed per-sample changes (helps the RNN see vibration frequency)
   norm: train               # train (training-set statistics) | causal_step (+ the step's running stats) | step (offline only)
   frontend: stft            # stft: the GRU reads log band powers of a frame every hop samples | none: every sample (the paper's)
-  window: 64                # stft: samples per frame (0.64 s; chosen on validation splits of training folds, docs/results/choosing.md)
-  hop: 32                   # stft: samples between frames: the GRU advances once per hop
+  window_s: 0.64            # stft: seconds per frame (64 samples at DyRET's 100 Hz; chosen on validation splits of training folds, docs/results/choosing.md); scaled to any robot file's rate
+  hop_s: 0.32               # stft: seconds between frames (32 samples at 100 Hz): the GRU advances once per hop
   bands: 16                 # stft: frequency bands per channel (equal width above DC), plus the frame's mean
   dc: false                 # stft: true: the DC bin's power (the frame's mean removed) as one more band; 99.71 against 99.74 % on inner folds, so not taken (docs/results/choosing.md)
   pool: logmean             # none | mean | logmean: the head also reads the log of the step's mean band powers (Welch's estimate; chosen on inner validation folds, docs/results/choosing.md)

@@ -16,8 +16,8 @@ net:
   deltas: true
   norm: train
   frontend: stft            # chosen on validation splits of the training folds (docs/results/choosing.md)
-  window: 32                # 0.64 s at 50 Hz
-  hop: 16
+  window_s: 0.64            # 32 samples at Vulpi's 50 Hz
+  hop_s: 0.32
   bands: 16
   dc: true                  # the DC bin's power (the frame's mean removed) as one more band; taken on inner validation folds with fit.refit_shifts (docs/results/choosing.md)
   pool: logmean             # the head also reads the log of the window's mean band powers (Welch's estimate); with fc 0 and dropout 0.3, chosen on inner validation folds (docs/results/choosing.md)

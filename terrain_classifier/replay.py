@@ -9,6 +9,7 @@ from typing import Any
 
 from .core.estimate import change_figures, pooled_change_figures
 from .core.modelfile import ModelFile
+from .core.properties import PropertyTable
 from .core.streaming import StepClassifier, StepResult
 from .data.bags import (
     GROUND_TRUTH_TOPIC,
@@ -110,10 +111,11 @@ def replay_bag(
     label_topic: str = GROUND_TRUTH_TOPIC,
     report: ReplayReport | None = None,
     switch_probability: float | None = None,  # None: the model's (its estimate settings)
+    properties: PropertyTable | None = None,
 ) -> ReplayReport:
     """Run one bag as the node would see it; truth from ``label`` or the bag's label topic."""
     report = report or ReplayReport()
-    pipeline = StepClassifier(model, model.spec, min_confidence, switch_probability)
+    pipeline = StepClassifier(model, model.spec, min_confidence, switch_probability, properties=properties)
     check_topics(bag, pipeline.spec)
     track = read_label_track(bag, label_topic) if label is None else None
     results: list[StepResult] = []
@@ -182,6 +184,7 @@ def replay(
     paths: list[str | Path],
     min_confidence: float = 0.0,
     switch_probability: float | None = None,  # None: the model's (its estimate settings)
+    properties: PropertyTable | None = None,
 ) -> ReplayReport:
     """Every bag under ``paths``; bags recorded by another robot than the model's are refused."""
     recorded = recorded_robot(list(paths))
@@ -192,7 +195,8 @@ def replay(
         )
     report = ReplayReport()
     for bag, label in find_bags(list(paths)):
-        replay_bag(model, bag, label, min_confidence, report=report, switch_probability=switch_probability)
+        replay_bag(model, bag, label, min_confidence, report=report, switch_probability=switch_probability,
+                   properties=properties)  # fmt: skip
     return report
 
 
@@ -200,7 +204,8 @@ def format_step(s: dict[str, Any]) -> str:
     truth = s["truth"] if s["truth"] is not None else "-"
     change = f" (changed from {s['changed_from']})" if s["changed_from"] else ""
     degraded = f" degraded: model {s['model']} ({','.join(s['missing']) or 'inputs'} silent)" if s["degraded"] else ""
+    properties = "".join(f" {k}={v:.3g}" for k, v in s.get("properties", {}).items())
     return (
         f"{s['start']:.3f} {s['end']:.3f} truth={truth} predicted={s['label']} p={s['probability']:.3f} "
-        f"estimate={s['estimate']} p={s['estimate_probability']:.3f}{change}{degraded}"
+        f"estimate={s['estimate']} p={s['estimate_probability']:.3f}{properties}{change}{degraded}"
     )

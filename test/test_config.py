@@ -154,6 +154,30 @@ def test_a_config_with_a_base_overrides_its_keys_section_by_section(tmp_path: Pa
     assert load_experiment(tmp_path / "f.yaml") == vulpi
 
 
+def test_the_front_end_in_seconds_fits_any_robot_rate(tmp_path: Path) -> None:
+    """net.window_s and net.hop_s are read as samples at the robot file's rate: config/train.yaml's
+    0.64 s / 0.32 s frames are 64 / 32 samples on DyRET (100 Hz) and 32 / 16 on the Husky (50 Hz),
+    the sizes the configs gave in samples before. Samples still read, over a base in seconds or
+    from --set; both in one file, or seconds that are no duration, are one line."""
+    dyret = load_experiment(CONFIG / "train.yaml")
+    husky = load_experiment(CONFIG / "train.yaml", robot="husky")
+    assert (dyret.net.window, dyret.net.hop) == (64, 32) and (husky.net.window, husky.net.hop) == (32, 16)
+    assert husky.data.robot == "husky" and replace(husky.net, window=64, hop=32) == dyret.net
+    assert load_experiment(CONFIG / "train.yaml", ["net.window=40"]).net.window == 40  # samples over seconds
+    assert load_experiment(CONFIG / "train.yaml", ["net.window_s=0.5"]).net.window == 50
+    (tmp_path / "samples.yaml").write_text(f"base: {CONFIG / 'vulpi.yaml'}\nnet: {{window: 40, hop: 20}}\n")
+    assert (
+        load_experiment(tmp_path / "samples.yaml").net.window,
+        load_experiment(tmp_path / "samples.yaml").net.hop,
+    ) == (40, 20)
+    (tmp_path / "both.yaml").write_text("net: {window: 24, window_s: 0.5}\n")
+    with pytest.raises(ConfigError, match=r"both.yaml: net.window_s and net.window both given"):
+        load_experiment(tmp_path / "both.yaml")
+    for bad in ("0", "-1", "true", "fast", "100"):
+        with pytest.raises(ConfigError, match=r"net.hop_s = .* is not allowed: a number of seconds in \(0, 60\]"):
+            load_experiment(CONFIG / "train.yaml", [f"net.hop_s={bad}"])
+
+
 def test_shipped_configs_read_and_round_trip() -> None:
     for name, robot in (("train.yaml", "dyret"), ("vulpi.yaml", "husky"), ("borealtc.yaml", "husky_borealtc")):
         exp = load_experiment(CONFIG / name)
@@ -374,11 +398,14 @@ def test_the_shipped_defaults_set_every_key_and_a_config_without_a_base_reads_ov
     GRU where the shipped config runs the front-end)."""
     from dataclasses import fields
 
-    from terrain_classifier.learning.config import SECTIONS, read_config_file
+    from terrain_classifier.learning.config import IN_SECONDS, SECTIONS, read_config_file
 
     shipped = read_config_file(CONFIG / "train.yaml")
+    given = {
+        s: set(keys or {}) | {IN_SECONDS[k][0] for k in keys or {} if k in IN_SECONDS} for s, keys in shipped.items()
+    }
     unset = [f"{s}.{f.name}" for s, cls in SECTIONS.items() if s != "segmentation" for f in fields(cls)
-             if f.name not in (shipped.get(s) or {})]  # fmt: skip
+             if f.name not in given.get(s, set())]  # fmt: skip
     assert unset == []
     (tmp_path / "mine.yaml").write_text("net:\n  hidden: 24\n")
     train = load_experiment(CONFIG / "train.yaml")

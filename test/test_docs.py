@@ -15,7 +15,7 @@ from pathlib import Path
 
 import annotated_types as at
 
-from terrain_classifier.learning.config import SECTIONS, read_config_file
+from terrain_classifier.learning.config import IN_SECONDS, SECTIONS, read_config_file
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG_PAGE = ROOT / "docs" / "config.md"
@@ -72,6 +72,10 @@ def render() -> str:
             kind = _kind(hints[f.name]).replace(" | ", " \\| ")
             note = notes.get(f.name, "").replace("|", "\\|")
             rows.append("| " + " | ".join([f"`{section}.{f.name}`", kind, *given, note]) + " |")
+        if section == "net":  # the keys a config gives in seconds, read as the samples above
+            for key, (_, note) in IN_SECONDS.items():
+                given = [_value((shipped[n].get(section) or {}).get(key)) for n in SHIPPED]
+                rows.append("| " + " | ".join([f"`net.{key}`", "float (> 0, <= 60)", *given, note]) + " |")
     return "\n".join([BEGIN, *rows, END])
 
 

@@ -159,7 +159,7 @@ def test_an_unknown_estimate_and_its_change_are_stamped_messages() -> None:
     assert change is not None and (change.previous, change.terrain) == ("grass", UNKNOWN)
     assert change.header == estimate.header and (change.start.sec, change.start.nanosec) == (1, 0)
     assert estimate_values(estimate) == ((1.0, 2.5), {"estimate": UNKNOWN, "estimate_probability": 0.8,
-                                                      "steps_since_change": 0})  # fmt: skip
+                                                      "steps_since_change": 0, "properties": {}})  # fmt: skip
     known, none = estimate_messages(result(Estimate("grass", 0.95, 3)), "dyret")
     assert known.terrain == "grass" and known.steps_since_change == 3 and none is None
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from terrain_classifier.core.modelfile import load_model_file
+from terrain_classifier.core.properties import load_properties
 from terrain_classifier.data.bags import open_bag, read_label_track
 from terrain_classifier.data.simulate import TERRAINS, simulate_walk
 from terrain_classifier.replay import replay_bag
@@ -18,14 +19,16 @@ from terrain_classifier.ros.live import run_live
 from terrain_classifier.ros.participant import receive_buffer_cap
 
 MODEL = default_model_path()
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
 @pytest.mark.parametrize("sim_time", [False, True], ids=["wall-clock", "use_sim_time"])
 def test_node_over_dds_equals_replay(tmp_path: Path, sim_time: bool) -> None:
     bag = simulate_walk(tmp_path / "walk", list(TERRAINS), steps=2, speed=5, seed=4242)
-    offline = replay_bag(load_model_file(MODEL), bag)
-    params = {"use_sim_time": True} if sim_time else {}
+    table = ROOT / "config" / "terrain_properties.yaml"  # terrain/estimate's friction and speed limit
+    offline = replay_bag(load_model_file(MODEL), bag, properties=load_properties(table))
+    params = {"use_sim_time": True, "properties_path": str(table)} if sim_time else {"properties_path": str(table)}
     live, log = run_live(bag, MODEL, rate=4.0, node_params=params, clock=sim_time)
     assert len(live) == len(offline.steps) >= 10, log
     for a, b in zip(live, offline.steps):
@@ -39,6 +42,8 @@ def test_node_over_dds_equals_replay(tmp_path: Path, sim_time: bool) -> None:
         # the filtered estimate (terrain/estimate) too
         assert a["estimate"] == b["estimate"] and a["steps_since_change"] == b["steps_since_change"]
         assert abs(a["estimate_probability"] - b["estimate_probability"]) < 1e-5
+        assert a["properties"].keys() == b["properties"].keys() == {"friction", "speed_limit"}
+        assert all(abs(a["properties"][k] - b["properties"][k]) < 1e-5 for k in a["properties"]), (a, b)
     # the subscriber's results score what the online issue asks of the shipped model
     track = read_label_track(bag)
     assert track is not None

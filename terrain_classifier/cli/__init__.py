@@ -14,7 +14,9 @@ from ..files import overwrite_problem
 from . import convert, evaluate, import_, info, label, play, pretrain, replay, simulate, train
 
 # the options that name what a command reads and what it writes (the output guard compares them)
-INPUT_OPTIONS = ("data", "bags", "bag", "src", "model", "config", "robot", "predictor", "columns", "walks", "novelty")
+INPUT_OPTIONS = (
+    "data", "bags", "bag", "src", "model", "config", "robot", "predictor", "columns", "walks", "novelty", "properties",
+)  # fmt: skip
 OUTPUT_OPTIONS = ("out", "json", "report", "cache", "plot")
 
 

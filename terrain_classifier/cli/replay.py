@@ -24,6 +24,12 @@ def add(sub: Any) -> None:
         help="the terrain filter's prior that the terrain changes from one step to the next (default: the "
         f"model's, from its training config's estimate section; {DEFAULT_SWITCH_PROBABILITY} for a model without)",
     )
+    r.add_argument(
+        "--properties",
+        metavar="TABLE",
+        help="terrain properties table (YAML, config/terrain_properties.yaml): each step's estimate carries their "
+        "belief-weighted values, as the node's properties_path gives",
+    )
     r.add_argument("--json", type=out_file, help="also write the steps and accuracy to this JSON file")
     r.add_argument(
         "--plot",
@@ -42,12 +48,14 @@ def add(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..core.properties import load_properties
     from ..replay import format_step, replay
 
     model = _model(args.model)
+    table = load_properties(args.properties, model.classes) if args.properties else None
     bag = _plot_bag(args.bags) if args.plot else None
     source = _annotated_bag(args.bags, args.out) if args.out else None
-    report = replay(model, args.bags, args.min_confidence, args.switch_probability)
+    report = replay(model, args.bags, args.min_confidence, args.switch_probability, table)
     for s in report.steps:
         print(format_step(s))
     if report.skipped:

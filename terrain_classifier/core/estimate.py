@@ -81,6 +81,7 @@ class Estimate(NamedTuple):
     probability: float
     steps_since_change: int
     changed_from: str = ""
+    properties: tuple[tuple[str, float], ...] = ()  # (name, value) of the terrain properties (core/properties.py)
 
 
 class TerrainFilter:

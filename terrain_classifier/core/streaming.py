@@ -26,6 +26,7 @@ from .fusion import DEFAULT_WAIT_S
 from .inputs import InputSpec, MessageDecoder
 from .modelfile import PRIMARY, ModelFile
 from .netconfig import STEP_EPS
+from .properties import PropertyTable
 from .segmentation import StepCutter, StepEnd
 from .stepstats import RunningStats
 
@@ -241,6 +242,7 @@ class StepResult:
             "estimate_probability": self.estimate.probability if self.estimate else float("nan"),
             "steps_since_change": self.estimate.steps_since_change if self.estimate else -1,
             "changed_from": self.estimate.changed_from if self.estimate else "",
+            "properties": dict(self.estimate.properties) if self.estimate else {},
             "novelty": self.novelty,
             "model": self.model,
             "degraded": self.degraded,
@@ -287,9 +289,12 @@ class StepClassifier:
         degraded: bool = True,
         silent_after_s: float = DEFAULT_SILENT_AFTER_S,
         wait_s: float = DEFAULT_WAIT_S,
+        properties: PropertyTable | None = None,
     ) -> None:
         """``switch_probability``: the terrain filter's prior, None for the model's own (its estimate
         settings, core/estimate.py).
+        ``properties``: each terrain's properties; the estimate carries their belief-weighted values
+        (core/properties.py; a table without a row for one of the model's classes is refused).
         ``layouts``: where the CDR fast path finds message layouts (MessageDecoder; the node: rclpy's).
         ``wait_s``: how far (stamps) a topic may lag the others and still give the samples in-order
         delivery gives (core/fusion.py)."""
@@ -314,6 +319,9 @@ class StepClassifier:
         # with a novelty check (and the model's settings not turning it off), the filter has an
         # `unknown` state, fed the check's flags
         self.filter = model.estimate.make_filter(model.classes, model.false_flag_rate, switch_probability)
+        if properties is not None:
+            properties.check_classes(model.classes)
+        self.properties = properties
         self._decode = MessageDecoder(spec, layouts)
         self.results: Counter[str] = Counter()
         self.update_seconds = 0.0
@@ -423,6 +431,9 @@ class StepClassifier:
             self.results[f"degraded_{model}"] += 1
         self.last_model, self.last_missing = model, missing
         estimate = self.filter.update(p if model != NO_MODEL else None, flagged)
+        if self.properties is not None:
+            values = self.properties.of(self.filter.states, self.filter.belief, estimate.label)
+            estimate = estimate._replace(properties=values)
         if estimate.changed_from:
             self.results["changes"] += 1
         probabilities = {c: float(v) for c, v in zip(self.model.classes, p)}

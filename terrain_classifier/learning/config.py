@@ -117,6 +117,14 @@ class FitConfig:
 # (CHANGELOG 0.3.0): a file that gives one at the value where it did nothing still reads
 RETIRED = {"fit.augment_shift": 0.0, "fit.frame_loss": 0.0}
 
+# keys of a config file given in seconds: each is the net key beside it in samples, scaled to the
+# robot file's sample_rate_hz when the config is read (so one experiment fits a robot at any rate);
+# a model file keeps the samples (core/netconfig.py)
+IN_SECONDS = {
+    "window_s": ("window", "stft: seconds per frame; read as net.window = round(window_s x robot's sample_rate_hz)"),
+    "hop_s": ("hop", "stft: seconds between frames; read as net.hop = round(hop_s x robot's sample_rate_hz)"),
+}
+
 SECTIONS = {
     "data": DataConfig,
     "segmentation": SegmentationConfig,
@@ -219,6 +227,34 @@ def _one_line(e: Any, source: str) -> ConfigError:
     return ConfigError(f"{source}: {key} = {err['input']!r} is not allowed: {err['msg'].lower()}")
 
 
+def _over(base: dict[str, Any], section: str, keys: dict[str, Any]) -> dict[str, Any]:
+    """``keys`` over a base's section: a net key given in samples replaces the base's in seconds, and
+    the other way round (IN_SECONDS), so a config can say either over a base that says the other."""
+    merged = dict(base)
+    if section == "net":
+        for key, (samples, _) in IN_SECONDS.items():
+            if key in keys:
+                merged.pop(samples, None)
+            if samples in keys:
+                merged.pop(key, None)
+    return {**merged, **keys}
+
+
+def _in_samples(net: dict[str, Any], rate_hz: float, source: str) -> dict[str, Any]:
+    """The net section with ``window_s`` and ``hop_s`` (IN_SECONDS) as samples at ``rate_hz``."""
+    net = dict(net)
+    for key, (samples, _) in IN_SECONDS.items():
+        if key not in net:
+            continue
+        seconds = net.pop(key)
+        if samples in net:
+            raise ConfigError(f"{source}: net.{key} and net.{samples} both given: one of them (seconds or samples)")
+        if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not 0 < seconds <= 60:
+            raise ConfigError(f"{source}: net.{key} = {seconds!r} is not allowed: a number of seconds in (0, 60]")
+        net[samples] = max(1, round(seconds * rate_hz))
+    return net
+
+
 def validate(raw: dict[str, Any], source: str) -> ExperimentConfig:
     """The typed config from a mapping of sections; every key checked against its type and bounds."""
     from pydantic import TypeAdapter, ValidationError
@@ -245,6 +281,8 @@ def validate(raw: dict[str, Any], source: str) -> ExperimentConfig:
     except RobotFileError as e:
         raise ConfigError(f"{source}: data.robot: {e}") from None
     sections["segmentation"] = {**defaults, **(sections.get("segmentation") or {})}
+    if "net" in sections:
+        sections["net"] = _in_samples(sections["net"], robot_spec(str(robot)).sample_rate_hz, source)
     try:
         exp = TypeAdapter(ExperimentConfig).validate_python(sections)
         exp.spec.resolve_channels(exp.data.sensors)  # a subset or channel the robot does not have
@@ -272,7 +310,7 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]
         out.setdefault(section, {})
         if not isinstance(out[section], dict):
             out[section] = {}
-        out[section][name] = parsed
+        out[section] = _over(out[section], section, {name: parsed})
     return out
 
 
@@ -301,6 +339,11 @@ def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str
         raise ConfigError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{p}: expected a mapping of sections {list(SECTIONS)}, found {type(raw).__name__}")
+    net = raw.get("net")
+    both = [k for k, (samples, _) in IN_SECONDS.items() if isinstance(net, dict) and k in net and samples in net]
+    if both:
+        samples = IN_SECONDS[both[0]][0]
+        raise ConfigError(f"{p}: net.{both[0]} and net.{samples} both given: one of them (seconds or samples)")
     robot_file = _robot_file_named(raw, p)
     if robot_file is not None:
         raw["data"]["robot"] = str(robot_file)
@@ -326,7 +369,7 @@ def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str
         if section is None:  # a section left empty ("fit:") changes nothing of the base's
             merged.setdefault(name, None)
         elif isinstance(section, dict) and isinstance(merged.get(name), dict):
-            merged[name] = {**merged[name], **section}
+            merged[name] = _over(merged[name], name, section)
         else:  # not a mapping (or a new section): validate() names what is wrong with it
             merged[name] = section
     return merged

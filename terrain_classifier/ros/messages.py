@@ -58,6 +58,8 @@ def estimate_messages(result: StepResult, robot: str) -> tuple[TerrainEstimate, 
         terrain=e.label,
         probability=e.probability,
         steps_since_change=e.steps_since_change,
+        property_names=[name for name, _ in e.properties],
+        property_values=[value for _, value in e.properties],
     )
     if not e.changed_from:
         return estimate, None
@@ -87,5 +89,6 @@ def estimate_values(msg: TerrainEstimate) -> tuple[tuple[float, float], dict[str
         "estimate": msg.terrain,
         "estimate_probability": msg.probability,
         "steps_since_change": msg.steps_since_change,
+        "properties": dict(zip(msg.property_names, msg.property_values)),
     }
     return (seconds(msg.start), seconds(msg.end)), estimate

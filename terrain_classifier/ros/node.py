@@ -44,6 +44,7 @@ from ..core.estimate import DEFAULT_SWITCH_PROBABILITY
 from ..core.fusion import DEFAULT_WAIT_S
 from ..core.inputs import InputSpec
 from ..core.modelfile import PRIMARY, ModelFile, load_model_file
+from ..core.properties import load_properties
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
 from .arguments import before_ros_args, init, signalled
@@ -66,7 +67,9 @@ DRAIN = 32  # messages an input's callback handles per executor wake-up, at most
 
 NODE_NAME = "terrain_classifier"
 # parameters read by a lifecycle transition: settable before it only (ClassifierNode._on_parameters)
-READ_AT_CONFIGURE = ("model_path", "topics", "switch_probability", "degraded", "silent_after_s", "fusion_wait_s")
+READ_AT_CONFIGURE = (
+    "model_path", "topics", "switch_probability", "degraded", "silent_after_s", "fusion_wait_s", "properties_path",
+)  # fmt: skip
 READ_AT_ACTIVATE = ("qos_depth", "reliable")
 
 
@@ -84,6 +87,11 @@ class Parameter:
 
 PARAMETERS = (
     Parameter("model_path", "", "model file; empty: the shipped model (read at configure)"),
+    Parameter(
+        "properties_path", "",
+        "terrain properties table (YAML: friction, stiffness, a speed limit per terrain and for 'unknown'); "
+        "terrain/estimate carries their belief-weighted values; empty: none (read at configure)",
+    ),
     Parameter("min_confidence", 0.0, "publish 'unknown' when the best probability is below this", 0.0, 1.0),
     Parameter(
         "topics",
@@ -224,6 +232,7 @@ class ClassifierNode(LifecycleNode):
             degraded=self.get_parameter("degraded").value,
             silent_after_s=self.get_parameter("silent_after_s").value,
             wait_s=self.get_parameter("fusion_wait_s").value,
+            properties=load_properties(table) if (table := self.get_parameter("properties_path").value) else None,
         )
 
     def _resolved(self, topics: Iterable[str]) -> dict[str, str]:

@@ -13,3 +13,9 @@ string terrain
 float64 probability
 # steps since the estimate last changed (0 on the step it changed)
 uint32 steps_since_change
+
+# the terrain properties (the node's properties_path table: a friction coefficient, a stiffness, a
+# speed limit, ...): each terrain's values weighted by the belief in it, the table's conservative
+# "unknown" row while the terrain is unknown; empty without a table
+string[] property_names
+float64[] property_values
