@@ -11,7 +11,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..files import overwrite_problem
-from . import convert, evaluate, import_, info, label, play, pretrain, replay, simulate, train
+from . import convert, evaluate, import_, info, label, play, pretrain, replay, simulate, train, tune
 
 # the options that name what a command reads and what it writes (the output guard compares them)
 INPUT_OPTIONS = (
@@ -51,7 +51,7 @@ def _inputs(args: argparse.Namespace) -> list[Path]:
     return paths
 
 
-VERBS = (simulate, train, pretrain, evaluate, import_, replay, play, info, label, convert)
+VERBS = (simulate, train, pretrain, evaluate, tune, import_, replay, play, info, label, convert)
 
 
 def build_parser() -> argparse.ArgumentParser:

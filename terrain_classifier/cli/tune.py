@@ -1,0 +1,86 @@
+"""``terrain tune``: an experiment config chosen on grouped inner folds of the user's own data."""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+from typing import Any
+
+from .common import add_config_options, at_least_2, learning_parser, overrides, positive, runs
+
+_DURATION = re.compile(r"(\d+(?:\.\d+)?)\s*([smh]?)")
+
+
+def duration(text: str) -> float:
+    """``90``, ``90s``, ``30m``, ``2h``: seconds."""
+    m = _DURATION.fullmatch(text.strip())
+    if m is None or float(m[1]) <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a duration: a number of seconds, or 30m, 2h")
+    return float(m[1]) * {"": 1, "s": 1, "m": 60, "h": 3600}[m[2]]
+
+
+def add(sub: Any) -> None:
+    t = learning_parser(
+        sub,
+        "tune",
+        "choose an experiment config for your robot on grouped inner folds of your data (Optuna)",
+        "config (YAML)",
+        description="Optuna's TPE over the front-end's frame length and bands, the cell and its units, dropout, "
+        "L2, the learning rate and the head, each trial scored on grouped inner folds of DATA (whole recordings "
+        "held out) and stopped early when it falls behind; the study is kept in OUT.optuna.log beside the output, "
+        "so the same command resumes it. Writes OUT: base plus the chosen keys, with comments naming the study.",
+    )
+    add_config_options(t)
+    t.add_argument("--budget", type=duration, default=None, help="stop starting trials after this long (90s, 30m, 2h)")
+    t.add_argument("--trials", type=positive, default=None, help="trials in the study in all (with a resumed one)")
+    t.add_argument("--folds", type=at_least_2, default=3, help="grouped inner folds per trial (default 3)")
+    t.add_argument("--seed", type=int, default=0, help="the sampler's and the folds' seed")
+    t.add_argument(
+        "--ray", nargs="?", const="local", metavar="ADDRESS", help="run each trial's folds as Ray tasks, side by side"
+    )
+    runs(t, run, quiet=True)
+
+
+def _base_path(args: argparse.Namespace) -> Path:
+    from ..data.bags import recorded_robot
+    from ..learning.config import ConfigError, default_config_path
+
+    if args.config:
+        return Path(args.config)
+    robot = args.robot or recorded_robot(list(args.data)) or "dyret"
+    path = default_config_path(Path(robot).stem if args.robot is None else robot)
+    if path is None:
+        raise ConfigError("no --config given and no shipped config is installed: pass --config FILE")
+    return path
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..learning.crossval import load_protocol
+    from ..learning.tasks import RaySettings, ray_session
+    from ..learning.tuning import best_trials, states, tune
+    from .common import experiment, report_load
+
+    if args.budget is None and args.trials is None:
+        raise ValueError("give --budget (30m) or --trials (N), or both: a study needs an end")
+    if Path(args.config or "").suffix not in ("", ".yaml", ".yml"):
+        raise ValueError("--config: terrain tune starts from a YAML config (the output names it as its base)")
+    exp = experiment(args)  # the base config with --robot and --set, checked before a bag is read
+    base = _base_path(args)
+    fixed = overrides(args) + ([f"data.robot={args.robot}"] if args.robot else [])
+    examples = load_protocol(args.data, exp, "grouped", args.folds)
+    report_load(examples)
+    ray = RaySettings(None if args.ray == "local" else args.ray) if args.ray else None
+
+    with ray_session(ray):
+        trials, journal = tune(examples, base, Path(args.out), args.budget, args.trials, args.folds, args.seed, ray,
+                               fixed, progress=not args.quiet)  # fmt: skip
+    counts = states(trials)
+    print(f"study {journal}: {len(trials)} trials ({counts['COMPLETE']} complete, {counts['PRUNED']} pruned, "
+          f"{counts['FAIL']} failed)")  # fmt: skip
+    print("best trials (mean held-out accuracy over the inner folds):")
+    for t in best_trials(trials):
+        keys = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in t.params.items())
+        print(f"  {100 * (t.value or 0):6.2f} %  trial {t.number}: {keys}")
+    print(f"wrote {args.out}")
+    return 0
