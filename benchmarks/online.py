@@ -19,7 +19,8 @@
 - model_update_us_median / _p99 / _mean: the same per-sample update for the model under test (the
   shipped one by default); with the front-end the mean is the amortised cost per sample;
 - replay_x_realtime: ``replay_bag`` on a simulated walk, stamp span over wall time;
-- startup_s_median, rss_mb_median (and _torch_path, _publishers_up): classifier_node from process
+- startup_s_median, rss_mb_median (and _torch_path, _publishers_up; _echo, _echo_publishers_up: a
+  bare rclpy node that only subscribes the same topics, the floor): classifier_node from process
   start to its subscriptions and publishers made (the log line it writes then), and its resident
   memory (VmRSS) a moment later, for the model file as shipped (format 2, read with numpy and
   safetensors) with no publisher up, for the same model as a format-1 file (torch.save: reading it
@@ -131,16 +132,35 @@ def write_format1(model_path: Path, out: Path) -> Path:
     return out
 
 
-def node_startup(model_path: Path, timeout: float = 30.0) -> tuple[float, float]:
-    """(seconds from process start to the node's 'model ...' log line, VmRSS in MB just after)."""
+ECHO_STARTUP = """
+import sys, rclpy
+from geometry_msgs.msg import WrenchStamped
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Imu
+rclpy.init()
+node = rclpy.create_node("terrain_bench_echo_startup")
+subs = [node.create_subscription(Imu if t.endswith("imu") else WrenchStamped, t, print, qos_profile_sensor_data)
+        for t in sys.argv[1:]]
+node.get_logger().info("model none: subscribed")
+rclpy.spin(node)
+"""
+
+
+def node_startup(
+    model_path: Path | None, timeout: float = 30.0, topics: list[str] | None = None
+) -> tuple[float, float]:
+    """(seconds from process start to the node's 'model ...' log line, VmRSS in MB just after);
+    ``model_path`` None: an echo node that only subscribes ``topics`` (rclpy's own floor)."""
     env = local_dds_env()
     cmd = [sys.executable, "-m", "terrain_classifier.ros.node", "--ros-args", "-p", f"model_path:={model_path}"]
+    if model_path is None:
+        cmd = [sys.executable, "-c", ECHO_STARTUP, *(topics or [])]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert proc.stdout is not None
-        for line in proc.stdout:  # the node logs this line at the end of __init__: subscriptions are made
-            if "] [terrain_classifier]: model " in line:
+        for line in proc.stdout:  # the node logs this line at activation: its subscriptions are made
+            if "]: model " in line:
                 ready = time.perf_counter() - t0
                 break
         else:
@@ -159,14 +179,18 @@ def startup_figures(model_path: Path, tmp: Path, repeats: int, topics: list[str]
     starts: the look ends when it sees them); runs alternate, medians of ``repeats`` each."""
     use_local_dds()  # this process's publishers on the node's domain
     old = write_format1(model_path, tmp / "format1.pt")
-    runs: dict[str, list[tuple[float, float]]] = {"": [], "_torch_path": [], "_publishers_up": []}
+    runs: dict[str, list[tuple[float, float]]] = {
+        "": [], "_torch_path": [], "_publishers_up": [], "_echo": [], "_echo_publishers_up": [],
+    }  # fmt: skip
     node_startup(model_path)  # one untimed start: the files in the page cache for both
     for _ in range(repeats):
         runs[""].append(node_startup(model_path))
+        runs["_echo"].append(node_startup(None, topics=topics))
         runs["_torch_path"].append(node_startup(old))
         driver = Driver(topics)
         try:
             runs["_publishers_up"].append(node_startup(model_path))
+            runs["_echo_publishers_up"].append(node_startup(None, topics=topics))
         finally:
             driver.close()
     out = {}
@@ -493,9 +517,21 @@ def main() -> None:
     p.add_argument("--latency-steps", type=int, default=16, help="steps per terrain in the latency runs' walk")
     p.add_argument("--latency-rate", type=float, default=2000.0, help="input rate of the latency runs, messages/s")
     p.add_argument("--startups", type=int, default=7, help="node start-ups timed per model file format")
+    p.add_argument("--only", choices=["startup"], help="only the start-up figures (beside the echo node's)")
     a = p.parse_args()
     torch.set_num_threads(1)
     started = time.monotonic()
+    if a.only == "startup":
+        model_path = Path(a.model) if a.model else default_model_path()
+        with tempfile.TemporaryDirectory() as d:
+            topics = sorted(StepClassifier(load_model_file(model_path)).topics)
+            out = startup_figures(model_path, Path(d), a.startups, topics)
+        out["seconds"] = time.monotonic() - started
+        for k, v in out.items():
+            print(f"{k}: {v:.3f}")
+        if a.json:
+            write_json(a.json, out)
+        return
     med, p99, ref = streaming_update_us()
     out: dict[str, Any] = {
         "streaming_update_us_median": med,
