@@ -11,7 +11,7 @@ OUT ?= out
 
 MSGS := $(wildcard terrain_classifier_msgs/msg/*.msg) terrain_classifier_msgs/CMakeLists.txt terrain_classifier_msgs/package.xml
 
-$(STAMP): requirements.txt requirements-runtime.txt requirements-ray.txt requirements-msgs.txt setup.py $(MSGS)
+$(STAMP): requirements.txt requirements-runtime.txt requirements-ray.txt requirements-msgs.txt setup.py package.xml $(MSGS)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt

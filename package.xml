@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>terrain_classifier</name>
-  <version>0.3.0</version>
+  <version>0.4.0</version>
   <description>Step-by-step terrain classification for the DyRET quadruped from its foot force sensors and IMU, with a stateful GRU (after Ahmadi et al., RA-L 2021); other robots through robot files.</description>
   <maintainer email="terrain-classifier@example.com">terrain_classifier developers</maintainer>
   <license>Apache-2.0</license>

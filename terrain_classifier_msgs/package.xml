@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>terrain_classifier_msgs</name>
-  <version>0.3.0</version>
+  <version>0.4.0</version>
   <description>Messages of terrain_classifier's classifier_node: each step's terrain class with every class's probability, the filtered terrain estimate, and the change of terrain; stamped with the data's time.</description>
   <maintainer email="terrain-classifier@example.com">terrain_classifier developers</maintainer>
   <license>Apache-2.0</license>
