@@ -377,7 +377,7 @@ def echo_latency_run(
     messages (raw, no work) and, on each message that ends a step, publishes a ready-made result of
     the node's size to the same listener; returns its latencies and the messages it received."""
     ends = ",".join(f"{i}:{o['start']!r}:{o['end']!r}" for i, o in offline)
-    classes = ",".join(offline[0][1]["probabilities"])  # the same keys and values as step_status writes
+    classes = ",".join(offline[0][1]["probabilities"])  # the classes a TerrainStep carries, in the same order
     listener = ResultListener(env)
     proc = subprocess.Popen(
         [sys.executable, "-c", ECHO, str(DEPTH), classes, ends, *driver.pubs],
