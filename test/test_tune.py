@@ -101,3 +101,25 @@ def test_on_ray_the_folds_run_as_tasks_and_score_as_serially(data: Path, tmp_pat
     assert [t.params for t in a] == [t.params for t in b]
     assert [t.user_attrs["folds"] for t in a] == [t.user_attrs["folds"] for t in b]
     assert [t.value for t in a] == [t.value for t in b]
+
+
+def test_a_trial_behind_the_median_stops_after_its_first_fold(
+    data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The pruner's wiring: with the fold scores set (four trials at 0.9 on every fold, then 0.1),
+    the fifth trial stops after its first fold, pruned, and the config is the best complete one's."""
+    import terrain_classifier.learning.tuning as tuning
+
+    calls: list[int] = []
+
+    def scored(exp, examples, train, test, seed) -> float:
+        calls.append(len(calls))
+        return 0.9 if len(calls) <= 4 * 3 else 0.1
+
+    monkeypatch.setattr(tuning, "fold_accuracy", scored)
+    out = tmp_path / "pruned.yaml"
+    assert _run(["tune", str(data), "--trials", "5", "--out", str(out), *QUICK]) == 0
+    trials = _journal_trials(tmp_path / "pruned.yaml.optuna.log")
+    assert [t.state.name for t in trials] == ["COMPLETE"] * 4 + ["PRUNED"]
+    assert trials[4].user_attrs["folds"] == [0.1] and len(calls) == 13  # one fold of the fifth, not three
+    assert "mean held-out accuracy 90.00 %" in out.read_text()
