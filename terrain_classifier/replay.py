@@ -164,9 +164,8 @@ def _compare_recorded(report: ReplayReport, bag: str | Path, results: list[StepR
         return
     ours = {(round(r.start, 6), round(r.end, 6)): r for r in results}
     r = report.recorded
-    for k in ("steps", "matched", "same_class", "damaged"):
-        r.setdefault(k, 0)
-    r.setdefault("max_probability_difference", 0.0)
+    if not r:
+        r.update(steps=0, matched=0, same_class=0, damaged=0, max_probability_difference=0.0)
     r["steps"] += len(recorded)
     r["damaged"] += damaged
     for step in recorded:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -45,7 +46,7 @@ def build(prefix: Path, build_dir: Path) -> None:
     env = dict(os.environ, AMENT_PREFIX_PATH=str(prefix), CMAKE_PREFIX_PATH=str(prefix))
     env["PATH"] = f"{prefix / 'bin'}{os.pathsep}{env.get('PATH', '')}"
     configure = [
-        "cmake", "-S", str(SOURCE), "-B", str(build_dir), "-G", "Ninja" if _have("ninja") else "Unix Makefiles",
+        "cmake", "-S", str(SOURCE), "-B", str(build_dir), "-G", "Ninja" if shutil.which("ninja") else "Unix Makefiles",
         f"-DCMAKE_INSTALL_PREFIX={prefix}", f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF",
         "-DCMAKE_BUILD_TYPE=Release", "-DCMAKE_INSTALL_RPATH=$ORIGIN;$ORIGIN/../../..",
     ]  # fmt: skip
@@ -55,12 +56,6 @@ def build(prefix: Path, build_dir: Path) -> None:
         if done.returncode != 0:
             sys.stderr.write(done.stdout[-4000:] + done.stderr[-4000:])
             raise SystemExit(f"build_msgs: {' '.join(cmd[:2])} failed (exit {done.returncode}); output above")
-
-
-def _have(tool: str) -> bool:
-    from shutil import which
-
-    return which(tool) is not None
 
 
 def main() -> int:

@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from ..replay import format_step, replay
 
     model = _model(args.model)
-    table = load_properties(args.properties, model.classes) if args.properties else None
+    table = load_properties(args.properties) if args.properties else None  # its rows checked by the pipeline
     bag = _plot_bag(args.bags) if args.plot else None
     source = _annotated_bag(args.bags, args.out) if args.out else None
     report = replay(model, args.bags, args.min_confidence, args.switch_probability, table)
@@ -113,36 +113,38 @@ def _model(path: str | None):
     return load_model_file(path)
 
 
-def _plot_bag(bags: list[str]) -> Path:
-    """The one recording --plot draws (with matplotlib, the offline tools' library), checked before the replay."""
+def _one_bag(bags: list[str], what: str) -> Path:
+    """The one recording an option works on (``what``: "--plot draws"), or why there is not one."""
     from ..data.bags import find_bags
 
     found = find_bags(bags)
     if len(found) != 1:
-        raise ValueError(f"--plot draws one bag; {len(found)} were given: replay one bag with it")
+        raise ValueError(f"{what} one bag; {len(found)} were given: replay one bag with it")
+    return found[0][0]
+
+
+def _plot_bag(bags: list[str]) -> Path:
+    """The one recording --plot draws (with matplotlib, the offline tools' library), checked before the replay."""
+    bag = _one_bag(bags, "--plot draws")
     try:
         import matplotlib  # noqa: F401
     except ImportError:
         raise ValueError("--plot needs matplotlib (requirements.txt: the offline tools)") from None
-    return found[0][0]
+    return bag
 
 
 def _annotated_bag(bags: list[str], out: str) -> Path:
     """The one recording --out copies, checked before the replay: a bag of its own, without node
     results on the topics the copy adds."""
-    from ..data.bags import bag_topics, find_bags
+    from ..data.bags import bag_topics
 
-    found = find_bags(bags)
-    if len(found) != 1:
-        raise ValueError(f"--out copies one bag; {len(found)} were given: replay one bag with it")
+    bag = _one_bag(bags, "--out copies")
     if Path(out).exists():
         raise ValueError(f"--out {out} exists; refusing to overwrite a bag")
-    taken = sorted(t for t in bag_topics(found[0][0]) if t.startswith("/terrain/"))
+    taken = sorted(t for t in bag_topics(bag) if t.startswith("/terrain/"))
     if taken:
-        raise ValueError(
-            f"{found[0][0]} has node results on {', '.join(taken)} already; --out adds them: copy a bag without"
-        )
-    return found[0][0]
+        raise ValueError(f"{bag} has node results on {', '.join(taken)} already; --out adds them: copy a bag without")
+    return bag
 
 
 def _plot(path: str, bag: Path, model: Any, report: Any) -> Path:

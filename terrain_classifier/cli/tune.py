@@ -43,13 +43,12 @@ def add(sub: Any) -> None:
 
 
 def _base_path(args: argparse.Namespace) -> Path:
+    """The config the study starts from: --config, else the one evaluate reads the data with (the
+    shipped config of the robot given or recorded, as load_experiment picks it)."""
     from ..data.bags import recorded_robot
     from ..learning.config import ConfigError, default_config_path
 
-    if args.config:
-        return Path(args.config)
-    robot = args.robot or recorded_robot(list(args.data)) or "dyret"
-    path = default_config_path(Path(robot).stem if args.robot is None else robot)
+    path = Path(args.config) if args.config else default_config_path(args.robot or recorded_robot(args.data) or "dyret")
     if path is None:
         raise ConfigError("no --config given and no shipped config is installed: pass --config FILE")
     return path

@@ -47,6 +47,7 @@ class PropertyTable:
 
     names: tuple[str, ...]
     rows: dict[str, tuple[float, ...]]
+    source: str = "the property table"  # the file it was read from, for the refusals
 
     def of(self, states: Sequence[str], belief: Sequence[float], label: str) -> tuple[tuple[str, float], ...]:
         """The estimate's (name, value) pairs: the conservative row while ``label`` is unknown, else
@@ -59,11 +60,13 @@ class PropertyTable:
                 total[i] += b * v
         return tuple(zip(self.names, total))
 
-    def check_classes(self, classes: Sequence[str], source: str = "the property table") -> None:
+    def check_classes(self, classes: Sequence[str]) -> None:
         """Refuse a table that lacks a row for one of a model's classes."""
         missing = [c for c in classes if c not in self.rows]
         if missing:
-            raise SchemaError(f"{source} has no row for the model's terrain {missing[0]!r} (terrains.{missing[0]})")
+            raise SchemaError(
+                f"{self.source} has no row for the model's terrain {missing[0]!r} (terrains.{missing[0]})"
+            )
 
 
 def parse_properties(data: Any, source: str = "the property table") -> PropertyTable:
@@ -88,7 +91,7 @@ def parse_properties(data: Any, source: str = "the property table") -> PropertyT
                 f"{source}: terrains.{terrain} and terrains.{UNKNOWN} differ in {odd!r}: "
                 "every row names the same properties"
             )
-    return PropertyTable(names, {t: tuple(float(row[n]) for n in names) for t, row in rows.items()})
+    return PropertyTable(names, {t: tuple(float(row[n]) for n in names) for t, row in rows.items()}, source)
 
 
 def load_properties(path: str | Path, classes: Sequence[str] | None = None) -> PropertyTable:
@@ -101,5 +104,5 @@ def load_properties(path: str | Path, classes: Sequence[str] | None = None) -> P
         raise SchemaError(f"{path}: not YAML ({' '.join(str(e).split())})") from None
     table = parse_properties(data, str(path))
     if classes is not None:
-        table.check_classes(classes, str(path))
+        table.check_classes(classes)
     return table

@@ -240,15 +240,21 @@ def _over(base: dict[str, Any], section: str, keys: dict[str, Any]) -> dict[str,
     return {**merged, **keys}
 
 
+def _check_one_way(net: Any, source: str) -> None:
+    """Refuse a net section that gives a key of IN_SECONDS both in seconds and in samples."""
+    for key, (samples, _) in IN_SECONDS.items():
+        if isinstance(net, dict) and key in net and samples in net:
+            raise ConfigError(f"{source}: net.{key} and net.{samples} both given: one of them (seconds or samples)")
+
+
 def _in_samples(net: dict[str, Any], rate_hz: float, source: str) -> dict[str, Any]:
     """The net section with ``window_s`` and ``hop_s`` (IN_SECONDS) as samples at ``rate_hz``."""
+    _check_one_way(net, source)
     net = dict(net)
     for key, (samples, _) in IN_SECONDS.items():
         if key not in net:
             continue
         seconds = net.pop(key)
-        if samples in net:
-            raise ConfigError(f"{source}: net.{key} and net.{samples} both given: one of them (seconds or samples)")
         if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not 0 < seconds <= 60:
             raise ConfigError(f"{source}: net.{key} = {seconds!r} is not allowed: a number of seconds in (0, 60]")
         net[samples] = max(1, round(seconds * rate_hz))
@@ -277,12 +283,12 @@ def validate(raw: dict[str, Any], source: str) -> ExperimentConfig:
             )
     robot = (sections.get("data") or {}).get("robot", DataConfig.robot)
     try:  # the robot file's segmentation is the default; the config's segmentation keys override it
-        defaults = load_robot(str(robot)).segmentation
+        robot_file = load_robot(str(robot))
     except RobotFileError as e:
         raise ConfigError(f"{source}: data.robot: {e}") from None
-    sections["segmentation"] = {**defaults, **(sections.get("segmentation") or {})}
+    sections["segmentation"] = {**robot_file.segmentation, **(sections.get("segmentation") or {})}
     if "net" in sections:
-        sections["net"] = _in_samples(sections["net"], robot_spec(str(robot)).sample_rate_hz, source)
+        sections["net"] = _in_samples(sections["net"], robot_file.spec.sample_rate_hz, source)
     try:
         exp = TypeAdapter(ExperimentConfig).validate_python(sections)
         exp.spec.resolve_channels(exp.data.sensors)  # a subset or channel the robot does not have
@@ -339,11 +345,7 @@ def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str
         raise ConfigError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{p}: expected a mapping of sections {list(SECTIONS)}, found {type(raw).__name__}")
-    net = raw.get("net")
-    both = [k for k, (samples, _) in IN_SECONDS.items() if isinstance(net, dict) and k in net and samples in net]
-    if both:
-        samples = IN_SECONDS[both[0]][0]
-        raise ConfigError(f"{p}: net.{both[0]} and net.{samples} both given: one of them (seconds or samples)")
+    _check_one_way(raw.get("net"), str(p))  # here, where the file is named: merged with a base it cannot be seen
     robot_file = _robot_file_named(raw, p)
     if robot_file is not None:
         raw["data"]["robot"] = str(robot_file)

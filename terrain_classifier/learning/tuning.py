@@ -19,7 +19,6 @@ import datetime
 import math
 import time
 from collections import Counter
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -114,7 +113,6 @@ def tune(
     ray: Any = None,
     overrides: list[str] | None = None,
     progress: bool = True,
-    on_trial: Callable[[Trial], None] | None = None,
 ) -> tuple[list[Trial], Path]:
     """Run (or resume) the study of ``out`` and write the best trial's config to ``out``; returns
     every trial of the study and the journal file."""
@@ -176,15 +174,11 @@ def tune(
                 trial.report(float(np.mean(scores[: i + 1])), i)
         return float(np.mean(scores))
 
-    def callback(study: Any, frozen: Any) -> None:
-        if on_trial is not None:
-            on_trial(_trial(frozen))
-
     started = time.monotonic()
     wanted = None if trials is None else max(0, trials - done_before)
     if wanted != 0:
         study.optimize(
-            objective, n_trials=wanted, timeout=budget_s, callbacks=[callback], show_progress_bar=progress,
+            objective, n_trials=wanted, timeout=budget_s, show_progress_bar=progress,
             catch=(RuntimeError, ValueError),
         )  # fmt: skip
     every = [_trial(t) for t in study.trials]
@@ -218,16 +212,12 @@ def _ray_folds(exp: Any, examples: Examples, inner: list, seed: int, ray: Any, n
 
     shared = Shared(examples)
     tasks = [
-        Task(f"trial{number}-fold{i}", _fold_task, (exp, shared, tr, te, seed)) for i, (tr, te) in enumerate(inner)
+        Task(f"trial{number}-fold{i}", fold_accuracy, (exp, shared, tr, te, seed)) for i, (tr, te) in enumerate(inner)
     ]
     report = run_tasks(tasks, ray=ray, progress=False)
     if report.failed:
         raise RuntimeError(f"folds failed: {', '.join(report.failed)}")
     return [float(report.outcomes[t.name].value) for t in tasks]
-
-
-def _fold_task(exp: Any, examples: Examples, train: np.ndarray, test: np.ndarray, seed: int) -> float:
-    return fold_accuracy(exp, examples, train, test, seed)
 
 
 def _trial(t: Any) -> Trial:
