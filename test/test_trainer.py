@@ -176,6 +176,27 @@ def test_pooled_features_are_what_the_head_reads_without_the_rnn(pool: str) -> N
         assert torch.equal(net.pooled(steps), net.head_input(steps)[:, 5:])
 
 
+@pytest.mark.parametrize("pool", ["none", "logmean"])
+def test_a_batch_reads_each_step_as_it_reads_it_alone(pool: str) -> None:
+    """The front-end runs over a whole padded batch in one pass: each step's features are the values
+    it gets alone, whatever the other steps' lengths; so the RNN's state is what it is over the
+    steps' features computed one by one, and the pool what each step's alone is. To the last bit for
+    steps of two frames or more; a step of one frame alone gets MKL's FFT of a single frame, which
+    rounds differently in the last bit (about 6e-8 of a feature)."""
+    torch.manual_seed(0)
+    cfg = NetConfig(hidden=5, fc=0, frontend="stft", window=16, hop=8, bands=4, pool=pool, dc=True)
+    net = TerrainRNN(4, 3, cfg).eval()
+    rng = np.random.default_rng(1)
+    for lengths, exact in [((89, 24, 40, 31, 64), True), ((89, 16, 40, 17, 23, 64), False)]:
+        steps = [torch.from_numpy(rng.normal(size=(n, 4)).astype(np.float32)) for n in lengths]
+        same = torch.equal if exact else lambda a, b: torch.allclose(a, b, rtol=1e-6, atol=1e-6)
+        with torch.no_grad():
+            batch = net.head_input(steps)
+            assert same(batch[:, :5], net._last_output([net.features(s) for s in steps]))
+            if pool == "logmean":
+                assert same(batch[:, 5:], torch.cat([net.head_input([s])[:, 5:] for s in steps]))
+
+
 def test_supervised_only_options_are_refused_for_semi_supervised_modes() -> None:
     """FE and FE+FT train one network on a predictor's stack: an ensemble or net.nyquist is refused
     before anything is read, every one named at once with its --set (config/vulpi.yaml has both)."""
@@ -195,3 +216,36 @@ def test_one_terrain_is_refused() -> None:
         ex.append(np.zeros((200, len(exp.channels)), np.float32), "sand", f"r{k}", (3.0 * k, 3.0 * k + 2))
     with pytest.raises(ValueError, match=r"at least two terrains; found \['sand'\]"):
         fit(ex, exp, progress=False)
+
+
+@pytest.mark.parametrize(
+    "net",
+    [
+        NetConfig(
+            hidden=6, fc=0, frontend="stft", window=32, hop=16, bands=4, pool="logmean", stats=True, prototypes=8
+        ),
+        NetConfig(hidden=6, fc=4, frontend="stft", window=32, hop=16, bands=4, pool="mean"),
+        NetConfig(hidden=6, fc=4, frontend="stft", window=32, hop=16, bands=4),
+        NetConfig(hidden=6, fc=4, frontend="none", norm="causal_step"),
+    ],
+    ids=["logmean-stats-kernel", "mean", "no-pool", "per-sample"],
+)
+def test_what_training_keeps_of_each_step_changes_no_bit(
+    small_dataset: Path, net: NetConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The trainer computes what no parameter changes (the front-end's frames, their features, the
+    pool and the step statistics) once per step for a run, not in every epoch: the models are the
+    same to the last bit as with everything computed in every batch, with an ensemble,
+    retraining and the head refit."""
+    import contextlib
+
+    from terrain_classifier.learning import trainer
+
+    refit = {"head_refit": True, "refit_inputs": "kernel"} if net.prototypes else {}
+    exp = ExperimentConfig(net=net, fit=FitConfig(max_epochs=3, batch_size=16, ensemble=2, retrain_all=True, **refit))
+    data = load_steps([small_dataset], exp.spec, exp.segmentation)
+    kept = fit(data, exp, progress=False).model.net.state_dict()
+    monkeypatch.setattr(trainer, "_frames_kept", lambda net, xs: contextlib.nullcontext())
+    computed = fit(data, exp, progress=False).model.net.state_dict()
+    assert kept.keys() == computed.keys()
+    assert [k for k in kept if not torch.equal(kept[k], computed[k])] == []

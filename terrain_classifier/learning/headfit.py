@@ -133,7 +133,8 @@ def refit_head(
     y_rows = y[rows_of]
     head = net.out.in_features
     shift, scale = _scaling(x, net.net.hidden, head, inputs)
-    z = (x - shift) * scale
+    used = np.flatnonzero(scale)  # a column at scale 0 (kernel: the pooled features) has weight 0: left out
+    z = (x[:, used] - shift[used]) * scale[used]
     grid = KERNEL_C_GRID if inputs == "kernel" else C_GRID
 
     def model(c: float) -> Any:
@@ -144,7 +145,7 @@ def refit_head(
         if cv_prototypes == "all":
             return z
         out = z.copy()
-        out[:, head + np.flatnonzero(np.isin(prototype_steps, b))] = 0.0
+        out[:, np.searchsorted(used, head + np.flatnonzero(np.isin(prototype_steps, b)))] = 0.0
         return out
 
     scores: dict[str, float] = {}
@@ -158,14 +159,14 @@ def refit_head(
     best = max(grid, key=lambda c: scores[str(c)]) if folds else 1.0  # the first (strongest L2) on a tie
     lr = model(best).fit(z, y_rows)
     n_classes = net.out.out_features
-    coef = np.zeros((n_classes, z.shape[1]))
+    coef = np.zeros((n_classes, x.shape[1]))
     intercept = np.full(n_classes, -1e3)  # a class without a training step is never the result
     rows = lr.classes_.astype(int)
     if len(rows) == 2:  # scikit-learn's binary model: one row, the logit of the second class
-        coef[rows] = np.stack([-lr.coef_[0] / 2, lr.coef_[0] / 2])
+        coef[np.ix_(rows, used)] = np.stack([-lr.coef_[0] / 2, lr.coef_[0] / 2])
         intercept[rows] = [-lr.intercept_[0] / 2, lr.intercept_[0] / 2]
     else:
-        coef[rows], intercept[rows] = lr.coef_, lr.intercept_
+        coef[np.ix_(rows, used)], intercept[rows] = lr.coef_, lr.intercept_
     w = coef * scale  # back to the network's own units
     b = intercept - w @ shift
     with torch.no_grad():

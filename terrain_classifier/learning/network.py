@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -79,10 +79,12 @@ class SpectralFrontend(nn.Module):
             self.keep = None
 
     def parts(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Each complete frame's band powers (frames, C, bands) and channel means (frames, C, 1)."""
-        if len(z) < self.window:
-            raise ValueError(f"a step of {len(z)} samples is shorter than one {self.window}-sample window")
-        frames = z.unfold(0, self.window, self.hop)  # (K, C, window)
+        """Each complete frame's band powers (frames, C, bands) and channel means (frames, C, 1) of
+        samples (T, C); of a padded batch (B, T, C), (B, frames, C, bands) and (B, frames, C, 1), the
+        frames of each step the same values as alone (every frame is computed from its own samples)."""
+        if z.shape[-2] < self.window:
+            raise ValueError(f"a step of {z.shape[-2]} samples is shorter than one {self.window}-sample window")
+        frames = z.unfold(-2, self.window, self.hop)  # (..., K, C, window)
         m = frames.mean(dim=-1, keepdim=True)
         spec = torch.fft.rfft((frames - m) * self.hann, dim=-1)
         power = (spec.real**2 + spec.imag**2) @ self.band
@@ -94,6 +96,15 @@ def features_of(power: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
     (..., C * (bands + 1))."""
     x = torch.cat([torch.log(power + frontend.POWER_EPS), mean], dim=-1)
     return x.reshape(*x.shape[:-2], -1)
+
+
+@dataclass(frozen=True)
+class Kept:
+    """What a network reads of one training step that no parameter changes (StepInputs.frames_kept)."""
+
+    parts: tuple[torch.Tensor, torch.Tensor] | None  # the front-end's band powers and means, or None without one
+    features: torch.Tensor  # what the RNN reads (StepInputs.features)
+    pooled: torch.Tensor | None = None  # TerrainRNN: the pool (and step statistics) its head reads beside the state
 
 
 class StepInputs(nn.Module):
@@ -115,7 +126,7 @@ class StepInputs(nn.Module):
         self.register_buffer("mean", torch.zeros(n_inputs))
         self.register_buffer("std", torch.ones(n_inputs))
         self.register_buffer("delta_std", torch.ones(n_inputs))
-        self._kept: dict[int, tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]] = {}  # frames_kept
+        self._kept: dict[int, tuple[torch.Tensor, Kept]] = {}  # frames_kept
 
     def samples(self, step: torch.Tensor) -> torch.Tensor:
         """A step's samples in the training statistics' units: what the front-end and the step
@@ -125,26 +136,35 @@ class StepInputs(nn.Module):
     def frame_parts(self, step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Each frame's band powers and channel means (SpectralFrontend.parts) of a step's samples."""
         assert self.spectral is not None
-        kept = self._kept.get(id(step))
-        if kept is not None and kept[0] is step:
-            return kept[1]
+        kept = self.kept(step)
+        if kept is not None and kept.parts is not None:
+            return kept.parts
         return self.spectral.parts(self.samples(step))
+
+    def kept(self, step: torch.Tensor) -> Kept | None:
+        """What :meth:`frames_kept` computed of ``step`` (None outside the block, or for a step it did
+        not see)."""
+        kept = self._kept.get(id(step))
+        return kept[1] if kept is not None and kept[0] is step else None
 
     @contextlib.contextmanager
     def frames_kept(self, steps: list[torch.Tensor]) -> Iterator[None]:
-        """While the block runs (training), each of ``steps``' frame parts computed once, not in every
-        epoch: the front-end and the samples' statistics are fixed buffers, so they are the same
-        values to the last bit. A step the block makes anew (a gain-augmented copy) is computed as
-        before. Nothing is kept after the block."""
-        if self.spectral is None:
-            yield
-            return
+        """While the block runs (training), what the network reads of each of ``steps`` that does not
+        train (:meth:`_keep`) computed once, not in every epoch: the front-end and the inputs'
+        statistics are fixed buffers, so they are the same values to the last bit. A step the block
+        makes anew (a gain-augmented copy) is computed as before. Nothing is kept after the block."""
         with torch.no_grad():
-            self._kept = {id(s): (s, self.spectral.parts(self.samples(s))) for s in steps}
+            self._kept = {id(s): (s, self._keep(s)) for s in steps}
         try:
             yield
         finally:
             self._kept = {}
+
+    def _keep(self, step: torch.Tensor) -> Kept:
+        parts = self.spectral.parts(self.samples(step)) if self.spectral is not None else None
+        if parts is None:
+            return Kept(None, self.features(step))
+        return Kept(parts, self.normalised_frames(features_of(*parts)))
 
     def frame_features(self, step: torch.Tensor) -> torch.Tensor:
         """The front-end's features of a step's frames (frames, features), before their normalisation."""
@@ -156,6 +176,9 @@ class StepInputs(nn.Module):
 
     def features(self, step: torch.Tensor) -> torch.Tensor:
         """What the RNN reads: normalised samples (and deltas), or normalised front-end frames."""
+        kept = self.kept(step)
+        if kept is not None:
+            return kept.features
         if self.spectral is not None:
             return self.normalised_frames(self.frame_features(step))
         return normalise(step, self.mean, self.std, self.delta_std, self.deltas, self.norm)
@@ -212,7 +235,7 @@ class TerrainRNN(StepInputs):
         step statistics: what the kernel reads, as :meth:`head_input` computes them, without running
         the RNN."""
         if self.net.pool == "logmean":
-            pooled = torch.stack([self._logmean_end(*self.frame_parts(s)) for s in steps])
+            pooled = self._logmean_at(*self._batch_frames(steps))
         else:
             pooled = torch.stack([self.features(s).mean(0) for s in steps])
         return self._with_stats(pooled, steps)
@@ -231,6 +254,26 @@ class TerrainRNN(StepInputs):
         row of :meth:`_running_logmean`'s running means, computed the same way (same rounding)."""
         return self.normalised_frames(features_of(power.cumsum(0)[-1] / len(power), mean.cumsum(0)[-1] / len(mean)))
 
+    def _logmean_at(self, power: torch.Tensor, mean: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
+        """:meth:`_logmean_end` of a padded batch (:meth:`_batch_frames`): each step's running means at
+        its last complete frame (batch, features), the same sums in the same order."""
+        i, last, n = torch.arange(len(frames)), frames - 1, frames.to(power.dtype)[:, None, None]
+        return self.normalised_frames(features_of(power.cumsum(1)[i, last] / n, mean.cumsum(1)[i, last] / n))
+
+    def _batch_frames(self, steps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The front-end's band powers and channel means of a batch of steps in one pass, padded to the
+        longest, (batch, frames, C, bands) and (batch, frames, C, 1), and each step's number of complete
+        frames (batch,): what :meth:`frame_parts` gives step by step, in tensor work rather than a
+        Python loop (training reads thousands of steps per epoch)."""
+        assert self.spectral is not None
+        lengths = torch.tensor([len(s) for s in steps])
+        if int(lengths.min()) < self.spectral.window:
+            raise ValueError(
+                f"a step of {int(lengths.min())} samples is shorter than one {self.spectral.window}-sample window"
+            )
+        power, mean = self.spectral.parts(self.samples(pad_sequence(steps, batch_first=True)))
+        return power, mean, (lengths - self.spectral.window) // self.spectral.hop + 1
+
     def encode(self, steps: list[torch.Tensor]) -> torch.Tensor:
         """The last valid RNN output of each step (batch, hidden), padding never entering."""
         return self.encode_with_features(steps)[0]
@@ -240,15 +283,33 @@ class TerrainRNN(StepInputs):
         pooled frame features beside it (the streaming RNN keeps their running sums): ``mean`` the
         mean of the (normalised) frame features, ``logmean`` the normalised features of the mean band
         powers and channel means."""
-        if self.net.pool == "logmean":  # the frames' spectra once, for the RNN and the pool
-            parts = [self.frame_parts(s) for s in steps]
-            h = self._last_output([self.normalised_frames(features_of(p, m)) for p, m in parts])
-            pooled = torch.stack([self._logmean_end(p, m) for p, m in parts])
-            return torch.cat([h, self._with_stats(pooled, steps)], dim=1)
+        kept = [self.kept(s) for s in steps]
+        if all(k is not None for k in kept):  # training: all fixed but the RNN and the head
+            h = self._last_output([k.features for k in kept])
+            return h if self.net.pool == "none" else torch.cat([h, torch.stack([k.pooled for k in kept])], dim=1)
+        if self.spectral is not None and self.net.pool != "mean":  # the batch's spectra once, for the RNN and the pool
+            if any(len(s) < 1 for s in steps):
+                raise ValueError("a step with no samples cannot be classified")
+            power, mean, frames = self._batch_frames(steps)
+            h = self._last_output_padded(self.normalised_frames(features_of(power, mean)), frames)
+            if self.net.pool == "none":
+                return h
+            return torch.cat([h, self._with_stats(self._logmean_at(power, mean, frames), steps)], dim=1)
         h, feats = self.encode_with_features(steps)
         if self.net.pool == "mean":
             h = torch.cat([h, self._with_stats(torch.stack([f.mean(0) for f in feats]), steps)], dim=1)
         return h
+
+    def _keep(self, step: torch.Tensor) -> Kept:
+        kept = super()._keep(step)
+        if self.net.pool == "none":
+            return kept
+        if self.net.pool == "logmean":
+            assert kept.parts is not None
+            pooled = self._logmean_end(*kept.parts)
+        else:
+            pooled = kept.features.mean(0)
+        return replace(kept, pooled=self._with_stats(pooled[None], [step])[0])
 
     def _running_logmean(self, steps: list[torch.Tensor]) -> list[torch.Tensor]:
         """``pool: logmean``'s features of each step after each of its frames (frames, features),
@@ -269,7 +330,12 @@ class TerrainRNN(StepInputs):
 
     def _last_output(self, feats: list[torch.Tensor]) -> torch.Tensor:
         """The RNN's last valid output (batch, hidden) over each step's features, padding never entering."""
-        _, state = self.rnn(self._packed(*self._padded(feats)))
+        return self._last_output_padded(*self._padded(feats))
+
+    def _last_output_padded(self, x: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+        """:meth:`_last_output` of a padded batch (batch, updates, features) and its lengths: what
+        lies beyond a step's length is never read."""
+        _, state = self.rnn(self._packed(x, lengths))
         h = state[0] if isinstance(state, tuple) else state
         return h[-1]
 
