@@ -82,13 +82,17 @@ class SpectralFrontend(nn.Module):
         """Each complete frame's band powers (frames, C, bands) and channel means (frames, C, 1) of
         samples (T, C); of a padded batch (B, T, C), (B, frames, C, bands) and (B, frames, C, 1), the
         frames of each step the same values as alone (every frame is computed from its own samples)."""
-        if z.shape[-2] < self.window:
-            raise ValueError(f"a step of {z.shape[-2]} samples is shorter than one {self.window}-sample window")
+        self.check_length(z.shape[-2])
         frames = z.unfold(-2, self.window, self.hop)  # (..., K, C, window)
         m = frames.mean(dim=-1, keepdim=True)
         spec = torch.fft.rfft((frames - m) * self.hann, dim=-1)
         power = (spec.real**2 + spec.imag**2) @ self.band
         return (power if self.keep is None else power * self.keep), m
+
+    def check_length(self, samples: int) -> None:
+        """Refuse a step too short for one frame."""
+        if samples < self.window:
+            raise ValueError(f"a step of {samples} samples is shorter than one {self.window}-sample window")
 
 
 def features_of(power: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
@@ -249,14 +253,10 @@ class TerrainRNN(StepInputs):
         stats = torch.from_numpy(np.stack(rows).astype(np.float32)).to(pooled.device)
         return torch.cat([pooled, stats], dim=1)
 
-    def _logmean_end(self, power: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
-        """``pool: logmean``'s features at a step's end from its frames' band powers and means: the last
-        row of :meth:`_running_logmean`'s running means, computed the same way (same rounding)."""
-        return self.normalised_frames(features_of(power.cumsum(0)[-1] / len(power), mean.cumsum(0)[-1] / len(mean)))
-
     def _logmean_at(self, power: torch.Tensor, mean: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
-        """:meth:`_logmean_end` of a padded batch (:meth:`_batch_frames`): each step's running means at
-        its last complete frame (batch, features), the same sums in the same order."""
+        """``pool: logmean``'s features at each step's end from a padded batch's band powers and means
+        (:meth:`_batch_frames`): the running means at its last complete frame (batch, features), the
+        last row of :meth:`_running_logmean`'s, computed the same way (same rounding)."""
         i, last, n = torch.arange(len(frames)), frames - 1, frames.to(power.dtype)[:, None, None]
         return self.normalised_frames(features_of(power.cumsum(1)[i, last] / n, mean.cumsum(1)[i, last] / n))
 
@@ -265,14 +265,11 @@ class TerrainRNN(StepInputs):
         longest, (batch, frames, C, bands) and (batch, frames, C, 1), and each step's number of complete
         frames (batch,): what :meth:`frame_parts` gives step by step, in tensor work rather than a
         Python loop (training reads thousands of steps per epoch)."""
-        assert self.spectral is not None
-        lengths = torch.tensor([len(s) for s in steps])
-        if int(lengths.min()) < self.spectral.window:
-            raise ValueError(
-                f"a step of {int(lengths.min())} samples is shorter than one {self.spectral.window}-sample window"
-            )
-        power, mean = self.spectral.parts(self.samples(pad_sequence(steps, batch_first=True)))
-        return power, mean, (lengths - self.spectral.window) // self.spectral.hop + 1
+        spectral = self.spectral
+        assert spectral is not None
+        spectral.check_length(min(len(s) for s in steps))
+        power, mean = spectral.parts(self.samples(pad_sequence(steps, batch_first=True)))
+        return power, mean, torch.tensor([frontend.frame_count(len(s), spectral.window, spectral.hop) for s in steps])
 
     def encode(self, steps: list[torch.Tensor]) -> torch.Tensor:
         """The last valid RNN output of each step (batch, hidden), padding never entering."""
@@ -288,8 +285,7 @@ class TerrainRNN(StepInputs):
             h = self._last_output([k.features for k in kept])
             return h if self.net.pool == "none" else torch.cat([h, torch.stack([k.pooled for k in kept])], dim=1)
         if self.spectral is not None and self.net.pool != "mean":  # the batch's spectra once, for the RNN and the pool
-            if any(len(s) < 1 for s in steps):
-                raise ValueError("a step with no samples cannot be classified")
+            _refuse_empty(steps)
             power, mean, frames = self._batch_frames(steps)
             h = self._last_output_padded(self.normalised_frames(features_of(power, mean)), frames)
             if self.net.pool == "none":
@@ -306,7 +302,8 @@ class TerrainRNN(StepInputs):
             return kept
         if self.net.pool == "logmean":
             assert kept.parts is not None
-            pooled = self._logmean_end(*kept.parts)
+            power, mean = kept.parts
+            pooled = self._logmean_at(power[None], mean[None], torch.tensor([len(power)]))[0]
         else:
             pooled = kept.features.mean(0)
         return replace(kept, pooled=self._with_stats(pooled[None], [step])[0])
@@ -323,8 +320,7 @@ class TerrainRNN(StepInputs):
 
     def encode_with_features(self, steps: list[torch.Tensor]) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """:meth:`encode`, and what the RNN read of each step (:meth:`features`), computed once."""
-        if any(len(s) < 1 for s in steps):
-            raise ValueError("a step with no samples cannot be classified")
+        _refuse_empty(steps)
         feats = [self.features(s) for s in steps]
         return self._last_output(feats), feats
 
@@ -352,6 +348,11 @@ class TerrainRNN(StepInputs):
 
     def forward(self, steps: list[torch.Tensor]) -> torch.Tensor:
         return self.head(self.head_input(steps))
+
+
+def _refuse_empty(steps: list[torch.Tensor]) -> None:
+    if any(len(s) < 1 for s in steps):
+        raise ValueError("a step with no samples cannot be classified")
 
 
 @dataclass
