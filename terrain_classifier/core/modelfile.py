@@ -20,7 +20,7 @@ import numpy as np
 from annotated_types import MinLen
 
 from ..files import finite_or_none, write_atomic
-from . import frontend
+from . import frontend, rocket
 from .estimate import EstimateSettings
 from .inputs import InputSpec
 from .names import Name
@@ -77,6 +77,10 @@ def expected_weights(config: NetConfig, n_inputs: int, n_classes: int) -> dict[s
         pooled = config.pooled_features(n_features, n_inputs)
         shapes |= {"proto_points": (config.prototypes, pooled), "proto_out.weight": (n_classes, config.prototypes)}
         shapes |= {"proto_mean": (pooled,), "proto_std": (pooled,)}
+    if config.rocket:
+        sizes = rocket.shapes(config.rocket_span, config.rocket, n_inputs)
+        shapes |= {"rocket_channels": sizes["channels"], "rocket_biases": sizes["biases"]}
+        shapes["rocket_out.weight"] = (n_classes, sizes["biases"][0])
     return shapes
 
 
@@ -315,6 +319,12 @@ def check_positive(path: Path, weights: dict[str, np.ndarray], config: NetConfig
         raise ModelFileError(f"{path}: normalisation std must be positive")
     if config.nyquist and not np.isin(weights["spectral.keep"], (0.0, 1.0)).all():
         raise ModelFileError(f"{path}: weights spectral.keep must hold 0 (a band left out) or 1 only")
+    if config.rocket:
+        mask = weights["rocket_channels"]
+        if not np.isin(mask, (0.0, 1.0)).all() or not (mask.sum(-1) >= 1).all():
+            raise ModelFileError(f"{path}: weights rocket_channels must hold 0 or 1, at least one channel per kernel")
+        if config.rocket_span == 0:
+            raise ModelFileError(f"{path}: net.rocket_span must be set in a model with net.rocket")
 
 
 def load_model_file(path: str | Path) -> ModelFile:

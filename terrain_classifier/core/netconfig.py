@@ -53,6 +53,13 @@ class NetConfig:
     # reads no band at or above that source's Nyquist frequency (the held readings' steps; the band's
     # power is set to the floor: core/frontend.band_keep, set at training and stored in the model)
     nyquist: bool = False
+    # > 0: the head also reads about this many random-convolution features of the step (MiniRocket's
+    # kernels read causally, each the share of the step's samples at which one convolution exceeds a
+    # bias: core/rocket.py), drawn from the training steps; learnt by fit.head_refit only
+    rocket: Annotated[int, Ge(0), Le(50_000)] = 0
+    # set by training, 0 in a config: the step length in samples that the random convolutions'
+    # dilations were spread over (the training steps' median)
+    rocket_span: Annotated[int, Ge(0), Le(10_000_000)] = 0
 
     def __post_init__(self) -> None:
         """The relations between fields (each field's type and bounds are the pydantic model's: the
@@ -70,6 +77,10 @@ class NetConfig:
                 f"net.prototypes {self.prototypes} compares the step's pooled frame features: it needs net.pool "
                 "mean or logmean"
             )
+        if self.rocket_span and not self.rocket:
+            raise ValueError("net.rocket_span is the random convolutions' step length: it needs net.rocket above 0")
+        if self.rocket and self.fc:
+            raise ValueError(f"net.rocket's features are read by a linear head: it needs net.fc 0, not {self.fc}")
         if self.frontend == "stft":
             if self.hop > self.window:
                 raise ValueError(

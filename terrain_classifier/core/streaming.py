@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from . import frontend
+from . import frontend, rocket
 from .estimate import UNKNOWN, Estimate
 from .fusion import DEFAULT_WAIT_S
 from .inputs import InputSpec, MessageDecoder
@@ -83,6 +83,11 @@ class StreamingRNN:
             points = f32("proto_points").astype(np.float64)
             scale = (f32("proto_mean"), f32("proto_std"))
             self.proto = (points, (points * points).sum(1), *scale, f32("proto_out.weight"))
+        self.convolutions = None  # net.rocket: the random-convolution features' running counts and weights
+        if cfg.rocket:
+            front = rocket.Rocket.of(cfg.rocket_span, cfg.rocket, w["rocket_channels"], w["rocket_biases"])
+            self.convolutions = rocket.RunningRocket(front)
+            self.rocket_out = f32("rocket_out.weight")
         self._zeros = np.zeros_like(self.mean)  # the delta at a step's first sample
         self.reset()
 
@@ -100,6 +105,8 @@ class StreamingRNN:
             self.mean_sum = np.zeros((len(self.mean), 1))
         if self.stats is not None:
             self.stats.reset()
+        if self.convolutions is not None:
+            self.convolutions.reset()
 
     def update(self, x: np.ndarray) -> None:
         """Advance by one sample (the model's channels, raw units)."""
@@ -108,6 +115,8 @@ class StreamingRNN:
             self._frame_update(x)
             return
         f = (x - self.mean) / self.std
+        if self.convolutions is not None:
+            self.convolutions.update(f)
         d = self._zeros if self.prev is None else (x - self.prev) / self.delta_std
         self.prev = x
         if self.norm == "causal_step":  # the step's running statistics, as normalise() computes them
@@ -131,6 +140,8 @@ class StreamingRNN:
         self.ring[self.count % self.window] = f
         if self.stats is not None:
             self.stats.update(f)
+        if self.convolutions is not None:
+            self.convolutions.update(f)
         self.count += 1
         if self.count >= self.window and (self.count - self.window) % self.hop == 0:
             frame = self.ring[(self._order + self.count) % self.window]  # oldest first
@@ -201,6 +212,8 @@ class StreamingRNN:
             z = (pooled - mean) / std
             d2 = np.maximum(z @ z - 2.0 * (points @ z) + norms, 0.0)
             logits = logits + weight @ np.exp(-d2 / points.shape[1])
+        if self.convolutions is not None:  # float32, as the network's head reads them
+            logits = logits + self.rocket_out @ self.convolutions.features().astype(np.float32)
         e = np.exp(logits - logits.max())
         return e / e.sum()
 

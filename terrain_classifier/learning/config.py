@@ -43,7 +43,7 @@ class ConfigError(ValueError):
 
 
 # the values of fit.refit_inputs and fit.refit_cv_prototypes (learning/headfit.py checks against these)
-RefitInputs = Literal["all", "kernel"]
+RefitInputs = Literal["all", "kernel", "stacked"]
 RefitCvPrototypes = Literal["all", "training"]
 
 
@@ -164,6 +164,15 @@ class ExperimentConfig:
                     f"{what}: it needs fit.head_refit true and net.prototypes above 0 "
                     f"(head_refit {str(self.fit.head_refit).lower()}, prototypes {self.net.prototypes})"
                 )
+        if self.net.rocket and not (self.fit.head_refit and self.fit.refit_inputs == "stacked"):
+            raise ValueError(
+                "net.rocket's weights are learnt by the stacked head refit only: it needs fit.head_refit true "
+                "and fit.refit_inputs stacked"
+            )
+        if self.fit.refit_inputs == "stacked" and self.fit.refit_shifts:
+            raise ValueError("fit.refit_inputs stacked reads each step once: it needs fit.refit_shifts 0")
+        if self.net.rocket_span:
+            raise ValueError("net.rocket_span is set by training (the steps' median length): leave it out of a config")
         if self.net.stats and not self.fit.head_refit:
             raise ValueError("net.stats' weights are learnt by the head refit only: it needs fit.head_refit true")
         if self.fit.novelty_inputs in ("state+frames", "frames") and not self.net.frames:

@@ -46,14 +46,18 @@ CV_PROTOTYPES = get_args(RefitCvPrototypes)
 
 
 def head_inputs(net: TerrainRNN, steps: list[np.ndarray]) -> np.ndarray:
-    """What the head reads for each step, then the kernel similarities (steps, head + prototypes)."""
+    """What the head reads for each step: the linear head's inputs (state and pool), the kernel
+    similarities, then the random-convolution features (steps, head + prototypes + features)."""
     out = []
+    head = net.out.in_features
     with torch.no_grad():
         for b in batches([torch.from_numpy(np.ascontiguousarray(x)) for x in steps]):
             h = net.head_input(b)
+            parts = [h[:, :head]]
             if net.proto_out is not None:
-                h = torch.cat([h, net.similarity(h[:, net.net.hidden :])], dim=1)
-            out.append(h.double().numpy())
+                parts.append(net.similarity(h[:, net.net.hidden : head]))
+            parts.append(h[:, head:])
+            out.append(torch.cat(parts, dim=1).double().numpy())
     return np.concatenate(out)
 
 
@@ -121,6 +125,10 @@ def refit_head(
 
     if net.fc is not None:
         raise ValueError("fit.head_refit refits a linear head: it needs net.fc 0")
+    if inputs == "stacked":
+        return refit_stacked(net, steps, y, groups, seed)
+    if net.rocket_out is not None:
+        raise ValueError("net.rocket's features are fitted by fit.refit_inputs stacked")
     if inputs not in REFIT_INPUTS or (inputs == "kernel" and net.proto_out is None):
         raise ValueError(f"fit.refit_inputs {inputs!r} does not fit this network (kernel needs net.prototypes)")
     if cv_prototypes not in CV_PROTOTYPES or (
@@ -180,4 +188,123 @@ def refit_head(
         "inputs": inputs,
         "shifted_reads": len(reads),
         "cv_prototypes": cv_prototypes,
+    }
+
+
+# fit.refit_inputs stacked: the ridge penalties tried, times the rows (on standardised columns), and
+# the kernel block's share of the mixed decision tried on the grouped inner folds
+RIDGE_GRID = tuple(10.0**k for k in range(-5, 1))
+MIX_GRID = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def _blocks(net: TerrainRNN) -> dict[str, slice]:
+    """The column blocks of :func:`head_inputs` that the stacked refit fits apart: ``kernel`` the
+    state, the pool and the kernel similarities; ``rocket`` the random-convolution features."""
+    width = net.out.in_features + (net.proto_out.in_features if net.proto_out is not None else 0)
+    blocks = {"kernel": slice(0, width)}
+    if net.rocket_out is not None:
+        blocks["rocket"] = slice(width, width + net.rocket_out.in_features)
+    return blocks
+
+
+class _Ridge:
+    """Ridge regressions of one-hot targets (+-1) on standardised columns, one Cholesky factor per
+    penalty: the decision values of the fitted rows' complement, or the weights in raw units."""
+
+    def __init__(self, x: np.ndarray, targets: np.ndarray) -> None:
+        self.mu, sd = x.mean(0), x.std(0)
+        self.scale = np.divide(1.0, sd, out=np.zeros_like(sd), where=sd > 1e-9)  # a constant column weighs 0
+        z = (x - self.mu) * self.scale
+        self.y_mean = targets.mean(0)
+        self.gram, self.zy, self.rows = z.T @ z, z.T @ (targets - self.y_mean), len(x)
+
+    def weights(self, alpha: float) -> np.ndarray:
+        from scipy.linalg import cho_factor, cho_solve
+
+        penalty = alpha * self.rows * np.eye(len(self.gram))
+        return cho_solve(cho_factor(self.gram + penalty), self.zy)
+
+    def decision(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return ((x - self.mu) * self.scale) @ w + self.y_mean
+
+    def raw(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The weights (classes, columns) and bias (classes,) on the raw columns."""
+        coef = (w * self.scale[:, None]).T
+        return coef, self.y_mean - coef @ self.mu
+
+
+def _temperature(d: np.ndarray, y: np.ndarray) -> float:
+    """The factor on mixed decision values whose softmax has the least log loss on held-out rows."""
+    from scipy.optimize import minimize_scalar
+
+    def loss(log_t: float) -> float:
+        z = np.exp(log_t) * d
+        z = z - z.max(1, keepdims=True)
+        return float(-(z[np.arange(len(y)), y] - np.log(np.exp(z).sum(1))).mean())
+
+    return float(np.exp(minimize_scalar(loss, bounds=(-5.0, 8.0), method="bounded").x))
+
+
+def refit_stacked(net: TerrainRNN, steps: list[np.ndarray], y: np.ndarray, groups: list[str], seed: int) -> dict:
+    """``fit.refit_inputs: stacked``: the head as two ridge regressions on one-hot targets, each on
+    its block of columns (:func:`_blocks`), whose decision values, each divided by its spread, are
+    mixed and scaled into logits. A block's penalty, the mix and the scale are chosen on a grouped
+    3-fold over the training steps (a recording never on both sides); then each block is fitted on
+    every step. The cost is one Gram matrix and a few Cholesky factors per block and fold: linear in
+    the steps, where the logistic refit's solver was not. The result stays a linear head of the
+    network's shape (``out``, ``proto_out``, ``rocket_out``), so the runtime needs nothing new."""
+    x = head_inputs(net, steps)
+    n_classes = net.out.out_features
+    targets = np.where(np.arange(n_classes)[None, :] == y[:, None], 1.0, -1.0)
+    blocks = _blocks(net)
+    folds = _folds(y, groups, seed)
+    held: dict[str, dict[float, np.ndarray]] = {
+        b: {a: np.zeros((len(y), n_classes)) for a in RIDGE_GRID} for b in blocks
+    }
+    for a, b in folds:
+        for name, cols in blocks.items():
+            ridge = _Ridge(x[a, cols], targets[a])
+            for alpha in RIDGE_GRID:
+                held[name][alpha][b] = ridge.decision(x[b, cols], ridge.weights(alpha))
+    scored = np.concatenate([b for _, b in folds]) if folds else np.zeros(0, int)
+
+    def accuracy(d: np.ndarray) -> float:
+        return float((d[scored].argmax(1) == y[scored]).mean()) if len(scored) else 0.0
+
+    # the strongest penalty among the best (first on a tie), and each block's spread at it
+    alphas = {n: max(RIDGE_GRID, key=lambda a, n=n: (accuracy(held[n][a]), a)) for n in blocks}
+    spread = {n: float(held[n][alphas[n]][scored].std()) or 1.0 if len(scored) else 1.0 for n in blocks}
+    mixes = MIX_GRID if "rocket" in blocks else (1.0,)
+
+    def mixed(share: float, d: dict[str, np.ndarray]) -> np.ndarray:
+        out = share * d["kernel"] / spread["kernel"]
+        return out + (1.0 - share) * d["rocket"] / spread["rocket"] if "rocket" in d else out
+
+    chosen = {n: held[n][alphas[n]] for n in blocks}
+    scores = {str(m): accuracy(mixed(m, chosen)) for m in mixes}
+    share = max(mixes, key=lambda m: (scores[str(m)], -abs(m - 0.5)))  # the most even mix on a tie
+    scale = _temperature(mixed(share, chosen)[scored], y[scored]) if len(scored) else 1.0
+    weight = np.zeros((n_classes, x.shape[1]))
+    bias = np.zeros(n_classes)
+    for name, cols in blocks.items():
+        ridge = _Ridge(x[:, cols], targets)
+        coef, b = ridge.raw(ridge.weights(alphas[name]))
+        factor = scale * (share if name == "kernel" else 1.0 - share) / spread[name]
+        weight[:, cols], bias = factor * coef, bias + factor * b
+    head = net.out.in_features
+    with torch.no_grad():
+        net.out.weight.copy_(torch.from_numpy(weight[:, :head]))
+        net.out.bias.copy_(torch.from_numpy(bias))
+        end = head
+        if net.proto_out is not None:
+            end = head + net.proto_out.in_features
+            net.proto_out.weight.copy_(torch.from_numpy(weight[:, head:end]))
+        if net.rocket_out is not None:
+            net.rocket_out.weight.copy_(torch.from_numpy(weight[:, end:]))
+    return {
+        "inputs": "stacked",
+        "ridge": {n: alphas[n] for n in blocks},
+        "inner_accuracy": {n: accuracy(chosen[n]) for n in blocks} | {f"mix {m}": v for m, v in scores.items()},
+        "kernel_share": share,
+        "temperature": scale,
     }

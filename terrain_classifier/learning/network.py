@@ -20,7 +20,7 @@ import torch
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_sequence
 
-from ..core import frontend
+from ..core import frontend, rocket
 from ..core.inputs import InputSpec
 from ..core.modelfile import PRIMARY, ModelFile, load_model_file, save_model_file
 from ..core.netconfig import STEP_EPS, NetConfig
@@ -216,12 +216,40 @@ class TerrainRNN(StepInputs):
             self.register_buffer("proto_points", torch.zeros(net.prototypes, pooled))
             self.register_buffer("proto_mean", torch.zeros(pooled))
             self.register_buffer("proto_std", torch.ones(pooled))
+        self.rocket_out: nn.Linear | None = None  # net.rocket: drawn from the training steps (set_rocket)
+        if net.rocket:
+            sizes = rocket.shapes(net.rocket_span, net.rocket, n_inputs)
+            self.register_buffer("rocket_channels", torch.zeros(sizes["channels"]))
+            self.register_buffer("rocket_biases", torch.zeros(sizes["biases"]))
+            self.rocket_out = nn.Linear(sizes["biases"][0], n_classes, bias=False)
+            nn.init.zeros_(self.rocket_out.weight)
+
+    @property
+    def convolutions(self) -> rocket.Rocket | None:
+        """The random-convolution front-end (core/rocket.py) of ``net.rocket``, or None."""
+        if self.rocket_out is None:
+            return None
+        channels, biases = self.rocket_channels.cpu().numpy(), self.rocket_biases.cpu().numpy()
+        return rocket.Rocket.of(self.net.rocket_span, self.net.rocket, channels, biases)
+
+    def rocket_features(self, steps: list[torch.Tensor]) -> torch.Tensor:
+        """Each step's random-convolution features (batch, features), computed in numpy as the
+        streaming runtime computes them (core/rocket.py), float32 as the rest of the head."""
+        front = self.convolutions
+        assert front is not None
+        rows = rocket.steps_features(front, [self.samples(s).detach().cpu().numpy() for s in steps])
+        return torch.from_numpy(rows.astype(np.float32)).to(self.rocket_biases.device)
 
     def head(self, h: torch.Tensor) -> torch.Tensor:
-        """Logits from what the head reads (..., head inputs: :meth:`head_input`)."""
+        """Logits from what the head reads (..., head inputs: :meth:`head_input`); the
+        random-convolution features, last, are read by their own weights only."""
+        width = self.fc.in_features if self.fc is not None else self.out.in_features
+        h, convolved = h[..., :width], h[..., width:]
         logits = self.out(self.dropout(torch.tanh(self.fc(h)) if self.fc is not None else h))
         if self.proto_out is not None:
             logits = logits + self.proto_out(self.similarity(h[..., self.net.hidden :]))
+        if self.rocket_out is not None:
+            logits = logits + self.rocket_out(convolved)
         return logits
 
     def similarity(self, pooled: torch.Tensor) -> torch.Tensor:
@@ -279,7 +307,12 @@ class TerrainRNN(StepInputs):
         """What the head reads for each step: the RNN's last output, and with a ``pool`` the step's
         pooled frame features beside it (the streaming RNN keeps their running sums): ``mean`` the
         mean of the (normalised) frame features, ``logmean`` the normalised features of the mean band
-        powers and channel means."""
+        powers and channel means; with ``rocket``, the random-convolution features last."""
+        h = self._state_and_pool(steps)
+        return h if self.rocket_out is None else torch.cat([h, self.rocket_features(steps)], dim=1)
+
+    def _state_and_pool(self, steps: list[torch.Tensor]) -> torch.Tensor:
+        """:meth:`head_input` without the random-convolution features."""
         kept = [self.kept(s) for s in steps]
         if all(k is not None for k in kept):  # training: all fixed but the RNN and the head
             h = self._last_output([k.features for k in kept])

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..core import frontend
+from ..core import frontend, rocket
 from ..core.novelty import Novelty
 from ..data.datasets import Examples, grouped_split
 from .config import ExperimentConfig, FitConfig
@@ -116,25 +116,43 @@ def _retrained(
     return again.to("cpu").eval()
 
 
+def set_rocket(net: TerrainRNN, steps: list[np.ndarray], seed: int) -> None:
+    """``net.rocket``'s random convolutions drawn from the training ``steps`` in the network's
+    normalised units (core/rocket.py), into its buffers."""
+    front = net.convolutions
+    assert front is not None
+    z = [net.samples(torch.from_numpy(np.ascontiguousarray(x))).numpy() for x in steps]
+    drawn = rocket.draw(z, net.net.rocket, seed, net.net.rocket_span)
+    with torch.no_grad():
+        net.rocket_channels.copy_(torch.from_numpy(drawn.channels))
+        net.rocket_biases.copy_(torch.from_numpy(drawn.biases))
+
+
 def for_refit(
-    net: TerrainRNN, steps: list[np.ndarray], seed: int, stats: bool, prototypes: int
+    net: TerrainRNN, steps: list[np.ndarray], seed: int, stats: bool, prototypes: int, convolutions: int = 0
 ) -> tuple[TerrainRNN, np.ndarray | None]:
     """``net``'s head rebuilt for :func:`headfit.refit_head` to fit on ``steps``: the same RNN and
     training statistics; with ``stats`` the step statistics beside the pooled features (their
     weights 0: ``net`` trained without them); and the kernel's ``prototypes`` drawn again from
     ``steps`` in that space (with ``fit.retrain_all``, every labelled step, as the network learnt
     from). Gradient descent never sees the statistics: with them in the head from the start,
-    training lowered the held-out figures (docs/results/choosing.md, 2026-12-17 (ce42328))."""
-    cfg = replace(net.net, stats=stats, prototypes=prototypes if net.net.prototypes else 0)
+    training lowered the held-out figures (docs/results/choosing.md, 2026-12-17 (ce42328)). With
+    ``convolutions`` (``net.rocket``), that many random-convolution features too, drawn from
+    ``steps`` (:func:`set_rocket`), their weights 0."""
+    span = rocket.median_length(steps) if convolutions else 0
+    cfg = replace(net.net, stats=stats, prototypes=prototypes if net.net.prototypes else 0, rocket=convolutions,
+                  rocket_span=span)  # fmt: skip
     wide = TerrainRNN(len(net.mean), net.out.out_features, cfg)
-    kept = {k: v for k, v in net.state_dict().items() if not k.startswith(("out.", "proto_"))}
+    kept = {k: v for k, v in net.state_dict().items() if not k.startswith(("out.", "proto_", "rocket_"))}
     missing = set(wide.load_state_dict(kept, strict=False).missing_keys)
-    assert all(k.startswith(("out.", "proto_")) for k in missing), missing
+    assert all(k.startswith(("out.", "proto_", "rocket_")) for k in missing), missing
     with torch.no_grad():
         wide.out.weight.zero_()
         wide.out.weight[:, : net.out.in_features] = net.out.weight
         wide.out.bias.copy_(net.out.bias)
     pick = set_prototypes(wide, steps, seed) if wide.proto_out is not None else None
+    if convolutions:
+        set_rocket(wide, steps, seed)
     return wide.eval(), pick
 
 
@@ -394,7 +412,7 @@ def _train_members(
         exp_net = replace(exp, net=replace(exp.net, prototypes=len(split[0])))
     else:
         exp_net = exp
-    exp_net = replace(exp_net, net=replace(exp_net.net, stats=False))  # added after training: for_refit
+    exp_net = replace(exp_net, net=replace(exp_net.net, stats=False, rocket=0))  # added after training: for_refit
     for k in range(cfg.ensemble):  # member k: seed + k (its initial weights, batch order, augmentation)
         member_cfg = replace(cfg, seed=cfg.seed + k)
         torch.manual_seed(member_cfg.seed)
@@ -459,8 +477,9 @@ def _refitted(
     net, best, stages = model.net, model.best, model.stages
     seen = np.concatenate(split) if cfg.retrain_all else split[0]  # the steps the network trained on
     seen_x = [data.xs_np[i] for i in seen]
-    if exp.net.stats or (cfg.retrain_all and cfg.head_refit and exp.net.prototypes):  # for the refit below
-        net, proto_steps = for_refit(net, seen_x, cfg.seed, exp.net.stats, min(exp.net.prototypes, len(seen)))
+    if exp.net.stats or exp.net.rocket or (cfg.retrain_all and cfg.head_refit and exp.net.prototypes):  # for the refit
+        net, proto_steps = for_refit(net, seen_x, cfg.seed, exp.net.stats, min(exp.net.prototypes, len(seen)),
+                                     exp.net.rocket)  # fmt: skip
     if cfg.head_refit:  # the head to convergence on the training steps (learning/headfit.py)
         seen_y, seen_groups = data.y.cpu().numpy()[seen], [data.groups[i] for i in seen]
         at = {int(i): p for p, i in enumerate(seen)}  # successors as positions in seen_x

@@ -1,0 +1,280 @@
+"""The random-convolution front-end (``net.rocket``): MiniRocket's kernels, read causally.
+
+Each feature is the proportion of a step's samples at which one fixed convolution of the
+normalised signals exceeds a bias (the "proportion of positive values", PPV, of Dempster et al.,
+MiniRocket, KDD 2021). A kernel is 9 taps, ``dilation`` samples apart, weighted -1 except 2 at three
+of them (the 84 choices of three), summed over a subset of the channels. Every output reads the
+present sample and the 8 dilated ones before it (causal, where MiniRocket centres its kernels), so a
+step's feature is a running count that the node keeps as samples arrive (:class:`RunningRocket`)
+and training computes for a whole step at once (:func:`step_features`): the same integers, so the
+same features to the last bit.
+
+As MiniRocket pads half of its kernels, half of the (dilation, kernel) pairs read zeros (the
+training mean) before the step's first sample and count an output at every sample; the others count
+only outputs whose 9 taps all lie in the step (none, so 0, for a kernel wider than the step).
+
+Exactness: the normalised samples are rounded to a grid of :data:`GRID` (about 1.5e-5 of a training
+standard deviation) and bounded, so every convolution is a sum of small multiples of the grid, which
+float32 holds exactly whatever the order of the additions: a comparison with a bias never depends
+on how numpy or BLAS ordered the sum.
+
+The dilations, each kernel's channels and the biases are drawn at training (:func:`draw`) from the
+training steps, as MiniRocket does: dilations spread exponentially up to the span of a median step,
+more features at the smaller ones, biases at quantiles of one random training step's outputs.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+TAPS = 9
+KERNELS = np.array(list(itertools.combinations(range(TAPS), 3)))  # (84, 3): the taps weighted 2
+WEIGHTS = np.full((len(KERNELS), TAPS), -1.0)
+WEIGHTS[np.arange(len(KERNELS))[:, None], KERNELS] = 2.0
+GRID = 2.0**-8  # normalised samples are rounded to multiples of this (exact sums, above)
+BOUND = 2.0**7  # and bounded to +-this many training standard deviations
+MAX_DILATIONS = 32  # MiniRocket's: this many exponentially spread dilations (fewer once rounded)
+BLOCK = 32  # the node counts a block of this many samples at once (and the rest at a step's end)
+
+
+def quantised(z: np.ndarray) -> np.ndarray:
+    """Normalised samples on the grid the convolutions are exact on (float32: an output, at most 81
+    taps of weight at most 2, is below 2**23 grid steps, so float32 holds every partial sum exactly)."""
+    return (np.round(np.clip(np.asarray(z, dtype=np.float32), -BOUND, BOUND) / GRID) * GRID).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class Rocket:
+    """The drawn front-end: ``dilations`` (D,) and ``per_dilation`` (D,), the biases per kernel at
+    each (:func:`dilations_for`); ``channels`` (D, 84, C), each (dilation, kernel)'s channel mask;
+    ``biases`` (features,), ordered dilation, kernel, bias. Every other (dilation, kernel) pair is
+    padded (:attr:`padded`), as MiniRocket's."""
+
+    dilations: np.ndarray
+    per_dilation: np.ndarray
+    channels: np.ndarray
+    biases: np.ndarray
+
+    @classmethod
+    def of(cls, length: int, n_features: int, channels: np.ndarray, biases: np.ndarray) -> Rocket:
+        """The front-end a model file holds: its masks and biases, its dilations from ``length``
+        (``net.rocket_span``) and ``n_features`` (``net.rocket``)."""
+        dilations, per = dilations_for(length, n_features)
+        return cls(dilations, per, np.asarray(channels, np.float32), np.asarray(biases, np.float32))
+
+    @functools.cached_property
+    def padded(self) -> np.ndarray:
+        """(D, 84): 1 where a (dilation, kernel) reads zeros before the step and counts from its first sample."""
+        pairs = np.arange(len(self.dilations))[:, None] + np.arange(len(KERNELS))[None, :]
+        return (pairs % 2 == 0).astype(np.float32)
+
+    @property
+    def n_features(self) -> int:
+        return int(self.biases.size)
+
+    @property
+    def span(self) -> int:
+        """Samples one output of the widest kernel reads."""
+        return int(8 * self.dilations.max() + 1)
+
+    @functools.cached_property
+    def stacked(self) -> np.ndarray:
+        """Each dilation's (C * 9, 84) weights (:func:`combined`), (D, C * 9, 84)."""
+        return np.stack([combined(m) for m in self.channels])
+
+    @functools.cached_property
+    def lags(self) -> np.ndarray:
+        """(D, 9): how many samples before an output each of its taps lies."""
+        return (TAPS - 1 - np.arange(TAPS))[None, :] * self.dilations[:, None]
+
+    @functools.cached_property
+    def kernel_of(self) -> np.ndarray:
+        """Per feature, its (dilation, kernel) as dilation * 84 + kernel."""
+        pairs = np.arange(len(self.dilations) * len(KERNELS)).reshape(len(self.dilations), len(KERNELS))
+        return np.concatenate([np.repeat(pairs[i], b) for i, b in enumerate(self.per_dilation)])
+
+    @functools.cached_property
+    def padded_of(self) -> np.ndarray:
+        """Per feature, whether it counts from the step's first sample."""
+        return self.padded.ravel()[self.kernel_of] > 0
+
+    @functools.cached_property
+    def first_of(self) -> np.ndarray:
+        """Per feature, the index in the step of its kernel's first output with every tap in the step."""
+        return np.repeat(8 * self.dilations, len(KERNELS))[self.kernel_of]
+
+    @functools.cached_property
+    def bias_blocks(self) -> list[np.ndarray]:
+        """Each dilation's biases as (84, its biases per kernel)."""
+        ends = np.cumsum(len(KERNELS) * self.per_dilation)
+        return [b.reshape(len(KERNELS), -1) for b in np.split(self.biases, ends[:-1])]
+
+
+def shapes(length: int, n_features: int, n_channels: int) -> dict[str, tuple[int, ...]]:
+    """The shapes of a drawn front-end's masks and biases (the model file's ``rocket.*`` tensors)."""
+    dilations, per = dilations_for(length, n_features)
+    return {"channels": (len(dilations), len(KERNELS), n_channels), "biases": (int(len(KERNELS) * per.sum()),)}
+
+
+def dilations_for(length: int, n_features: int) -> tuple[np.ndarray, np.ndarray]:
+    """MiniRocket's dilations for steps of ``length`` samples and about ``n_features`` features: up
+    to :data:`MAX_DILATIONS` spread exponentially from 1 to the widest whose kernel fits the step, and
+    the biases per kernel at each (more at the small dilations the rounding repeats)."""
+    top = max((length - 1) / (TAPS - 1), 1.0)
+    per_kernel = max(1, n_features // len(KERNELS))
+    spread = np.floor(2.0 ** np.linspace(0.0, np.log2(top), min(MAX_DILATIONS, per_kernel))).astype(np.int64)
+    dilations, repeats = np.unique(spread, return_counts=True)
+    per = repeats * (per_kernel // len(spread))
+    per[: per_kernel % len(spread)] += 1  # the remainder to the smallest dilations
+    return dilations, per
+
+
+def draw(steps: list[np.ndarray], n_features: int, seed: int, length: int) -> Rocket:
+    """The front-end drawn from normalised training ``steps`` (T, C): dilations for steps of
+    ``length`` samples (:func:`median_length`); for each (dilation, kernel) a random subset of 1 to
+    min(C, 9) channels (their count exponentially distributed, as MiniRocket's) and biases at
+    low-discrepancy quantiles of one random training step's outputs."""
+    rng = np.random.default_rng(seed)
+    dilations, per = dilations_for(length, n_features)
+    n_channels = steps[0].shape[1]
+    mask = np.zeros((len(dilations), len(KERNELS), n_channels), dtype=np.float32)
+    padded = Rocket(dilations, per, mask, np.zeros(0)).padded > 0
+    top = np.log2(min(n_channels, TAPS) + 1)
+    # MiniRocket's low-discrepancy quantiles, one sequence over every feature: kernels differ in theirs
+    quantiles = iter(np.split((np.arange(1, len(KERNELS) * per.sum() + 1) * (np.sqrt(5.0) - 1) / 2) % 1.0,
+                              np.cumsum(np.repeat(per, len(KERNELS)))[:-1]))  # fmt: skip
+    biases = []
+    for i, d in enumerate(dilations):
+        for k in range(len(KERNELS)):
+            count = min(int(2.0 ** rng.uniform(0.0, top)), n_channels)
+            mask[i, k, rng.choice(n_channels, size=count, replace=False)] = 1.0
+            step = quantised(steps[int(rng.integers(len(steps)))])
+            if padded[i, k]:
+                step = _with_zeros(step, 8 * int(d))
+            out = _outputs(step, int(d), combined(mask[i, k : k + 1], WEIGHTS[k : k + 1]))[:, 0]
+            q = next(quantiles)
+            biases.append(np.quantile(out, q).astype(np.float32) if len(out) else np.zeros(per[i], np.float32))
+    return Rocket(dilations, per, mask, np.concatenate(biases))
+
+
+def median_length(steps: list[np.ndarray]) -> int:
+    """The step length the dilations are spread over: the training steps' median, in samples."""
+    return int(np.median([len(s) for s in steps]))
+
+
+def _outputs(z: np.ndarray, dilation: int, weights: np.ndarray) -> np.ndarray:
+    """Every output at one dilation whose taps all lie in quantised samples ``z`` (T, C): (T - 8d,
+    kernels), through ``weights`` (C * 9, kernels), each kernel's taps on each of its channels
+    (:func:`combined`). Used to draw the biases."""
+    span = 8 * dilation + 1
+    if len(z) < span:
+        return np.zeros((0, weights.shape[1]))
+    taps = np.lib.stride_tricks.sliding_window_view(z, span, axis=0)[..., ::dilation]  # (T', C, 9)
+    return taps.reshape(len(taps), -1) @ weights
+
+
+def combined(mask: np.ndarray, kernels: np.ndarray = WEIGHTS) -> np.ndarray:
+    """The (C * 9, kernels) weights of kernels (kernels, 9) summed over the channels of ``mask``
+    (kernels, C): one product computes every output."""
+    return (mask[:, :, None] * kernels[:, None, :]).reshape(len(kernels), -1).T.astype(np.float32)
+
+
+def _counts(rocket: Rocket, z: np.ndarray, new: int, start: int) -> np.ndarray:
+    """How many of the outputs at the last ``new`` rows of quantised ``z`` (..., rows, C) are above
+    each bias (..., features). ``z`` holds at least :attr:`Rocket.span` - 1 rows before them (zeros
+    before the step's first sample); ``start`` is the first new row's index in the step. A kernel that
+    is not padded counts only the outputs whose taps all lie in the step."""
+    lead, rows = z.shape[:-2], z.shape[-2]
+    at = rows - new + np.arange(new)[None, :, None] - rocket.lags[:, None, :]  # (D, new, 9): the taps' rows
+    taps = np.swapaxes(z[..., at, :], -1, -2)  # (..., D, new, C, 9)
+    o = taps.reshape(*taps.shape[:-2], -1) @ rocket.stacked  # (..., D, new, 84)
+    o = np.moveaxis(o, -3, -2).reshape(*lead, new, -1)[..., rocket.kernel_of]  # (..., new, features)
+    above = o > rocket.biases
+    counted = rocket.padded_of | (start + np.arange(new)[:, None] >= rocket.first_of)  # (new, features)
+    if not counted.all():
+        above &= counted
+    small = np.uint8 if new < 256 else np.int64  # a block's counts fit a byte: the faster sum
+    return np.add.reduce(above.view(np.uint8), axis=-2, dtype=small).astype(np.float64)
+
+
+def _with_zeros(q: np.ndarray, rows: int) -> np.ndarray:
+    """Quantised samples (..., T, C) after ``rows`` zeros: what a padded kernel reads before a step."""
+    return np.concatenate([np.zeros((*q.shape[:-2], rows, q.shape[-1]), q.dtype), q], axis=-2)
+
+
+def _denominators(rocket: Rocket, n: int) -> np.ndarray:
+    """Per feature, the outputs a step of ``n`` samples counts: ``n`` padded, ``n - 8d`` not."""
+    return np.where(rocket.padded_of, float(n), np.maximum(n - rocket.first_of, 0).astype(np.float64))
+
+
+def _features(rocket: Rocket, counts: np.ndarray, n: int) -> np.ndarray:
+    """Counts (..., features) after ``n`` samples as proportions (0 where no output was counted)."""
+    denom = _denominators(rocket, n)
+    return np.divide(counts, denom, out=np.zeros_like(counts), where=denom > 0)
+
+
+def step_features(rocket: Rocket, z: np.ndarray) -> np.ndarray:
+    """The features of a whole step of normalised samples ``z`` (T, C), or of a batch of steps of
+    one length (N, T, C) (float64)."""
+    q = _with_zeros(quantised(z), rocket.span - 1)
+    return _features(rocket, _counts(rocket, q, z.shape[-2], 0), z.shape[-2])
+
+
+def steps_features(rocket: Rocket, steps: list[np.ndarray], cells: float = 2e7) -> np.ndarray:
+    """:func:`step_features` of each of ``steps`` (N, features): steps of one length in batches of
+    at most about ``cells`` outputs (memory)."""
+    out = np.zeros((len(steps), rocket.n_features))
+    by_length: dict[int, list[int]] = {}
+    for i, s in enumerate(steps):
+        by_length.setdefault(len(s), []).append(i)
+    for length, index in by_length.items():
+        batch = max(1, int(cells // (length * rocket.n_features)))
+        for k in range(0, len(index), batch):
+            part = index[k : k + batch]
+            out[part] = step_features(rocket, np.stack([steps[i] for i in part]))
+    return out
+
+
+class RunningRocket:
+    """:func:`step_features` as samples arrive: the last :attr:`Rocket.span` - 1 samples and the
+    samples not yet counted are kept; every :data:`BLOCK` samples (and when the features are read)
+    they are counted in one pass, so the cost per sample is the vectorised count's share."""
+
+    def __init__(self, rocket: Rocket) -> None:
+        self.rocket = rocket
+        self.keep = rocket.span - 1
+        self.buf = np.zeros((self.keep + BLOCK, rocket.channels.shape[2]), dtype=np.float32)
+        self.reset()
+
+    def reset(self) -> None:
+        self.count = 0  # samples of the step
+        self.buf[: self.keep] = 0.0  # what padded kernels read before the step
+        self.filled = self.keep  # rows of buf in use
+        self.pending = 0  # of them, not yet counted
+        self.counts = np.zeros(self.rocket.n_features)
+
+    def update(self, z: np.ndarray) -> None:
+        """One normalised sample (C,)."""
+        self.buf[self.filled] = z  # quantised with the block, when counted
+        self.filled += 1
+        self.pending += 1
+        self.count += 1
+        if self.pending == BLOCK:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self.pending:
+            new = self.buf[self.filled - self.pending : self.filled]
+            new[:] = quantised(new)
+            self.counts += _counts(self.rocket, self.buf[: self.filled], self.pending, self.count - self.pending)
+        self.buf[: self.keep] = self.buf[self.filled - self.keep : self.filled]
+        self.filled, self.pending = self.keep, 0
+
+    def features(self) -> np.ndarray:
+        """The step's features so far (as :func:`step_features` of the samples since the reset)."""
+        self._flush()
+        return _features(self.rocket, self.counts, self.count)
