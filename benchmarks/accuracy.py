@@ -11,7 +11,10 @@ with a 95 % interval from resampling the test groups, and McNemar's exact p: how
 which recordings were tested.
 
     python benchmarks/accuracy.py --vulpi V --sim SIM [--folds 5] [--set net.frontend=none]
-        [--rnn-seeds 100,200] --json FILE
+        [--config config/train.yaml] [--imu] [--no-partition] [--rnn-seeds 100,200] --json FILE
+
+``--config`` runs one config on every dataset (the default a new robot gets is config/train.yaml);
+``--imu`` adds Vulpi grouped on its IMU alone.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from terrain_classifier.data.bags import recorded_robot
 from terrain_classifier.files import write_json
 from terrain_classifier.learning.compare import against_reference, format_paired
 from terrain_classifier.learning.config import experiment_for
@@ -31,9 +35,13 @@ from terrain_classifier.learning.tables import format_table
 from terrain_classifier.learning.zoo import BASELINES, rnn_choice
 
 
-def run(name: str, data: Path, protocol: str, folds: int, overrides: list[str], rnn_seeds: list[int]) -> dict:
+def run(
+    name: str, data: Path, protocol: str, folds: int, overrides: list[str], rnn_seeds: list[int], config: Path | None
+) -> dict:
     started = time.perf_counter()
-    exp = experiment_for([data], None, overrides)  # the config of the robot recorded with the data
+    if config is not None:  # one config for every robot: the data's robot in it
+        overrides = [f"data.robot={recorded_robot([data])}", *overrides]
+    exp = experiment_for([data], config, overrides)  # else the config of the robot recorded with the data
     examples = load_protocol([data], exp, protocol, folds)
     seed = fold_seed(protocol, None, exp)
     splits = make_folds(examples, folds, seed)
@@ -73,6 +81,9 @@ def main() -> None:
         help="Vulpi bags (terrain import vulpi), or BorealTC's (import borealtc: config/borealtc.yaml)",
     )
     p.add_argument("--sim", type=Path, help="simulated DyRET bags (terrain simulate)")
+    p.add_argument("--config", type=Path, help="one config for every run (default: each robot's own)")
+    p.add_argument("--imu", action="store_true", help="Vulpi grouped on its IMU alone too (data.sensors imu)")
+    p.add_argument("--no-partition", action="store_true", help="leave out Vulpi's partition protocol")
     p.add_argument("--folds", type=int, default=5)
     p.add_argument("--set", action="append", default=[], help="config override for the RNN of every run")
     p.add_argument("--rnn-seeds", default="", help="comma-separated: the RNN trained again from each")
@@ -84,10 +95,16 @@ def main() -> None:
         p.error(f"--rnn-seeds must be comma-separated integers, not {a.rnn_seeds!r}")
     runs = []
     if a.vulpi:
-        runs += [("vulpi_partition", a.vulpi, "partition"), ("vulpi_grouped", a.vulpi, "grouped")]
+        runs += [] if a.no_partition else [("vulpi_partition", a.vulpi, "partition", [])]
+        runs.append(("vulpi_grouped", a.vulpi, "grouped", []))
+        if a.imu:  # the wheels' Nyquist mask has no slower source to read
+            runs.append(("vulpi_imu_grouped", a.vulpi, "grouped", ["data.sensors=imu", "net.nyquist=false"]))
     if a.sim:
-        runs.append(("sim_dyret_grouped", a.sim, "grouped"))
-    out = {name: run(name, data, protocol, a.folds, a.set, rnn_seeds) for name, data, protocol in runs}
+        runs.append(("sim_dyret_grouped", a.sim, "grouped", []))
+    out = {
+        name: run(name, data, protocol, a.folds, extra + a.set, rnn_seeds, a.config)
+        for name, data, protocol, extra in runs
+    }
     write_json(a.json, out)
 
 

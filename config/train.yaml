@@ -20,8 +20,10 @@ net:
   bands: 16                 # stft: frequency bands per channel (equal width above DC), plus the frame's mean
   dc: false                 # stft: true: the DC bin's power (the frame's mean removed) as one more band; 99.71 against 99.74 % on inner folds, so not taken (docs/results/choosing.md)
   pool: logmean             # none | mean | logmean: the head also reads the log of the step's mean band powers (Welch's estimate; chosen on inner validation folds, docs/results/choosing.md)
-  prototypes: 0             # > 0: and scores them through an RBF kernel against that many training steps; 512 tied on inner folds (99.71 against 99.74 %), so not taken (docs/results/choosing.md)
-  stats: false              # true: the step's statistics beside the pool, learnt by fit.head_refit (which this config does not take)
+  prototypes: 512           # and scores them through an RBF kernel against 512 training steps (the kernel block of the stacked refit; docs/results/choosing.md, 2026-12-25)
+  stats: true               # the step's statistics (mean, std, min, max, skewness, kurtosis per channel) beside the pool, learnt by the refit
+  rocket: 4000              # and about 4,000 random-convolution features (MiniRocket's kernels, causal: core/rocket.py), learnt by the refit (docs/results/choosing.md, 2026-12-25)
+  rocket_span: 0            # set by training (the training steps' median length, in samples): 0 in a config
   nyquist: false            # true: no band above a slower source's Nyquist (a robot-file rate_hz); DyRET's sources all run at the fused 100 Hz
   predictor_hidden: 0        # > 0: a pretrained predictor GRU runs first (semi-supervised; terrain train --predictor sets it)
   predictor_layers: 1        # the predictor GRU's layers
@@ -41,8 +43,8 @@ fit:
   device: auto              # auto (CUDA when present) | cpu | cuda
   augment_gain: 0.15        # sigma of a random log-normal gain per channel and example (0: off)
   ensemble: 1               # networks from seeds seed, seed + 1, ... merged into one (mean logits); 3 tied on inner folds at 3x the cost (docs/results/choosing.md)
-  head_refit: false         # true: the linear head fitted again to convergence after training (learning/headfit.py); 99.60 against 99.74 % on inner folds, so not taken (docs/results/choosing.md)
-  refit_inputs: all         # kernel: the refit as a kernel logistic regression (needs head_refit and net.prototypes, which this config does not take)
+  head_refit: true          # the head fitted again after training (learning/headfit.py)
+  refit_inputs: stacked     # as two ridge regressions (state, pool and kernel similarities; the random convolutions), mixed on grouped inner folds (docs/results/choosing.md, 2026-12-25)
   refit_shifts: 0           # n more refit rows per step read into its back-to-back successor (needs head_refit; config/vulpi.yaml takes 3)
   refit_cv_prototypes: all  # training: the refit's C folds without the held-out steps' own prototypes (needs head_refit and net.prototypes)
   retrain_all: false        # true: each network trained again on the training and validation steps for the epochs early stopping chose; a tie on inner folds, 99.74 both (docs/results/choosing.md)

@@ -53,9 +53,12 @@ def add(sub: Any) -> None:
         "--models",
         type=names,
         default=["rnn"],
-        help="comma-separated: rnn (the configured RNN), fft_svm, fft_mlp, stats_svm, psd_svm (default rnn)",
+        help="comma-separated: rnn (the configured RNN), fft_svm, fft_mlp, stats_svm, psd_svm, minirocket, "
+        "multirocket (aeon's, with a ridge classifier) (default rnn)",
     )
-    e.add_argument("--baselines", action="store_true", help="add every baseline (fft_svm, fft_mlp, stats_svm, psd_svm)")
+    e.add_argument(
+        "--baselines", action="store_true", help="add every baseline (fft_svm, fft_mlp, stats_svm, psd_svm, minirocket)"
+    )
     e.add_argument("--grid", choices=["paper"], help="add the paper's grid: GRU/LSTM x 50/100/350, L2, RNN+FCL")
     _add_evaluate_instead(e)
     add_config_options(

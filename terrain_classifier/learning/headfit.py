@@ -193,7 +193,7 @@ def refit_head(
 
 # fit.refit_inputs stacked: the ridge penalties tried, times the rows (on standardised columns), and
 # the kernel block's share of the mixed decision tried on the grouped inner folds
-RIDGE_GRID = tuple(10.0**k for k in range(-5, 1))
+RIDGE_GRID = tuple(10.0**k for k in range(-4, 3))
 MIX_GRID = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 

@@ -475,7 +475,13 @@ def _refitted(
     (``fit.head_refit``, learning/headfit.py), and the validation figure that stands."""
     cfg, split = exp.fit, data.split
     net, best, stages = model.net, model.best, model.stages
-    seen = np.concatenate(split) if cfg.retrain_all else split[0]  # the steps the network trained on
+    # the steps the head learns from: those the network trained on; the stacked refit reads every
+    # labelled step (its choices are made on its own grouped folds), so the validation figure that
+    # stands is the one before it
+    every = cfg.retrain_all or (cfg.head_refit and cfg.refit_inputs == "stacked")
+    seen = np.concatenate(split) if every else split[0]
+    if every and held_out is None:
+        held_out = best.monitor
     seen_x = [data.xs_np[i] for i in seen]
     if exp.net.stats or exp.net.rocket or (cfg.retrain_all and cfg.head_refit and exp.net.prototypes):  # for the refit
         net, proto_steps = for_refit(net, seen_x, cfg.seed, exp.net.stats, min(exp.net.prototypes, len(seen)),

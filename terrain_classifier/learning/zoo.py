@@ -1,10 +1,14 @@
-"""The model zoo of an evaluation: the configured RNN, the paper's grid, and the baselines on fixed
-features (FFT/PSD/statistics with an SVM or an MLP); each fits on training examples and predicts."""
+"""The model zoo of an evaluation: the configured RNN, the paper's grid, the baselines on fixed
+features (FFT/PSD/statistics with an SVM or an MLP) and the field's random-convolution classifiers
+(aeon's MiniRocket and MultiRocket with a ridge classifier, untuned, as their authors run them);
+each fits on training examples and predicts."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from typing import Any
+
+import numpy as np
 
 from ..data.datasets import Examples
 from .config import ExperimentConfig
@@ -16,8 +20,8 @@ class ModelChoice:
     """One model of a comparison: an RNN (its experiment config) or a baseline on fixed features."""
 
     name: str
-    kind: str  # "rnn", "svm", "mlp"
-    features: str = ""  # for svm/mlp: fft, psd, stats
+    kind: str  # "rnn", "svm", "mlp", "convolution"
+    features: str = ""  # for svm/mlp: fft, psd, stats; for convolution: minirocket, multirocket
     exp: ExperimentConfig | None = None  # for rnn
 
 
@@ -26,8 +30,12 @@ BASELINES = {
     "fft_mlp": ModelChoice("fft_mlp", "mlp", "fft"),
     "stats_svm": ModelChoice("stats_svm", "svm", "stats"),
     "psd_svm": ModelChoice("psd_svm", "svm", "psd"),
+    "minirocket": ModelChoice("minirocket", "convolution", "minirocket"),
 }
-MODEL_NAMES = ("rnn", *BASELINES)
+# models an evaluation runs only when named (--models): MultiRocket's features are 8 x MiniRocket's
+OPTIONAL = {"multirocket": ModelChoice("multirocket", "convolution", "multirocket")}
+MODEL_NAMES = ("rnn", *BASELINES, *OPTIONAL)
+CONVOLUTION_KERNELS = {"minirocket": 4000, "multirocket": 1000}  # aeon's n_kernels: ~4,000 and ~8,000 features
 
 
 def rnn_choice(exp: ExperimentConfig, name: str | None = None) -> ModelChoice:
@@ -58,7 +66,7 @@ def choose(
     if unknown:
         raise ValueError(f"unknown model {unknown[0]!r}; known: {', '.join(MODEL_NAMES)}")
     choices = paper_grid(exp) if grid == "paper" else []
-    choices += [rnn_choice(exp) if n == "rnn" else BASELINES[n] for n in names]
+    choices += [rnn_choice(exp) if n == "rnn" else (BASELINES | OPTIONAL)[n] for n in names]
     if baselines:
         choices += [b for b in BASELINES.values() if b not in choices]
     return choices
@@ -102,8 +110,41 @@ def fit_predict(
         for i, p in zip(readable, model.predict_proba([xs[i] for i in readable])):
             guess[i] = model.classes[int(p.argmax())]
         return guess, model
+    if choice.kind == "convolution":
+        return _convolution(choice, train, test, channels, seed), None
     from .features import feature_matrix
 
     clf = _classical(choice, seed)
     clf.fit(feature_matrix(train.columns(channels), choice.features), train.labels)
     return [str(p) for p in clf.predict(feature_matrix(test.columns(channels), choice.features))], None
+
+
+def _fixed_length(steps: list[np.ndarray], length: int) -> np.ndarray:
+    """Steps (T, C) as one (N, C, length) array, as aeon's transforms read them: each cut at
+    ``length`` samples or padded with its last sample (fixed windows pass unchanged)."""
+    out = np.empty((len(steps), steps[0].shape[1], length), dtype=np.float32)
+    for i, s in enumerate(steps):
+        cut = s[:length]
+        out[i] = np.pad(cut, ((0, length - len(cut)), (0, 0)), mode="edge").T
+    return out
+
+
+def _convolution(
+    choice: ModelChoice, train: Examples, test: Examples, channels: tuple[str, ...], seed: int
+) -> list[str]:
+    """aeon's MiniRocket or MultiRocket features of each step (steps of the training steps' median
+    length), standardised, then scikit-learn's RidgeClassifierCV over 10 penalties from 1e-3 to 1e3:
+    the classifier of the MiniRocket paper, nothing chosen per dataset."""
+    from aeon.transformations.collection.convolution_based import MiniRocket, MultiRocket
+    from sklearn.linear_model import RidgeClassifierCV
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    xs, ts = train.columns(channels), test.columns(channels)
+    length = max(9, int(np.median([len(x) for x in xs])))  # aeon's kernels need 9 samples
+    kind = MiniRocket if choice.features == "minirocket" else MultiRocket
+    transform = kind(n_kernels=CONVOLUTION_KERNELS[choice.features], random_state=seed)
+    a = transform.fit_transform(_fixed_length(xs, length))
+    clf = make_pipeline(StandardScaler(), RidgeClassifierCV(alphas=np.logspace(-3, 3, 10)))
+    clf.fit(a, train.labels)
+    return [str(p) for p in clf.predict(transform.transform(_fixed_length(ts, length)))]
