@@ -24,6 +24,7 @@ net:
   prototypes: 512           # and scores them through an RBF kernel against 512 training windows (a learnt weight per window and class); with l2 0.0003, chosen on inner validation folds (docs/results/choosing.md)
   stats: true               # the step's statistics (mean, std, min, max, skewness, kurtosis per channel) beside the pool, learnt by the refit; with fit.retrain_all, chosen on inner validation folds (docs/results/choosing.md)
   nyquist: true             # the wheels' bands above their 7.5 Hz Nyquist (15 Hz, held on the 50 Hz clock: husky.yaml's rate_hz) left out; with fit.refit_cv_prototypes training, chosen on inner validation folds (docs/results/choosing.md)
+  rocket: 0                 # no random-convolution features: this config's head is the kernel logistic refit (config/train.yaml, the default, takes them)
 fit:
   lr: 0.005
   batch_size: 32

@@ -187,7 +187,8 @@ def test_shipped_configs_read_and_round_trip() -> None:
     from terrain_classifier.resources import default_model_path
 
     shipped = load_model(default_model_path()).net.net  # the shipped model has the shipped config's network
-    assert replace(load_experiment(None).net, predictor_hidden=0) == shipped and shipped.frontend == "stft"
+    assert shipped.rocket_span > 0  # set by training: the training steps' median length
+    assert replace(load_experiment(None).net, rocket_span=shipped.rocket_span) == shipped and shipped.frontend == "stft"
 
 
 def load_experiment_from(d: dict) -> ExperimentConfig:

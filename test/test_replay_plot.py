@@ -30,3 +30,38 @@ def test_replay_plots_one_walk(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert _run(["replay", str(walk), "--plot", str(walk / "inside.png")]) == 2
     assert "lies inside the input" in capsys.readouterr().err
     assert not (tmp_path / "two.png").exists() and not (walk / "inside.png").exists()
+
+
+def test_replay_plot_writes_the_format_its_name_asks_for(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """SVG and PDF by the name's ending, as PNG; another ending refused before the replay."""
+    walk = simulate_walk(tmp_path / "walk", ["grass", "sand"], 2, seed=6)
+    svg, pdf = tmp_path / "walk.svg", tmp_path / "walk.pdf"
+    assert _run(["replay", str(walk), "--plot", str(svg)]) == 0
+    assert svg.read_text().lstrip().startswith("<?xml") and "<svg" in svg.read_text()[:2000]
+    assert _run(["replay", str(walk), "--plot", str(pdf)]) == 0
+    assert pdf.read_bytes()[:5] == b"%PDF-"
+    capsys.readouterr()
+    assert _run(["replay", str(walk), "--plot", str(tmp_path / "walk.jpg")]) == 2
+    err = capsys.readouterr()
+    assert "a figure is written as .png, .svg, .pdf" in err.err and "accuracy" not in err.out
+    assert not (tmp_path / "walk.jpg").exists()
+
+
+def test_replay_steps_only_cuts_a_robots_steps_without_a_model(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], small_dataset: Path
+) -> None:
+    """--steps-only prints each step the robot file cuts (no model read: a new robot has none yet),
+    with the robot recorded in labels.yaml or named; options that need a model are refused."""
+    bag = next(p for p in sorted(small_dataset.iterdir()) if p.is_dir())
+    assert _run(["replay", str(small_dataset), "--steps-only"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    rows = [line for line in out if " samples  " in line]
+    assert len(rows) >= 24 and out[-1].startswith(f"{len(rows)} steps of ")
+    assert "cut by robot dyret's segmentation (contact)" in out[-1]
+    assert _run(["replay", str(bag), "--steps-only", "--robot", "husky"]) == 0
+    captured = capsys.readouterr()
+    assert "missing topic /imu/data" in captured.err and "no step cut by robot husky" in captured.out
+    assert _run(["replay", str(bag), "--steps-only", "--json", str(tmp_path / "r.json")]) == 2
+    assert "--steps-only runs no model: --json needs one" in capsys.readouterr().err
+    assert _run(["replay", str(bag), "--robot", "husky"]) == 2
+    assert "--robot picks the robot file of --steps-only" in capsys.readouterr().err

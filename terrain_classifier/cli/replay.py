@@ -16,6 +16,17 @@ def add(sub: Any) -> None:
     r = sub.add_parser("replay", help="run bags through the node's pipeline offline, one line per step")
     r.add_argument("bags", nargs="+", help="bags, or folders of bags (labels.yaml or label topic give the truth)")
     r.add_argument("--model", help="model file (default: the shipped model)")
+    r.add_argument(
+        "--steps-only",
+        action="store_true",
+        help="no model: print the steps the robot file cuts from the bags (start, end, samples, terrain) and what "
+        "was skipped, to check a new robot's segmentation before anything is trained",
+    )
+    r.add_argument(
+        "--robot",
+        metavar="NAME|FILE",
+        help="with --steps-only: the robot file that cuts the steps (default: the robot recorded with the data)",
+    )
     r.add_argument("--min-confidence", type=probability, default=0.0, help="below it the class is 'unknown'")
     r.add_argument(
         "--switch-probability",
@@ -35,7 +46,8 @@ def add(sub: Any) -> None:
         "--plot",
         type=out_file,
         metavar="FILE.png",
-        help="one bag: its signals, the truth, each step's class and the estimate on one time axis (needs matplotlib)",
+        help="one bag: its signals, the truth, each step's class and the estimate on one time axis, as PNG, SVG or "
+        "PDF by the name's ending (needs matplotlib)",
     )
     r.add_argument(
         "--out",
@@ -51,8 +63,14 @@ def run(args: argparse.Namespace) -> int:
     from ..core.properties import load_properties
     from ..replay import format_step, replay
 
+    if args.steps_only:
+        return _steps_only(args)
+    if args.robot:
+        raise ValueError("--robot picks the robot file of --steps-only; a replay reads the model's robot")
     model = _model(args.model)
     table = load_properties(args.properties) if args.properties else None  # its rows checked by the pipeline
+    if args.plot:
+        _plot_format(args.plot)
     bag = _plot_bag(args.bags) if args.plot else None
     source = _annotated_bag(args.bags, args.out) if args.out else None
     report = replay(model, args.bags, args.min_confidence, args.switch_probability, table)
@@ -133,6 +151,12 @@ def _plot_bag(bags: list[str]) -> Path:
     return bag
 
 
+def _plot_format(path: str) -> None:
+    from ..learning.figures import figure_format
+
+    figure_format(path)
+
+
 def _annotated_bag(bags: list[str], out: str) -> Path:
     """The one recording --out copies, checked before the replay: a bag of its own, without node
     results on the topics the copy adds."""
@@ -153,3 +177,34 @@ def _plot(path: str, bag: Path, model: Any, report: Any) -> Path:
 
     stamps, samples, _ = fuse_bag(bag, model.spec)
     return replay_png(path, str(bag), stamps, samples, model.spec.channels, report.steps, list(model.classes))
+
+
+def _steps_only(args: argparse.Namespace) -> int:
+    """The steps the robot's segmentation cuts from the bags, as training reads them: no model."""
+    from ..data.bags import recorded_robot
+    from ..data.datasets import load_steps
+    from ..learning.config import load_experiment
+
+    taken = [flag for flag, given in (("--model", args.model), ("--json", args.json), ("--plot", args.plot),
+                                      ("--out", args.out), ("--properties", args.properties)) if given]  # fmt: skip
+    if taken:
+        raise ValueError(f"--steps-only runs no model: {', '.join(taken)} needs one")
+    robot = args.robot or recorded_robot(args.bags)
+    if robot is None:
+        raise ValueError("--steps-only needs the robot file that cuts the steps: --robot NAME|FILE")
+    exp = load_experiment(None, [f"data.robot={robot}"])  # its robot file's spec and segmentation
+    steps = load_steps(args.bags, exp.spec, exp.segmentation, exp.data.label_topic, require_labels=False)
+    for (start, end), x, label, bag in zip(steps.spans, steps.x, steps.labels, steps.recordings):
+        print(f"{Path(bag).name}  {start:.3f}-{end:.3f} s  {end - start:6.3f} s  {len(x):5d} samples  {label or '-'}")
+    for line in steps.report.summary():
+        print(line, file=sys.stderr)
+    for bag, why in steps.report.skipped_bags.items():
+        print(f"skipped {bag}: {why}", file=sys.stderr)
+    lengths = [len(x) for x in steps.x]
+    if lengths:
+        median = sorted(lengths)[len(lengths) // 2]
+        print(f"{len(lengths)} steps of {min(lengths)} to {max(lengths)} samples (median {median}) cut by robot "
+              f"{exp.spec.robot}'s segmentation ({exp.segmentation.mode})")  # fmt: skip
+    else:
+        print(f"no step cut by robot {exp.spec.robot}'s segmentation: see the skipped steps and bags above")
+    return 0

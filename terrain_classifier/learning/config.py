@@ -88,7 +88,8 @@ class FitConfig:
     head_refit: bool = False
     # what the refit reads: all (the state, the pooled features and the kernel similarities, each
     # standardised) or kernel (the raw kernel similarities and the state at a small scale: a kernel
-    # logistic regression with the GRU's state beside it; needs net.prototypes; learning/headfit.py)
+    # logistic regression with the GRU's state beside it; needs net.prototypes) or stacked (two ridge
+    # regressions, the kernel block and net.rocket's, mixed on grouped inner folds; learning/headfit.py)
     refit_inputs: RefitInputs = "all"
     # the refit's rows: each labelled step and, where it has a back-to-back successor of its class (a
     # wheeled robot's fixed windows), n more reads of it shifted into that successor (learning/headfit.py)

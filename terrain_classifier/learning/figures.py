@@ -25,12 +25,25 @@ def _pyplot() -> Any:
     return plt
 
 
+FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}  # a figure's file name ending -> matplotlib's format
+
+
+def figure_format(path: str | Path) -> str:
+    """The format a figure's file name asks for, or ValueError naming the ones there are."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in FORMATS:
+        raise ValueError(f"{path}: a figure is written as {', '.join(FORMATS)} (the name's ending), not {suffix!r}")
+    return FORMATS[suffix]
+
+
 def _save(fig: Any, path: str | Path) -> None:
-    """A figure to a PNG file, atomically (a failing plot leaves no half-written file)."""
+    """A figure to a file of the format its name ends in (PNG elsewhere), atomically (a failing plot
+    leaves no half-written file)."""
     from ..files import write_atomic
 
+    kind = FORMATS.get(Path(path).suffix.lower(), "png")
     try:
-        write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=110))
+        write_atomic(path, lambda f: fig.savefig(f, format=kind, dpi=110))
     finally:
         _pyplot().close(fig)
 
@@ -135,8 +148,8 @@ def replay_png(path: str | Path, bag: str, stamps: np.ndarray, samples: np.ndarr
     t0 = float(stamps[0]) if len(stamps) else 0.0
     fig, (sig, cls, prob) = plt.subplots(3, 1, figsize=(11, 7), sharex=True, height_ratios=(3, 1.4, 1.2))
     z = (samples - np.nanmean(samples, 0)) / np.where(np.nanstd(samples, 0) > 0, np.nanstd(samples, 0), 1.0)
-    for k, name in enumerate(channels):
-        sig.plot(stamps - t0, z[:, k] + 4 * k, lw=0.5)
+    for k, name in enumerate(channels):  # in greys: the colours are the classes'
+        sig.plot(stamps - t0, z[:, k] + 4 * k, lw=0.5, color=("0.1", "0.45")[k % 2])
         sig.text(0, 4 * k, name, fontsize=6, va="center", ha="right")
     sig.set_yticks([])
     sig.set_title(f"{bag}: signals (standardised)")
