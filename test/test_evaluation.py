@@ -266,3 +266,50 @@ def test_paired_comparison_counts_tests_and_resamples_groups() -> None:
     perfect = _outcomes([[True] * 60, [True] * 60])  # right everywhere: the interval is the figure itself
     assert accuracy_interval(perfect, folds, [f"g{i}" for i in range(120)])["ci95"] == [1.0, 1.0]
     assert accuracy_interval(perfect, folds, ["one"] * 120)["ci95"] is None  # one group: nothing to resample
+
+
+def _split_by_recording(data: Path, out: Path) -> tuple[Path, Path]:
+    """DATA's bags in two folders (symbolic links, each with its part of labels.yaml): a quarter held out."""
+    import yaml
+
+    labels = yaml.safe_load((data / "labels.yaml").read_text())
+    names = sorted(labels["labels"])
+    parts = {"train": [n for i, n in enumerate(names) if i % 4], "test": [n for i, n in enumerate(names) if not i % 4]}
+    for side, chosen in parts.items():
+        (out / side).mkdir(parents=True)
+        for n in chosen:
+            (out / side / n).symlink_to(data / n)
+        part = {**labels, "labels": {n: labels["labels"][n] for n in chosen}}
+        (out / side / "labels.yaml").write_text(yaml.safe_dump(part))
+    return out / "train", out / "test"
+
+
+def test_evaluate_on_held_out_recordings_is_train_then_replay(
+    small_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--test trains on DATA and scores TEST's recordings: the same classes, step by step, as
+    `terrain train DATA` then `terrain replay TEST --json`; a recording in both, or a copy of one, is
+    refused before anything trains."""
+    train, test = _split_by_recording(small_dataset, tmp_path / "split")
+    short = ["--set", "fit.max_epochs=3", "--set", "net.rocket=300"]
+    ev = tmp_path / "eval.json"
+    assert main(["evaluate", str(train), "--test", str(test), "--models", "rnn,psd_svm", "--json", str(ev),
+                 "--quiet", *short]) == 0  # fmt: skip
+    out = capsys.readouterr().out
+    assert "held out: trained on 72 examples of DATA, tested on 24 of TEST" in out and "minus gru48" in out
+    d = json.loads(ev.read_text())
+    rnn = d["models"]["gru48"]
+    assert d["protocol"]["folds"] == 1 and np.array(rnn["confusion"]).sum() == 24
+    model = tmp_path / "m.safetensors"
+    assert main(["train", str(train), "--out", str(model), "--quiet", *short]) == 0
+    rj = tmp_path / "replay.json"
+    assert main(["replay", str(test), "--model", str(model), "--json", str(rj)]) == 0
+    steps = [s for s in json.loads(rj.read_text())["steps"] if s["truth"]]
+    assert len(steps) == 24
+    by_replay = np.mean([max(s["probabilities"], key=s["probabilities"].get) == s["truth"] for s in steps])
+    assert by_replay == pytest.approx(rnn["pooled_accuracy"])
+    copy = tmp_path / "copy"
+    shutil.copytree(next(p for p in sorted(train.iterdir()) if p.is_dir()).resolve(), copy)  # a copy of a bag
+    capsys.readouterr()
+    assert main(["evaluate", str(train), "--test", str(copy), "--quiet"]) == 2
+    assert "a recording is trained on or tested on, never both" in capsys.readouterr().err

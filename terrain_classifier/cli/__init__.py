@@ -16,6 +16,7 @@ from . import convert, evaluate, import_, info, label, play, pretrain, replay, s
 # the options that name what a command reads and what it writes (the output guard compares them)
 INPUT_OPTIONS = (
     "data", "bags", "bag", "src", "model", "config", "robot", "predictor", "columns", "walks", "novelty", "properties",
+    "test",
 )  # fmt: skip
 OUTPUT_OPTIONS = ("out", "json", "report", "cache", "plot")
 
