@@ -123,3 +123,23 @@ def test_a_trial_behind_the_median_stops_after_its_first_fold(
     assert [t.state.name for t in trials] == ["COMPLETE"] * 4 + ["PRUNED"]
     assert trials[4].user_attrs["folds"] == [0.1] and len(calls) == 13  # one fold of the fifth, not three
     assert "mean held-out accuracy 90.00 %" in out.read_text()
+
+
+def test_tune_with_test_reports_the_chosen_config_on_recordings_it_never_read(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--test: the study reads DATA alone; then the chosen config and its base are trained on DATA and
+    scored on TEST, the figure to report. A TEST recording that is in DATA is refused before the study."""
+    data, test = tmp_path / "data", tmp_path / "test"
+    simulate_dataset(data, terrains=["grass", "sand"], speeds=[5], trials=3, steps=4, seed=21, progress=False)
+    simulate_dataset(test, terrains=["grass", "sand"], speeds=[5], trials=1, steps=4, seed=22, progress=False)
+    out = tmp_path / "mine.yaml"
+    assert _run(["tune", str(data), "--trials", "1", "--out", str(out), "--test", str(test), *QUICK]) == 0
+    printed = capsys.readouterr().out
+    assert "on TEST (8 steps of recordings the study never read), trained on DATA:" in printed
+    assert "tuned" in printed and "base (train.yaml)" in printed and "minus tuned" in printed
+    assert "--test TEST" in out.read_text()  # the written config says how to report it
+    bag = next(p for p in sorted(data.iterdir()) if p.is_dir())
+    again = tmp_path / "again.yaml"
+    assert _run(["tune", str(data), "--trials", "1", "--out", str(again), "--test", str(bag), *QUICK]) == 2
+    assert "never both" in capsys.readouterr().err and not again.exists()

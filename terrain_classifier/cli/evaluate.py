@@ -115,7 +115,11 @@ def _kfold(args: argparse.Namespace, exp, choices, ray, cache) -> int:
 
     seed = exp.fit.seed  # --seed: the training seed, and with --protocol partition the fold seed too
     if args.test:
-        examples, folds = _held_out(args, exp)
+        from ..learning.crossval import held_out
+
+        if args.protocol != "grouped":
+            raise ValueError("--test scores whole recordings: it goes with --protocol grouped")
+        examples, folds = held_out(args.data, args.test, exp)
         folds_seed = seed
         report_skips(examples.report)
         print(f"held out: trained on {len(folds[0][0])} examples of DATA, tested on {len(folds[0][1])} of TEST")
@@ -165,43 +169,6 @@ def _kfold(args: argparse.Namespace, exp, choices, ray, cache) -> int:
             if c.kind == "rnn" and outcomes[c.name] and outcomes[c.name][-1].model is None:
                 print(f"no PCA figure for {c.name}: its last fold came from the cache, which keeps no model")
     return run_status(run)
-
-
-def _recording_key(bag: str | Path) -> tuple[Any, ...]:
-    """What makes two bags one recording: the same folder, or the same files of the same sizes (a copy)."""
-    path = Path(bag).resolve()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    return tuple((p.name, p.stat().st_size) for p in files)
-
-
-def _held_out(args: argparse.Namespace, exp) -> tuple[Any, list[tuple[Any, Any]]]:
-    """--test: DATA's steps then TEST's, as the node cuts them, and the one split between them; a
-    recording in both (the same bag, or a copy of it) is refused before anything is trained."""
-    import numpy as np
-
-    from ..data.bags import find_bags
-    from ..data.datasets import load_steps, merge_examples
-
-    if args.protocol != "grouped":
-        raise ValueError("--test scores whole recordings: it goes with --protocol grouped")
-    train_bags = {_recording_key(b): b for b, _ in find_bags(args.data)}
-    both = [(b, train_bags[_recording_key(b)]) for b, _ in find_bags(args.test) if _recording_key(b) in train_bags]
-    if both:
-        bag, other = both[0]
-        raise ValueError(
-            f"--test {bag} is recording {other} of DATA ({len(both)} recording(s) in both): a recording is trained "
-            "on or tested on, never both"
-        )
-    train = load_steps(args.data, exp.spec, exp.segmentation, exp.data.label_topic)
-    test = load_steps(args.test, exp.spec, exp.segmentation, exp.data.label_topic)
-    for part, what in ((train, "DATA"), (test, "TEST")):
-        if not len(part):
-            raise ValueError(f"{what} gives no labelled step ({part.summary()})")
-    lacking = sorted(set(test.classes) - set(train.classes))
-    if lacking:
-        raise ValueError(f"TEST holds {', '.join(lacking)}, which DATA has no step of: no model could name it")
-    examples = merge_examples(exp.spec.channels, [train, test])
-    return examples, [(np.arange(len(train)), np.arange(len(train), len(examples)))]
 
 
 def _estimate_and_novelty(args: argparse.Namespace, exp) -> int:

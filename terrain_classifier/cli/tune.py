@@ -39,6 +39,13 @@ def add(sub: Any) -> None:
     t.add_argument(
         "--ray", nargs="?", const="local", metavar="ADDRESS", help="run each trial's folds as Ray tasks, side by side"
     )
+    t.add_argument(
+        "--test",
+        nargs="+",
+        metavar="TEST",
+        help="recordings the study never reads: after it, the chosen config and its base are trained on DATA and "
+        "scored on these (the figure to report for the tuned config); a recording in DATA too is refused",
+    )
     runs(t, run, quiet=True)
 
 
@@ -66,6 +73,10 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--config: terrain tune starts from a YAML config (the output names it as its base)")
     exp = experiment(args)  # the base config with --robot and --set, checked before a bag is read
     base = _base_path(args)
+    if args.test:
+        from ..learning.crossval import check_apart
+
+        check_apart(args.data, args.test)
     fixed = overrides(args) + ([f"data.robot={args.robot}"] if args.robot else [])
     examples = load_protocol(args.data, exp, "grouped", args.folds)
     report_load(examples)
@@ -82,4 +93,24 @@ def run(args: argparse.Namespace) -> int:
         keys = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in t.params.items())
         print(f"  {100 * (t.value or 0):6.2f} %  trial {t.number}: {keys}")
     print(f"wrote {args.out}")
+    if args.test:
+        _report_on_test(args, exp, base, fixed)
     return 0
+
+
+def _report_on_test(args: argparse.Namespace, exp: Any, base: Path, fixed: list[str]) -> None:
+    """The tuned config and its base, each trained on DATA and scored on TEST's recordings, which
+    the study never read: the tuned config's figure to report, beside the one it would replace."""
+    from ..learning.compare import against_reference, format_paired
+    from ..learning.config import experiment_for
+    from ..learning.crossval import cross_validate, held_out
+    from ..learning.tables import format_table
+    from ..learning.zoo import rnn_choice
+
+    tuned = experiment_for(args.data, args.out, fixed)
+    examples, split = held_out(args.data, args.test, exp)
+    choices = [rnn_choice(tuned, "tuned"), rnn_choice(exp, f"base ({base.name})")]
+    print(f"on TEST ({len(split[0][1])} steps of recordings the study never read), trained on DATA:")
+    figures, outcomes, _ = cross_validate(choices, examples, split, exp.channels, exp.fit.seed, progress=False)
+    print(format_table(figures))
+    print(format_paired(against_reference(outcomes, "tuned", split, examples.groups, exp.fit.seed)))

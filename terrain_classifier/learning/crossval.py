@@ -115,6 +115,44 @@ def _load_chunks(n: int, ray: RaySettings | None) -> int:
     return min(n, 4 * ray_slots(ray))
 
 
+def _recording_key(bag: str | Path) -> tuple[Any, ...]:
+    """What makes two bags one recording: the same folder, or the same files of the same sizes (a copy)."""
+    path = Path(bag).resolve()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    return tuple((p.name, p.stat().st_size) for p in files)
+
+
+def check_apart(data: list[str | Path], test: list[str | Path]) -> None:
+    """A recording is trained on or tested on, never both: ValueError naming the first in both (the
+    same bag, or a copy of its files)."""
+    train_bags = {_recording_key(b): b for b, _ in find_bags(list(data))}
+    both = [(b, train_bags[_recording_key(b)]) for b, _ in find_bags(list(test)) if _recording_key(b) in train_bags]
+    if both:
+        bag, other = both[0]
+        raise ValueError(
+            f"--test {bag} is recording {other} of DATA ({len(both)} recording(s) in both): a recording is trained "
+            "on or tested on, never both"
+        )
+
+
+def held_out(
+    data: list[str | Path], test_bags: list[str | Path], exp: ExperimentConfig
+) -> tuple[Examples, list[tuple[np.ndarray, np.ndarray]]]:
+    """DATA's steps then TEST's, as the node cuts them, and the one split between them (``terrain
+    evaluate --test``, ``terrain tune --test``); checked apart (:func:`check_apart`) first."""
+    check_apart(data, test_bags)
+    train = load_steps(list(data), exp.spec, exp.segmentation, exp.data.label_topic)
+    test = load_steps(list(test_bags), exp.spec, exp.segmentation, exp.data.label_topic)
+    for part, what in ((train, "DATA"), (test, "TEST")):
+        if not len(part):
+            raise ValueError(f"{what} gives no labelled step ({part.summary()})")
+    lacking = sorted(set(test.classes) - set(train.classes))
+    if lacking:
+        raise ValueError(f"TEST holds {', '.join(lacking)}, which DATA has no step of: no model could name it")
+    examples = merge_examples(exp.spec.channels, [train, test])
+    return examples, [(np.arange(len(train)), np.arange(len(train), len(examples)))]
+
+
 def fold_seed(protocol: str, seed: int | None, exp: ExperimentConfig) -> int:
     """The seed of the folds: the published protocol's fixed seed unless one is given."""
     if seed is not None:

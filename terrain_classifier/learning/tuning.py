@@ -252,8 +252,9 @@ def write_config(
         f"# (Optuna's TPE over {len(SPACE)} keys: {', '.join(k.split('.')[1] for k, _, _ in SPACE)}),",
         f"# scored on {folds} grouped inner folds of the training data only (whole recordings held out):",
         f"# mean held-out accuracy {100 * (best.value or 0):.2f} %{spread}.",
-        "# A difference from the base inside the folds' spread is a tie: evaluate before trusting it",
-        f"# (terrain evaluate DATA --config {out.name}). Robot: {base_exp.data.robot}.",
+        "# A difference from the base inside the folds' spread is a tie. Its figure to report comes from recordings",
+        f"# the study never read: terrain evaluate DATA --config {out.name} --test TEST (or terrain tune --test TEST).",
+        f"# Robot: {base_exp.data.robot}.",
         f"base: {base}",
     ]
     keys: dict[str, Any] = {}
