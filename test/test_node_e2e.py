@@ -467,29 +467,70 @@ def test_a_remapped_input_is_looked_up_and_reported_by_its_new_name() -> None:
         rclpy.try_shutdown(context=other)
 
 
-@pytest.mark.parametrize("signame, after_s", [("SIGTERM", 8.0), ("SIGINT", 1.0)])
-def test_terrain_play_stops_cleanly_on_a_signal(tmp_path: Path, signame: str, after_s: float) -> None:
-    """`terrain play` stopped by SIGTERM (as a launch file or a supervisor stops it) in its publishing
-    loop, or by Ctrl-C while it waits for subscribers, exits 0 at once, saying how far it got, without
-    a traceback; it used to die in publish() on the context rclpy's handler had shut down."""
+def _play(walk: Path) -> subprocess.Popen:
+    """`terrain play` through its console entry (its signal handler from the first line)."""
+    from terrain_classifier.ros.live import local_dds_env
+
+    entry = "from terrain_classifier.interrupt import terrain; terrain()"
+    cmd = [sys.executable, "-c", entry, "play", str(walk), "--rate", "1"]
+    return subprocess.Popen(cmd, env=local_dds_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _stops(proc: subprocess.Popen, signame: str) -> tuple[str, str]:
     import signal
     import time
 
-    from terrain_classifier.ros.live import local_dds_env
-
-    walk = simulate_walk(tmp_path / "walk", ["grass"], 8, speed=5, seed=9)
-    cmd = [sys.executable, "-m", "terrain_classifier.cli", "play", str(walk), "--rate", "1"]
-    proc = subprocess.Popen(cmd, env=local_dds_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(after_s)  # 8 s: past its wait for subscribers (5 s, none come), into the publishing loop
-    assert proc.poll() is None, proc.communicate()
     proc.send_signal(getattr(signal, signame))
     sent = time.monotonic()
     out, err = proc.communicate(timeout=20)
-    took = time.monotonic() - sent
-    assert proc.returncode == 0 and "Traceback" not in err, err
-    assert out.startswith("stopped after ") and took < 5.0, (out, took)
-    if after_s < 5.0:
-        assert out.startswith("stopped after 0 messages"), out
+    assert time.monotonic() - sent < 5.0 and "Traceback" not in err, err
+    return out, err
+
+
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_terrain_play_stops_cleanly_on_a_signal(tmp_path: Path, signame: str) -> None:
+    """`terrain play` stopped at any moment exits at once without a traceback: while it imports
+    (a line and exit 130), while it waits for subscribers, and in its publishing loop (exit 0, saying
+    how far it got: it used to die in publish() on the context rclpy's handler had shut down). The
+    test waits for what the process prints or publishes, never for a fixed time."""
+    import signal
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import Imu
+
+    from terrain_classifier.ros.live import use_local_dds
+
+    walk = simulate_walk(tmp_path / "walk", ["grass"], 8, speed=5, seed=9)
+    early = _play(walk)  # at once: the interpreter is starting or importing
+    out, err = _stops(early, signame)
+    lines = err.strip().splitlines()
+    assert (
+        (early.returncode == -getattr(signal, signame) and not out and not err)  # before Python's own handler
+        or (early.returncode == 130 and lines[-1:] in (["terrain: interrupted"], ["terrain play: interrupted"]))
+        or (early.returncode == 0 and out.startswith("stopped after 0 messages"))
+    ), (early.returncode, out, err)
+    waiting = _play(walk)
+    assert "waiting up to 5 s for subscribers" in waiting.stderr.readline()
+    out, _ = _stops(waiting, signame)
+    assert waiting.returncode == 0 and out.startswith("stopped after 0 messages"), out
+    use_local_dds()  # this process's rclpy on the children's domain
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("play_listener", context=context)
+        got: list[bytes] = []
+        node.create_subscription(Imu, "/dyret/sensor/imu", got.append, 100, raw=True)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        playing = _play(walk)
+        while not got and playing.poll() is None:  # its first message: it is in the publishing loop
+            executor.spin_once(timeout_sec=0.1)
+        out, _ = _stops(playing, signame)
+        assert playing.returncode == 0 and out.startswith("stopped after "), out
+        assert not out.startswith("stopped after 0 "), out
+    finally:
+        rclpy.try_shutdown(context=context)
 
 
 @pytest.mark.parametrize(

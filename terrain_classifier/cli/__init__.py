@@ -11,6 +11,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..files import overwrite_problem
+from ..interrupt import EXIT, Interrupted
 from . import convert, evaluate, import_, info, label, play, pretrain, replay, simulate, train, tune
 
 # the options that name what a command reads and what it writes (the output guard compares them)
@@ -83,6 +84,6 @@ def main(argv: list[str] | None = None) -> int:
     except (BagError, ModelFileError, ValueError, OSError) as e:  # OSError: a full disk, a folder gone
         print(f"terrain {args.command}: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Interrupted):
         print(f"terrain {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT

@@ -1,7 +1,5 @@
-"""``python -m terrain_classifier.cli``: the ``terrain`` command."""
+"""``python -m terrain_classifier.cli``: the ``terrain`` command (its signal handler first)."""
 
-import sys
+from ..interrupt import terrain
 
-from . import main
-
-sys.exit(main())
+terrain()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from .common import play_rate
@@ -35,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
     sent = 0
     try:
         node = rclpy.create_node("terrain_player")
+        print(f"playing {args.bag} (waiting up to 5 s for subscribers)", file=sys.stderr, flush=True)
         sent = play(node, args.bag, rate=args.rate, clock=args.clock)
     except Exception:
         if rclpy.ok() and not signalled():

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..data.datasets import Examples
+from ..interrupt import Interrupted
 from .config import ConfigError, apply_overrides, read_config_file, validate
 
 # (key, kind, choices or bounds): what the sampler varies; everything else is the base's
@@ -151,6 +152,7 @@ def tune(
     if held is None:
         study.set_user_attr("setting", setting)
     done_before = len(study.trials)
+    started = time.monotonic()
 
     def objective(trial: Any) -> float:
         params = suggest(trial)
@@ -162,6 +164,9 @@ def tune(
         scores: list[float] = []
         if ray is None:
             for i, (train, test) in enumerate(inner):
+                if budget_s is not None and time.monotonic() - started > budget_s:  # a running trial is cut too
+                    trial.set_user_attr("cut", f"the budget ({budget_s:.0f} s) was spent after {i} of its folds")
+                    raise optuna.TrialPruned("budget spent")
                 scores.append(fold_accuracy(exp, examples, train, test, base_exp.fit.seed))
                 trial.set_user_attr("folds", scores)
                 trial.report(float(np.mean(scores)), i)
@@ -174,13 +179,18 @@ def tune(
                 trial.report(float(np.mean(scores[: i + 1])), i)
         return float(np.mean(scores))
 
-    started = time.monotonic()
     wanted = None if trials is None else max(0, trials - done_before)
     if wanted != 0:
-        study.optimize(
-            objective, n_trials=wanted, timeout=budget_s, show_progress_bar=progress,
-            catch=(RuntimeError, ValueError),
-        )  # fmt: skip
+        try:
+            study.optimize(
+                objective, n_trials=wanted, timeout=budget_s, show_progress_bar=progress,
+                catch=(RuntimeError, ValueError),
+            )  # fmt: skip
+        except Interrupted:  # Ctrl-C: the trial it cut is told failed, so the journal resumes cleanly
+            for t in study.get_trials(deep=False, states=(optuna.trial.TrialState.RUNNING,)):
+                if t.number >= done_before:
+                    study.tell(t.number, state=optuna.trial.TrialState.FAIL)
+            raise
     every = [_trial(t) for t in study.trials]
     complete = [t for t in every if t.state == "COMPLETE"]
     if not complete:

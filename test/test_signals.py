@@ -1,0 +1,65 @@
+"""Ctrl-C stops any command: the handler raises terrain_classifier.interrupt.Interrupted, which no
+library's ``except KeyboardInterrupt`` swallows (scikit-learn's MLP took a Ctrl-C as "stop training"
+and the evaluation went on), and the CLI ends on it in one line, exit 130."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from terrain_classifier import interrupt
+from terrain_classifier.cli import main
+
+
+def _fit_until_alarm(handler) -> float:
+    """An MLP fit that would take minutes, with SIGALRM (standing in for SIGINT) after 0.3 s going to
+    ``handler``; returns the seconds until the fit ended or raised."""
+    from sklearn.neural_network import MLPClassifier
+
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=(3000, 40)), rng.integers(0, 3, 3000)
+    mlp = MLPClassifier((256, 256), max_iter=100_000, tol=0.0, n_iter_no_change=100_000, random_state=0)
+    previous = signal.signal(signal.SIGALRM, handler)
+    started = time.monotonic()
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.3)
+        mlp.fit(x, y)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+    return time.monotonic() - started
+
+
+def test_a_signal_stops_a_scikit_learn_fit_that_swallows_keyboard_interrupt() -> None:
+    def keyboard(signum, frame):
+        raise KeyboardInterrupt
+
+    with pytest.warns(UserWarning, match="Training interrupted by user"):
+        _fit_until_alarm(keyboard)  # scikit-learn catches it, stops training and returns: the run went on
+    with pytest.raises(interrupt.Interrupted):
+        _fit_until_alarm(interrupt._raise)
+
+
+def test_the_cli_ends_on_a_signal_in_one_line(capsys: pytest.CaptureFixture[str], monkeypatch) -> None:
+    """A signal in the middle of a command (here raised by the command itself) is one line, exit 130."""
+    import argparse
+
+    import terrain_classifier.cli as cli
+
+    def stopped(args: argparse.Namespace) -> int:
+        raise interrupt.Interrupted("SIGINT")
+
+    original = cli.build_parser
+
+    def stopping() -> argparse.ArgumentParser:
+        p = original()
+        verbs = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+        verbs.choices["simulate"].set_defaults(func=stopped)
+        return p
+
+    monkeypatch.setattr(cli, "build_parser", stopping)
+    assert main(["simulate", "--out", "/tmp/never-written"]) == interrupt.EXIT
+    assert capsys.readouterr().err.strip().splitlines() == ["terrain simulate: interrupted"]
