@@ -65,3 +65,10 @@ def test_replay_steps_only_cuts_a_robots_steps_without_a_model(
     assert "--steps-only runs no model: --json needs one" in capsys.readouterr().err
     assert _run(["replay", str(bag), "--robot", "husky"]) == 2
     assert "--robot picks the robot file of --steps-only" in capsys.readouterr().err
+    globbed = [str(p) for p in sorted(small_dataset.iterdir())]  # TEST/*: the bags and labels.yaml
+    assert str(small_dataset / "labels.yaml") in globbed
+    assert _run(["replay", *globbed, "--steps-only"]) == 0
+    captured = capsys.readouterr()
+    assert "labels.yaml is not a bag; the labels beside each bag are read with it" in captured.err
+    assert captured.out.splitlines()[-1] == out[-1]  # the same steps, with their terrains
+    assert "  -" not in captured.out

@@ -374,3 +374,33 @@ def test_terrain_info_checks_a_robot_file_or_an_experiment_config(
     assert len(err.strip().splitlines()) == 1 and "sample_rate_hz" in err
     assert main(["info", str(tmp_path / "missing.yaml")]) == 2
     assert "missing.yaml: no such file" in capsys.readouterr().err
+
+
+def test_csv_import_reports_each_recordings_rate_and_gaps(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Each recording's clock as measured: its rate and, where it has them, its gaps (count and the
+    longest), so a hole in a log is named at import, not found as dropped samples in training."""
+    robot = tmp_path / "quad.yaml"
+    robot.write_text(yaml.safe_dump(QUAD, sort_keys=False))
+    cols = tmp_path / "columns.yaml"
+    cols.write_text(yaml.safe_dump({**COLUMNS, "label": {"folder": True}}))
+    logs = tmp_path / "logs"
+    _write_log(logs / "grass" / "whole.csv", ["grass"] * 3, 3, False)
+    holed = logs / "grass" / "holed.csv"
+    _write_log(holed, ["grass"] * 3, 4, False)
+    lines = holed.read_text().splitlines()
+    head, rows = lines[0], lines[1:]
+    t = head.split(",").index(COLUMNS["time"])
+    cut = [r for i, r in enumerate(rows) if not 100 <= i < 150]  # 50 rows missing: a hole
+    shifted = []  # and later rows 9 s later (a logger that stopped)
+    for i, r in enumerate(cut):
+        cells = r.split(",")
+        if i >= 250:
+            cells[t] = str(float(cells[t]) + 9000.0)
+        shifted.append(",".join(cells))
+    holed.write_text("\n".join([head, *shifted]) + "\n")
+    out = tmp_path / "bags"
+    assert main(["import", "csv", str(logs), "--robot", str(robot), "--columns", str(cols), "--out", str(out)]) == 0
+    printed = {line.split(":")[0]: line for line in capsys.readouterr().out.splitlines() if ":" in line}
+    rate = QUAD["sample_rate_hz"]
+    assert f"Hz measured (robot file: {rate:g} Hz)" in printed["grass_whole"] and "no gap" in printed["grass_whole"]
+    assert "2 gap(s)" in printed["grass_holed"] and "the longest 9" in printed["grass_holed"]

@@ -45,7 +45,10 @@ def run(args: argparse.Namespace) -> int:
     if args.dataset == "csv":
         from ..data.importers.csvlogs import import_csv
 
-        paths = import_csv(args.src, args.robot, args.columns, args.out, args.storage, args.label_topic)
+        report: list[str] = []
+        paths = import_csv(args.src, args.robot, args.columns, args.out, args.storage, args.label_topic, report)
+        for line in report:  # each recording's clock: its measured rate and its gaps
+            print(line)
     elif args.dataset == "qcat":
         paths = import_qcat(args.src, args.out, args.storage)
     else:

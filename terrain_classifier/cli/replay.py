@@ -63,6 +63,10 @@ def run(args: argparse.Namespace) -> int:
     from ..core.properties import load_properties
     from ..replay import format_step, replay
 
+    labels = [b for b in args.bags if Path(b).name == "labels.yaml" and Path(b).is_file()]
+    if labels and len(labels) < len(args.bags):  # TEST/*: the folder's labels are read beside its bags
+        print(f"note: {labels[0]} is not a bag; the labels beside each bag are read with it", file=sys.stderr)
+        args.bags = [b for b in args.bags if b not in labels]
     if args.steps_only:
         return _steps_only(args)
     if args.robot:

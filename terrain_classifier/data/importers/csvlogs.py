@@ -209,6 +209,26 @@ def _file_labels(src: Path, name: str) -> dict[str, str]:
     return {r[0].strip(): r[1].strip() for r in rows}
 
 
+def timing(log: Log, robot: Robot) -> str:
+    """A log's clock as measured: the clock source's rate (median interval), and its gaps, intervals
+    longer than the robot file's staleness limit (the fusion drops the samples there)."""
+    clock = next(s for s in robot.spec.sources if s.name == robot.spec.clock)
+    ticks = log.times[np.isfinite(log.values[clock.channels[0]])]
+    steps = np.diff(ticks)
+    if not len(steps):
+        return f"{len(ticks)} row(s) of the clock source {clock.name}"
+    rate = 1.0 / float(np.median(steps)) if np.median(steps) > 0 else float("inf")
+    limit = max(robot.spec.staleness_s, 3.0 / robot.spec.sample_rate_hz)
+    gaps = steps[steps > limit]
+    span = ticks[-1] - ticks[0]
+    text = f"{clock.name} at {rate:.4g} Hz measured (robot file: {robot.spec.sample_rate_hz:g} Hz), {span:.1f} s"
+    if len(gaps):
+        return (
+            text + f"; {len(gaps)} gap(s) over {limit:g} s, the longest {gaps.max():.3g} s (their samples are dropped)"
+        )
+    return text + "; no gap"
+
+
 def import_csv(
     src: str | Path,
     robot_file: str | Path,
@@ -216,9 +236,11 @@ def import_csv(
     out: str | Path,
     storage: str = "mcap",
     label_topic: str = GROUND_TRUTH_TOPIC,
+    report: list[str] | None = None,
 ) -> list[Path]:
     """Every CSV under ``src`` -> a bag under ``out``; labels.yaml names the robot and each bag's
-    terrain where it is one for the whole file. Returns the bags written."""
+    terrain where it is one for the whole file. Returns the bags written; ``report`` gets a line per
+    bag: its clock's measured rate and gaps (:func:`timing`)."""
     src, out = Path(src), Path(out)
     robot = load_robot(robot_file)
     cmap = read_columns_map(columns, robot)
@@ -248,6 +270,8 @@ def import_csv(
     with staged_folder(out) as stage:
         for name, log in zip(names, logs):
             _write_bag(stage / name, log, robot, storage, label_topic)
+            if report is not None:
+                report.append(f"{name}: {timing(log, robot)}")
             if len(set(log.labels)) == 1:
                 labels[name] = log.labels[0]
         write_labels_file(stage, labels, robot.name)
