@@ -209,3 +209,15 @@ def test_the_stacked_refit_chooses_on_grouped_folds_and_fits_the_head() -> None:
     assert changed == {"out.weight", "out.bias", "proto_out.weight", "rocket_out.weight"}
     trained = replace(model, net=net)
     assert (trained.predict_proba(steps).argmax(1) == y).mean() > 0.9
+
+
+@pytest.mark.parametrize("dtype", [np.int64, np.bool_, np.uint8, np.float16])
+def test_weights_of_another_type_are_refused(tmp_path, dtype) -> None:
+    """A model whose weights are integers, booleans or half floats is refused at load (it predicted)."""
+    model, _ = _model()
+    runtime = model.runtime()
+    runtime.weights["rnn.weight_hh_l0"] = runtime.weights["rnn.weight_hh_l0"].astype(dtype)
+    path = tmp_path / "typed.safetensors"
+    save_model_file(runtime, path)
+    with pytest.raises(ModelFileError, match=f"weights rnn.weight_hh_l0 are {np.dtype(dtype)}, expected float32"):
+        load_model_file(path)

@@ -308,6 +308,8 @@ def check_weights(path: Path, tensors: dict[str, np.ndarray], shapes: dict[str, 
     for name, shape in shapes.items():
         if tuple(tensors[name].shape) != shape:
             raise ModelFileError(f"{path}: weights {name} have shape {tuple(tensors[name].shape)}, expected {shape}")
+        if tensors[name].dtype not in (np.float32, np.float64):  # what training writes and the runtime computes in
+            raise ModelFileError(f"{path}: weights {name} are {tensors[name].dtype}, expected float32 or float64")
         if not np.isfinite(tensors[name]).all():
             raise ModelFileError(f"{path}: weights {name} hold NaN or Inf")
 

@@ -221,8 +221,9 @@ class _Ridge:
     def weights(self, alpha: float) -> np.ndarray:
         from scipy.linalg import cho_factor, cho_solve
 
-        penalty = alpha * self.rows * np.eye(len(self.gram))
-        return cho_solve(cho_factor(self.gram + penalty), self.zy)
+        a = self.gram.copy()
+        a[np.diag_indices_from(a)] += alpha * self.rows
+        return cho_solve(cho_factor(a, overwrite_a=True), self.zy)
 
     def decision(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
         return ((x - self.mu) * self.scale) @ w + self.y_mean
@@ -271,7 +272,7 @@ def refit_stacked(net: TerrainRNN, steps: list[np.ndarray], y: np.ndarray, group
     def accuracy(d: np.ndarray) -> float:
         return float((d[scored].argmax(1) == y[scored]).mean()) if len(scored) else 0.0
 
-    # the strongest penalty among the best (first on a tie), and each block's spread at it
+    # each block's penalty: the strongest among the most accurate; and its decision values' spread there
     alphas = {n: max(RIDGE_GRID, key=lambda a, n=n: (accuracy(held[n][a]), a)) for n in blocks}
     spread = {n: float(held[n][alphas[n]][scored].std()) or 1.0 if len(scored) else 1.0 for n in blocks}
     mixes = MIX_GRID if "rocket" in blocks else (1.0,)
