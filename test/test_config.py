@@ -350,7 +350,7 @@ def test_frontend_window_and_hop_are_checked_against_rate_and_step_length() -> N
     with pytest.raises(ConfigError, match=f"net.pool = 'max' is not allowed: {allowed}"):
         load_experiment(None, [*stft, "net.pool=max"])
     with pytest.raises(ConfigError, match="net.prototypes 64 compares the step's pooled frame features: it needs"):
-        load_experiment(None, [*stft, "net.pool=none", "net.prototypes=64"])
+        load_experiment(None, [*stft, "net.pool=none", "net.prototypes=64", "net.stats=false"])
     with pytest.raises(ConfigError, match="net.prototypes = -1 is not allowed"):
         load_experiment(None, [*stft, "net.pool=logmean", "net.prototypes=-1"])
     with pytest.raises(ConfigError, match="net.dc = 'maybe' is not allowed"):
@@ -359,9 +359,9 @@ def test_frontend_window_and_hop_are_checked_against_rate_and_step_length() -> N
         load_experiment(None, [*stft, "net.stats=maybe"])
     with pytest.raises(ConfigError, match="net.stats are read beside the step's pooled frame features"):
         load_experiment(None, [*stft, "net.pool=none", "net.stats=true"])
-    refit = ["net.pool=logmean", "net.fc=0", "net.stats=true"]
+    refit = ["net.pool=logmean", "net.fc=0", "net.stats=true", "net.rocket=0"]
     with pytest.raises(ConfigError, match="net.stats' weights are learnt by the head refit only"):
-        load_experiment(None, [*stft, *refit])
+        load_experiment(None, [*stft, *refit, "fit.head_refit=false"])
     assert load_experiment(None, [*stft, *refit, "fit.head_refit=true"]).net.stats
     assert load_experiment(None, [*stft, "net.window=150"]).net.window == 150  # 1.5 s: exactly the shortest step
 

@@ -202,8 +202,9 @@ def test_each_model_carries_its_estimate_settings_and_the_node_takes_them(tmp_pa
     from terrain_classifier.resources import default_model_path
 
     shipped = load_model_file(default_model_path())
-    assert "estimate" not in shipped.info["experiment"] and shipped.novelty is not None
-    default = StepClassifier(shipped).filter
+    assert shipped.novelty is not None
+    experiment = {k: v for k, v in shipped.info["experiment"].items() if k != "estimate"}  # a file before the section
+    default = StepClassifier(replace(shipped, info={**shipped.info, "experiment": experiment})).filter
     assert default.switch == DEFAULT_SWITCH_PROBABILITY and default.states[-1] == UNKNOWN
     husky = load_experiment(Path(__file__).resolve().parents[1] / "config" / "vulpi.yaml").estimate
     assert husky == EstimateSettings(0.02, False)

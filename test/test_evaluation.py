@@ -118,7 +118,7 @@ def test_cli_evaluate_json_and_report(small_dataset: Path, tmp_path: Path, capsy
             "--hidden",
             "8",
             "--fc",
-            "8",
+            "0",
             "--epochs",
             "2",
             "--json",
@@ -140,14 +140,14 @@ def test_cli_evaluate_json_and_report(small_dataset: Path, tmp_path: Path, capsy
         assert m["classes"] == ["concrete", "grass", "sand"] and 0.0 <= m["macro_f1"] <= 1.0
     assert d["models"]["stats_svm"]["accuracy"]["mean"] > 0.6  # sand and concrete differ in level
     pair = d["paired"]["models"]["stats_svm"]  # the baseline against the RNN, example by example
-    assert d["paired"]["reference"] == "gru8_fc8" and pair["examples"] == 3 * 8 * 4
+    assert d["paired"]["reference"] == "gru8" and pair["examples"] == 3 * 8 * 4
     pooled = {name: np.trace(m["confusion"]) / pair["examples"] for name, m in d["models"].items()}
-    assert pair["difference"] == pytest.approx(pooled["stats_svm"] - pooled["gru8_fc8"])
+    assert pair["difference"] == pytest.approx(pooled["stats_svm"] - pooled["gru8"])
     for name, acc in d["paired"]["accuracy"].items():
         assert acc["accuracy"] == pytest.approx(pooled[name]) == pytest.approx(d["models"][name]["pooled_accuracy"])
-    assert "minus gru8_fc8" in text
+    assert "minus gru8" in text
     pngs = sorted(p.name for p in (tmp_path / "rep").iterdir())
-    assert pngs == ["confusion_gru8_fc8.png", "confusion_stats_svm.png", "pca_gru8_fc8.png"]
+    assert pngs == ["confusion_gru8.png", "confusion_stats_svm.png", "pca_gru8.png"]
 
 
 def test_cli_evaluate_exits_1_when_a_fold_failed_and_refuses_cuda_without_one(

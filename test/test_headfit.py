@@ -273,20 +273,22 @@ def test_fit_with_head_refit_records_it_and_streams(
 
 
 def test_head_refit_needs_a_linear_head() -> None:
+    # from a plain head (config/train.yaml reads the convolutions through the stacked refit)
+    plain = ["net.rocket=0", "net.prototypes=0", "net.stats=false", "fit.head_refit=false", "fit.refit_inputs=all"]
     with pytest.raises(ConfigError, match="fit.head_refit refits a linear head: it needs net.fc 0, not 32"):
-        load_experiment(None, ["fit.head_refit=true", "net.fc=32"])
+        load_experiment(None, [*plain, "fit.head_refit=true", "net.fc=32"])
     stft = ["net.frontend=stft", "net.window=32", "net.hop=16", "net.bands=4", "net.pool=logmean"]
     with pytest.raises(ConfigError, match="fit.refit_inputs kernel .* needs fit.head_refit true and net.prototypes"):
-        load_experiment(None, [*stft, "fit.head_refit=true", "fit.refit_inputs=kernel"])
+        load_experiment(None, [*plain, *stft, "fit.head_refit=true", "fit.refit_inputs=kernel"])
     with pytest.raises(ConfigError, match=r"head_refit false, prototypes 20\)"):
-        load_experiment(None, [*stft, "net.prototypes=20", "fit.refit_inputs=kernel"])
+        load_experiment(None, [*plain, *stft, "net.prototypes=20", "fit.refit_inputs=kernel"])
     with pytest.raises(ConfigError, match="fit.refit_inputs = 'svm' is not allowed"):
-        load_experiment(None, ["fit.refit_inputs=svm"])
+        load_experiment(None, [*plain, "fit.refit_inputs=svm"])
     with pytest.raises(ConfigError, match="fit.refit_shifts 3 adds rows to the head's refit: it needs fit.head_refit"):
-        load_experiment(None, ["fit.refit_shifts=3"])
+        load_experiment(None, [*plain, "fit.refit_shifts=3"])
     with pytest.raises(ConfigError, match="fit.refit_shifts"):
-        load_experiment(None, ["fit.head_refit=true", "fit.refit_shifts=16"])
+        load_experiment(None, [*plain, "fit.head_refit=true", "fit.refit_shifts=16"])
     with pytest.raises(ConfigError, match=r"refit_cv_prototypes training .* \(head_refit true, prototypes 0\)"):
-        load_experiment(None, [*stft, "fit.head_refit=true", "fit.refit_cv_prototypes=training"])
+        load_experiment(None, [*plain, *stft, "fit.head_refit=true", "fit.refit_cv_prototypes=training"])
     with pytest.raises(ConfigError, match="fit.refit_cv_prototypes = 'held_out' is not allowed"):
-        load_experiment(None, ["fit.refit_cv_prototypes=held_out"])
+        load_experiment(None, [*plain, "fit.refit_cv_prototypes=held_out"])

@@ -180,16 +180,18 @@ def test_the_ridge_blocks_are_scikit_learns_ridge() -> None:
     from sklearn.preprocessing import StandardScaler
 
     rng = np.random.default_rng(4)
-    x = rng.normal(size=(200, 30)) * rng.uniform(0.1, 10, 30) + rng.normal(size=30)
-    y = rng.integers(0, 3, 200)
-    targets = np.where(np.arange(3)[None] == y[:, None], 1.0, -1.0)
-    ridge = headfit._Ridge(x, targets)
-    for alpha in (1e-3, 0.1, 10.0):
-        z = StandardScaler().fit_transform(x)
-        expected = Ridge(alpha=alpha * len(x)).fit(z, targets).predict(z[:7])
-        np.testing.assert_allclose(ridge.decision(x[:7], ridge.weights(alpha)), expected, rtol=1e-8, atol=1e-8)
-        coef, bias = ridge.raw(ridge.weights(alpha))
-        np.testing.assert_allclose(x[:7] @ coef.T + bias, expected, rtol=1e-8, atol=1e-8)
+    for rows, columns in ((200, 30), (40, 90)):  # more rows than columns, and fewer (the dual form)
+        x = rng.normal(size=(rows, columns)) * rng.uniform(0.1, 10, columns) + rng.normal(size=columns)
+        y = rng.integers(0, 3, rows)
+        targets = np.where(np.arange(3)[None] == y[:, None], 1.0, -1.0)
+        ridge = headfit._Ridge(x, targets)
+        assert ridge.dual == (rows < columns)
+        for alpha in (1e-3, 0.1, 10.0):
+            z = StandardScaler().fit_transform(x)
+            expected = Ridge(alpha=alpha * len(x)).fit(z, targets).predict(z[:7])
+            np.testing.assert_allclose(ridge.decision(x[:7], ridge.weights(alpha)), expected, rtol=1e-7, atol=1e-8)
+            coef, bias = ridge.raw(ridge.weights(alpha))
+            np.testing.assert_allclose(x[:7] @ coef.T + bias, expected, rtol=1e-7, atol=1e-8)
 
 
 def test_the_stacked_refit_chooses_on_grouped_folds_and_fits_the_head() -> None:

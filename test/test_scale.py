@@ -17,7 +17,7 @@ from terrain_classifier.learning.tasks import RaySettings, Task, TaskCache, run_
 
 ray = pytest.importorskip("ray")  # requirements-ray.txt: make test installs it
 
-SMALL = ["--hidden", "8", "--fc", "8", "--epochs", "2", "--set", "fit.threads=1", "--quiet"]
+SMALL = ["--hidden", "8", "--fc", "0", "--epochs", "2", "--set", "fit.threads=1", "--quiet"]
 
 
 def _evaluate(data: Path, out: Path, *extra: str) -> dict:

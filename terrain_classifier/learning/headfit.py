@@ -209,21 +209,29 @@ def _blocks(net: TerrainRNN) -> dict[str, slice]:
 
 class _Ridge:
     """Ridge regressions of one-hot targets (+-1) on standardised columns, one Cholesky factor per
-    penalty: the decision values of the fitted rows' complement, or the weights in raw units."""
+    penalty: the decision values of the fitted rows' complement, or the weights in raw units. With
+    fewer rows than columns it solves the same problem in the rows' space (the dual: a rows x rows
+    factor), as a few hundred steps against 4,000 random convolutions have."""
 
     def __init__(self, x: np.ndarray, targets: np.ndarray) -> None:
         self.mu, sd = x.mean(0), x.std(0)
         self.scale = np.divide(1.0, sd, out=np.zeros_like(sd), where=sd > 1e-9)  # a constant column weighs 0
         z = (x - self.mu) * self.scale
         self.y_mean = targets.mean(0)
-        self.gram, self.zy, self.rows = z.T @ z, z.T @ (targets - self.y_mean), len(x)
+        self.rows, centred = len(x), targets - self.y_mean
+        self.dual = len(x) < x.shape[1]
+        if self.dual:
+            self.z, self.gram, self.zy = z, z @ z.T, centred
+        else:
+            self.gram, self.zy = z.T @ z, z.T @ centred
 
     def weights(self, alpha: float) -> np.ndarray:
         from scipy.linalg import cho_factor, cho_solve
 
         a = self.gram.copy()
         a[np.diag_indices_from(a)] += alpha * self.rows
-        return cho_solve(cho_factor(a, overwrite_a=True), self.zy)
+        solved = cho_solve(cho_factor(a, overwrite_a=True), self.zy)
+        return self.z.T @ solved if self.dual else solved
 
     def decision(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
         return ((x - self.mu) * self.scale) @ w + self.y_mean
