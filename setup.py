@@ -40,8 +40,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "terrain = terrain_classifier.interrupt:terrain",
-            "classifier_node = terrain_classifier.interrupt:classifier_node",
+            "terrain = terrain_classifier.entry:terrain",
+            "classifier_node = terrain_classifier.entry:classifier_node",
         ],
     },
 )

@@ -1,6 +1,6 @@
 """Ctrl-C and SIGTERM from a command's first line: a stop, never a traceback.
 
-The console scripts start here (setup.py), so the handler is in place before anything heavy is
+The console scripts start in entry.py, which puts the handler in place before anything heavy is
 imported (rclpy, torch and scikit-learn take seconds on a busy machine, and a signal then gave
 Python's KeyboardInterrupt traceback). The handler raises :class:`Interrupted`, which is not a
 KeyboardInterrupt: scikit-learn's MLP takes a KeyboardInterrupt as "stop training" and goes on
@@ -11,7 +11,6 @@ Commands that run ROS put a handler of their own in place once rclpy is up (ros/
 from __future__ import annotations
 
 import signal
-import sys
 from types import FrameType
 
 EXIT = 130  # what a shell reports for a process stopped by SIGINT
@@ -30,29 +29,3 @@ def install() -> None:
     """From now on SIGINT and SIGTERM raise :class:`Interrupted`."""
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, _raise)
-
-
-def terrain() -> None:
-    """The ``terrain`` command."""
-    install()
-    try:
-        from .cli import main
-
-        code = main()
-    except Interrupted:  # before the command's own handling (while importing, parsing)
-        print("terrain: interrupted", file=sys.stderr)
-        code = EXIT
-    sys.exit(code)
-
-
-def classifier_node() -> None:
-    """The ``classifier_node`` executable."""
-    install()
-    try:
-        from .ros.node import main
-
-        code = main()
-    except Interrupted:  # before rclpy's handler is in place (while importing, reading arguments)
-        print("classifier_node: interrupted before it started", file=sys.stderr)
-        code = EXIT
-    sys.exit(code)

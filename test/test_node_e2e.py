@@ -471,7 +471,7 @@ def _play(walk: Path) -> subprocess.Popen:
     """`terrain play` through its console entry (its signal handler from the first line)."""
     from terrain_classifier.ros.live import local_dds_env
 
-    entry = "from terrain_classifier.interrupt import terrain; terrain()"
+    entry = "from terrain_classifier.entry import terrain; terrain()"
     cmd = [sys.executable, "-c", entry, "play", str(walk), "--rate", "1"]
     return subprocess.Popen(cmd, env=local_dds_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

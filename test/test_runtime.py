@@ -194,7 +194,7 @@ def test_launch_file_starts_the_installed_node_with_its_parameters() -> None:
     tree = ast.parse(source)
     strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
     setup = (ROOT / "setup.py").read_text()
-    assert "classifier_node = terrain_classifier.interrupt:classifier_node" in setup and "classifier_node" in strings
+    assert "classifier_node = terrain_classifier.entry:classifier_node" in setup and "classifier_node" in strings
     assert 'share/{PACKAGE}/launch", glob("launch/*.launch.py")' in setup
     imported = {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
     package = (ROOT / "package.xml").read_text()  # rosdep installs what the launch file imports

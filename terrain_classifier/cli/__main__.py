@@ -1,5 +1,5 @@
 """``python -m terrain_classifier.cli``: the ``terrain`` command (its signal handler first)."""
 
-from ..interrupt import terrain
+from ..entry import terrain
 
 terrain()
