@@ -32,6 +32,8 @@ def _by_definition(front: rocket.Rocket, z: np.ndarray) -> np.ndarray:
     outputs a (dilation, kernel) counts that lie above the bias."""
     q = rocket.quantised(z).astype(np.float64)
     n, out = len(q), []
+    ends = np.cumsum(len(rocket.KERNELS) * front.per_dilation)
+    bias_blocks = [b.reshape(len(rocket.KERNELS), -1) for b in np.split(front.biases, ends[:-1])]
     for i, d in enumerate(front.dilations):
         for k, two in enumerate(rocket.KERNELS):
             weights = np.where(np.isin(np.arange(9), two), 2.0, -1.0)
@@ -45,7 +47,7 @@ def _by_definition(front: rocket.Rocket, z: np.ndarray) -> np.ndarray:
                 values.append(float((weights[:, None] * rows[:, channels]).sum()))
                 counted += 1
             values_ = np.array(values)
-            biases = front.bias_blocks[i][k]
+            biases = bias_blocks[i][k]
             out += [float((values_ > b).sum() / counted) if counted else 0.0 for b in biases]
     return np.array(out)
 

@@ -69,8 +69,7 @@ class Rocket:
     @functools.cached_property
     def padded(self) -> np.ndarray:
         """(D, 84): 1 where a (dilation, kernel) reads zeros before the step and counts from its first sample."""
-        pairs = np.arange(len(self.dilations))[:, None] + np.arange(len(KERNELS))[None, :]
-        return (pairs % 2 == 0).astype(np.float32)
+        return padded_pairs(len(self.dilations)).astype(np.float32)
 
     @property
     def n_features(self) -> int:
@@ -107,11 +106,10 @@ class Rocket:
         """Per feature, the index in the step of its kernel's first output with every tap in the step."""
         return np.repeat(8 * self.dilations, len(KERNELS))[self.kernel_of]
 
-    @functools.cached_property
-    def bias_blocks(self) -> list[np.ndarray]:
-        """Each dilation's biases as (84, its biases per kernel)."""
-        ends = np.cumsum(len(KERNELS) * self.per_dilation)
-        return [b.reshape(len(KERNELS), -1) for b in np.split(self.biases, ends[:-1])]
+
+def padded_pairs(n_dilations: int) -> np.ndarray:
+    """(D, 84): which (dilation, kernel) pairs are padded, every other one as MiniRocket's."""
+    return (np.arange(n_dilations)[:, None] + np.arange(len(KERNELS))[None, :]) % 2 == 0
 
 
 def shapes(length: int, n_features: int, n_channels: int) -> dict[str, tuple[int, ...]]:
@@ -142,7 +140,7 @@ def draw(steps: list[np.ndarray], n_features: int, seed: int, length: int) -> Ro
     dilations, per = dilations_for(length, n_features)
     n_channels = steps[0].shape[1]
     mask = np.zeros((len(dilations), len(KERNELS), n_channels), dtype=np.float32)
-    padded = Rocket(dilations, per, mask, np.zeros(0)).padded > 0
+    padded = padded_pairs(len(dilations))
     top = np.log2(min(n_channels, TAPS) + 1)
     # MiniRocket's low-discrepancy quantiles, one sequence over every feature: kernels differ in theirs
     quantiles = iter(np.split((np.arange(1, len(KERNELS) * per.sum() + 1) * (np.sqrt(5.0) - 1) / 2) % 1.0,
