@@ -13,10 +13,10 @@ As MiniRocket pads half of its kernels, half of the (dilation, kernel) pairs rea
 training mean) before the step's first sample and count an output at every sample; the others count
 only outputs whose 9 taps all lie in the step (none, so 0, for a kernel wider than the step).
 
-Exactness: the normalised samples are rounded to a grid of :data:`GRID` (about 1.5e-5 of a training
-standard deviation) and bounded, so every convolution is a sum of small multiples of the grid, which
-float32 holds exactly whatever the order of the additions: a comparison with a bias never depends
-on how numpy or BLAS ordered the sum.
+Exactness: the normalised samples are rounded to a grid of :data:`GRID` (2^-8, about 0.004 of a
+training standard deviation) and bounded (:data:`BOUND`), so every convolution is a sum of small
+multiples of the grid, which float32 holds exactly whatever the order of the additions: a comparison
+with a bias never depends on how numpy or BLAS ordered the sum.
 
 The dilations, each kernel's channels and the biases are drawn at training (:func:`draw`) from the
 training steps, as MiniRocket does: dilations spread exponentially up to the span of a median step,
