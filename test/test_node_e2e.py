@@ -167,6 +167,14 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
             return setter.call(request, timeout_sec=10).results[0]
 
         assert state() == "unconfigured"
+        # transitions the state has not (rclpy's service raised RCLError out of the executor, and the
+        # node died): refused, with a log line, and the node goes on
+        assert not transition(Transition.TRANSITION_CLEANUP) and not transition(Transition.TRANSITION_ACTIVATE)
+        assert state() == "unconfigured" and proc.proc.poll() is None
+        deadline = time.monotonic() + 10
+        while not any("refused: not allowed in state unconfigured" in line for line in proc.output):
+            assert time.monotonic() < deadline, proc.output[-5:]
+            time.sleep(0.05)
         assert transition(Transition.TRANSITION_CONFIGURE) and state() == "inactive"
         play(node, bag, rate=8.0, wait_for=[])  # inactive: nothing subscribed, nothing published
         time.sleep(1.0)
@@ -415,6 +423,42 @@ def test_a_publisher_of_another_type_is_named_on_diagnostics(capfd: pytest.Captu
         rclpy.try_shutdown(context=other)
     err = capfd.readouterr().err
     assert "a publisher on /dyret/sensor/contact/fr offers QoS this reliable subscription does not accept" in err
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+def test_a_second_node_of_the_same_name_is_named_on_diagnostics() -> None:
+    """Two nodes of one name on a graph (a launch file started twice) both run, and their services and
+    parameters answer from either: the node's /diagnostics says so, with the count."""
+    import time
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+
+    context, node = _in_process_node()
+    other = rclpy.Context()
+    rclpy.init(context=other)
+    try:
+        namesake = rclpy.create_node("terrain_classifier", context=other)  # kept: a node let go is destroyed
+        reports: list[tuple[int, str]] = []
+
+        def on_diagnostics(m: DiagnosticArray) -> None:
+            reports.append((m.status[0].level[0], m.status[0].message))
+
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        deadline = time.monotonic() + 20
+        expected = "1 other node(s) named /terrain_classifier on this ROS graph"
+        while not any(expected in m for _, m in reports) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        assert any(expected in m and level >= 1 for level, m in reports), reports[-3:]  # WARN
+        executor.shutdown()
+        namesake.destroy_node()
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        rclpy.try_shutdown(context=other)
 
 
 @pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")

@@ -71,7 +71,7 @@ def test_replay_carries_the_properties_of_the_estimate(tmp_path: Path, capsys: p
         ("terrains:\n  grass: {mu: 0.5}\n  unknown: {friction: 0.3}\n", "terrains.grass and terrains.unknown differ"),
         ("terrains:\n  grass: {friction: fast}\n  unknown: {friction: 0.3}\n", "terrains.grass.friction = 'fast'"),
         ("terrain:\n  unknown: {friction: 0.3}\n", "terrains is missing"),
-        ("terrains: [\n", "not YAML"),
+        ("terrains: [\n", "not valid YAML"),
         ("terrains:\n  grass: {friction: 0.5}\n  unknown: {friction: 0.3}\n", "no row for the model's terrain"),
     ],
 )

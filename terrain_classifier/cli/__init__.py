@@ -23,7 +23,13 @@ OUTPUT_OPTIONS = ("out", "json", "report", "cache", "plot")
 
 
 def _outputs(args: argparse.Namespace) -> dict[str, str]:
-    return {f"--{name}": getattr(args, name) for name in OUTPUT_OPTIONS if getattr(args, name, None)}
+    """Every path a run writes: the output options, and the files derived from them (tune's journal)."""
+    outputs = {f"--{name}": getattr(args, name) for name in OUTPUT_OPTIONS if getattr(args, name, None) is not None}
+    if args.command == "tune" and args.out:
+        from ..learning.tuning import journal_path
+
+        outputs["--out's study journal"] = str(journal_path(args.out))
+    return outputs
 
 
 def _inputs(args: argparse.Namespace) -> list[Path]:

@@ -117,6 +117,8 @@ def writable(folder: bool) -> Callable[[str], str]:
     """A file (or folder) path the command can write, checked before it works (:func:`output_problem`)."""
 
     def parse(text: str) -> str:
+        if not text.strip():
+            raise argparse.ArgumentTypeError("an empty path: give a file or folder to write")
         if problem := output_problem(text, folder=folder):
             raise argparse.ArgumentTypeError(problem)
         return text

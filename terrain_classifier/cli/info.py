@@ -52,8 +52,8 @@ def _yaml_info(name_or_path: str) -> dict[str, Any]:
     """A robot file (a name in config/robots, or a YAML file with ``sources``) checked and resolved: its
     input spec, channels and default segmentation; else an experiment config as train would use it
     (its ``base`` applied, every key checked), with the channels it reads."""
+    from ..core.documents import DocumentError, read_yaml
     from ..core.robots import load_robot
-    from ..core.yamlfile import load_yaml
     from ..learning.config import load_experiment
 
     path = Path(name_or_path)
@@ -62,9 +62,9 @@ def _yaml_info(name_or_path: str) -> dict[str, Any]:
     robot_file = not path.exists()  # a shipped robot's name
     if not robot_file:
         try:
-            raw = load_yaml(path.read_text())
-        except Exception as e:  # yaml's errors: one line
-            raise ValueError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+            raw = read_yaml(path)
+        except DocumentError as e:
+            raise ValueError(str(e)) from None
         robot_file = isinstance(raw, dict) and "sources" in raw
     if robot_file:
         robot = load_robot(name_or_path)

@@ -21,7 +21,8 @@ from annotated_types import MinLen
 
 from ..files import finite_or_none, write_atomic
 from . import frontend, rocket
-from .estimate import EstimateSettings
+from .documents import MAX_JSON_BYTES, DocumentError, load_json, short
+from .estimate import UNKNOWN, EstimateSettings
 from .inputs import InputSpec
 from .names import Name
 from .netconfig import NetConfig
@@ -213,18 +214,37 @@ def read_tagged(path: Path, what: str, tag: str) -> tuple[dict[str, Any], dict[s
         raise ModelFileError(
             f"{path}: {what} format version {header.get('format_version')}, this version reads 1 and 2"
         )
+    if not isinstance(header.get("metadata"), str):
+        raise ModelFileError(f"{path}: {what} metadata is missing (no JSON text in the header)")
     try:
-        meta = json.loads(header["metadata"])
-    except (KeyError, TypeError, ValueError) as e:
-        raise ModelFileError(f"{path}: {what} metadata is not valid JSON ({e})") from e
+        meta = load_json(header["metadata"])
+    except DocumentError as e:
+        raise ModelFileError(f"{path}: {what} metadata: {e}") from None
     if not isinstance(meta, dict):
         raise ModelFileError(f"{path}: {what} metadata is not a mapping")
     return meta, tensors, version
 
 
+def _check_safetensors_header(path: Path, what: str) -> None:
+    """The header as this package reads JSON (bounded, a key given twice refused: safetensors keeps
+    one of them without a word), before the library reads it."""
+    with open(path, "rb") as f:
+        size = int.from_bytes(f.read(8), "little")
+        if size > MAX_JSON_BYTES:
+            raise ModelFileError(f"{path}: a safetensors header of {size:,} bytes (at most {MAX_JSON_BYTES:,})")
+        raw = f.read(size)
+    try:
+        load_json(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ModelFileError(f"{path}: not a readable {what} file (damaged safetensors: a header not UTF-8)") from None
+    except DocumentError as e:
+        raise ModelFileError(f"{path}: not a readable {what} file (damaged safetensors header: {e})") from None
+
+
 def _read_safetensors(path: Path, what: str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     from safetensors import safe_open
 
+    _check_safetensors_header(path, what)
     try:
         with safe_open(str(path), framework="numpy") as f:
             header = dict(f.metadata() or {})
@@ -334,6 +354,13 @@ def load_model_file(path: str | Path) -> ModelFile:
     that is not a complete model, with the reason."""
     path = Path(path)
     meta, tensors, version = read_tagged(path, "model", FORMAT)
+    try:  # metadata of another structure than the package writes (a number where a list belongs): one line
+        return _model_from(path, meta, tensors, version)
+    except (TypeError, AttributeError, KeyError, IndexError) as e:
+        raise ModelFileError(f"{path}: model metadata is of the wrong structure ({short(str(e))})") from None
+
+
+def _model_from(path: Path, meta: dict[str, Any], tensors: dict[str, np.ndarray], version: int) -> ModelFile:
     try:
         channels, spec, seg = tagged_parts(meta)
         classes = list(validated(Classes, meta.get("classes"), "classes", strict=True))
@@ -341,7 +368,9 @@ def load_model_file(path: str | Path) -> ModelFile:
     except (KeyError, TypeError, ValueError) as e:
         raise ModelFileError(f"{path}: model metadata is incomplete or invalid ({e})") from e
     if len(set(classes)) != len(classes) or not classes:
-        raise ModelFileError(f"{path}: model classes {classes} are empty or repeated")
+        raise ModelFileError(f"{path}: model classes {short(classes)} are empty or repeated")
+    if UNKNOWN in classes:
+        raise ModelFileError(f"{path}: a model class is named {UNKNOWN!r}, the node's word for a step it will not name")
     weights = {k: v for k, v in tensors.items() if not k.startswith(("novelty.", "fallback."))}
     check_weights(path, weights, expected_weights(config, len(channels), len(classes)))
     check_positive(path, weights, config)
@@ -352,9 +381,20 @@ def load_model_file(path: str | Path) -> ModelFile:
             frames = frontend.n_features(len(channels), config.band_columns) if config.frames else 0
             novelty = Novelty.from_dict({**meta["novelty"], **arrays}, config.hidden, frames)
         except (KeyError, TypeError, ValueError, AttributeError) as e:
-            raise ModelFileError(f"{path}: novelty statistics are invalid ({e})") from e
+            raise ModelFileError(f"{path}: novelty statistics are invalid ({short(str(e))})") from None
+        if len(novelty.means) != len(classes):
+            raise ModelFileError(
+                f"{path}: novelty statistics hold {len(novelty.means)} class means for {len(classes)} classes"
+            )
+    entries = meta.get("fallbacks", [])
+    if not isinstance(entries, list):
+        raise ModelFileError(f"{path}: model metadata fallbacks is not a list ({short(entries)})")
     info = {k: v for k, v in meta.items() if k not in _BUILT_IN_KEYS}
-    fallbacks = [_fallback(path, entry, tensors, classes, spec, seg) for entry in meta.get("fallbacks", [])]
+    fallbacks = [_fallback(path, entry, tensors, classes, spec, seg) for entry in entries]
+    names = [f.name for f in fallbacks]
+    if len(set(names)) != len(names) or PRIMARY in names:
+        twice = next(n for n in names if names.count(n) > 1 or n == PRIMARY)
+        raise ModelFileError(f"{path}: two fallbacks named {twice!r} (or one named as the primary model)")
     model = ModelFile(
         classes=classes,
         spec=spec,
@@ -397,7 +437,9 @@ def _fallback(
     weights = {k.removeprefix(prefix): v for k, v in tensors.items() if k.startswith(prefix)}
     check_weights(path, weights, expected_weights(config, len(channels), len(classes)))
     check_positive(path, weights, config)
-    info = dict(entry.get("info", {}))
+    info = entry.get("info", {})
+    if not isinstance(info, dict):
+        raise ModelFileError(f"{path}: fallback {name}: info is not a mapping ({short(info)})")
     return ModelFile(
         classes=classes,
         spec=spec,

@@ -12,7 +12,8 @@ The table (``properties_path`` of the node, ``terrain replay --properties``)::
 Every class of the model has a row, and so does ``unknown``: the conservative values, given while the
 estimate is unknown (a terrain the novelty check does not know, or before the first step) and
 weighted by the belief in the filter's unknown state otherwise. Every row names the same properties;
-values are finite numbers.
+values are finite numbers (``true`` is not one), and those no terrain can have below zero (NON_NEGATIVE:
+a friction coefficient, a stiffness, a speed limit) are at least 0.
 """
 
 from __future__ import annotations
@@ -22,15 +23,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
-import yaml
 from annotated_types import Ge, Le
 
+from .documents import DocumentError, read_yaml
 from .estimate import UNKNOWN
 from .names import Name
 from .schema import CHECKED, SchemaError, validated
-from .yamlfile import load_yaml
 
 MAX_PROPERTIES = 64
+NON_NEGATIVE = ("friction", "stiffness", "speed_limit")
 Value = Annotated[float, Ge(-1e12), Le(1e12)]
 
 
@@ -91,6 +92,12 @@ def parse_properties(data: Any, source: str = "the property table") -> PropertyT
                 f"{source}: terrains.{terrain} and terrains.{UNKNOWN} differ in {odd!r}: "
                 "every row names the same properties"
             )
+    for terrain, row in rows.items():
+        negative = next((n for n in NON_NEGATIVE if row.get(n, 0.0) < 0), None)
+        if negative:
+            raise SchemaError(
+                f"{source}: terrains.{terrain}.{negative} = {row[negative]:g}: a {negative} is at least 0"
+            )
     return PropertyTable(names, {t: tuple(float(row[n]) for n in names) for t, row in rows.items()}, source)
 
 
@@ -99,9 +106,9 @@ def load_properties(path: str | Path, classes: Sequence[str] | None = None) -> P
     a row for each is required."""
     path = Path(path)
     try:
-        data = load_yaml(path.read_text())
-    except yaml.YAMLError as e:
-        raise SchemaError(f"{path}: not YAML ({' '.join(str(e).split())})") from None
+        data = read_yaml(path)
+    except DocumentError as e:
+        raise SchemaError(str(e)) from None
     table = parse_properties(data, str(path))
     if classes is not None:
         table.check_classes(classes)

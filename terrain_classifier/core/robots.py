@@ -16,17 +16,16 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Any
 
-import yaml
 from annotated_types import Gt, Le, MinLen
 from rosbags.interfaces import Nodetype
 
 from ..resources import find_shared
 from .cdr import TYPESTORE
+from .documents import DocumentError, read_yaml
 from .inputs import InputSpec, Source, shared_topic, topic_problem
 from .names import Name as RobotName
 from .schema import CHECKED, SchemaError, validated
 from .segmentation import SegmentationConfig
-from .yamlfile import load_yaml
 
 ROBOTS_DIR = "config/robots"
 HEADER = "std_msgs/msg/Header"
@@ -122,9 +121,9 @@ def load_robot(name_or_file: str | Path) -> Robot:
 def _load(path: str, _mtime_ns: int = 0, _size: int = 0) -> Robot:
     where = Path(path).name
     try:
-        raw = load_yaml(Path(path).read_text())
-    except yaml.YAMLError as e:
-        raise RobotFileError(f"{where}: not valid YAML ({str(e).splitlines()[0]})") from None
+        raw = read_yaml(path, where)
+    except DocumentError as e:
+        raise RobotFileError(str(e)) from None
     entry = _typed(raw, where)
     spec = _spec(entry, where)
     seg = dict(entry.segmentation)

@@ -34,7 +34,38 @@ def validation_line(e: Any, prefix: str = "") -> str:
         return f"unknown key {key}"
     if err["type"] == "value_error":  # a relation between keys (SegmentationConfig.__post_init__)
         return f"{key}: {err['msg'].removeprefix('Value error, ')}"
-    return f"{key} = {err['input']!r} is not allowed: {err['msg'].lower()}"
+    from .documents import short
+
+    return f"{key} = {short(err['input'])} is not allowed: {err['msg'].lower()}"
+
+
+def bool_read_as_number(raw: Any, result: Any, key: str = "") -> str | None:
+    """The key of the first ``true``/``false`` in ``raw`` that validation read as a number (pydantic
+    reads ``true`` as 1 where a number belongs: ``sample_rate_hz: true`` would be 1 Hz), found by
+    walking the file's mapping beside the typed object it became; None when there is none."""
+    if isinstance(raw, bool):
+        return key.lstrip(".") or "value" if type(result) in (int, float) else None
+    pairs: list[tuple[str, Any, Any]] = []
+    if isinstance(raw, dict):
+        for k, v in raw.items():
+            if isinstance(result, dict) and k in result:
+                pairs.append((f"{key}.{k}", v, result[k]))
+            elif not isinstance(result, dict) and isinstance(k, str) and hasattr(result, k):
+                pairs.append((f"{key}.{k}", v, getattr(result, k)))
+    elif isinstance(raw, (list, tuple)) and isinstance(result, (list, tuple)) and len(raw) == len(result):
+        pairs = [(f"{key}[{i}]", v, r) for i, (v, r) in enumerate(zip(raw, result))]
+    for k, v, r in pairs:
+        found = bool_read_as_number(v, r, k)
+        if found:
+            return found
+    return None
+
+
+def refuse_bool_as_number(raw: Any, result: Any, prefix: str = "") -> None:
+    """SchemaError where :func:`bool_read_as_number` finds one."""
+    found = bool_read_as_number(raw, result, prefix)
+    if found:
+        raise SchemaError(f"{found} = true/false is not allowed: a number belongs here")
 
 
 def validated(kind: type[T], data: Any, prefix: str = "", strict: bool = False) -> T:
@@ -48,7 +79,9 @@ def validated(kind: type[T], data: Any, prefix: str = "", strict: bool = False) 
         if strict:
             text = json.dumps(data, allow_nan=False)
             return _adapter(kind).validate_json(text, strict=True)
-        return _adapter(kind).validate_python(data)
+        value = _adapter(kind).validate_python(data)
+        refuse_bool_as_number(data, value, prefix)
+        return value
     except ValidationError as e:
         raise SchemaError(validation_line(e, prefix)) from None
     except (TypeError, ValueError) as e:  # not JSON: a NaN, an object of another kind

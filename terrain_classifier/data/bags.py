@@ -22,10 +22,10 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from ..core.cdr import TYPESTORE
+from ..core.documents import DocumentError, read_yaml
 from ..core.inputs import IMU, JOINT_STATE, WRENCH, InputSpec, MessageDecoder, topic_problem
 from ..core.names import name_problem
 from ..core.streaming import UNKNOWN
-from ..core.yamlfile import load_yaml
 from ..files import write_text_atomic
 
 LABELS_FILE = "labels.yaml"
@@ -535,9 +535,9 @@ def _labels_yaml(folder: str | Path) -> dict[str, Any]:
     if not p.is_file():
         return {}
     try:
-        data = load_yaml(p.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise BagError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+        data = read_yaml(p) or {}
+    except DocumentError as e:
+        raise BagError(str(e)) from None
     labels = data.get("labels") if isinstance(data, dict) else None
     if not isinstance(labels, dict) or not all(isinstance(v, str) for v in labels.values()):
         raise BagError(f"{p}: expected a mapping 'labels: {{bag_name: terrain}}'")

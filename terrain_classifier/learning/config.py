@@ -18,14 +18,14 @@ from typing import Annotated, Any, Literal
 import yaml
 from annotated_types import Ge, Gt, Le, Lt
 
+from ..core.documents import DocumentError, load_yaml, read_yaml, short
 from ..core.estimate import EstimateSettings
 from ..core.inputs import InputSpec, topic_problem
 from ..core.netconfig import NetConfig
 from ..core.novelty import NoveltyInputs
 from ..core.robots import RobotFileError, is_robot_file, load_robot, robot_spec
-from ..core.schema import CHECKED
+from ..core.schema import CHECKED, bool_read_as_number
 from ..core.segmentation import SegmentationConfig
-from ..core.yamlfile import load_yaml
 from ..data.bags import GROUND_TRUTH_TOPIC
 from ..resources import find_shared
 
@@ -234,7 +234,7 @@ def _one_line(e: Any, source: str) -> ConfigError:
         return ConfigError(f"{source}: unknown key {key}; known: {', '.join(known)}")
     if err["type"] == "value_error":  # a relation between keys (SegmentationConfig.__post_init__)
         return ConfigError(f"{source}: {err['msg'].removeprefix('Value error, ')}")
-    return ConfigError(f"{source}: {key} = {err['input']!r} is not allowed: {err['msg'].lower()}")
+    return ConfigError(f"{source}: {key} = {short(err['input'])} is not allowed: {err['msg'].lower()}")
 
 
 def _over(base: dict[str, Any], section: str, keys: dict[str, Any]) -> dict[str, Any]:
@@ -301,6 +301,10 @@ def validate(raw: dict[str, Any], source: str) -> ExperimentConfig:
         sections["net"] = _in_samples(sections["net"], robot_file.spec.sample_rate_hz, source)
     try:
         exp = TypeAdapter(ExperimentConfig).validate_python(sections)
+        if (found := bool_read_as_number(sections, exp)) is not None:
+            raise ConfigError(f"{source}: {found} = true/false is not allowed: a number belongs here")
+        if not exp.data.sensors:
+            raise ConfigError(f"{source}: data.sensors is empty: name channels, or a subset such as all or imu")
         exp.spec.resolve_channels(exp.data.sensors)  # a subset or channel the robot does not have
     except ValidationError as e:
         raise _one_line(e, source) from None
@@ -320,8 +324,8 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> dict[str, Any]
         if section not in SECTIONS:
             raise ConfigError(f"override {item!r}: unknown section {section}; known: {', '.join(SECTIONS)}")
         try:
-            parsed = yaml.safe_load(value)
-        except yaml.YAMLError:
+            parsed = load_yaml(value)
+        except (yaml.YAMLError, DocumentError):
             parsed = value
         out.setdefault(section, {})
         if not isinstance(out[section], dict):
@@ -350,9 +354,9 @@ def read_config_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str
             raise ConfigError(f"{p}: this model file holds no experiment config (written before configs were kept)")
         return stored
     try:
-        raw = load_yaml(p.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise ConfigError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+        raw = read_yaml(p) or {}
+    except DocumentError as e:
+        raise ConfigError(str(e)) from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{p}: expected a mapping of sections {list(SECTIONS)}, found {type(raw).__name__}")
     _check_one_way(raw.get("net"), str(p))  # here, where the file is named: merged with a base it cannot be seen
@@ -397,8 +401,8 @@ def config_files(path: str | Path) -> list[Path]:
         if p.suffix not in (".yaml", ".yml"):
             break
         try:
-            raw = load_yaml(p.read_text()) or {}
-        except (yaml.YAMLError, OSError, UnicodeDecodeError):
+            raw = read_yaml(p) or {}
+        except (DocumentError, OSError):
             break
         robot_file = _robot_file_named(raw, p)
         files += [robot_file] if robot_file is not None else []

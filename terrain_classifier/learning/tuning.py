@@ -9,13 +9,18 @@ scores the mean held-out accuracy; after each fold the running mean is reported,
 the median of the trials before it at that fold is stopped (MedianPruner). With ``--ray`` a trial's
 folds run as Ray tasks side by side (no fold-by-fold pruning then). The study lives in an Optuna
 journal file beside the output, so a run stopped half way (Ctrl-C, a budget spent) is resumed by
-the same command. The result is a config file: ``base`` plus the chosen keys, with comments naming
-the study and the figure it was chosen by.
+the same command, and only by it: the study records fingerprints of the data (every example's
+samples, label and recording) and of the base config read with ``--set``, and a journal of another
+run, or one that is damaged (cut mid-line, an operation Optuna does not know), is refused before
+anything is appended to it. The result is a config file: ``base`` plus the chosen keys, with
+comments naming the study and the figure it was chosen by.
 """
 
 from __future__ import annotations
 
 import datetime
+import hashlib
+import json
 import math
 import time
 from collections import Counter
@@ -44,6 +49,46 @@ SPACE: tuple[tuple[str, str, tuple[Any, ...]], ...] = (
 
 class TuneRefused(ValueError):
     """Data or settings a study cannot run on (one line)."""
+
+
+def journal_path(out: str | Path) -> Path:
+    """The Optuna journal a study of ``out`` lives in (an output of tune, guarded as --out is)."""
+    out = Path(out)
+    return out.with_name(out.name + ".optuna.log")
+
+
+def data_fingerprint(examples: Examples) -> str:
+    """A digest of what a study scores on: every example's recording, label, span and samples."""
+    h = hashlib.sha256()
+    for x, label, rec, span in zip(examples.x, examples.labels, examples.recordings, examples.spans):
+        h.update(json.dumps([rec, label, list(span), list(x.shape)]).encode())
+        h.update(np.ascontiguousarray(x).tobytes())
+    return h.hexdigest()[:16]
+
+
+def config_fingerprint(config: dict[str, Any]) -> str:
+    """A digest of a config's content (its bases and --set applied), not of its path."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def check_journal(journal: Path) -> None:
+    """Refuse a journal Optuna would choke on: a line that is not a whole JSON operation (a run cut
+    mid-write), or an operation of a kind Optuna does not know (optuna's own reader stops on an
+    assertion, after appending to the file)."""
+    from optuna.storages.journal._storage import JournalOperation
+
+    from ..core.documents import DocumentError, load_json
+
+    known = {op.value for op in JournalOperation}
+    with open(journal, "rb") as f:
+        for n, raw in enumerate(f, start=1):
+            try:
+                entry = load_json(raw.decode("utf-8"))
+            except (UnicodeDecodeError, DocumentError):
+                entry = None
+            if not raw.endswith(b"\n") or not isinstance(entry, dict) or entry.get("op_code") not in known:
+                what = "cut short" if not raw.endswith(b"\n") else "not an Optuna journal operation"
+                raise TuneRefused(f"{journal}:{n}: {what}: give another --out, or remove the journal to start anew")
 
 
 @dataclass(frozen=True)
@@ -127,18 +172,29 @@ def tune(
     base = apply_overrides(read_config_file(base_path), overrides or [])
     base_exp = validate(base, str(base_path))
     inner = make_folds(examples, folds, seed)
-    journal = out.with_name(out.name + ".optuna.log")
+    journal = journal_path(out)
     name = f"terrain-tune:{out.name}"
-    setting = {"base": str(base_path.resolve()), "fixed": sorted(overrides or []), "folds": folds, "seed": seed}
+    setting = {
+        "base": str(base_path.resolve()),
+        "fixed": sorted(overrides or []),
+        "folds": folds,
+        "seed": seed,
+        "config": config_fingerprint(base),
+        "data": data_fingerprint(examples),
+    }
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     held = _stored_study(journal, name)  # checked before anything is written to the journal
     if held is not None and held.user_attrs.get("setting") != setting:
         stored = held.user_attrs.get("setting") or {}
         differs = next((k for k in setting if stored.get(k) != setting[k]), "setting")
+        was = "other data (recordings or their labels changed)" if differs == "data" else f"another {differs}"
+        if differs == "config":
+            was = "another config (the base or a file it reads was edited since)"
         raise TuneRefused(
-            f"{journal} holds a study with another {differs} ({stored.get(differs)!r}, not {setting.get(differs)!r}): "
-            "run it with the same base, --set, --robot, --folds and --seed, or give another --out"
+            f"{journal} holds a study with {was} ({stored.get(differs)!r}, not {setting.get(differs)!r}): "
+            "run it with the same data, base, --set, --robot, --folds and --seed, or give another --out"
         )
+    journal.parent.mkdir(parents=True, exist_ok=True)
     storage = JournalStorage(JournalFileBackend(str(journal)))
     study = optuna.create_study(
         study_name=name,
@@ -209,11 +265,12 @@ def _stored_study(journal: Path, name: str) -> Any:
 
     if not journal.exists():
         return None
+    check_journal(journal)
     try:
         return optuna.load_study(study_name=name, storage=JournalStorage(JournalFileBackend(str(journal))))
     except KeyError:
         return None
-    except ValueError as e:  # json's error: not an Optuna journal, or one cut short mid-line
+    except (ValueError, AssertionError, TypeError) as e:  # well-formed lines that make no study
         raise TuneRefused(f"{journal}: not an Optuna journal ({e}): give another --out, or remove it") from None
 
 

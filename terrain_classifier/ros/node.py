@@ -47,7 +47,7 @@ from ..core.modelfile import PRIMARY, ModelFile, load_model_file
 from ..core.properties import load_properties
 from ..core.streaming import DEFAULT_SILENT_AFTER_S, StepClassifier, StepResult
 from ..resources import default_model_path
-from .arguments import before_ros_args, init, signalled
+from .arguments import RCLError, before_ros_args, init, signalled
 from .messages import estimate_messages, step_message
 from .participant import (
     RECEIVE_BUFFER_BYTES,
@@ -190,6 +190,30 @@ class ClassifierNode(LifecycleNode):
             clock=Clock(clock_type=ClockType.STEADY_TIME),
         )
         self.add_on_set_parameters_callback(self._on_parameters)
+        # a transition the current state has not (cleanup while unconfigured) makes rclpy's service
+        # raise RCLError out of the executor, and the node die; it is refused with a log line instead
+        self._service_change_state.callback = self._change_state_or_refuse(self._service_change_state.callback)
+
+    def _change_state_or_refuse(self, change: Any) -> Any:
+        def guarded(request: Any, response: Any) -> Any:
+            state = self.state_label()
+            try:
+                return change(request, response)
+            except RCLError:
+                t = request.transition
+                self.get_logger().warn(
+                    f"lifecycle transition {t.label or t.id} refused: not allowed in state {state} "
+                    "(ros2 lifecycle list terrain_classifier shows the allowed ones)"
+                )
+                response.success = False
+                return response
+
+        return guarded
+
+    def namesakes(self) -> int:
+        """Other nodes of this node's name and namespace on the DDS graph (a second launch of it)."""
+        me = (self.get_name(), self.get_namespace())
+        return max(0, sum(1 for n in self.get_node_names_and_namespaces() if n == me) - 1)
 
     # --- lifecycle transitions -------------------------------------------------------------
 
@@ -510,6 +534,11 @@ class ClassifierNode(LifecycleNode):
         return out
 
     def _send_status(self, level: bytes, message: str, kv: list[KeyValue]) -> None:
+        if others := self.namesakes():  # two nodes of one name: services and parameters answer from either
+            fqn = self.get_fully_qualified_name()
+            kv = [*kv, KeyValue(key="nodes of this name", value=str(others + 1))]
+            level = max(level, DiagnosticStatus.WARN)
+            message += f"; {others} other node(s) named {fqn} on this ROS graph: give each its own name (-r __node:=)"
         if self.undeclared:  # said in every report, not only in the start-up log
             kv = [*kv, KeyValue(key=UNDECLARED, value=", ".join(self.undeclared))]
             level = max(level, DiagnosticStatus.WARN)

@@ -21,17 +21,17 @@ The columns file (YAML)::
 from __future__ import annotations
 
 import csv
+import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-import yaml
 from annotated_types import MinLen
 
+from ...core.documents import DocumentError, read_yaml
 from ...core.robots import Robot, field_type, load_robot
-from ...core.schema import CHECKED, validation_line
-from ...core.yamlfile import load_yaml
+from ...core.schema import CHECKED, SchemaError, refuse_bool_as_number, validation_line
 from ...files import staged_folder
 from ..bags import (
     GROUND_TRUTH_TOPIC,
@@ -88,10 +88,13 @@ def read_columns_map(path: str | Path, robot: Robot) -> ColumnsMap:
     if not p.is_file():
         raise ImportFormatError(f"{p}: no such columns file")
     try:
-        raw = load_yaml(p.read_text())
+        raw = read_yaml(p)
         cmap = TypeAdapter(ColumnsMap).validate_python(raw)
-    except yaml.YAMLError as e:
-        raise ImportFormatError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+        refuse_bool_as_number(raw, cmap)
+    except DocumentError as e:
+        raise ImportFormatError(str(e)) from None
+    except SchemaError as e:
+        raise ImportFormatError(f"{p}: {e}") from None
     except ValidationError as e:
         raise ImportFormatError(f"{p}: {validation_line(e)} (keys: time, time_unit, channels, label)") from None
     given = [cmap.label.column is not None, cmap.label.folder, cmap.label.file is not None]
@@ -106,12 +109,34 @@ def read_columns_map(path: str | Path, robot: Robot) -> ColumnsMap:
     return cmap
 
 
-def _read_log(path: Path, cmap: ColumnsMap) -> Log:
+MAX_LINE = 1 << 20  # characters: a row of a few hundred numbers is ~10 kB
+
+
+def _csv_rows(path: Path) -> list[list[str]]:
+    """A CSV file's rows, read a bounded line at a time (a file of one endless line is refused at its
+    first megabyte, not read whole into memory); one line for a file that is not CSV text."""
+
+    def lines(f: Any) -> Any:
+        for n in itertools.count(1):
+            line = f.readline(MAX_LINE + 1)
+            if not line:
+                return
+            if len(line) > MAX_LINE:
+                raise ImportFormatError(f"{path}:{n}: a line longer than {MAX_LINE:,} characters: not a CSV log")
+            yield line
+
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:  # -sig: a spreadsheet's byte-order mark
-            rows = list(csv.reader(f))
+            reader = csv.reader(lines(f))
+            return list(reader)
     except UnicodeDecodeError as e:
         raise ImportFormatError(f"{path}: not a text CSV file ({e})") from None
+    except csv.Error as e:
+        raise ImportFormatError(f"{path}:{reader.line_num}: not CSV ({e})") from None
+
+
+def _read_log(path: Path, cmap: ColumnsMap) -> Log:
+    rows = _csv_rows(path)
     if not rows:
         raise ImportFormatError(f"{path}: empty file")
     head = [h.strip() for h in rows[0]]
@@ -127,7 +152,7 @@ def _read_log(path: Path, cmap: ColumnsMap) -> Log:
     keys = ["time", *cmap.channels]
     for i, (line, row) in enumerate(body):
         for j, key in enumerate(keys):
-            cell = row[index[key]].strip() if index[key] < len(row) else ""
+            cell = _cell(row, index[key])
             if cell:
                 try:
                     numbers[i, j] = float(cell)
@@ -147,7 +172,7 @@ def _read_log(path: Path, cmap: ColumnsMap) -> Log:
     back = np.flatnonzero(np.diff(times) < 0)
     if len(back):
         raise ImportFormatError(f"{path}:{body[back[0] + 1][0]}: column {cmap.time}: time goes backwards")
-    labels = [row[index["label"]].strip() for _, row in body] if cmap.label.column else []
+    labels = [_cell(row, index["label"]) for _, row in body] if cmap.label.column else []
     if labels and not all(labels):
         line = body[labels.index("")][0]
         raise ImportFormatError(f"{path}:{line}: column {cmap.label.column}: no terrain label")
@@ -197,12 +222,16 @@ def _check_sources(log: Log, robot: Robot, columns: dict[str, str]) -> None:
             )
 
 
+def _cell(row: list[str], i: int) -> str:
+    """A row's cell ``i``, empty where a short row (a file cut mid-row) has none."""
+    return row[i].strip() if i < len(row) else ""
+
+
 def _file_labels(src: Path, name: str) -> dict[str, str]:
     p = src / name
     if not p.is_file():
         raise ImportFormatError(f"{p}: no such labels file")
-    with open(p, newline="", encoding="utf-8-sig") as f:
-        rows = [r for r in csv.reader(f) if r and any(v.strip() for v in r)]
+    rows = [r for r in _csv_rows(p) if r and any(v.strip() for v in r)]
     bad = [r for r in rows if len(r) != 2 or not r[1].strip()]
     if bad:
         raise ImportFormatError(f"{p}: expected file,terrain rows; found {bad[0]}")
