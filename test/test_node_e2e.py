@@ -426,6 +426,70 @@ def test_a_publisher_of_another_type_is_named_on_diagnostics(capfd: pytest.Captu
 
 
 @pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+@pytest.mark.parametrize(
+    ("state", "signame"),
+    [("unconfigured", "SIGINT"), ("inactive", "SIGTERM"), ("active", "SIGTERM"), ("configure refused", "SIGINT")],
+)
+def test_the_node_stops_on_a_signal_in_every_lifecycle_state(tmp_path: Path, state: str, signame: str) -> None:
+    """SIGINT or SIGTERM: exit 0 and no traceback whatever the state, also after a configure refused for
+    a property table that is an alias bomb (that configure once ran without end, signals ignored)."""
+    import signal
+    import time
+
+    import rclpy
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    from rclpy.executors import SingleThreadedExecutor
+
+    from terrain_classifier.ros.live import NodeProcess, Spinner, use_local_dds
+
+    params = {"model_path": str(MODEL)}
+    if state == "configure refused":
+        bomb = tmp_path / "bomb.yaml"
+        bomb.write_text(
+            "\n".join(
+                ["a: &a [x, x, x, x, x, x, x, x, x]"]
+                + [f"{c}: &{c} [{', '.join([f'*{p}'] * 9)}]" for p, c in zip("abcdefgh", "bcdefghi")]
+            )
+        )
+        params["properties_path"] = str(bomb)
+    proc = NodeProcess(use_local_dds(), params, () if state == "active" else ("--no-autostart",))
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    spinner: Spinner | None = None
+    try:
+        node = rclpy.create_node("signal_test", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        spinner = Spinner(executor)
+        get = node.create_client(GetState, "/terrain_classifier/get_state")
+        change = node.create_client(ChangeState, "/terrain_classifier/change_state")
+        assert get.wait_for_service(timeout_sec=30) and change.wait_for_service(timeout_sec=30), proc.output
+
+        def label() -> str:
+            return get.call(GetState.Request(), timeout_sec=10).current_state.label
+
+        if state in ("inactive", "configure refused"):
+            configure = ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CONFIGURE))
+            assert change.call(configure, timeout_sec=30).success == (state == "inactive"), proc.output[-5:]
+        want = "unconfigured" if state == "configure refused" else state
+        deadline = time.monotonic() + 30
+        while label() != want:
+            assert time.monotonic() < deadline, proc.output[-5:]
+        proc.proc.send_signal(getattr(signal, signame))
+        code = proc.proc.wait(timeout=30)
+        proc._reader.join(5)
+        assert code == 0 and not any("Traceback" in line for line in proc.output), proc.output[-10:]
+        if state == "configure refused":
+            assert any("values once its aliases are expanded" in line for line in proc.output), proc.output[-5:]
+    finally:
+        if spinner is not None:
+            spinner.stop()
+        rclpy.try_shutdown(context=context)
+        proc.stop()
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
 def test_a_second_node_of_the_same_name_is_named_on_diagnostics() -> None:
     """Two nodes of one name on a graph (a launch file started twice) both run, and their services and
     parameters answer from either: the node's /diagnostics says so, with the count."""

@@ -386,6 +386,8 @@ def _model_from(path: Path, meta: dict[str, Any], tensors: dict[str, np.ndarray]
             raise ModelFileError(
                 f"{path}: novelty statistics hold {len(novelty.means)} class means for {len(classes)} classes"
             )
+    if not isinstance(meta.get("experiment", {}), dict):
+        raise ModelFileError(f"{path}: model metadata experiment is not a mapping ({short(meta['experiment'])})")
     entries = meta.get("fallbacks", [])
     if not isinstance(entries, list):
         raise ModelFileError(f"{path}: model metadata fallbacks is not a list ({short(entries)})")
