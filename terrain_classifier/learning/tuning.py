@@ -86,7 +86,8 @@ def check_journal(journal: Path) -> None:
                 entry = load_json(raw.decode("utf-8"))
             except (UnicodeDecodeError, DocumentError):
                 entry = None
-            if not raw.endswith(b"\n") or not isinstance(entry, dict) or entry.get("op_code") not in known:
+            op = entry.get("op_code") if isinstance(entry, dict) else None
+            if not raw.endswith(b"\n") or type(op) is not int or op not in known:
                 what = "cut short" if not raw.endswith(b"\n") else "not an Optuna journal operation"
                 raise TuneRefused(f"{journal}:{n}: {what}: give another --out, or remove the journal to start anew")
 
@@ -267,11 +268,13 @@ def _stored_study(journal: Path, name: str) -> Any:
         return None
     check_journal(journal)
     try:
-        return optuna.load_study(study_name=name, storage=JournalStorage(JournalFileBackend(str(journal))))
-    except KeyError:
-        return None
-    except (ValueError, AssertionError, TypeError) as e:  # well-formed lines that make no study
-        raise TuneRefused(f"{journal}: not an Optuna journal ({e}): give another --out, or remove it") from None
+        storage = JournalStorage(JournalFileBackend(str(journal)))
+        if name not in optuna.get_all_study_names(storage):
+            return None
+        return optuna.load_study(study_name=name, storage=storage)
+    except Exception as e:  # optuna's replay of well-formed lines that make no study: anything it raises
+        why = " ".join(str(e).split())[:200] or type(e).__name__
+        raise TuneRefused(f"{journal}: not an Optuna journal ({why}): give another --out, or remove it") from None
 
 
 def _ray_folds(exp: Any, examples: Examples, inner: list, seed: int, ray: Any, number: int) -> list[float]:
