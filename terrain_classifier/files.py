@@ -5,6 +5,7 @@ place of one of the run's inputs."""
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
@@ -93,6 +94,20 @@ def output_problem(path: str | Path, folder: bool = False) -> str | None:
     except OSError as e:
         return f"cannot write in '{base}' ({e.strerror or e})"
     return None
+
+
+def link_loop(path: str | Path) -> bool:
+    """Whether ``path`` is a symbolic link that leads back to itself (every open of it fails with
+    ELOOP, which reads as 'no such file' where only existence is asked)."""
+    if not os.path.islink(path):
+        return False
+    try:
+        Path(path).resolve(strict=True)
+    except RuntimeError:  # pathlib's 'Symlink loop'
+        return True
+    except OSError as e:
+        return e.errno == errno.ELOOP
+    return False
 
 
 def overwrite_problem(outputs: dict[str, str | Path], inputs: Iterable[str | Path]) -> str | None:

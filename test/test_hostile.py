@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import resource
+import shutil
 import struct
 import subprocess
 import sys
@@ -100,6 +101,8 @@ def test_yaml_that_is_not_utf8_or_a_link_loop_names_the_file(walk: Path, tmp_pat
     bag = str(walk / "grass_s5_t00")
     one_line(capped(["replay", bag, "--properties", str(latin)]), f"{latin}: not UTF-8 text (byte 0xe4")
     one_line(capped(["replay", bag, "--properties", str(loop)]), "a loop of symbolic links")
+    one_line(capped(["replay", str(loop)]), "a loop of symbolic links")  # was 'no such file'
+    one_line(capped(["info", str(loop)]), "a loop of symbolic links")
 
 
 @pytest.mark.parametrize(
@@ -273,3 +276,22 @@ def test_an_empty_output_path_is_refused(walk: Path, capsys) -> None:
     with pytest.raises(SystemExit) as e:
         main(["replay", str(walk / "grass_s5_t00"), "--out", ""])
     assert e.value.code == 2 and "an empty path" in capsys.readouterr().err
+
+
+def test_a_bit_flipped_inside_an_mcap_chunk_is_damage(walk: Path, tmp_path: Path) -> None:
+    """rosbags writes every chunk's CRC as 0: a bit flipped inside a chunk of a bag this package wrote
+    moved one message 16,777,216 s without a word. The package's bags carry each chunk's CRC now."""
+    from terrain_classifier.data.bags import sign_mcap_chunks
+
+    bag = tmp_path / "grass_s5_t00"
+    shutil.copytree(walk / "grass_s5_t00", bag)
+    mcap = bag / "grass_s5_t00.mcap"
+    raw = bytearray(mcap.read_bytes())
+    i = 8
+    while raw[i] != 0x06:  # the first chunk record
+        i += 9 + struct.unpack_from("<Q", raw, i + 1)[0]
+    assert struct.unpack_from("<I", raw, i + 9 + 24)[0] != 0  # signed when written
+    assert sign_mcap_chunks(mcap) >= 1 and mcap.read_bytes() == raw  # signing again changes nothing
+    raw[i + 9 + 200] ^= 0x10  # inside its first records
+    mcap.write_bytes(bytes(raw))
+    one_line(capped(["replay", str(bag)]), "bag is damaged (ReaderError: Chunk checksum mismatch.)")

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from .. import __version__
-from ..files import overwrite_problem
+from ..files import link_loop, overwrite_problem
 from ..interrupt import EXIT, Interrupted
 from . import convert, evaluate, import_, info, label, play, pretrain, replay, simulate, train, tune
 
@@ -84,7 +84,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     args.ros_args = ros_args
     try:
-        if problem := overwrite_problem(_outputs(args), _inputs(args)):
+        inputs = _inputs(args)
+        if loop := next((p for p in inputs if link_loop(p)), None):
+            raise ValueError(f"{loop}: a loop of symbolic links (it leads back to itself)")
+        if problem := overwrite_problem(_outputs(args), inputs):
             raise ValueError(problem)
         return int(args.func(args) or 0)
     except (BagError, ModelFileError, ValueError, OSError) as e:  # OSError: a full disk, a folder gone

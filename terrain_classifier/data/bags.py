@@ -7,9 +7,12 @@ frame_id = terrain; the simulator's ground truth) or ``std_msgs/msg/String`` (lo
 
 from __future__ import annotations
 
+import binascii
 import bisect
 import math
+import mmap
 import shutil
+import struct
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -186,12 +189,41 @@ class BagWriter:
                 for ts, _, topic, data in self._pending:
                     self._writer.write(self._connections[topic], ts, data)
             self._writer.close()
+            if exc_type is None and (self._tmp / self.path.name / f"{self.path.name}.mcap").is_file():
+                sign_mcap_chunks(self._tmp / self.path.name / f"{self.path.name}.mcap")
         except BaseException:
             shutil.rmtree(self._tmp, ignore_errors=True)
             raise
         if exc_type is None:
             (self._tmp / self.path.name).rename(self.path)
         shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+def sign_mcap_chunks(path: Path) -> int:
+    """Write each uncompressed chunk's CRC-32 into an mcap file, in place; the number signed.
+
+    rosbags writes every chunk's CRC as 0 (none given), so a bit flipped inside a chunk of a bag this
+    package wrote was read as a message 16,777,216 s off without a word; with the CRC, rosbags'
+    reader refuses the chunk ("Chunk checksum mismatch") and the bag is reported damaged. Only the
+    4 bytes of each chunk's CRC field change (MCAP spec: a Chunk record is start, end, uncompressed
+    size (uint64 each), CRC (uint32), compression (string), size (uint64), records)."""
+    signed = 0
+    with open(path, "r+b") as f, mmap.mmap(f.fileno(), 0) as mm:
+        i, end = 8, len(mm) - 8  # the leading and trailing magic
+        while i + 9 <= end:
+            op, size = mm[i], struct.unpack_from("<Q", mm, i + 1)[0]
+            body = i + 9
+            if op == 0x06 and size >= 40:
+                (n,) = struct.unpack_from("<I", mm, body + 28)
+                compression = bytes(mm[body + 32 : body + 32 + n])
+                (length,) = struct.unpack_from("<Q", mm, body + 32 + n)
+                start = body + 40 + n
+                if not compression and start + length <= body + size:
+                    struct.pack_into("<I", mm, body + 24, binascii.crc32(mm[start : start + length]))
+                    signed += 1
+            i = body + size
+        mm.flush()
+    return signed
 
 
 def refuse_taken_names(out: Path, names: list[str], what: str = "write to another --out") -> None:
