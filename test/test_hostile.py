@@ -181,6 +181,17 @@ def test_model_metadata_of_the_wrong_structure_is_refused(tmp_path: Path, change
 
 
 @pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
+@pytest.mark.parametrize("dtype", ["int64", "bool", "uint8", "float16"])
+def test_weights_of_another_dtype_are_refused(tmp_path: Path, dtype: str) -> None:
+    """RNN weights as int64, bool or uint8 were taken and predicted."""
+    meta, tensors, _ = read_tagged(MODEL, "model", "terrain_classifier.model")
+    name = next(k for k in tensors if not k.startswith(("novelty.", "fallback.")) and "weight" in k)
+    write_tagged(tmp_path / "m.safetensors", meta, tensors | {name: tensors[name].astype(dtype)})
+    with pytest.raises(ModelFileError, match=f"weights {name} are {dtype}, expected float32 or float64"):
+        load_model_file(tmp_path / "m.safetensors")
+
+
+@pytest.mark.skipif(MODEL is None, reason="no shipped model in models/")
 def test_a_key_given_twice_in_a_safetensors_header_is_refused(tmp_path: Path) -> None:
     """safetensors reads a header with a tensor given twice and keeps one of them without a word."""
     assert MODEL is not None
@@ -237,9 +248,10 @@ def _tune(data: Path, out: Path, *more: str) -> list[str]:
 def test_a_damaged_or_foreign_tune_journal_is_refused_unchanged(walk: Path, tmp_path: Path, capsys) -> None:
     """A journal cut mid-line, with an op code Optuna does not know, or of a study on other data:
     optuna's reader stopped on 'AssertionError: Should not reach.' after appending to the file, and
-    a study resumed on other data ranked old and new scores together."""
-    out = tmp_path / "mine.yaml"
-    journal = tmp_path / "mine.yaml.optuna.log"
+    a study resumed on other data ranked old and new scores together. --out in a folder not made yet
+    was refused after the bags were read, naming the journal; the folder is made, as train does."""
+    out = tmp_path / "new" / "mine.yaml"
+    journal = tmp_path / "new" / "mine.yaml.optuna.log"
     assert run(_tune(walk, out)) == 0
     good = journal.read_bytes()
     capsys.readouterr()

@@ -63,3 +63,31 @@ def test_the_cli_ends_on_a_signal_in_one_line(capsys: pytest.CaptureFixture[str]
     monkeypatch.setattr(cli, "build_parser", stopping)
     assert main(["simulate", "--out", "/tmp/never-written"]) == interrupt.EXIT
     assert capsys.readouterr().err.strip().splitlines() == ["terrain simulate: interrupted"]
+
+
+def test_ctrl_c_during_a_tune_trial_is_one_line_and_the_study_resumes(tmp_path) -> None:
+    """SIGINT while a trial trains: optuna printed its 40-line traceback of the KeyboardInterrupt
+    before `terrain tune: interrupted`; now that line alone, exit 130, and the same command resumes
+    the study (the cut trial told failed, not left running)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from terrain_classifier.data.simulate import simulate_dataset
+
+    data = tmp_path / "data"
+    simulate_dataset(data, ["grass", "sand"], [5], trials=2, steps=3, seed=6, progress=False)
+    out, journal = tmp_path / "mine.yaml", tmp_path / "mine.yaml.optuna.log"
+    terrain = str(Path(sys.executable).parent / "terrain")
+    argv = [terrain, "tune", str(data), "--folds", "2", "--out", str(out), "--quiet", "--set", "fit.max_epochs=3"]
+    proc = subprocess.Popen([*argv, "--trials", "50"], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while not (journal.is_file() and b'"op_code":4' in journal.read_bytes()):  # a trial has begun
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.stderr else ""
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == interrupt.EXIT and "Traceback" not in err, err[-3000:]
+    assert err.strip().splitlines()[-1] == "terrain tune: interrupted", err[-3000:]  # after the load report
+    done = subprocess.run([*argv, "--trials", "3"], capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 0 and "complete" in done.stdout, done.stderr[-2000:]

@@ -244,7 +244,7 @@ def tune(
                 catch=(RuntimeError, ValueError),
             )  # fmt: skip
         except Interrupted:  # Ctrl-C: the trial it cut is told failed, so the journal resumes cleanly
-            for t in study.get_trials(deep=False, states=(optuna.trial.TrialState.RUNNING,)):
+            for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
                 if t.number >= done_before:
                     study.tell(t.number, state=optuna.trial.TrialState.FAIL)
             raise
