@@ -3,7 +3,7 @@
 data:
   robot: dyret              # config/robots/dyret.yaml (4 feet + IMU, 100 Hz); a name there or a robot FILE
   sensors: all              # all | imu | force4 | force1, or a list of channel names
-  label_topic: /dyret/ground_truth/step   # used for bags that labels.yaml does not name
+  label_topic: ""           # for bags that labels.yaml does not name; empty: the robot's own, /ROBOT/ground_truth/step (DyRET: /dyret/ground_truth/step)
 # segmentation: the robot file's (config/robots/dyret.yaml: contact steps of the front-left foot);
 # a segmentation section here overrides its keys, e.g. --set segmentation.on_threshold=20
 net:

@@ -12,10 +12,10 @@ from .core.modelfile import ModelFile
 from .core.properties import PropertyTable
 from .core.streaming import StepClassifier, StepResult
 from .data.bags import (
-    GROUND_TRUTH_TOPIC,
     BagError,
     check_topics,
     find_bags,
+    ground_truth_topic,
     read_label_track,
     recorded_robot,
     recorded_steps,
@@ -103,18 +103,27 @@ class ReplayReport:
         return lines
 
 
+def model_label_topic(model: ModelFile) -> str:
+    """The label topic the model was trained with (its experiment's ``data.label_topic``), else its
+    robot's own (/ROBOT/ground_truth/step; DyRET's for a model that names no robot)."""
+    data = model.info.get("experiment", {}).get("data", {})
+    topic = data.get("label_topic") if isinstance(data, dict) else None
+    return topic if isinstance(topic, str) and topic else ground_truth_topic(model.spec.robot or "dyret")
+
+
 def replay_bag(
     model: ModelFile,
     bag: str | Path,
     label: str | None = None,
     min_confidence: float = 0.0,
-    label_topic: str = GROUND_TRUTH_TOPIC,
+    label_topic: str | None = None,  # None: the model's (model_label_topic)
     report: ReplayReport | None = None,
     switch_probability: float | None = None,  # None: the model's (its estimate settings)
     properties: PropertyTable | None = None,
 ) -> ReplayReport:
     """Run one bag as the node would see it; truth from ``label`` or the bag's label topic."""
     report = report or ReplayReport()
+    label_topic = label_topic or model_label_topic(model)
     pipeline = StepClassifier(model, model.spec, min_confidence, switch_probability, properties=properties)
     check_topics(bag, pipeline.spec)
     track = read_label_track(bag, label_topic) if label is None else None

@@ -193,7 +193,9 @@ def test_managed_node_over_dds(tmp_path: Path) -> None:
         refused = set_model(other)
         assert not refused.successful and "deactivate, then cleanup" in refused.reason, refused.reason
         assert transition(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
-        time.sleep(1.5)  # one more /diagnostics
+        deadline = time.monotonic() + 10
+        while "unconfigured" not in states[-1:] and time.monotonic() < deadline:  # a /diagnostics since
+            time.sleep(0.05)
         assert {"inactive", "active", "unconfigured"} <= set(states), states
         assert set(files) == {str(MODEL)}, files
         assert set_model(other).successful
@@ -877,7 +879,10 @@ def _ctrl_c_under_a_flood(model: Path, trials: int) -> None:
             for line in proc.stdout:  # subscribed
                 if "] [terrain_classifier]: model " in line:
                     break
-            time.sleep(0.3)
+            deadline = time.monotonic() + 30
+            while not all(pub.get_subscription_count() for pub, _ in flood):  # the node's subscriptions matched
+                assert time.monotonic() < deadline, "the node never subscribed"
+                time.sleep(0.01)
             stop, sent = time.monotonic() + 1.0, 0
             while time.monotonic() < stop:
                 for pub, msg in flood:

@@ -201,6 +201,7 @@ from std_msgs.msg import String
 rclpy.init()
 node = rclpy.create_node("nudge_publisher")
 pub = node.create_publisher(String, "/nudge_check", 10)
+print("up", flush=True)
 while True:
     time.sleep(0.1)
 """
@@ -245,10 +246,10 @@ def test_a_publisher_answers_the_throwaway_participant_on_the_node_port(external
         env.pop(v, None)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as node_port:  # the node, listening
         node_port.bind(("", participant_ports(domain, pid)[0]))
-        code = NUDGE_PUBLISHER if publisher else "import time; time.sleep(60)"
-        pub = subprocess.Popen([sys.executable, "-c", code], env=env)
+        code = NUDGE_PUBLISHER if publisher else "import time; print('up', flush=True); time.sleep(60)"
+        pub = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, text=True)
         try:
-            time.sleep(1.0)  # the publisher is up
+            assert pub.stdout is not None and pub.stdout.readline().strip() == "up"  # its participant made
             throwaway = subprocess.Popen(
                 [sys.executable, "-c", NUDGE_ONLY], env=env | {v: str(profile) for v in PROFILE_VARS}
             )

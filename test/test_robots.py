@@ -404,3 +404,32 @@ def test_csv_import_reports_each_recordings_rate_and_gaps(tmp_path: Path, capsys
     rate = QUAD["sample_rate_hz"]
     assert f"Hz measured (robot file: {rate:g} Hz)" in printed["grass_whole"] and "no gap" in printed["grass_whole"]
     assert "2 gap(s)" in printed["grass_holed"] and "the longest 9" in printed["grass_holed"]
+    # --split-gaps: the log cut where its time jumps by more than the bound, each piece a bag
+    split = tmp_path / "split"
+    argv = ["import", "csv", str(logs), "--robot", str(robot), "--columns", str(cols), "--out", str(split)]
+    assert main([*argv, "--split-gaps", "5"]) == 0
+    printed = {line.split(":")[0]: line for line in capsys.readouterr().out.splitlines() if ":" in line}
+    assert {"grass_whole", "grass_holed_part01", "grass_holed_part02"} <= set(printed), printed
+    assert "the longest 9" not in printed["grass_holed_part01"] + printed["grass_holed_part02"]
+    labels = yaml.safe_load((split / "labels.yaml").read_text())["labels"]
+    assert labels["grass_holed_part01"] == labels["grass_holed_part02"] == "grass"
+
+
+def test_a_robots_label_topic_is_its_own(tmp_path: Path) -> None:
+    """config/train.yaml named DyRET's label topic, so a Go1 model's config carried
+    /dyret/ground_truth/step; the default is now each robot's own, and import csv writes to it."""
+    from terrain_classifier.learning.config import load_experiment
+
+    root = Path(__file__).resolve().parents[1]
+    robot = tmp_path / "quad.yaml"
+    robot.write_text(yaml.safe_dump(QUAD, sort_keys=False))
+    exp = load_experiment(root / "config" / "train.yaml", [f"data.robot={robot}"])
+    assert exp.data.label_topic == f"/{QUAD['robot']}/ground_truth/step"
+    assert load_experiment(root / "config" / "train.yaml").data.label_topic == "/dyret/ground_truth/step"
+    cols = tmp_path / "columns.yaml"
+    cols.write_text(yaml.safe_dump({**COLUMNS, "label": {"column": "terrain"}}))
+    _write_log(tmp_path / "logs" / "walk.csv", ["grass"] * 3 + ["sand"] * 3, 5, True)
+    out = tmp_path / "bags"
+    assert main(["import", "csv", str(tmp_path / "logs"), "--robot", str(robot), "--columns", str(cols),
+                 "--out", str(out)]) == 0  # fmt: skip
+    assert f"/{QUAD['robot']}/ground_truth/step" in bag_topics(out / "walk")

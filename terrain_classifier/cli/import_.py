@@ -7,8 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..data.bags import GROUND_TRUTH_TOPIC
-from .common import out_folder, topic_name
+from .common import out_folder, positive_float, topic_name
 
 
 def add(sub: Any) -> None:
@@ -28,8 +27,15 @@ def add(sub: Any) -> None:
     im.add_argument(
         "--label-topic",
         type=topic_name,
-        default=GROUND_TRUTH_TOPIC,
-        help=f"csv: topic for labels that change (default {GROUND_TRUTH_TOPIC})",
+        help="csv: topic for labels that change (default the robot's own, /ROBOT/ground_truth/step, which a "
+        "config reads by default)",
+    )
+    im.add_argument(
+        "--split-gaps",
+        type=positive_float,
+        metavar="SECONDS",
+        help="csv: cut a log where its time column jumps by more than this, into bags NAME_part01, NAME_part02, ... "
+        "(the import names each log's gaps either way)",
     )
     im.add_argument("--out", required=True, type=out_folder, help="output folder")
     im.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
@@ -42,11 +48,17 @@ def run(args: argparse.Namespace) -> int:
 
     if (args.dataset == "csv") != bool(args.robot and args.columns):
         raise ValueError("--robot FILE and --columns MAP.yaml go with csv (and only with csv)")
+    if args.split_gaps is not None and args.dataset != "csv":
+        raise ValueError("--split-gaps goes with csv")
     if args.dataset == "csv":
         from ..data.importers.csvlogs import import_csv
 
         report: list[str] = []
-        paths = import_csv(args.src, args.robot, args.columns, args.out, args.storage, args.label_topic, report)
+        from ..core.robots import load_robot
+        from ..data.bags import ground_truth_topic
+
+        topic = args.label_topic or ground_truth_topic(load_robot(args.robot).name)
+        paths = import_csv(args.src, args.robot, args.columns, args.out, args.storage, topic, report, args.split_gaps)
         for line in report:  # each recording's clock: its measured rate and its gaps
             print(line)
     elif args.dataset == "qcat":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import re
+from pathlib import Path
 from typing import Any
 
 from ..data.bags import GROUND_TRUTH_TOPIC
@@ -24,8 +25,9 @@ def add(sub: Any) -> None:
     lb.add_argument("--out", required=True, type=out_folder, help="the new bag (a folder that must not exist)")
     lb.add_argument(
         "--label-topic",
-        default=GROUND_TRUTH_TOPIC,
-        help=f"default {GROUND_TRUTH_TOPIC} (config/train.yaml's data.label_topic; config/vulpi.yaml's /terrain/label)",
+        help="default the robot's own, /ROBOT/ground_truth/step, ROBOT named by the labels.yaml beside the bag "
+        f"(dyret without one: {GROUND_TRUTH_TOPIC}), as a config reads it by default; config/vulpi.yaml: "
+        "/terrain/label",
     )
     lb.add_argument("--absolute", action="store_true", help="the times are header-stamp seconds")
     lb.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
@@ -33,8 +35,10 @@ def add(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..data.bags import label_bag
+    from ..data.bags import ground_truth_topic, label_bag, recorded_robot
 
+    if args.label_topic is None:
+        args.label_topic = ground_truth_topic(recorded_robot([Path(args.bag).parent]) or "dyret")
     changes = label_bag(args.bag, args.out, args.at, args.label_topic, args.absolute, args.storage)
     said = ", ".join(f"{label} from {stamp:.3f} s" for stamp, label in changes)
     print(f"wrote {args.out}: {args.bag} with its terrain on {args.label_topic} ({said}, header-stamp seconds)")

@@ -32,7 +32,14 @@ from ..core.streaming import UNKNOWN
 from ..files import write_text_atomic
 
 LABELS_FILE = "labels.yaml"
-GROUND_TRUTH_TOPIC = "/dyret/ground_truth/step"
+
+
+def ground_truth_topic(robot: str) -> str:
+    """The label topic a robot's bags carry their terrain on, unless a config says otherwise."""
+    return f"/{robot}/ground_truth/step"
+
+
+GROUND_TRUTH_TOPIC = ground_truth_topic("dyret")  # DyRET's (the simulator writes it)
 HEADER = "std_msgs/msg/Header"
 STRING = "std_msgs/msg/String"
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}

@@ -11,7 +11,7 @@ same experiment.
 from __future__ import annotations
 
 import copy
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -26,7 +26,7 @@ from ..core.novelty import NoveltyInputs
 from ..core.robots import RobotFileError, is_robot_file, load_robot, robot_spec
 from ..core.schema import CHECKED, bool_read_as_number
 from ..core.segmentation import SegmentationConfig
-from ..data.bags import GROUND_TRUTH_TOPIC
+from ..data.bags import ground_truth_topic
 from ..resources import find_shared
 
 # the config each shipped robot's data is read with when no --config is given; any other robot (a robot
@@ -53,10 +53,12 @@ class DataConfig:
 
     robot: str = "dyret"  # a robot name (config/robots/NAME.yaml) or a robot file: topics, fields, channels, rate
     sensors: str | tuple[str, ...] = "all"  # a subset name of the robot, or channel names
-    label_topic: str = GROUND_TRUTH_TOPIC  # for bags that labels.yaml does not name
+    # for bags that labels.yaml does not name; empty: the robot's own, /ROBOT/ground_truth/step
+    # (/dyret/ground_truth/step for DyRET), so no DyRET name reaches another robot's model
+    label_topic: str = ""
 
     def __post_init__(self) -> None:
-        problem = topic_problem(self.label_topic)
+        problem = topic_problem(self.label_topic) if self.label_topic else None
         if problem:  # a label topic no bag can hold: every bag without a labels.yaml entry would be skipped
             raise ValueError(f"data.label_topic: {problem}")
 
@@ -301,6 +303,8 @@ def validate(raw: dict[str, Any], source: str) -> ExperimentConfig:
         sections["net"] = _in_samples(sections["net"], robot_file.spec.sample_rate_hz, source)
     try:
         exp = TypeAdapter(ExperimentConfig).validate_python(sections)
+        if not exp.data.label_topic:
+            exp = replace(exp, data=replace(exp.data, label_topic=ground_truth_topic(robot_file.name)))
         if (found := bool_read_as_number(sections, exp)) is not None:
             raise ConfigError(f"{source}: {found} = true/false is not allowed: a number belongs here")
         if not exp.data.sensors:

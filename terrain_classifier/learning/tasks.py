@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import socket
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -207,6 +208,42 @@ def _restore(value: Any, arrays: dict[str, Any]) -> Any:
     return value
 
 
+def duration(seconds: float) -> str:
+    """Seconds as a person plans with them: 45 s, 3.2 min, 1.4 h."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.1f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
+
+
+class Estimate:
+    """The time a serial run has left, from its own tasks: each model's (a task name's part before
+    `` fold ``) first finished task times the tasks of it still to run. A line when a model is timed
+    for the first time; models not timed yet are named, not guessed (a baseline's fold takes seconds
+    where the RNN's takes minutes)."""
+
+    def __init__(self, todo: list[Task]) -> None:
+        self.left = {}
+        for t in todo:
+            self.left[_model(t.name)] = self.left.get(_model(t.name), 0) + 1
+        self.seconds: dict[str, float] = {}
+
+    def done(self, outcome: TaskOutcome) -> str | None:
+        model = _model(outcome.name)
+        self.left[model] -= 1
+        if model in self.seconds or not outcome.ok:
+            return None
+        self.seconds[model] = outcome.seconds
+        known = sum(self.left[m] * s for m, s in self.seconds.items())
+        untimed = [m for m, n in self.left.items() if n and m not in self.seconds]
+        rest = f"; not timed yet: {', '.join(untimed)}" if untimed else ""
+        took = f"{outcome.name} took {duration(outcome.seconds)}"
+        return f"{took}: about {duration(known)} more for the models timed{rest}"
+
+
+def _model(task_name: str) -> str:
+    return task_name.rsplit(" fold ", 1)[0]
+
+
 def run_tasks(
     tasks: list[Task],
     ray: RaySettings | None = None,
@@ -236,12 +273,18 @@ def run_tasks(
     todo = [t for t in tasks if t.name in needed]  # a reused task's deps need not run
     bar = tqdm(total=len(tasks), desc="tasks", unit="task", disable=not progress, leave=False)
     bar.update(report.reused)
+    estimate = Estimate(todo) if ray is None and progress and len(todo) > 1 else None
+    if progress and todo:
+        reused = f" ({report.reused} from the cache)" if report.reused else ""
+        bar.write(f"{len(todo)} tasks to run{reused}; the time left follows each model's first", file=sys.stderr)
     runner = _ray_outcomes(todo, ray, report) if ray is not None else _serial_outcomes(todo, report)
     for task, outcome, running in runner:
         report.outcomes[task.name] = outcome
         if outcome.ok and cache is not None and task.key is not None:
             cache.put(task.key, task.name, task.encode(outcome.value), outcome.seconds)
         bar.update(1)
+        if estimate is not None and (line := estimate.done(outcome)):
+            bar.write(line, file=sys.stderr)
         bar.set_postfix(done=sum(o.ok for o in report.outcomes.values()), running=running, failed=len(report.failed))
         if on_done is not None:
             on_done(outcome)

@@ -22,6 +22,7 @@ import datetime
 import hashlib
 import json
 import math
+import sys
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -210,6 +211,21 @@ def tune(
         study.set_user_attr("setting", setting)
     done_before = len(study.trials)
     started = time.monotonic()
+    wanted = None if trials is None else max(0, trials - done_before)
+    timed: list[float] = []  # the first fold's seconds: what the estimate is made of
+
+    def estimate(seconds: float) -> None:
+        from tqdm import tqdm
+
+        from .tasks import duration
+
+        trial = seconds * len(inner)
+        line = f"a fold took {duration(seconds)}: a trial of {len(inner)} folds about {duration(trial)}"
+        if budget_s is not None:
+            line += f"; the budget of {duration(budget_s)} holds about {max(1, round(budget_s / trial))} trials"
+        if wanted is not None:
+            line += f"; {wanted} trials at most about {duration(wanted * trial)} (pruning ends some sooner)"
+        tqdm.write(line, file=sys.stderr)
 
     def objective(trial: Any) -> float:
         params = suggest(trial)
@@ -224,7 +240,11 @@ def tune(
                 if budget_s is not None and time.monotonic() - started > budget_s:  # a running trial is cut too
                     trial.set_user_attr("cut", f"the budget ({budget_s:.0f} s) was spent after {i} of its folds")
                     raise optuna.TrialPruned("budget spent")
+                t0 = time.monotonic()
                 scores.append(fold_accuracy(exp, examples, train, test, base_exp.fit.seed))
+                if progress and not timed:
+                    timed.append(time.monotonic() - t0)
+                    estimate(timed[0])
                 trial.set_user_attr("folds", scores)
                 trial.report(float(np.mean(scores)), i)
                 if trial.should_prune():
@@ -236,7 +256,6 @@ def tune(
                 trial.report(float(np.mean(scores[: i + 1])), i)
         return float(np.mean(scores))
 
-    wanted = None if trials is None else max(0, trials - done_before)
     if wanted != 0:
         try:
             study.optimize(

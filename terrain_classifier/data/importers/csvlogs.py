@@ -258,6 +258,20 @@ def timing(log: Log, robot: Robot) -> str:
     return text + "; no gap"
 
 
+def split_at_gaps(log: Log, bound_s: float) -> list[Log]:
+    """A log cut where its time column jumps by more than ``bound_s`` (the logger stopped, the robot
+    was carried to another surface): the pieces, each a log of its own; the log itself without such
+    a gap."""
+    cuts = (np.flatnonzero(np.diff(log.times) > bound_s) + 1).tolist()
+    if not cuts:
+        return [log]
+    bounds = list(zip([0, *cuts], [*cuts, len(log.times)]))
+    return [
+        Log(log.path, log.times[a:b], {c: v[a:b] for c, v in log.values.items()}, log.lines[a:b], log.labels[a:b])
+        for a, b in bounds
+    ]
+
+
 def import_csv(
     src: str | Path,
     robot_file: str | Path,
@@ -266,10 +280,13 @@ def import_csv(
     storage: str = "mcap",
     label_topic: str = GROUND_TRUTH_TOPIC,
     report: list[str] | None = None,
+    split_gaps_s: float | None = None,
 ) -> list[Path]:
     """Every CSV under ``src`` -> a bag under ``out``; labels.yaml names the robot and each bag's
     terrain where it is one for the whole file. Returns the bags written; ``report`` gets a line per
-    bag: its clock's measured rate and gaps (:func:`timing`)."""
+    bag: its clock's measured rate and gaps (:func:`timing`). With ``split_gaps_s``, a log is cut
+    at every jump of its time column longer than that, into bags NAME_part01, NAME_part02, ...
+    (:func:`split_at_gaps`)."""
     src, out = Path(src), Path(out)
     robot = load_robot(robot_file)
     cmap = read_columns_map(columns, robot)
@@ -294,6 +311,10 @@ def import_csv(
             raise ImportFormatError(f"{path}: {bad}")
         logs.append(log)
     names = [str(p.relative_to(src).with_suffix("")).replace("/", "_") for p in files]
+    if split_gaps_s is not None:
+        pieces = [split_at_gaps(log, split_gaps_s) for log in logs]
+        names = [n if len(p) == 1 else f"{n}_part{k:02d}" for n, p in zip(names, pieces) for k in range(1, len(p) + 1)]
+        logs = [piece for p in pieces for piece in p]
     refuse_taken_names(out, names, "import into another --out")
     labels = labels_to_keep(out, robot.name)
     with staged_folder(out) as stage:
