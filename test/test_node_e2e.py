@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -455,7 +456,11 @@ def test_the_node_stops_on_a_signal_in_every_lifecycle_state(tmp_path: Path, sta
             )
         )
         params["properties_path"] = str(bomb)
-    proc = NodeProcess(use_local_dds(), params, () if state == "active" else ("--no-autostart",))
+    # a name of its own: a node killed by an earlier test stays in the DDS graph for its lease (20 s),
+    # and its services would answer for it
+    name = f"signal_{state.replace(' ', '_')}_{os.getpid()}"
+    args = ("--ros-args", "-r", f"__node:={name}")
+    proc = NodeProcess(use_local_dds(), params, args if state == "active" else ("--no-autostart", *args))
     context = rclpy.Context()
     rclpy.init(context=context)
     spinner: Spinner | None = None
@@ -464,8 +469,8 @@ def test_the_node_stops_on_a_signal_in_every_lifecycle_state(tmp_path: Path, sta
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         spinner = Spinner(executor)
-        get = node.create_client(GetState, "/terrain_classifier/get_state")
-        change = node.create_client(ChangeState, "/terrain_classifier/change_state")
+        get = node.create_client(GetState, f"/{name}/get_state")
+        change = node.create_client(ChangeState, f"/{name}/change_state")
         assert get.wait_for_service(timeout_sec=30) and change.wait_for_service(timeout_sec=30), proc.output
 
         def label() -> str:
@@ -501,11 +506,12 @@ def test_a_second_node_of_the_same_name_is_named_on_diagnostics() -> None:
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
 
-    context, node = _in_process_node()
+    name = f"namesake_{os.getpid()}"  # not terrain_classifier: earlier tests' nodes linger in the graph
+    context, node = _in_process_node(("-r", f"__node:={name}"))
     other = rclpy.Context()
     rclpy.init(context=other)
     try:
-        namesake = rclpy.create_node("terrain_classifier", context=other)  # kept: a node let go is destroyed
+        namesake = rclpy.create_node(name, context=other)  # kept: a node let go is destroyed
         reports: list[tuple[int, str]] = []
 
         def on_diagnostics(m: DiagnosticArray) -> None:
@@ -515,7 +521,7 @@ def test_a_second_node_of_the_same_name_is_named_on_diagnostics() -> None:
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         deadline = time.monotonic() + 20
-        expected = "1 other node(s) named /terrain_classifier on this ROS graph"
+        expected = f"1 other node(s) named /{name} on this ROS graph"
         while not any(expected in m for _, m in reports) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)
         assert any(expected in m and level >= 1 for level, m in reports), reports[-3:]  # WARN

@@ -70,12 +70,16 @@ def test_features_are_minirockets_proportions_by_definition() -> None:
 def test_running_counts_equal_the_whole_step_bit_for_bit() -> None:
     """The node's counts (a block of samples at a time, the rest at the step's end) are the whole
     step's, every feature equal to the last bit, at every length around the kernels' span and the
-    block; a batch of steps gives what each step gives alone."""
+    block, and past the buffer of sums (moved back once full, zeros again for the next step); a
+    batch of steps gives what each step gives alone."""
     rng = np.random.default_rng(1)
     steps = _steps(rng, [90, 120, 64], channels=6)
     front = rocket.draw(steps, 1000, seed=0, length=90)
     span, block = front.span, rocket.BLOCK
-    lengths = sorted({1, 2, span - 1, span, span + 1, block - 1, block, block + 1, 2 * block + 5, 3 * span})
+    full = span - 1 + rocket.ROOM * block  # rows of the node's buffer of sums
+    lengths = sorted({1, 2, span - 1, span, span + 1, block - 1, block, block + 1, 2 * block + 5, 3 * span,
+                      full - 1, full, full + 1, 2 * full + 3})  # fmt: skip
+    lengths += [5, span + 1]  # short steps after a step that moved the buffer
     running = rocket.RunningRocket(front)
     long = (rng.normal(size=(max(lengths), 6)) * 3).astype(np.float32)
     for n in lengths:

@@ -35,10 +35,12 @@ TAPS = 9
 KERNELS = np.array(list(itertools.combinations(range(TAPS), 3)))  # (84, 3): the taps weighted 2
 WEIGHTS = np.full((len(KERNELS), TAPS), -1.0)
 WEIGHTS[np.arange(len(KERNELS))[:, None], KERNELS] = 2.0
+TAP_WEIGHTS = np.ascontiguousarray(WEIGHTS.T, dtype=np.float32)  # (9, 84): each tap's weight in each kernel
 GRID = 2.0**-8  # normalised samples are rounded to multiples of this (exact sums, above)
 BOUND = 2.0**7  # and bounded to +-this many training standard deviations
 MAX_DILATIONS = 32  # MiniRocket's: this many exponentially spread dilations (fewer once rounded)
-BLOCK = 32  # the node counts a block of this many samples at once (and the rest at a step's end)
+BLOCK = 8  # the node counts a block of this many samples at once (and the rest at a step's end)
+ROOM = 64  # blocks of channel sums the node's buffer holds beyond the span (RunningRocket)
 
 
 def quantised(z: np.ndarray) -> np.ndarray:
@@ -81,9 +83,12 @@ class Rocket:
         return int(8 * self.dilations.max() + 1)
 
     @functools.cached_property
-    def stacked(self) -> np.ndarray:
-        """Each dilation's (C * 9, 84) weights (:func:`combined`), (D, C * 9, 84)."""
-        return np.stack([combined(m) for m in self.channels])
+    def masks(self) -> np.ndarray:
+        """(C, D * 84): every (dilation, kernel)'s channel mask as a column, so that one product
+        ``samples @ masks`` sums each pair's channels once per sample (:func:`channel_sums`); an
+        output is then 9 rows of those sums, weighted: C x D x 84 products per sample, not 9 x that."""
+        n_pairs = self.channels.shape[0] * self.channels.shape[1]
+        return np.ascontiguousarray(self.channels.reshape(n_pairs, -1).T, dtype=np.float32)
 
     @functools.cached_property
     def lags(self) -> np.ndarray:
@@ -181,16 +186,26 @@ def combined(mask: np.ndarray, kernels: np.ndarray = WEIGHTS) -> np.ndarray:
     return (mask[:, :, None] * kernels[:, None, :]).reshape(len(kernels), -1).T.astype(np.float32)
 
 
-def _counts(rocket: Rocket, z: np.ndarray, new: int, start: int) -> np.ndarray:
-    """How many of the outputs at the last ``new`` rows of quantised ``z`` (..., rows, C) are above
-    each bias (..., features). ``z`` holds at least :attr:`Rocket.span` - 1 rows before them (zeros
-    before the step's first sample); ``start`` is the first new row's index in the step. A kernel that
-    is not padded counts only the outputs whose taps all lie in the step."""
-    lead, rows = z.shape[:-2], z.shape[-2]
-    at = rows - new + np.arange(new)[None, :, None] - rocket.lags[:, None, :]  # (D, new, 9): the taps' rows
-    taps = np.swapaxes(z[..., at, :], -1, -2)  # (..., D, new, C, 9)
-    o = taps.reshape(*taps.shape[:-2], -1) @ rocket.stacked  # (..., D, new, 84)
-    o = np.moveaxis(o, -3, -2).reshape(*lead, new, -1)[..., rocket.kernel_of]  # (..., new, features)
+def channel_sums(rocket: Rocket, q: np.ndarray) -> np.ndarray:
+    """Each (dilation, kernel)'s sum over its channels of quantised samples ``q`` (..., rows, C):
+    (..., rows, D, 84), float32 and exact (at most 9 channels of at most 2^15 grid steps)."""
+    return (q @ rocket.masks).reshape(*q.shape[:-1], *rocket.channels.shape[:2])
+
+
+def _counts(rocket: Rocket, y: np.ndarray, new: int, start: int) -> np.ndarray:
+    """How many of the outputs at the last ``new`` rows of channel sums ``y`` (..., rows, D, 84)
+    (:func:`channel_sums`) are above each bias (..., features). ``y`` holds at least
+    :attr:`Rocket.span` - 1 rows before them (zeros before the step's first sample); ``start`` is the
+    first new row's index in the step. An output is its kernel's 9 taps, weighted -1 or 2, each the
+    row ``lag`` samples before it; a kernel that is not padded counts only the outputs whose taps all
+    lie in the step."""
+    rows, n_dilations = y.shape[-3], y.shape[-2]
+    at = rows - new + np.arange(new)[:, None]  # (new, 1): each output's row
+    pair = np.arange(n_dilations)[None, :]
+    o = np.zeros((*y.shape[:-3], new, n_dilations, len(KERNELS)), np.float32)
+    for j in range(TAPS):  # 9 weighted rows of sums: exact in float32, in any order
+        o += TAP_WEIGHTS[j] * y[..., at - rocket.lags[None, :, j], pair, :]
+    o = o.reshape(*o.shape[:-2], -1)[..., rocket.kernel_of]  # (..., new, features)
     above = o > rocket.biases
     counted = rocket.padded_of | (start + np.arange(new)[:, None] >= rocket.first_of)  # (new, features)
     if not counted.all():
@@ -219,7 +234,7 @@ def step_features(rocket: Rocket, z: np.ndarray) -> np.ndarray:
     """The features of a whole step of normalised samples ``z`` (T, C), or of a batch of steps of
     one length (N, T, C) (float64)."""
     q = _with_zeros(quantised(z), rocket.span - 1)
-    return _features(rocket, _counts(rocket, q, z.shape[-2], 0), z.shape[-2])
+    return _features(rocket, _counts(rocket, channel_sums(rocket, q), z.shape[-2], 0), z.shape[-2])
 
 
 def steps_features(rocket: Rocket, steps: list[np.ndarray], cells: float = 2e7) -> np.ndarray:
@@ -238,39 +253,47 @@ def steps_features(rocket: Rocket, steps: list[np.ndarray], cells: float = 2e7) 
 
 
 class RunningRocket:
-    """:func:`step_features` as samples arrive: the last :attr:`Rocket.span` - 1 samples and the
-    samples not yet counted are kept; every :data:`BLOCK` samples (and when the features are read)
-    they are counted in one pass, so the cost per sample is the vectorised count's share."""
+    """:func:`step_features` as samples arrive: the samples not yet counted, and the channel sums
+    (:func:`channel_sums`) of the last :attr:`Rocket.span` - 1 samples and those since, are kept;
+    every :data:`BLOCK` samples (and when the features are read) the new samples' sums and outputs
+    are counted in one pass, so the cost per sample is the vectorised count's share. The sums sit in
+    a buffer :data:`ROOM` blocks longer than the span, moved back once it is full."""
 
     def __init__(self, rocket: Rocket) -> None:
         self.rocket = rocket
         self.keep = rocket.span - 1
-        self.buf = np.zeros((self.keep + BLOCK, rocket.channels.shape[2]), dtype=np.float32)
+        self.raw = np.zeros((BLOCK, rocket.channels.shape[2]), dtype=np.float32)
+        self.sums = np.zeros((self.keep + ROOM * BLOCK, *rocket.channels.shape[:2]), dtype=np.float32)
+        self.moved = False  # whether sums[:keep] holds moved rows, not the zeros before a step
         self.reset()
 
     def reset(self) -> None:
         self.count = 0  # samples of the step
-        self.buf[: self.keep] = 0.0  # what padded kernels read before the step
-        self.filled = self.keep  # rows of buf in use
-        self.pending = 0  # of them, not yet counted
+        if self.moved:  # what padded kernels read before the step: zeros (3 MB: only when moved over)
+            self.sums[: self.keep] = 0.0
+            self.moved = False
+        self.filled = self.keep  # rows of sums in use
+        self.pending = 0  # samples in raw, not yet counted
         self.counts = np.zeros(self.rocket.n_features)
 
     def update(self, z: np.ndarray) -> None:
         """One normalised sample (C,)."""
-        self.buf[self.filled] = z  # quantised with the block, when counted
-        self.filled += 1
+        self.raw[self.pending] = z  # quantised with the block, when counted
         self.pending += 1
         self.count += 1
         if self.pending == BLOCK:
             self._flush()
 
     def _flush(self) -> None:
-        if self.pending:
-            new = self.buf[self.filled - self.pending : self.filled]
-            new[:] = quantised(new)
-            self.counts += _counts(self.rocket, self.buf[: self.filled], self.pending, self.count - self.pending)
-        self.buf[: self.keep] = self.buf[self.filled - self.keep : self.filled]
-        self.filled, self.pending = self.keep, 0
+        if not self.pending:
+            return
+        if self.filled + self.pending > len(self.sums):  # full: the last span's sums to the front
+            self.sums[: self.keep] = self.sums[self.filled - self.keep : self.filled]
+            self.filled, self.moved = self.keep, True
+        end = self.filled + self.pending
+        self.sums[self.filled : end] = channel_sums(self.rocket, quantised(self.raw[: self.pending]))
+        self.counts += _counts(self.rocket, self.sums[:end], self.pending, self.count - self.pending)
+        self.filled, self.pending = end, 0
 
     def features(self) -> np.ndarray:
         """The step's features so far (as :func:`step_features` of the samples since the reset)."""

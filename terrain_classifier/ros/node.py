@@ -203,7 +203,7 @@ class ClassifierNode(LifecycleNode):
                 t = request.transition
                 self.get_logger().warn(
                     f"lifecycle transition {t.label or t.id} refused: not allowed in state {state} "
-                    "(ros2 lifecycle list terrain_classifier shows the allowed ones)"
+                    f"(ros2 lifecycle list {self.get_name()} shows the allowed ones)"
                 )
                 response.success = False
                 return response
