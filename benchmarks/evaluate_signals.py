@@ -38,7 +38,7 @@ def one(data: str, model: str, cache: Path) -> dict:
             buf += chunk
             if chunk in "\r\n":
                 lines.append(buf)
-                if f"{model} fold 1 took" in buf:
+                if " fold 1 took" in buf:  # the RNN's tasks are named by its cell and size (gru48)
                     first.set()
                 buf = ""
         lines.append(buf)
@@ -73,11 +73,12 @@ def one(data: str, model: str, cache: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True)
+    ap.add_argument("--models", default=",".join(("rnn", *BASELINES)), help="comma-separated (default: all)")
     ap.add_argument("--json", default="evaluate_signals.json")
     args = ap.parse_args()
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for model in ("rnn", *BASELINES):
+        for model in args.models.split(","):
             results[model] = r = one(args.data, model, Path(tmp) / model)
             print(f"{model:12s} " + ", ".join(f"{k} {v}" for k, v in r.items()), flush=True)
     Path(args.json).write_text(json.dumps({"date": time.strftime("%Y-%m-%d"), "models": results}, indent=1))
