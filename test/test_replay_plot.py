@@ -72,3 +72,20 @@ def test_replay_steps_only_cuts_a_robots_steps_without_a_model(
     assert "labels.yaml is not a bag; the labels beside each bag are read with it" in captured.err
     assert captured.out.splitlines()[-1] == out[-1]  # the same steps, with their terrains
     assert "  -" not in captured.out
+
+
+def test_replay_plot_draws_a_time_range(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--plot-range START:END draws only those seconds (a long recording whole is one dense band);
+    refused without --plot, backwards, or outside the recording."""
+    walk = simulate_walk(tmp_path / "walk", ["grass", "sand"], 3, seed=7)
+    whole, part = tmp_path / "whole.svg", tmp_path / "part.svg"
+    assert _run(["replay", str(walk), "--plot", str(whole)]) == 0
+    assert _run(["replay", str(walk), "--plot", str(part), "--plot-range", "2:6"]) == 0
+    assert 0 < len(part.read_text()) < 0.8 * len(whole.read_text())  # fewer samples and steps drawn
+    capsys.readouterr()
+    assert _run(["replay", str(walk), "--plot-range", "2:6"]) == 2
+    assert "--plot-range goes with --plot" in capsys.readouterr().err
+    assert _run(["replay", str(walk), "--plot", str(tmp_path / "x.png"), "--plot-range", "6:2"]) == 2
+    assert "START < END" in capsys.readouterr().err
+    assert _run(["replay", str(walk), "--plot", str(tmp_path / "y.png"), "--plot-range", "5000:6000"]) == 2
+    assert "holds no sample" in capsys.readouterr().err and not (tmp_path / "y.png").exists()

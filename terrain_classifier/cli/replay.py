@@ -50,6 +50,13 @@ def add(sub: Any) -> None:
         "PDF by the name's ending (needs matplotlib)",
     )
     r.add_argument(
+        "--plot-range",
+        type=_time_range,
+        metavar="START:END",
+        help="--plot: only these seconds from the bag's first sample (a 600 s recording drawn whole is one dense "
+        "band), e.g. 120:180",
+    )
+    r.add_argument(
         "--out",
         type=out_folder,
         metavar="ANNOTATED",
@@ -57,6 +64,17 @@ def add(sub: Any) -> None:
         "terrain/change, terrain/class, terrain/probability) at each step's end, for Foxglove or PlotJuggler",
     )
     r.set_defaults(func=run)
+
+
+def _time_range(text: str) -> tuple[float, float]:
+    start, sep, end = text.partition(":")
+    try:
+        span = (float(start), float(end)) if sep else None
+    except ValueError:
+        span = None
+    if span is None or not (0 <= span[0] < span[1] < 1e9):
+        raise argparse.ArgumentTypeError(f"{text!r}: give START:END, seconds from the first sample, START < END")
+    return span
 
 
 def run(args: argparse.Namespace) -> int:
@@ -75,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
     table = load_properties(args.properties) if args.properties else None  # its rows checked by the pipeline
     if args.plot:
         _plot_format(args.plot)
+    elif args.plot_range:
+        raise ValueError("--plot-range goes with --plot")
     bag = _plot_bag(args.bags) if args.plot else None
     source = _annotated_bag(args.bags, args.out) if args.out else None
     report = replay(model, args.bags, args.min_confidence, args.switch_probability, table)
@@ -93,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         write_json(args.json, report.to_dict())
     if bag is not None:
-        print(f"figure: {_plot(args.plot, bag, model, report)}")
+        print(f"figure: {_plot(args.plot, bag, model, report, args.plot_range)}")
     if source is not None:
         from ..ros.annotate import annotate
 
@@ -175,12 +195,13 @@ def _annotated_bag(bags: list[str], out: str) -> Path:
     return bag
 
 
-def _plot(path: str, bag: Path, model: Any, report: Any) -> Path:
+def _plot(path: str, bag: Path, model: Any, report: Any, span: tuple[float, float] | None = None) -> Path:
     from ..data.datasets import fuse_bag
     from ..learning.figures import replay_png
 
     stamps, samples, _ = fuse_bag(bag, model.spec)
-    return replay_png(path, str(bag), stamps, samples, model.spec.channels, report.steps, list(model.classes))
+    return replay_png(path, str(bag), stamps, samples, model.spec.channels, report.steps, list(model.classes),
+                      span)  # fmt: skip
 
 
 def _steps_only(args: argparse.Namespace) -> int:

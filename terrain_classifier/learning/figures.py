@@ -139,13 +139,29 @@ def label_fraction_png(path: str | Path, rows: list[dict[str, Any]], title: str 
     return Path(path)
 
 
-def replay_png(path: str | Path, bag: str, stamps: np.ndarray, samples: np.ndarray, channels: tuple[str, ...],
-               steps: list[dict[str, Any]], classes: list[str]) -> Path:  # fmt: skip
+def replay_png(
+    path: str | Path,
+    bag: str,
+    stamps: np.ndarray,
+    samples: np.ndarray,
+    channels: tuple[str, ...],
+    steps: list[dict[str, Any]],
+    classes: list[str],
+    span: tuple[float, float] | None = None,
+) -> Path:
     """``terrain replay --plot``: one recording on one time axis (header-stamp seconds from its first
     sample): its fused signals (each channel standardised, offset in turn), the truth and each step's
-    class as coloured spans, and the step's probability beside the filtered estimate's."""
+    class as coloured spans, and the step's probability beside the filtered estimate's; with ``span``
+    (seconds from the first sample) only that part, its signals and the steps that overlap it."""
     plt = _pyplot()
     t0 = float(stamps[0]) if len(stamps) else 0.0
+    if span is not None:
+        keep = (stamps - t0 >= span[0]) & (stamps - t0 <= span[1])
+        if not keep.any():
+            raise ValueError(f"--plot-range {span[0]:g}:{span[1]:g} holds no sample of {bag} "
+                             f"({float(stamps[-1] - t0) if len(stamps) else 0.0:.1f} s long)")  # fmt: skip
+        stamps, samples = stamps[keep], samples[keep]
+        steps = [s for s in steps if s["end"] - t0 > span[0] and s["start"] - t0 < span[1]]
     fig, (sig, cls, prob) = plt.subplots(3, 1, figsize=(11, 7), sharex=True, height_ratios=(3, 1.4, 1.2))
     z = (samples - np.nanmean(samples, 0)) / np.where(np.nanstd(samples, 0) > 0, np.nanstd(samples, 0), 1.0)
     for k, name in enumerate(channels):  # in greys: the colours are the classes'
@@ -169,6 +185,8 @@ def replay_png(path: str | Path, bag: str, stamps: np.ndarray, samples: np.ndarr
     prob.set_ylim(0, 1.05)
     prob.set_ylabel("probability")
     prob.set_xlabel("s from the first sample")
+    if span is not None:
+        prob.set_xlim(*span)
     prob.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     _save(fig, path)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..core.documents import load_json
 from ..files import write_json
 
 ATTEMPTS = 2  # a failing task is retried once
@@ -158,7 +159,7 @@ class TaskCache:
         if not path.exists():
             return None
         try:
-            entry = json.loads(path.read_text())
+            entry = load_json(path.read_text())  # bounded: a damaged entry is one more unreadable
             if not isinstance(entry, dict) or entry.get("key") != json.loads(json.dumps(key)):
                 return None
             if entry.get("arrays"):
