@@ -313,3 +313,24 @@ def test_evaluate_on_held_out_recordings_is_train_then_replay(
     capsys.readouterr()
     assert main(["evaluate", str(train), "--test", str(copy), "--quiet"]) == 2
     assert "a recording is trained on or tested on, never both" in capsys.readouterr().err
+
+
+def test_the_pace_probe_says_a_folds_time_before_the_run(small_dataset: Path) -> None:
+    """The line evaluate and tune print before they start: a tenth of the first fold trained for 1
+    and 2 epochs, the difference one epoch; a fold at most the rest plus every epoch, scaled to the
+    fold's steps. A fold below MIN_STEPS is not probed (the probe would take about what it runs)."""
+    from terrain_classifier.learning.config import load_experiment
+    from terrain_classifier.learning.crossval import load_protocol
+    from terrain_classifier.learning.pace import MIN_STEPS, Pace, probe
+
+    assert Pace(2.0, 3.0, 10.0, 40).epoch_s == 1.0 and Pace(2.0, 3.0, 10.0, 40).fold_s == 10 * (1 + 40)
+    assert Pace(3.0, 2.0, 10.0, 40).fold_s == 30.0  # 2 epochs faster than 1: no epoch cost is read
+    exp = load_experiment(Path(__file__).resolve().parents[1] / "config" / "train.yaml", ["fit.max_epochs=3"])
+    examples = load_protocol([small_dataset], exp, "grouped", 2)
+    train, test = make_folds(examples, 2, 0)[0]
+    assert len(train) < MIN_STEPS and probe(exp, examples, train, test) is None
+    pace = probe(exp, examples, train, test, min_steps=0)
+    assert pace is not None and pace.max_epochs == 3 and pace.scale == len(train) / len(train[::10])
+    assert pace.one_epoch_s > 0 and pace.two_epochs_s > 0 and pace.fold_s > 0
+    line = pace.line(2, "the RNN's 2 fold(s)")
+    assert line.startswith("pace: 1 and 2 epochs on a tenth") and "the RNN's 2 fold(s) at most about" in line

@@ -135,6 +135,15 @@ def _kfold(args: argparse.Namespace, exp, choices, ray, cache) -> int:
     for note in examples.notes:
         print(f"  note: {note}")
 
+    rnns = [c for c in choices if c.kind == "rnn" and c.exp is not None]
+    if rnns and not args.quiet and ray is None and cache is None:  # a line before the run: how long, at most
+        from ..learning.pace import probe
+
+        if (pace := probe(rnns[0].exp, examples, *folds[0])) is not None:
+            others = f"; {len(choices) - len(rnns)} other models take far less" if len(choices) > len(rnns) else ""
+            what = f"the RNN's {len(folds)} fold(s)" + (f" x {len(rnns)} RNNs" if len(rnns) > 1 else "")
+            print(pace.line(len(folds) * len(rnns), what) + others, file=sys.stderr, flush=True)
+
     def show(name: str, f: dict) -> None:
         a = f["accuracy"]
         if a is None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +81,14 @@ def run(args: argparse.Namespace) -> int:
     fixed = overrides(args) + ([f"data.robot={args.robot}"] if args.robot else [])
     examples = load_protocol(args.data, exp, "grouped", args.folds)
     report_load(examples)
+    if not args.quiet and not args.ray:  # a line before the study: a trial's time, at most
+        from ..learning.pace import probe
+        from ..learning.protocols import make_folds
+
+        if (pace := probe(exp, examples, *make_folds(examples, args.folds, args.seed)[0])) is not None:
+            trials = max(1, int(args.budget // max(args.folds * pace.fold_s, 1e-9))) if args.budget else 0
+            budget = f"; the budget holds at least {trials} trials" if args.budget else ""
+            print(pace.line(args.folds, "a trial") + budget, file=sys.stderr, flush=True)
     ray = RaySettings(None if args.ray == "local" else args.ray) if args.ray else None
 
     with ray_session(ray):
