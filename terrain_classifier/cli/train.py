@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from .common import add_config_options, experiment, learning_parser, names, provenance, report_load, runs
@@ -48,6 +49,16 @@ def run(args: argparse.Namespace) -> int:
     if args.fallbacks and predictor is not None:
         raise ValueError("--fallbacks trains supervised models; it does not go with --predictor")
     check_fallbacks(exp, args.fallbacks)  # before the main model trains
+    if not args.quiet and predictor is None:  # a line before the training: how long, at most
+        import numpy as np
+
+        from ..learning.pace import probe
+
+        every = np.arange(len(data))
+        if (pace := probe(exp, data, every, every)) is not None:
+            models = 1 + len(args.fallbacks or [])
+            what = "training" + (f" ({models} models with the fallbacks, each about as long)" if models > 1 else "")
+            print(pace.line(models, what).replace("the first fold's", "the"), file=sys.stderr, flush=True)
     result = fit(data, exp, predictor=predictor, mode=args.mode, progress=not args.quiet, provenance=origin)
     model = result.model
     if args.fallbacks:
