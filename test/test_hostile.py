@@ -133,6 +133,7 @@ def test_true_where_a_number_belongs_is_refused(walk: Path, tmp_path: Path, wher
     assert run(argv) == 2
     err = capsys.readouterr().err.strip()
     assert match in err and len(err.splitlines()) == 1, err
+    assert "data.sensors: config" not in err, err  # the refusal once came wrapped in another's prefix
 
 
 def _metadata(tmp_path: Path, change) -> Path:

@@ -303,15 +303,16 @@ def validate(raw: dict[str, Any], source: str) -> ExperimentConfig:
         sections["net"] = _in_samples(sections["net"], robot_file.spec.sample_rate_hz, source)
     try:
         exp = TypeAdapter(ExperimentConfig).validate_python(sections)
-        if not exp.data.label_topic:
-            exp = replace(exp, data=replace(exp.data, label_topic=ground_truth_topic(robot_file.name)))
-        if (found := bool_read_as_number(sections, exp)) is not None:
-            raise ConfigError(f"{source}: {found} = true/false is not allowed: a number belongs here")
-        if not exp.data.sensors:
-            raise ConfigError(f"{source}: data.sensors is empty: name channels, or a subset such as all or imu")
-        exp.spec.resolve_channels(exp.data.sensors)  # a subset or channel the robot does not have
     except ValidationError as e:
         raise _one_line(e, source) from None
+    if (found := bool_read_as_number(sections, exp)) is not None:
+        raise ConfigError(f"{source}: {found} = true/false is not allowed: a number belongs here")
+    if not exp.data.sensors:
+        raise ConfigError(f"{source}: data.sensors is empty: name channels, or a subset such as all or imu")
+    if not exp.data.label_topic:
+        exp = replace(exp, data=replace(exp.data, label_topic=ground_truth_topic(robot_file.name)))
+    try:
+        exp.spec.resolve_channels(exp.data.sensors)  # a subset or channel the robot does not have
     except ValueError as e:
         raise ConfigError(f"{source}: data.sensors: {e}") from None
     return exp
