@@ -97,10 +97,8 @@ def output_problem(path: str | Path, folder: bool = False) -> str | None:
 
 
 def link_loop(path: str | Path) -> bool:
-    """Whether ``path`` is a symbolic link that leads back to itself (every open of it fails with
-    ELOOP, which reads as 'no such file' where only existence is asked)."""
-    if not os.path.islink(path):
-        return False
+    """Whether ``path`` runs through a loop of symbolic links, itself or a folder on it (every open of
+    it fails with ELOOP, which reads as 'no such file' where only existence is asked)."""
     try:
         Path(path).resolve(strict=True)
     except RuntimeError:  # pathlib's 'Symlink loop'

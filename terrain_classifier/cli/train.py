@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         if (pace := probe(exp, data, every, every)) is not None:
             models = 1 + len(args.fallbacks or [])
             what = "training" + (f" ({models} models with the fallbacks, each about as long)" if models > 1 else "")
-            print(pace.line(models, what).replace("the first fold's", "the"), file=sys.stderr, flush=True)
+            print(pace.line(models, what, of="the steps"), file=sys.stderr, flush=True)
     result = fit(data, exp, predictor=predictor, mode=args.mode, progress=not args.quiet, provenance=origin)
     model = result.model
     if args.fallbacks:

@@ -19,6 +19,8 @@ from typing import Any
 
 import yaml
 
+from ..files import link_loop
+
 MAX_BYTES = 2 * 1024 * 1024  # the largest config or table the package has a use for is ~100 kB
 MAX_JSON_BYTES = 16 * 1024 * 1024  # a model file's metadata (the shipped model's: 15 kB)
 MAX_DEPTH = 64  # configs nest 4 deep
@@ -132,14 +134,9 @@ def read_text(path: str | Path, limit: int = MAX_BYTES, where: str | None = None
     of symbolic links; OSError for the rest)."""
     p = Path(path)
     where = where or str(p)
-    try:
-        size = p.stat().st_size
-    except RuntimeError:  # pathlib's 'Symlink loop'
-        raise DocumentError(f"{where}: a loop of symbolic links") from None
-    except OSError as e:
-        if e.errno == 40:  # ELOOP
-            raise DocumentError(f"{where}: a loop of symbolic links") from None
-        raise
+    if link_loop(p):
+        raise DocumentError(f"{where}: a loop of symbolic links")
+    size = p.stat().st_size
     if size > limit:
         raise DocumentError(f"{where}: {size:,} bytes (at most {limit:,} for this kind of file)")
     data = p.read_bytes()
@@ -203,9 +200,9 @@ def load_json(text: str) -> Any:
         value = json.loads(text, object_pairs_hook=_no_duplicates)
     except RecursionError:
         raise DocumentError(f"nested more than {MAX_DEPTH} deep") from None
+    except DocumentError:  # a key given twice (_no_duplicates)
+        raise
     except ValueError as e:
-        if isinstance(e, DocumentError):
-            raise
         raise DocumentError(f"not valid JSON ({e})") from None
     if _json_depth(value) > MAX_DEPTH:
         raise DocumentError(f"nested more than {MAX_DEPTH} deep")

@@ -196,8 +196,9 @@ class BagWriter:
                 for ts, _, topic, data in self._pending:
                     self._writer.write(self._connections[topic], ts, data)
             self._writer.close()
-            if exc_type is None and (self._tmp / self.path.name / f"{self.path.name}.mcap").is_file():
-                sign_mcap_chunks(self._tmp / self.path.name / f"{self.path.name}.mcap")
+            mcap = self._tmp / self.path.name / f"{self.path.name}.mcap"  # rosbags names it after the folder
+            if exc_type is None and mcap.is_file():
+                sign_mcap_chunks(mcap)
         except BaseException:
             shutil.rmtree(self._tmp, ignore_errors=True)
             raise

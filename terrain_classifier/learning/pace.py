@@ -40,11 +40,13 @@ class Pace:
         """A fold's time, at most (every epoch run, linear in the data)."""
         return self.scale * (max(self.one_epoch_s - self.epoch_s, 0.0) + self.max_epochs * self.epoch_s)
 
-    def line(self, folds: int, what: str) -> str:
+    def line(self, folds: int, what: str, of: str = "the first fold's steps") -> str:
+        """The line a run prints before it starts: ``folds`` such folds are ``what`` (the RNN's 5
+        folds, a trial); ``of``: what the probe read a tenth of."""
         from .tasks import duration
 
         return (
-            f"pace: 1 and 2 epochs on a tenth of the first fold's steps took {duration(self.one_epoch_s)} and "
+            f"pace: 1 and 2 epochs on a tenth of {of} took {duration(self.one_epoch_s)} and "
             f"{duration(self.two_epochs_s)}: a fold at most about {duration(self.fold_s)} ({self.max_epochs} epochs; "
             f"early stopping ends sooner), {what} at most about {duration(folds * self.fold_s)}"
         )

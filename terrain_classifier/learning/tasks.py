@@ -16,6 +16,7 @@ import socket
 import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -223,9 +224,7 @@ class Estimate:
     where the RNN's takes minutes)."""
 
     def __init__(self, todo: list[Task]) -> None:
-        self.left = {}
-        for t in todo:
-            self.left[_model(t.name)] = self.left.get(_model(t.name), 0) + 1
+        self.left = Counter(_model(t.name) for t in todo)  # each model's tasks still to run
         self.seconds: dict[str, float] = {}
 
     def done(self, outcome: TaskOutcome) -> str | None:
