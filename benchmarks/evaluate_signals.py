@@ -10,7 +10,6 @@ finished fold from the cache. Target (issue 48): every one within 2 s, resumed f
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import subprocess
 import sys
@@ -18,6 +17,8 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+
+from verdicts import write_verdicts  # beside this script
 
 from terrain_classifier.learning.zoo import BASELINES
 
@@ -81,8 +82,7 @@ def main() -> None:
         for model in args.models.split(","):
             results[model] = r = one(args.data, model, Path(tmp) / model)
             print(f"{model:12s} " + ", ".join(f"{k} {v}" for k, v in r.items()), flush=True)
-    Path(args.json).write_text(json.dumps({"date": time.strftime("%Y-%m-%d"), "models": results}, indent=1))
-    print(f"{sum(bool(r.get('met')) for r in results.values())} of {len(results)} met; wrote {args.json}")
+    write_verdicts(args.json, results, "models")
 
 
 if __name__ == "__main__":

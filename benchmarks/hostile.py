@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import yaml
+from verdicts import write_verdicts  # beside this script
 
 from terrain_classifier.core.modelfile import read_tagged
 from terrain_classifier.data.simulate import simulate_dataset
@@ -123,8 +124,7 @@ def main() -> None:
             r["met"] = met
             print(f"{kind:55s} exit {r['exit']}  {r['wall_s']:5.2f} s  {r['peak_mb']:7.1f} MB  "
                   f"{'met' if met else 'NOT MET'}  {r['line'][:90]}")  # fmt: skip
-    Path(args.json).write_text(json.dumps({"date": time.strftime("%Y-%m-%d"), "cases": results}, indent=1))
-    print(f"{sum(r['met'] for r in results.values())} of {len(results)} met; wrote {args.json}")
+    write_verdicts(args.json, results)
 
 
 if __name__ == "__main__":

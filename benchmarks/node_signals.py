@@ -10,7 +10,6 @@ that is an alias bomb.
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import statistics
 import tempfile
@@ -21,6 +20,7 @@ import rclpy
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.executors import SingleThreadedExecutor
+from verdicts import write_verdicts  # beside this script
 
 from terrain_classifier.resources import default_model_path
 from terrain_classifier.ros.live import NodeProcess, Spinner, use_local_dds
@@ -85,8 +85,7 @@ def main() -> None:
                                                  "exits": codes, "met": met}  # fmt: skip
                 print(f"{state:18s} {signame:7s} median {statistics.median(seconds):.3f} s, max {max(seconds):.3f} s, "
                       f"exits {codes}  {'met' if met else 'NOT MET'}")  # fmt: skip
-    Path(args.json).write_text(json.dumps({"date": time.strftime("%Y-%m-%d"), "cases": results}, indent=1))
-    print(f"{sum(r['met'] for r in results.values())} of {len(results)} met; wrote {args.json}")
+    write_verdicts(args.json, results)
 
 
 if __name__ == "__main__":
