@@ -20,7 +20,7 @@ net:
   bands: 16                 # stft: frequency bands per channel (equal width above DC), plus the frame's mean
   dc: false                 # stft: true: the DC bin's power (the frame's mean removed) as one more band; 99.71 against 99.74 % on inner folds, so not taken (docs/results/choosing.md)
   pool: logmean             # none | mean | logmean: the head also reads the log of the step's mean band powers (Welch's estimate; chosen on inner validation folds, docs/results/choosing.md)
-  prototypes: 512           # and scores them through an RBF kernel against 512 training steps (the kernel block of the stacked refit; docs/results/choosing.md, 2026-12-25)
+  prototypes: 512           # and scores them through an RBF kernel against 512 training steps (the kernel block of the stacked refit, a linear SVM on the similarities; docs/results/choosing.md, 2026-12-25)
   stats: true               # the step's statistics (mean, std, min, max, skewness, kurtosis per channel) beside the pool, learnt by the refit
   rocket: 4000              # and about 4,000 random-convolution features (MiniRocket's kernels, causal: core/rocket.py), learnt by the refit (docs/results/choosing.md, 2026-12-25)
   rocket_span: 0            # set by training (the training steps' median length, in samples): 0 in a config
@@ -44,9 +44,9 @@ fit:
   augment_gain: 0.15        # sigma of a random log-normal gain per channel and example (0: off)
   ensemble: 1               # networks from seeds seed, seed + 1, ... merged into one (mean logits); 3 tied on inner folds at 3x the cost (docs/results/choosing.md)
   head_refit: true          # the head fitted again after training (learning/headfit.py)
-  refit_inputs: stacked     # as two ridge regressions (state, pool and kernel similarities; the random convolutions), mixed on grouped inner folds (docs/results/choosing.md, 2026-12-25)
+  refit_inputs: stacked     # the kernel similarities by hinge loss and the random convolutions by ridge, mixed on grouped inner folds; the GRU's state not read (docs/results/choosing.md, 2026-12-25)
   refit_shifts: 0           # n more refit rows per step read into its back-to-back successor (needs head_refit; config/vulpi.yaml takes 3)
-  refit_cv_prototypes: all  # training: the refit's C folds without the held-out steps' own prototypes (needs head_refit and net.prototypes)
+  refit_cv_prototypes: training  # the refit's folds score each held-out step without its own prototype (a new recording has none)
   retrain_all: false        # true: each network trained again on the training and validation steps for the epochs early stopping chose; a tie on inner folds, 99.74 both (docs/results/choosing.md)
   ft_lr_factor: 0.1         # FE+FT (semi-supervised): the fine-tuning learning rate as a fraction of lr
   novelty_quantile: 0.99    # a step whose novelty score is above this quantile is published `unknown` (core/novelty.py)

@@ -68,6 +68,20 @@ def test_the_refitted_head_is_scikit_learns_logistic_regression(n_classes: int, 
     np.testing.assert_allclose(got, expected.predict_proba((x - x.mean(0)) / sd), atol=1e-5)
 
 
+def test_hiding_prototypes_without_any_is_the_plain_refit() -> None:
+    """fit.refit_cv_prototypes training on a head without prototypes gives the refit of ``all``."""
+    cfg = NetConfig(hidden=5, fc=0, frontend="stft", window=16, hop=8, bands=4, pool="logmean")
+    steps, y, groups = _steps(3, seed=3)
+    heads = []
+    for hide in ("all", "training"):
+        torch.manual_seed(0)
+        net = TerrainRNN(4, 3, cfg).eval()
+        set_normalisation(net, steps)
+        info = refit_head(net, steps, y, groups, seed=0, cv_prototypes=hide)
+        heads.append((info["inner_accuracy"], net.out.weight.detach().clone()))
+    assert heads[0][0] == heads[1][0] and torch.equal(heads[0][1], heads[1][1])
+
+
 @pytest.mark.parametrize("n_classes", [2, 3])
 def test_the_kernel_refit_is_a_kernel_logistic_regression_beside_the_scaled_state(n_classes: int) -> None:
     """fit.refit_inputs kernel: the network's probabilities are scikit-learn's on the raw kernel
@@ -186,7 +200,7 @@ def test_the_refits_folds_can_leave_out_the_held_out_steps_own_prototypes(n_prot
     with torch.no_grad():
         got = torch.softmax(net([torch.from_numpy(s) for s in steps]), dim=1).double().numpy()
     np.testing.assert_allclose(got, expected.predict_proba(z), atol=1e-5)
-    with pytest.raises(ValueError, match="refit_cv_prototypes 'training' needs net.prototypes and their steps"):
+    with pytest.raises(ValueError, match="refit_cv_prototypes 'training' needs the prototypes' steps"):
         refit_head(net, steps, y, groups, seed=0, inputs="kernel", cv_prototypes="training")
 
 
@@ -288,7 +302,8 @@ def test_head_refit_needs_a_linear_head() -> None:
         load_experiment(None, [*plain, "fit.refit_shifts=3"])
     with pytest.raises(ConfigError, match="fit.refit_shifts"):
         load_experiment(None, [*plain, "fit.head_refit=true", "fit.refit_shifts=16"])
-    with pytest.raises(ConfigError, match=r"refit_cv_prototypes training .* \(head_refit true, prototypes 0\)"):
-        load_experiment(None, [*plain, *stft, "fit.head_refit=true", "fit.refit_cv_prototypes=training"])
+    # with no prototype to hide, training is read as all (terrain tune may choose net.prototypes 0)
+    hide = load_experiment(None, [*plain, *stft, "fit.head_refit=true", "fit.refit_cv_prototypes=training"])
+    assert hide.fit.refit_cv_prototypes == "training" and hide.net.prototypes == 0
     with pytest.raises(ConfigError, match="fit.refit_cv_prototypes = 'held_out' is not allowed"):
         load_experiment(None, [*plain, "fit.refit_cv_prototypes=held_out"])

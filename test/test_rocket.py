@@ -1,5 +1,5 @@
 """The random-convolution front-end (core/rocket.py): the definition, sample by sample as whole
-steps, in a network and its model file, and the stacked ridge refit that learns its weights."""
+steps, in a network and its model file, and the stacked refit that learns its weights."""
 
 from __future__ import annotations
 
@@ -202,7 +202,8 @@ def test_the_ridge_blocks_are_scikit_learns_ridge() -> None:
 
 def test_the_stacked_refit_chooses_on_grouped_folds_and_fits_the_head() -> None:
     """The refit sets every head weight, chooses each block's penalty and the mix from its grids on
-    the grouped inner folds, and the refitted network classifies separable training steps."""
+    the grouped inner folds (the similarities' C, the convolutions' ridge), reads neither the state
+    nor the pool (their weights 0), and the refitted network classifies separable training steps."""
     model, steps = _model(rocket_features=300, prototypes=12)
     net = model.net
     y = np.array([i % 3 for i in range(len(steps))])
@@ -210,13 +211,45 @@ def test_the_stacked_refit_chooses_on_grouped_folds_and_fits_the_head() -> None:
     steps = [s.astype(np.float32) for s in steps]
     groups = [f"rec{i % 6}" for i in range(len(steps))]
     before = {k: v.clone() for k, v in net.state_dict().items()}
-    info = headfit.refit_head(net, steps, y, groups, seed=0, inputs="stacked")
-    assert set(info["ridge"]) == {"kernel", "rocket"} and set(info["ridge"].values()) <= set(headfit.RIDGE_GRID)
+    picked = np.arange(12) * 2  # the prototypes are steps 0, 2, ..., 22
+    info = headfit.refit_head(net, steps, y, groups, seed=0, inputs="stacked", prototype_steps=picked)
+    assert set(info["penalty"]) == {"kernel", "rocket"} and info["kernel_loss"] == "hinge"
+    assert info["penalty"]["kernel"] in headfit.HINGE_C_GRID and info["penalty"]["rocket"] in headfit.RIDGE_GRID
+    assert not net.out.weight.any()
     assert info["kernel_share"] in headfit.MIX_GRID and info["temperature"] > 0
     changed = {k for k, v in net.state_dict().items() if not torch.equal(v, before[k])}
     assert changed == {"out.weight", "out.bias", "proto_out.weight", "rocket_out.weight"}
     trained = replace(model, net=net)
     assert (trained.predict_proba(steps).argmax(1) == y).mean() > 0.9
+
+
+@pytest.mark.parametrize("cv_prototypes", ["training", "all"])
+def test_the_stacked_refit_hides_a_held_out_steps_own_prototype(monkeypatch, cv_prototypes) -> None:
+    """With ``fit.refit_cv_prototypes: training`` every inner fold's hinge machines are fitted and
+    scored with the held-out steps' own prototypes' similarities at 0 (a step of a new recording has
+    no prototype of its own); with ``all`` they are left as they are."""
+    model, steps = _model(rocket_features=300, prototypes=12)
+    y = np.array([i % 3 for i in range(len(steps))])
+    groups = [f"rec{i % 6}" for i in range(len(steps))]
+    picked = np.arange(12) * 2
+    fitted: list[np.ndarray] = []
+    real = headfit._Hinge.__init__
+
+    def spy(self, x, labels, n_classes, seed):
+        fitted.append(x.copy())
+        real(self, x, labels, n_classes, seed)
+
+    monkeypatch.setattr(headfit._Hinge, "__init__", spy)
+    headfit.refit_head(model.net, steps, y, groups, seed=0, inputs="stacked", prototype_steps=picked,
+                       cv_prototypes=cv_prototypes)  # fmt: skip
+    folds = headfit._folds(y, groups, 0)
+    assert len(fitted) == len(folds) + 1  # one machine per inner fold, then one on every step
+    for x, (a, b) in zip(fitted, folds):
+        hidden = np.isin(picked, b)
+        assert hidden.any() and len(x) == len(a)
+        assert (not x[:, hidden].any()) == (cv_prototypes == "training")
+        assert x[:, ~hidden].any()
+    assert fitted[-1][:, np.isin(picked, folds[0][1])].any()  # the final fit reads every prototype
 
 
 @pytest.mark.parametrize("dtype", [np.int64, np.bool_, np.uint8, np.float16])

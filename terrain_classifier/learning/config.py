@@ -154,19 +154,13 @@ class ExperimentConfig:
             raise ValueError(
                 f"fit.refit_shifts {self.fit.refit_shifts} adds rows to the head's refit: it needs fit.head_refit true"
             )
-        kernel_refit = (  # the settings that refit the kernel head: each needs one
-            (self.fit.refit_inputs == "kernel", "fit.refit_inputs kernel refits the kernel head"),
-            (
-                self.fit.refit_cv_prototypes == "training",
-                "fit.refit_cv_prototypes training drops prototypes from the refit's folds",
-            ),
-        )
-        for chosen, what in kernel_refit:
-            if chosen and not (self.fit.head_refit and self.net.prototypes):
-                raise ValueError(
-                    f"{what}: it needs fit.head_refit true and net.prototypes above 0 "
-                    f"(head_refit {str(self.fit.head_refit).lower()}, prototypes {self.net.prototypes})"
-                )
+        # fit.refit_cv_prototypes training hides the held-out steps' prototypes where there are any
+        # (net.prototypes 0: none to hide, as terrain tune may choose)
+        if self.fit.refit_inputs == "kernel" and not (self.fit.head_refit and self.net.prototypes):
+            raise ValueError(
+                "fit.refit_inputs kernel refits the kernel head: it needs fit.head_refit true and net.prototypes "
+                f"above 0 (head_refit {str(self.fit.head_refit).lower()}, prototypes {self.net.prototypes})"
+            )
         if self.net.rocket and not (self.fit.head_refit and self.fit.refit_inputs == "stacked"):
             raise ValueError(
                 "net.rocket's weights are learnt by the stacked head refit only: it needs fit.head_refit true "

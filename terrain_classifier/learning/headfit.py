@@ -126,15 +126,17 @@ def refit_head(
     if net.fc is not None:
         raise ValueError("fit.head_refit refits a linear head: it needs net.fc 0")
     if inputs == "stacked":
-        return refit_stacked(net, steps, y, groups, seed)
+        return refit_stacked(net, steps, y, groups, seed, prototype_steps if cv_prototypes == "training" else None)
     if net.rocket_out is not None:
         raise ValueError("net.rocket's features are fitted by fit.refit_inputs stacked")
     if inputs not in REFIT_INPUTS or (inputs == "kernel" and net.proto_out is None):
         raise ValueError(f"fit.refit_inputs {inputs!r} does not fit this network (kernel needs net.prototypes)")
     if cv_prototypes not in CV_PROTOTYPES or (
-        cv_prototypes == "training" and (net.proto_out is None or prototype_steps is None)
+        cv_prototypes == "training" and net.proto_out is not None and prototype_steps is None
     ):
-        raise ValueError(f"fit.refit_cv_prototypes {cv_prototypes!r} needs net.prototypes and their steps")
+        raise ValueError(f"fit.refit_cv_prototypes {cv_prototypes!r} needs the prototypes' steps")
+    if net.proto_out is None:  # no prototype to hide
+        cv_prototypes = "all"
     reads, origin = shifted_reads(steps, successors, shifts) if successors is not None else ([], np.zeros(0, int))
     x = head_inputs(net, steps + reads)
     rows_of = np.concatenate([np.arange(len(steps)), origin])  # per row, the step it is (or was read from)
@@ -191,17 +193,25 @@ def refit_head(
     }
 
 
-# fit.refit_inputs stacked: the ridge penalties tried, times the rows (on standardised columns), and
-# the kernel block's share of the mixed decision tried on the grouped inner folds
+# fit.refit_inputs stacked: the ridge penalties tried, times the rows (on standardised columns); the
+# hinge-loss machine's C tried on the raw kernel similarities; the similarities' share of the mixed
+# decision tried on the grouped inner folds
 RIDGE_GRID = tuple(10.0**k for k in range(-4, 3))
+HINGE_C_GRID = (0.1, 1.0, 10.0, 100.0)
 MIX_GRID = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
 def _blocks(net: TerrainRNN) -> dict[str, slice]:
     """The column blocks of :func:`head_inputs` that the stacked refit fits apart: ``kernel`` the
-    state, the pool and the kernel similarities; ``rocket`` the random-convolution features."""
-    width = net.out.in_features + (net.proto_out.in_features if net.proto_out is not None else 0)
-    blocks = {"kernel": slice(0, width)}
+    kernel similarities (without ``net.prototypes``: the state and the pool), ``rocket`` the
+    random-convolution features."""
+    head = net.out.in_features
+    if net.proto_out is not None:
+        width = head + net.proto_out.in_features
+        blocks = {"kernel": slice(head, width)}
+    else:
+        width = head
+        blocks = {"kernel": slice(0, head)}
     if net.rocket_out is not None:
         blocks["rocket"] = slice(width, width + net.rocket_out.in_features)
     return blocks
@@ -242,6 +252,34 @@ class _Ridge:
         return coef, self.y_mean - coef @ self.mu
 
 
+class _Hinge:
+    """One-vs-rest linear machines of squared hinge loss (scikit-learn's LinearSVC, liblinear) on the
+    raw kernel similarities: a kernel SVM whose support is the prototypes, as the RBF SVM baseline
+    draws its boundaries, with a decision linear in the similarities (the head's ``proto_out``)."""
+
+    def __init__(self, x: np.ndarray, y: np.ndarray, n_classes: int, seed: int) -> None:
+        self.x, self.y, self.n_classes, self.seed = x, y, n_classes, seed
+
+    def fit(self, c: float) -> tuple[np.ndarray, np.ndarray]:
+        """The weights (classes, columns) and bias (classes,); a class without a row gets bias -1e3."""
+        from sklearn.svm import LinearSVC
+
+        coef = np.zeros((self.n_classes, self.x.shape[1]))
+        bias = np.full(self.n_classes, -1e3)
+        present = np.unique(self.y)
+        if len(present) == 1:
+            bias[present] = 1.0
+            return coef, bias
+        svm = LinearSVC(C=c, max_iter=20000, random_state=self.seed).fit(self.x, self.y)
+        rows = svm.classes_.astype(int)
+        if len(rows) == 2:  # one machine: the decision of the second class against the first
+            coef[rows] = np.stack([-svm.coef_[0] / 2, svm.coef_[0] / 2])
+            bias[rows] = [-svm.intercept_[0] / 2, svm.intercept_[0] / 2]
+        else:
+            coef[rows], bias[rows] = svm.coef_, svm.intercept_
+        return coef, bias
+
+
 def _temperature(d: np.ndarray, y: np.ndarray) -> float:
     """The factor on mixed decision values whose softmax has the least log loss on held-out rows."""
     from scipy.optimize import minimize_scalar
@@ -254,50 +292,84 @@ def _temperature(d: np.ndarray, y: np.ndarray) -> float:
     return float(np.exp(minimize_scalar(loss, bounds=(-5.0, 8.0), method="bounded").x))
 
 
-def refit_stacked(net: TerrainRNN, steps: list[np.ndarray], y: np.ndarray, groups: list[str], seed: int) -> dict:
-    """``fit.refit_inputs: stacked``: the head as two ridge regressions on one-hot targets, each on
-    its block of columns (:func:`_blocks`), whose decision values, each divided by its spread, are
-    mixed and scaled into logits. A block's penalty, the mix and the scale are chosen on a grouped
-    3-fold over the training steps (a recording never on both sides); then each block is fitted on
-    every step. The cost is one Gram matrix and a few Cholesky factors per block and fold: linear in
-    the steps, where the logistic refit's solver was not. The result stays a linear head of the
-    network's shape (``out``, ``proto_out``, ``rocket_out``), so the runtime needs nothing new."""
+def refit_stacked(
+    net: TerrainRNN,
+    steps: list[np.ndarray],
+    y: np.ndarray,
+    groups: list[str],
+    seed: int,
+    prototype_steps: np.ndarray | None = None,
+) -> dict:
+    """``fit.refit_inputs: stacked``: the head as two linear machines, each on its block of columns
+    (:func:`_blocks`): the raw kernel similarities by one-vs-rest squared hinge loss (:class:`_Hinge`),
+    the random convolutions, standardised, by ridge regressions of one-hot targets (:class:`_Ridge`);
+    their decision values, each divided by its spread, are mixed and scaled into logits. Each block's
+    penalty, the mix and the scale are chosen on a grouped 3-fold over the training steps (a recording
+    never on both sides; with ``prototype_steps``, per prototype the index of the step it is, a
+    held-out step's own prototype left out, as ``fit.refit_cv_prototypes: training``); then each
+    block is fitted on every step.
+
+    The GRU's state and the pool are not read beside the similarities (their weights are 0): the
+    network trained on these same steps, so the inner folds would score its state in-sample and
+    choose it for that (docs/results/choosing.md, 2026-12-25). Without ``net.prototypes`` the first
+    block is the state and the pool, by ridge. The ridge costs one Gram matrix and a few Cholesky
+    factors per fold, the hinge machines read a few hundred columns: both linear in the steps. The
+    result stays a linear head of the network's shape (``out``, ``proto_out``, ``rocket_out``), so
+    the runtime needs nothing new."""
     x = head_inputs(net, steps)
     n_classes = net.out.out_features
     targets = np.where(np.arange(n_classes)[None, :] == y[:, None], 1.0, -1.0)
     blocks = _blocks(net)
+    hinge = net.proto_out is not None  # the kernel block: the similarities, by hinge loss
+    grids = {n: (HINGE_C_GRID if n == "kernel" and hinge else RIDGE_GRID) for n in blocks}
     folds = _folds(y, groups, seed)
     held: dict[str, dict[float, np.ndarray]] = {
-        b: {a: np.zeros((len(y), n_classes)) for a in RIDGE_GRID} for b in blocks
+        n: {a: np.zeros((len(y), n_classes)) for a in grids[n]} for n in blocks
     }
     for a, b in folds:
         for name, cols in blocks.items():
+            if name == "kernel" and hinge:
+                sims = x[:, cols].copy()
+                if prototype_steps is not None:  # a step of a new recording has no prototype of its own
+                    sims[:, np.isin(prototype_steps, b)] = 0.0
+                machine = _Hinge(sims[a], y[a], n_classes, seed)
+                for c in grids[name]:
+                    coef, bias = machine.fit(c)
+                    held[name][c][b] = sims[b] @ coef.T + bias
+                continue
             ridge = _Ridge(x[a, cols], targets[a])
-            for alpha in RIDGE_GRID:
+            for alpha in grids[name]:
                 held[name][alpha][b] = ridge.decision(x[b, cols], ridge.weights(alpha))
     scored = np.concatenate([b for _, b in folds]) if folds else np.zeros(0, int)
 
     def accuracy(d: np.ndarray) -> float:
         return float((d[scored].argmax(1) == y[scored]).mean()) if len(scored) else 0.0
 
-    # each block's penalty: the strongest among the most accurate; and its decision values' spread there
-    alphas = {n: max(RIDGE_GRID, key=lambda a, n=n: (accuracy(held[n][a]), a)) for n in blocks}
-    spread = {n: float(held[n][alphas[n]][scored].std()) or 1.0 if len(scored) else 1.0 for n in blocks}
+    def strongest(name: str, a: float) -> tuple[float, float]:  # the most accurate, then the most regularised
+        return accuracy(held[name][a]), -a if name == "kernel" and hinge else a
+
+    penalties = {n: max(grids[n], key=lambda a, n=n: strongest(n, a)) if folds else grids[n][0] for n in blocks}
+    if not folds and hinge:
+        penalties["kernel"] = 1.0
+    spread = {n: float(held[n][penalties[n]][scored].std()) or 1.0 if len(scored) else 1.0 for n in blocks}
     mixes = MIX_GRID if "rocket" in blocks else (1.0,)
 
     def mixed(share: float, d: dict[str, np.ndarray]) -> np.ndarray:
         out = share * d["kernel"] / spread["kernel"]
         return out + (1.0 - share) * d["rocket"] / spread["rocket"] if "rocket" in d else out
 
-    chosen = {n: held[n][alphas[n]] for n in blocks}
+    chosen = {n: held[n][penalties[n]] for n in blocks}
     scores = {str(m): accuracy(mixed(m, chosen)) for m in mixes}
     share = max(mixes, key=lambda m: (scores[str(m)], -abs(m - 0.5)))  # the most even mix on a tie
     scale = _temperature(mixed(share, chosen)[scored], y[scored]) if len(scored) else 1.0
     weight = np.zeros((n_classes, x.shape[1]))
     bias = np.zeros(n_classes)
     for name, cols in blocks.items():
-        ridge = _Ridge(x[:, cols], targets)
-        coef, b = ridge.raw(ridge.weights(alphas[name]))
+        if name == "kernel" and hinge:
+            coef, b = _Hinge(x[:, cols], y, n_classes, seed).fit(penalties[name])
+        else:
+            ridge = _Ridge(x[:, cols], targets)
+            coef, b = ridge.raw(ridge.weights(penalties[name]))
         factor = scale * (share if name == "kernel" else 1.0 - share) / spread[name]
         weight[:, cols], bias = factor * coef, bias + factor * b
     head = net.out.in_features
@@ -312,7 +384,8 @@ def refit_stacked(net: TerrainRNN, steps: list[np.ndarray], y: np.ndarray, group
             net.rocket_out.weight.copy_(torch.from_numpy(weight[:, end:]))
     return {
         "inputs": "stacked",
-        "ridge": {n: alphas[n] for n in blocks},
+        "penalty": {n: penalties[n] for n in blocks},
+        "kernel_loss": "hinge" if hinge else "ridge",
         "inner_accuracy": {n: accuracy(chosen[n]) for n in blocks} | {f"mix {m}": v for m, v in scores.items()},
         "kernel_share": share,
         "temperature": scale,
