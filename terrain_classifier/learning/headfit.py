@@ -323,9 +323,7 @@ def refit_stacked(
     hinge = net.proto_out is not None  # the kernel block: the similarities, by hinge loss
     grids = {n: (HINGE_C_GRID if n == "kernel" and hinge else RIDGE_GRID) for n in blocks}
     folds = _folds(y, groups, seed)
-    held: dict[str, dict[float, np.ndarray]] = {
-        n: {a: np.zeros((len(y), n_classes)) for a in grids[n]} for n in blocks
-    }
+    held: dict[str, dict[float, np.ndarray]] = {n: {a: np.zeros((len(y), n_classes)) for a in grids[n]} for n in blocks}
     for a, b in folds:
         for name, cols in blocks.items():
             if name == "kernel" and hinge:
