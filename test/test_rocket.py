@@ -71,7 +71,7 @@ def test_running_counts_equal_the_whole_step_bit_for_bit() -> None:
     """The node's counts (a block of samples at a time, the rest at the step's end) are the whole
     step's, every feature equal to the last bit, at every length around the kernels' span and the
     block, and past the buffer of sums (moved back once full, zeros again for the next step); a
-    batch of steps gives what each step gives alone."""
+    batch of steps gives what each step gives alone, counted a dilation at a time or all at once."""
     rng = np.random.default_rng(1)
     steps = _steps(rng, [90, 120, 64], channels=6)
     front = rocket.draw(steps, 1000, seed=0, length=90)
@@ -91,6 +91,11 @@ def test_running_counts_equal_the_whole_step_bit_for_bit() -> None:
     np.testing.assert_array_equal(rocket.steps_features(front, same)[1], rocket.step_features(front, same[1]))
     np.testing.assert_array_equal(
         rocket.steps_features(front, same), np.stack([rocket.step_features(front, s) for s in same])
+    )
+    many = [long[k : k + 50] for k in range(0, 400, 50)]  # a batch counted a dilation at a time
+    assert len(many) * 50 >= rocket.SLICED_ROWS > 50
+    np.testing.assert_array_equal(
+        rocket.steps_features(front, many), np.stack([rocket.step_features(front, s) for s in many])
     )
 
 
@@ -235,9 +240,9 @@ def test_the_stacked_refit_hides_a_held_out_steps_own_prototype(monkeypatch, cv_
     fitted: list[np.ndarray] = []
     real = headfit._Hinge.__init__
 
-    def spy(self, x, labels, n_classes, seed):
+    def spy(self, x, labels, n_classes):
         fitted.append(x.copy())
-        real(self, x, labels, n_classes, seed)
+        real(self, x, labels, n_classes)
 
     monkeypatch.setattr(headfit._Hinge, "__init__", spy)
     headfit.refit_head(model.net, steps, y, groups, seed=0, inputs="stacked", prototype_steps=picked,

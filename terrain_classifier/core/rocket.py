@@ -41,6 +41,7 @@ BOUND = 2.0**7  # and bounded to +-this many training standard deviations
 MAX_DILATIONS = 32  # MiniRocket's: this many exponentially spread dilations (fewer once rounded)
 BLOCK = 8  # the node counts a block of this many samples at once (and the rest at a step's end)
 ROOM = 64  # blocks of channel sums the node's buffer holds beyond the span (RunningRocket)
+SLICED_ROWS = 256  # rows counted at once from which a dilation at a time is faster (_counts)
 
 
 def quantised(z: np.ndarray) -> np.ndarray:
@@ -198,7 +199,15 @@ def _counts(rocket: Rocket, y: np.ndarray, new: int, start: int) -> np.ndarray:
     :attr:`Rocket.span` - 1 rows before them (zeros before the step's first sample); ``start`` is the
     first new row's index in the step. An output is its kernel's 9 taps, weighted -1 or 2, each the
     row ``lag`` samples before it; a kernel that is not padded counts only the outputs whose taps all
-    lie in the step."""
+    lie in the step. Many rows at once (training's batches of steps) are counted a dilation at a
+    time (:func:`_counts_sliced`), a node's block of a few (:func:`_counts_gathered`) in one pass:
+    the same integers either way."""
+    rows = new * int(np.prod(y.shape[:-3], dtype=np.int64))
+    return _counts_sliced(rocket, y, new, start) if rows >= SLICED_ROWS else _counts_gathered(rocket, y, new, start)
+
+
+def _counts_gathered(rocket: Rocket, y: np.ndarray, new: int, start: int) -> np.ndarray:
+    """:func:`_counts` for a few rows: every dilation's 9 taps gathered at once."""
     rows, n_dilations = y.shape[-3], y.shape[-2]
     at = rows - new + np.arange(new)[:, None]  # (new, 1): each output's row
     pair = np.arange(n_dilations)[None, :]
@@ -212,6 +221,35 @@ def _counts(rocket: Rocket, y: np.ndarray, new: int, start: int) -> np.ndarray:
         above &= counted
     small = np.uint8 if new < 256 else np.int64  # a block's counts fit a byte: the faster sum
     return np.add.reduce(above.view(np.uint8), axis=-2, dtype=small).astype(np.float64)
+
+
+def _counts_sliced(rocket: Rocket, y: np.ndarray, new: int, start: int) -> np.ndarray:
+    """:func:`_counts` for many rows: at each dilation, its 9 taps as slices of ``y`` summed in
+    place, and each kernel's outputs compared with its own biases only (a dilation's features are
+    its 84 kernels' ``per_dilation`` biases each); the outputs a kernel that is not padded does not
+    count (its first 8d of the step) are counted, then taken off."""
+    rows, lead, n_kernels = y.shape[-3], y.shape[:-3], len(KERNELS)
+    out = np.empty((*lead, rocket.n_features), np.float64)
+    small = np.uint8 if new < 256 else np.int64
+    acc = np.empty((*lead, new, n_kernels), np.float32)
+    tap = np.empty_like(acc)
+    at = 0
+    for i, dilation in enumerate(rocket.dilations):
+        lags = rocket.lags[i]
+        np.multiply(y[..., rows - new - lags[0] : rows - lags[0], i, :], TAP_WEIGHTS[0], out=acc)
+        for j in range(1, TAPS):  # exact in float32, in any order
+            np.multiply(y[..., rows - new - lags[j] : rows - lags[j], i, :], TAP_WEIGHTS[j], out=tap)
+            acc += tap
+        width = n_kernels * int(rocket.per_dilation[i])
+        above = (acc[..., None] > rocket.biases[at : at + width].reshape(n_kernels, -1)).view(np.uint8)
+        counts = np.add.reduce(above, axis=-3, dtype=small).astype(np.float64)  # (..., 84, per)
+        early = min(new, max(0, 8 * int(dilation) - start))  # rows with taps before the step
+        if early:
+            unpadded = rocket.padded[i] == 0
+            counts[..., unpadded, :] -= np.add.reduce(above[..., :early, unpadded, :], axis=-3, dtype=small)
+        out[..., at : at + width] = counts.reshape(*lead, width)
+        at += width
+    return out
 
 
 def _with_zeros(q: np.ndarray, rows: int) -> np.ndarray:

@@ -257,8 +257,8 @@ class _Hinge:
     raw kernel similarities: a kernel SVM whose support is the prototypes, as the RBF SVM baseline
     draws its boundaries, with a decision linear in the similarities (the head's ``proto_out``)."""
 
-    def __init__(self, x: np.ndarray, y: np.ndarray, n_classes: int, seed: int) -> None:
-        self.x, self.y, self.n_classes, self.seed = x, y, n_classes, seed
+    def __init__(self, x: np.ndarray, y: np.ndarray, n_classes: int) -> None:
+        self.x, self.y, self.n_classes = x, y, n_classes
 
     def fit(self, c: float) -> tuple[np.ndarray, np.ndarray]:
         """The weights (classes, columns) and bias (classes,); a class without a row gets bias -1e3."""
@@ -270,7 +270,9 @@ class _Hinge:
         if len(present) == 1:
             bias[present] = 1.0
             return coef, bias
-        svm = LinearSVC(C=c, max_iter=20000, random_state=self.seed).fit(self.x, self.y)
+        # the primal (Newton) solver: a few iterations for many rows of a few hundred columns, where the
+        # dual took thousands at C 10 and above
+        svm = LinearSVC(C=c, dual=False, max_iter=20000).fit(self.x, self.y)
         rows = svm.classes_.astype(int)
         if len(rows) == 2:  # one machine: the decision of the second class against the first
             coef[rows] = np.stack([-svm.coef_[0] / 2, svm.coef_[0] / 2])
@@ -330,7 +332,7 @@ def refit_stacked(
                 sims = x[:, cols].copy()
                 if prototype_steps is not None:  # a step of a new recording has no prototype of its own
                     sims[:, np.isin(prototype_steps, b)] = 0.0
-                machine = _Hinge(sims[a], y[a], n_classes, seed)
+                machine = _Hinge(sims[a], y[a], n_classes)
                 for c in grids[name]:
                     coef, bias = machine.fit(c)
                     held[name][c][b] = sims[b] @ coef.T + bias
@@ -364,7 +366,7 @@ def refit_stacked(
     bias = np.zeros(n_classes)
     for name, cols in blocks.items():
         if name == "kernel" and hinge:
-            coef, b = _Hinge(x[:, cols], y, n_classes, seed).fit(penalties[name])
+            coef, b = _Hinge(x[:, cols], y, n_classes).fit(penalties[name])
         else:
             ridge = _Ridge(x[:, cols], targets)
             coef, b = ridge.raw(ridge.weights(penalties[name]))
