@@ -14,6 +14,10 @@ they are and the state, standardised, at a small scale beside them. On Vulpi's i
 standardised pooled features and similarities let the linear part overfit a few hundred windows,
 where the kernel alone, as the RBF SVM baseline uses it, did not (docs/results/choosing.md).
 
+``fit.refit_inputs: stacked`` (config/train.yaml) fits two blocks apart and mixes them on the same
+grouped folds: the kernel similarities by hinge loss, the random convolutions (``net.rocket``) by
+ridge; the GRU's state is not read (:func:`refit_stacked`).
+
 ``fit.refit_shifts: n`` gives the regression more rows than there are steps: each labelled step that
 has a back-to-back successor (a wheeled robot's fixed windows) read again at n offsets into it, with
 its class. A fixed window starts wherever the clock put it; the shifted reads are windows the

@@ -437,10 +437,10 @@ class ClassifierNode(LifecycleNode):
         return on_msg
 
     def _publish(self, result: StepResult) -> None:
+        robot = self.model.spec.robot
+        self.pub_step.publish(step_message(result, self.model.classes, robot))  # the whole result first
         self.pub_class.publish(String(data=result.label))
         self.pub_prob.publish(Float32(data=result.probability))
-        robot = self.model.spec.robot
-        self.pub_step.publish(step_message(result, self.model.classes, robot))
         estimate, change = estimate_messages(result, robot)
         self.pub_estimate.publish(estimate)
         if change is not None:
