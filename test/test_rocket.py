@@ -186,7 +186,8 @@ def test_the_config_keeps_the_convolutions_to_the_stacked_refit() -> None:
 
 def test_the_ridge_blocks_are_scikit_learns_ridge() -> None:
     """A block's regression is scikit-learn's Ridge on the standardised columns (its penalty times
-    the rows), one Cholesky factor per penalty on one Gram matrix."""
+    the rows), one Cholesky factor per penalty on one Gram matrix; from the rows' raw products (the
+    refit sums its folds' parts) the same, a constant column weighing 0 either way."""
     from sklearn.linear_model import Ridge
     from sklearn.preprocessing import StandardScaler
 
@@ -195,14 +196,17 @@ def test_the_ridge_blocks_are_scikit_learns_ridge() -> None:
         x = rng.normal(size=(rows, columns)) * rng.uniform(0.1, 10, columns) + rng.normal(size=columns)
         y = rng.integers(0, 3, rows)
         targets = np.where(np.arange(3)[None] == y[:, None], 1.0, -1.0)
-        ridge = headfit._Ridge(x, targets)
-        assert ridge.dual == (rows < columns)
-        for alpha in (1e-3, 0.1, 10.0):
-            z = StandardScaler().fit_transform(x)
-            expected = Ridge(alpha=alpha * len(x)).fit(z, targets).predict(z[:7])
-            np.testing.assert_allclose(ridge.decision(x[:7], ridge.weights(alpha)), expected, rtol=1e-7, atol=1e-8)
-            coef, bias = ridge.raw(ridge.weights(alpha))
-            np.testing.assert_allclose(x[:7] @ coef.T + bias, expected, rtol=1e-7, atol=1e-8)
+        x[:, 3] = 0.37  # a constant column
+        for ridge in (headfit._Ridge(x, targets), headfit._Ridge(x, targets, (x.T @ x, x.T @ targets))):
+            assert ridge.dual == (rows < columns)
+            assert ridge.scale[3] == 0.0
+            for alpha in (1e-3, 0.1, 10.0):
+                z = StandardScaler().fit_transform(x)
+                expected = Ridge(alpha=alpha * len(x)).fit(z, targets).predict(z[:7])
+                got = ridge.decision(x[:7], ridge.weights(alpha))
+                np.testing.assert_allclose(got, expected, rtol=1e-7, atol=1e-8)
+                coef, bias = ridge.raw(ridge.weights(alpha))
+                np.testing.assert_allclose(x[:7] @ coef.T + bias, expected, rtol=1e-7, atol=1e-8)
 
 
 def test_the_stacked_refit_chooses_on_grouped_folds_and_fits_the_head() -> None:

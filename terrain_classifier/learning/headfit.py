@@ -227,16 +227,27 @@ class _Ridge:
     fewer rows than columns it solves the same problem in the rows' space (the dual: a rows x rows
     factor), as a few hundred steps against 4,000 random convolutions have."""
 
-    def __init__(self, x: np.ndarray, targets: np.ndarray) -> None:
+    def __init__(
+        self, x: np.ndarray, targets: np.ndarray, products: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> None:
+        """``products``: ``x.T @ x`` and ``x.T @ targets`` of these rows where the caller has them (the
+        refit sums its folds' parts once, where each fold's own product cost as much again); the
+        columns' means and spreads are always taken from ``x`` itself."""
         self.mu, sd = x.mean(0), x.std(0)
         self.scale = np.divide(1.0, sd, out=np.zeros_like(sd), where=sd > 1e-9)  # a constant column weighs 0
-        z = (x - self.mu) * self.scale
         self.y_mean = targets.mean(0)
         self.rows, centred = len(x), targets - self.y_mean
         self.dual = len(x) < x.shape[1]
         if self.dual:
+            z = (x - self.mu) * self.scale
             self.z, self.gram, self.zy = z, z @ z.T, centred
+        elif products is not None:  # the centred products from the raw ones, then scaled
+            xx, xt = products
+            s = self.scale
+            self.gram = (xx - self.rows * np.outer(self.mu, self.mu)) * s[:, None] * s[None, :]
+            self.zy = (xt - self.rows * np.outer(self.mu, self.y_mean)) * s[:, None]
         else:
+            z = (x - self.mu) * self.scale
             self.gram, self.zy = z.T @ z, z.T @ centred
 
     def weights(self, alpha: float) -> np.ndarray:
@@ -330,7 +341,14 @@ def refit_stacked(
     grids = {n: (HINGE_C_GRID if n == "kernel" and hinge else RIDGE_GRID) for n in blocks}
     folds = _folds(y, groups, seed)
     held: dict[str, dict[float, np.ndarray]] = {n: {a: np.zeros((len(y), n_classes)) for a in grids[n]} for n in blocks}
-    for a, b in folds:
+    # a ridge block read in the columns' space on every fold: its products summed from the folds' parts
+    parts = {
+        n: [(x[b, c].T @ x[b, c], x[b, c].T @ targets[b]) for _, b in folds]
+        for n, c in blocks.items()
+        if not (n == "kernel" and hinge) and folds and min(len(a) for a, _ in folds) >= c.stop - c.start
+    }
+    total = {n: (sum(p[0] for p in ps), sum(p[1] for p in ps)) for n, ps in parts.items()}
+    for k, (a, b) in enumerate(folds):
         for name, cols in blocks.items():
             if name == "kernel" and hinge:
                 sims = x[:, cols].copy()
@@ -341,7 +359,10 @@ def refit_stacked(
                     coef, bias = machine.fit(c)
                     held[name][c][b] = sims[b] @ coef.T + bias
                 continue
-            ridge = _Ridge(x[a, cols], targets[a])
+            products = (
+                (total[name][0] - parts[name][k][0], total[name][1] - parts[name][k][1]) if name in parts else None
+            )
+            ridge = _Ridge(x[a, cols], targets[a], products)
             for alpha in grids[name]:
                 held[name][alpha][b] = ridge.decision(x[b, cols], ridge.weights(alpha))
     scored = np.concatenate([b for _, b in folds]) if folds else np.zeros(0, int)
@@ -372,7 +393,7 @@ def refit_stacked(
         if name == "kernel" and hinge:
             coef, b = _Hinge(x[:, cols], y, n_classes).fit(penalties[name])
         else:
-            ridge = _Ridge(x[:, cols], targets)
+            ridge = _Ridge(x[:, cols], targets, total.get(name))
             coef, b = ridge.raw(ridge.weights(penalties[name]))
         factor = scale * (share if name == "kernel" else 1.0 - share) / spread[name]
         weight[:, cols], bias = factor * coef, bias + factor * b
