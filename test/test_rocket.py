@@ -152,6 +152,24 @@ def test_a_network_with_random_convolutions_streams_as_its_batch(tmp_path) -> No
     assert float(offline.max(1).min()) < 0.99  # the convolutions' weights move the probabilities
 
 
+def test_convolutions_of_zero_weight_are_not_counted(tmp_path) -> None:
+    """A head whose convolutions all weigh 0 (the stacked refit gave the similarities the whole mix)
+    streams without counting them, to the same probabilities as the network that computes them."""
+    model, steps = _model()
+    with torch.no_grad():
+        model.net.rocket_out.weight.zero_()
+    offline = model.predict_proba(steps)
+    path = tmp_path / "m.safetensors"
+    save_model_file(model.runtime(), path)
+    stream = StreamingRNN(load_model_file(path))
+    assert stream.convolutions is None
+    for step, expected in zip(steps, offline):
+        stream.reset()
+        for x in step:
+            stream.update(x)
+        np.testing.assert_allclose(stream.probabilities(), expected, atol=1e-5)
+
+
 @pytest.mark.parametrize(
     "change,problem",
     [

@@ -84,7 +84,9 @@ class StreamingRNN:
             scale = (f32("proto_mean"), f32("proto_std"))
             self.proto = (points, (points * points).sum(1), *scale, f32("proto_out.weight"))
         self.convolutions = None  # net.rocket: the random-convolution features' running counts and weights
-        if cfg.rocket:
+        # a head whose convolutions' weights are all 0 (the stacked refit gave the similarities the
+        # whole mix) adds exactly 0 from them: they are not counted
+        if cfg.rocket and np.any(w["rocket_out.weight"]):
             front = rocket.Rocket.of(cfg.rocket_span, cfg.rocket, w["rocket_channels"], w["rocket_biases"])
             self.convolutions = rocket.RunningRocket(front)
             self.rocket_out = f32("rocket_out.weight")
