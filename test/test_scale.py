@@ -172,3 +172,17 @@ def test_a_cluster_address_nothing_answers_at_is_refused_at_once() -> None:
             check_reachable(bad)
     check_reachable("auto")  # Ray's own lookup
     check_reachable("ray://head:10001")  # Ray Client: Ray's own error
+
+
+def test_the_time_left_groups_a_models_folds_and_random_splits() -> None:
+    """The estimate times a model by its first task, whether its tasks are folds (``rnn fold 2``) or
+    random splits (``fe 0.05 #2``), and names the models not timed yet."""
+    from terrain_classifier.learning.tasks import Estimate, TaskOutcome
+
+    names = [f"rnn fold {k}" for k in (1, 2, 3)] + [f"fe 0.05 #{r}" for r in (1, 2)] + ["fe 0.1 #1"]
+    estimate = Estimate([Task(n, print, ()) for n in names])
+    line = estimate.done(TaskOutcome("rnn fold 1", seconds=10.0))
+    assert line == "rnn fold 1 took 10 s: about 20 s more for the models timed; not timed yet: fe 0.05, fe 0.1"
+    assert estimate.done(TaskOutcome("rnn fold 2", seconds=99.0)) is None  # timed already
+    line = estimate.done(TaskOutcome("fe 0.05 #1", seconds=4.0))
+    assert line == "fe 0.05 #1 took 4 s: about 14 s more for the models timed; not timed yet: fe 0.1"

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import socket
 import sys
 import threading
@@ -218,8 +219,8 @@ def duration(seconds: float) -> str:
 
 
 class Estimate:
-    """The time a serial run has left, from its own tasks: each model's (a task name's part before
-    `` fold ``) first finished task times the tasks of it still to run. A line when a model is timed
+    """The time a serial run has left, from its own tasks: each model's (a task name without its
+    fold or random split) first finished task times the tasks of it still to run. A line when a model is timed
     for the first time; models not timed yet are named, not guessed (a baseline's fold takes seconds
     where the RNN's takes minutes)."""
 
@@ -241,7 +242,8 @@ class Estimate:
 
 
 def _model(task_name: str) -> str:
-    return task_name.rsplit(" fold ", 1)[0]
+    """A task's model: its name without the fold (``rnn fold 3``) or the random split (``fe 0.05 #2``)."""
+    return re.sub(r" (fold \d+|#\d+)$", "", task_name)
 
 
 def run_tasks(
