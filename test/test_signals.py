@@ -91,3 +91,24 @@ def test_ctrl_c_during_a_tune_trial_is_one_line_and_the_study_resumes(tmp_path) 
     assert err.strip().splitlines()[-1] == "terrain tune: interrupted", err[-3000:]  # after the load report
     done = subprocess.run([*argv, "--trials", "3"], capture_output=True, text=True, timeout=600, check=False)
     assert done.returncode == 0 and "complete" in done.stdout, done.stderr[-2000:]
+
+
+def test_a_signal_noted_before_rclpys_handler_shuts_the_context_down() -> None:
+    """A signal that arrives after ros/arguments.init's handler is in place but before rclpy's own
+    (it is only noted) leaves the context shut down, as rclpy's handler would have: the node's spin
+    and `terrain play`'s loop then stop instead of running on (a CI run of 636b695)."""
+    import subprocess
+    import sys
+
+    from terrain_classifier.ros.live import local_dds_env
+
+    code = (
+        "import rclpy\n"
+        "from terrain_classifier.ros import arguments\n"
+        "arguments._signalled.append(2)  # as _note does for a SIGINT inside rclpy.init\n"
+        "assert arguments.init(['x']) is None\n"
+        "print('ok' if rclpy.ok() else 'shut down')\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], env=local_dds_env(), capture_output=True, text=True,
+                          timeout=60)  # fmt: skip
+    assert done.returncode == 0 and done.stdout.strip() == "shut down", done.stderr

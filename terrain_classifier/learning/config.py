@@ -90,15 +90,16 @@ class FitConfig:
     head_refit: bool = False
     # what the refit reads: all (the state, the pooled features and the kernel similarities, each
     # standardised) or kernel (the raw kernel similarities and the state at a small scale: a kernel
-    # logistic regression with the GRU's state beside it; needs net.prototypes) or stacked (two ridge
-    # regressions, the kernel block and net.rocket's, mixed on grouped inner folds; learning/headfit.py)
+    # logistic regression with the GRU's state beside it; needs net.prototypes) or stacked (the kernel
+    # similarities by hinge loss and net.rocket's convolutions by ridge, mixed on grouped inner folds,
+    # the state not read; learning/headfit.py)
     refit_inputs: RefitInputs = "all"
     # the refit's rows: each labelled step and, where it has a back-to-back successor of its class (a
     # wheeled robot's fixed windows), n more reads of it shifted into that successor (learning/headfit.py)
     refit_shifts: Annotated[int, Ge(0), Le(15)] = 0
-    # the kernel similarities that the refit's grouped 3-fold (its choice of C) reads: all (every
+    # the kernel similarities that the refit's grouped 3-fold (its choices) reads: all (every
     # prototype, a held-out step's own among them) or training (those of the fold's training steps
-    # only, as a new recording has none of its own); needs net.prototypes (learning/headfit.py)
+    # only, as a new recording has none of its own; without net.prototypes, none to hide; learning/headfit.py)
     refit_cv_prototypes: RefitCvPrototypes = "all"
     # after early stopping chose the epoch on the validation split, each network trained again from its
     # initial weights on the training and validation steps together, for that many epochs, the

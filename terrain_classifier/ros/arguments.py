@@ -41,13 +41,17 @@ def init(args: list[str]) -> str | None:
     there before it. Python's default for SIGINT raises KeyboardInterrupt at whatever line runs next,
     inside a message callback or a ``__del__`` of rclpy's ("Exception ignored ... KeyboardInterrupt"
     and a traceback on stderr: one of six SIGINTs into the node under a flood of its inputs, in a CI
-    run of bef1d63 on 2026-12-22); the handler put there instead only notes the signal."""
+    run of bef1d63 on 2026-12-22); the handler put there instead only notes the signal. A signal
+    noted before rclpy's own handler was in place shut nothing down (`terrain play` then played on:
+    a CI run of 636b695 on 2026-12-25), so the context is shut down here, as rclpy's handler would."""
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, _note)
     try:
         rclpy.init(args=args)
     except RCLError as e:
         return argument_problem(e)
+    if signalled():
+        rclpy.try_shutdown()
     return None
 
 
