@@ -583,13 +583,23 @@ def test_a_remapped_input_is_looked_up_and_reported_by_its_new_name() -> None:
         rclpy.try_shutdown(context=other)
 
 
+def _default_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _play(walk: Path) -> subprocess.Popen:
-    """`terrain play` through its console entry (its signal handler from the first line)."""
+    """`terrain play` through its console entry (its signal handler from the first line), started as
+    from a terminal: SIGINT at its default. A suite run as a background job (`make test &`) hands its
+    children SIGINT ignored, and a signal before the entry's first line was then lost (a CI run of
+    0b558a1 on 2026-12-25)."""
     from terrain_classifier.ros.live import local_dds_env
 
     entry = "from terrain_classifier.entry import terrain; terrain()"
     cmd = [sys.executable, "-c", entry, "play", str(walk), "--rate", "1"]
-    return subprocess.Popen(cmd, env=local_dds_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(cmd, env=local_dds_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)  # fmt: skip
 
 
 def _stops(proc: subprocess.Popen, signame: str) -> tuple[str, str]:

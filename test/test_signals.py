@@ -96,7 +96,7 @@ def test_ctrl_c_during_a_tune_trial_is_one_line_and_the_study_resumes(tmp_path) 
 def test_a_signal_noted_before_rclpys_handler_shuts_the_context_down() -> None:
     """A signal that arrives after ros/arguments.init's handler is in place but before rclpy's own
     (it is only noted) leaves the context shut down, as rclpy's handler would have: the node's spin
-    and `terrain play`'s loop then stop instead of running on (a CI run of 636b695)."""
+    and `terrain play`'s loop then stop instead of running on."""
     import subprocess
     import sys
 

@@ -42,8 +42,8 @@ def init(args: list[str]) -> str | None:
     inside a message callback or a ``__del__`` of rclpy's ("Exception ignored ... KeyboardInterrupt"
     and a traceback on stderr: one of six SIGINTs into the node under a flood of its inputs, in a CI
     run of bef1d63 on 2026-12-22); the handler put there instead only notes the signal. A signal
-    noted before rclpy's own handler was in place shut nothing down (`terrain play` then played on:
-    a CI run of 636b695 on 2026-12-25), so the context is shut down here, as rclpy's handler would."""
+    noted before rclpy's own handler was in place shut nothing down (`terrain play` would play on,
+    the node spin on), so the context is shut down here, as rclpy's handler would."""
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, _note)
     try:
