@@ -373,9 +373,8 @@ def refit_stacked(
     def strongest(name: str, a: float) -> tuple[float, float]:  # the most accurate, then the most regularised
         return accuracy(held[name][a]), -a if name == "kernel" and hinge else a
 
-    penalties = {n: max(grids[n], key=lambda a, n=n: strongest(n, a)) if folds else grids[n][0] for n in blocks}
-    if not folds and hinge:
-        penalties["kernel"] = 1.0
+    # without folds every penalty scores 0: the most regularised of each grid, as before the hinge block
+    penalties = {n: max(grids[n], key=lambda a, n=n: strongest(n, a)) for n in blocks}
     spread = {n: float(held[n][penalties[n]][scored].std()) or 1.0 if len(scored) else 1.0 for n in blocks}
     mixes = MIX_GRID if "rocket" in blocks else (1.0,)
 
