@@ -92,11 +92,12 @@ def test_trained_model_flags_novel_steps_and_refuses_bad_statistics(small_datase
     assert {s["estimate"] for s in flagged} == {"unknown"} and {s["estimate"] for s in steps} != {"unknown"}
     assert loaded.novelty.inputs == "state+frames"  # with the front-end: its mean frame features too
     assert json.loads(json.dumps(loaded.metadata()))["novelty"]["dims"] == 8 + model.net.n_features
-    # the score through the precision's Cholesky factor is the squared Mahalanobis distance
+    # the score through the precision's Cholesky factor is the squared Mahalanobis distance, to the
+    # float32 factor's rounding
     nov = loaded.novelty
     x = nov.means[0] + np.random.default_rng(0).normal(size=nov.means.shape[1])
     direct = min(float((x - m) @ nov.precision @ (x - m)) for m in nov.means)
-    assert nov.score(x) == pytest.approx(direct, rel=1e-9)
+    assert nov.score(x) == pytest.approx(direct, rel=1e-5)
     bad = replace(loaded, novelty=replace(loaded.novelty, means=np.zeros((1, 1))))
     save_model_file(bad, path)
     with pytest.raises(ModelFileError, match="novelty statistics are invalid"):

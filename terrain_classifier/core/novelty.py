@@ -43,8 +43,10 @@ class Novelty:
             factor = np.linalg.cholesky(symmetric)
         except np.linalg.LinAlgError:
             raise ValueError("novelty precision is not positive definite") from None
-        object.__setattr__(self, "_factor", factor)
-        object.__setattr__(self, "_means_factor", self.means @ factor)
+        # float32: a score at a step's end reads the factor out of cache, and half the bytes take half the
+        # time (its rounding, about 1e-6 of a score, is far inside any threshold's margin)
+        object.__setattr__(self, "_factor", factor.astype(np.float32))
+        object.__setattr__(self, "_means_factor", (self.means @ factor).astype(np.float32))
 
     @classmethod
     def fit(
@@ -71,8 +73,8 @@ class Novelty:
     def score(self, state: np.ndarray) -> float:
         """One state's score (at a step's end in the node: one product with the factor, about 0.1 ms
         for 422 values with the matrix out of cache)."""
-        y = np.asarray(state, dtype=np.float64) @ self._factor
-        return float(((y - self._means_factor) ** 2).sum(axis=1).min())
+        y = np.asarray(state, dtype=np.float32) @ self._factor
+        return float(((y - self._means_factor) ** 2).sum(axis=1, dtype=np.float64).min())
 
     def summary(self) -> dict[str, Any]:
         """What the model file's JSON metadata holds (the arrays are stored as tensors beside it)."""

@@ -80,9 +80,9 @@ class StreamingRNN:
         self.out = (f32("out.weight"), f32("out.bias"))
         self.proto = None  # the kernel head: prototypes, their squared norms, standardisation, weights
         if cfg.prototypes:
-            points = f32("proto_points").astype(np.float64)
-            scale = (f32("proto_mean"), f32("proto_std"))
-            self.proto = (points, (points * points).sum(1), *scale, f32("proto_out.weight"))
+            points = f32("proto_points")  # float32, as the network computes the kernel: half the bytes read
+            scale = (f32("proto_mean"), f32("proto_std"))  # at a step's end, where the matrix is out of cache
+            self.proto = (points, (points * points).sum(1, dtype=np.float32), *scale, f32("proto_out.weight"))
         self.convolutions = None  # net.rocket: the random-convolution features' running counts and weights
         # a head whose convolutions' weights are all 0 (the stacked refit gave the similarities the
         # whole mix) adds exactly 0 from them: they are not counted
@@ -213,7 +213,7 @@ class StreamingRNN:
             points, norms, mean, std, weight = self.proto
             z = (pooled - mean) / std
             d2 = np.maximum(z @ z - 2.0 * (points @ z) + norms, 0.0)
-            logits = logits + weight @ np.exp(-d2 / points.shape[1])
+            logits = logits + weight @ np.exp(d2 * np.float32(-1.0 / points.shape[1]))
         if self.convolutions is not None:  # float32, as the network's head reads them
             logits = logits + self.rocket_out @ self.convolutions.features().astype(np.float32)
         e = np.exp(logits - logits.max())
@@ -327,6 +327,8 @@ class StepClassifier:
         self.columns = self.runs[0].columns
         self._samples = 0  # of the open step
         self._missing_at_start: Counter[str] = Counter()
+        self._runs_stale = False  # a step closed since the runs were last cleared (_reset_runs)
+        self._held: list[tuple[float, np.ndarray]] = []  # samples after a step's end, not yet taken (push)
         self.last_model = PRIMARY  # of the last published step (diagnostics)
         self.last_missing: tuple[str, ...] = ()
         self.min_confidence = float(min_confidence)
@@ -359,19 +361,36 @@ class StepClassifier:
         return self.push(*self._decode.decode_raw(topic, raw))
 
     def push(self, source: int, stamp: float, values: Sequence[float]) -> list[StepResult]:
-        """Take one message's values; return the steps it closed (usually none, at most a few)."""
+        """Take one message's values; return the steps it closed (usually none, at most a few).
+
+        The samples that follow a step's end in the same message are taken at the next call (or
+        :meth:`reset`) instead, so that the step's result leaves before the work of the next step
+        begins: the node publishes it that much sooner. The results are the same either way."""
+        self._settle()
         results = []
         for closed, sample in self.cutter.push(source, stamp, values):
             if closed is not None:
+                self._settle()
                 results.append(self._close(closed))
             if sample is not None:
-                t0 = time.perf_counter()
-                self._update(self.cutter.last_t, sample)
-                self.update_seconds += time.perf_counter() - t0
-                self.updates += 1
+                self._held.append((self.cutter.last_t, sample))
+                if not results:
+                    self._settle()
         return results
 
+    def _settle(self) -> None:
+        """The held samples into the models (see :meth:`push`)."""
+        if not self._held:
+            return
+        t0 = time.perf_counter()
+        for t, sample in self._held:
+            self._update(t, sample)
+        self.updates += len(self._held)
+        self._held.clear()
+        self.update_seconds += time.perf_counter() - t0
+
     def _update(self, t: float, sample: np.ndarray) -> None:
+        self._clear_runs()
         self._samples += 1
         if not self.degraded:
             self.rnn.update(sample[self.columns])
@@ -390,18 +409,27 @@ class StepClassifier:
                 run.broken = True
 
     def reset(self) -> StepResult | None:
+        self._settle()
         closed = self.cutter.reset()
         result = self._close(closed) if closed is not None else None
         self._reset_runs()
         return result
 
     def _reset_runs(self) -> None:
-        for run in self.runs:
-            run.reset()
+        """A new step: its counts now; each run's state is cleared when next read (:meth:`_clear_runs`),
+        so that a step's result leaves before the work of clearing it (about 0.1 ms for three runs)."""
         self._samples = 0
         self._missing_at_start = Counter(self.cutter.fuser.missing)
+        self._runs_stale = True
+
+    def _clear_runs(self) -> None:
+        if self._runs_stale:
+            for run in self.runs:
+                run.reset()
+            self._runs_stale = False
 
     def _close(self, closed: StepEnd) -> StepResult:
+        self._clear_runs()
         n = self._samples
         if closed.ok and n == 0:
             closed = StepEnd(closed.start, closed.end, "empty")
