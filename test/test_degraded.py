@@ -143,3 +143,33 @@ def test_fallbacks_are_refused_when_unknown_repeated_or_the_primarys_own() -> No
     ):
         with pytest.raises(ValueError, match=message):
             check_fallbacks(exp, subsets)
+
+
+def test_fallbacks_taking_a_steps_samples_late_give_what_they_give_taking_them_as_they_come(
+    models: tuple[Path, Path], walk: Path, tmp_path: Path
+) -> None:
+    """In a step with every source there only the primary runs; at the first missing value the
+    fallbacks take the step's samples kept so far. Against a pipeline whose fallbacks take every
+    sample as it comes, the degraded steps' results are the same."""
+    from terrain_classifier.core.streaming import StepClassifier
+    from terrain_classifier.replay import source_messages
+
+    class AsTheyCome(StepClassifier):
+        def _clear_runs(self) -> None:
+            super()._clear_runs()
+            self._kept = None  # every model takes every sample
+
+    model = load_model_file(models[0])
+    start = 1010.0  # a moment into a step: the fallback that classifies it takes the samples before
+    bag = tmp_path / "cut"
+    copy_bag(walk, bag, lambda t, ts: not (t == FOOT_BR and start <= ts < DEAD[1]))
+    runs = []
+    for kind in (StepClassifier, AsTheyCome):
+        pipeline = kind(model)
+        runs.append([r for m in source_messages(bag, pipeline.spec) for r in pipeline.push(*m) if r.ok])
+    late, eager = runs
+    assert len(late) == len(eager) and any(r.degraded and r.start < start for r in late)
+    for a, b in zip(late, eager):
+        assert (a.start, a.end, a.model, a.label) == (b.start, b.end, b.model, b.label)
+        assert a.probabilities == b.probabilities
+        assert a.novelty == b.novelty or (np.isnan(a.novelty) and np.isnan(b.novelty))

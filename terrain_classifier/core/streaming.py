@@ -289,8 +289,9 @@ class StepClassifier:
 
     Degraded mode (``degraded``, on in the node and replay): a source that is stale or silent does not
     stop the pipeline. The fused samples carry NaN for it; each model (the primary and the model
-    file's fallbacks, all streaming side by side) skips the samples it cannot read, and is out for
-    the step once its inputs have been missing for ``silent_after_s``. A step is classified by the
+    file's fallbacks, streaming side by side from a step's first missing value on; before it only the
+    primary runs and the fallbacks take the kept samples then) skips the samples it cannot read, and
+    is out for the step once its inputs have been missing for ``silent_after_s``. A step is classified by the
     first model still in (the primary, else the fallbacks best first), or published ``unknown``
     (uniform probabilities, model ``none``) when none is, so steps keep coming."""
 
@@ -329,6 +330,10 @@ class StepClassifier:
         self._missing_at_start: Counter[str] = Counter()
         self._runs_stale = False  # a step closed since the runs were last cleared (_reset_runs)
         self._held: list[tuple[float, np.ndarray]] = []  # samples after a step's end, not yet taken (push)
+        # the open step's samples while every source is there: the fallbacks take them only once one
+        # is missing (_catch_up), so a healthy step costs one model's work, not one per model; at most
+        # a step's samples (segmentation.max_duration_s); None: the fallbacks take samples as they come
+        self._kept: list[np.ndarray] | None = [] if degraded and len(self.runs) > 1 else None
         self.last_model = PRIMARY  # of the last published step (diagnostics)
         self.last_missing: tuple[str, ...] = ()
         self.min_confidence = float(min_confidence)
@@ -396,6 +401,12 @@ class StepClassifier:
             self.rnn.update(sample[self.columns])
             return
         healthy = math.isfinite(sample.sum())  # the usual case: every source there, no check per model
+        if self._kept is not None:
+            if healthy:  # the primary classifies this step unless a source goes missing: only it runs
+                self.rnn.update(sample[self.columns])
+                self._kept.append(sample)
+                return
+            self._catch_up()
         for run in self.runs:
             if run.broken:
                 continue
@@ -407,6 +418,17 @@ class StepClassifier:
                 run.missing_since = t
             elif t - run.missing_since > self.silent_after_s:
                 run.broken = True
+
+    def _catch_up(self) -> None:
+        """The fallbacks take the step's samples so far (kept while every source was there) and from
+        now on every sample, as the primary does: from the step's first missing value on, any of the
+        models may be the one that classifies it. A step's runs start from zero, so a fallback that
+        takes its samples late ends in the same state as one that took them as they came."""
+        assert self._kept is not None
+        for sample in self._kept:
+            for run in self.runs[1:]:
+                run.rnn.update(sample[run.columns])
+        self._kept = None
 
     def reset(self) -> StepResult | None:
         self._settle()
@@ -427,6 +449,7 @@ class StepClassifier:
             for run in self.runs:
                 run.reset()
             self._runs_stale = False
+            self._kept = [] if len(self.runs) > 1 else None
 
     def _close(self, closed: StepEnd) -> StepResult:
         self._clear_runs()
