@@ -97,7 +97,7 @@ def test_trained_model_flags_novel_steps_and_refuses_bad_statistics(small_datase
     nov = loaded.novelty
     x = nov.means[0] + np.random.default_rng(0).normal(size=nov.means.shape[1])
     direct = min(float((x - m) @ nov.precision @ (x - m)) for m in nov.means)
-    assert nov.score(x) == pytest.approx(direct, rel=1e-5)
+    assert nov.score(x) == pytest.approx(direct, rel=1e-6)
     bad = replace(loaded, novelty=replace(loaded.novelty, means=np.zeros((1, 1))))
     save_model_file(bad, path)
     with pytest.raises(ModelFileError, match="novelty statistics are invalid"):

@@ -82,7 +82,7 @@ class StreamingRNN:
         if cfg.prototypes:
             points = f32("proto_points")  # float32, as the network computes the kernel: half the bytes read
             scale = (f32("proto_mean"), f32("proto_std"))  # at a step's end, where the matrix is out of cache
-            self.proto = (points, (points * points).sum(1, dtype=np.float32), *scale, f32("proto_out.weight"))
+            self.proto = (points, (points * points).sum(1), *scale, f32("proto_out.weight"))
         self.convolutions = None  # net.rocket: the random-convolution features' running counts and weights
         # a head whose convolutions' weights are all 0 (the stacked refit gave the similarities the
         # whole mix) adds exactly 0 from them: they are not counted
@@ -213,7 +213,7 @@ class StreamingRNN:
             points, norms, mean, std, weight = self.proto
             z = (pooled - mean) / std
             d2 = np.maximum(z @ z - 2.0 * (points @ z) + norms, 0.0)
-            logits = logits + weight @ np.exp(d2 * np.float32(-1.0 / points.shape[1]))
+            logits = logits + weight @ np.exp(-d2 / points.shape[1])
         if self.convolutions is not None:  # float32, as the network's head reads them
             logits = logits + self.rocket_out @ self.convolutions.features().astype(np.float32)
         e = np.exp(logits - logits.max())
@@ -328,12 +328,13 @@ class StepClassifier:
         self.columns = self.runs[0].columns
         self._samples = 0  # of the open step
         self._missing_at_start: Counter[str] = Counter()
-        self._runs_stale = False  # a step closed since the runs were last cleared (_reset_runs)
+        self._runs_stale = True  # a step closed since the runs were last cleared (_reset_runs); the first: made so
         self._held: list[tuple[float, np.ndarray]] = []  # samples after a step's end, not yet taken (push)
         # the open step's samples while every source is there: the fallbacks take them only once one
         # is missing (_catch_up), so a healthy step costs one model's work, not one per model; at most
-        # a step's samples (segmentation.max_duration_s); None: the fallbacks take samples as they come
-        self._kept: list[np.ndarray] | None = [] if degraded and len(self.runs) > 1 else None
+        # a step's samples (segmentation.max_duration_s); None: the fallbacks take samples as they come.
+        # Set for each step by _clear_runs
+        self._kept: list[np.ndarray] | None = None
         self.last_model = PRIMARY  # of the last published step (diagnostics)
         self.last_missing: tuple[str, ...] = ()
         self.min_confidence = float(min_confidence)
@@ -449,7 +450,7 @@ class StepClassifier:
             for run in self.runs:
                 run.reset()
             self._runs_stale = False
-            self._kept = [] if len(self.runs) > 1 else None
+            self._kept = [] if len(self.runs) > 1 else None  # fallbacks: degraded mode only
 
     def _close(self, closed: StepEnd) -> StepResult:
         self._clear_runs()
