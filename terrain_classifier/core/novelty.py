@@ -71,8 +71,9 @@ class Novelty:
         return np.array([self.score(s) for s in np.asarray(states, dtype=np.float64)])
 
     def score(self, state: np.ndarray) -> float:
-        """One state's score (at a step's end in the node: one product with the float32 factor, 0.04 ms
-        median for 422 values in a replay of the shipped model, 2026-12-25 (645d817))."""
+        """One state's score: one product with the float32 factor (0.04 ms median for 422 values in a
+        replay of the shipped model, 2026-12-25 (645d817)); the node scores the state after each
+        front-end frame, so a step's end reads the last frame's score (StreamingRNN.novelty_score)."""
         y = np.asarray(state, dtype=np.float32) @ self._factor
         return float(((y - self._means_factor) ** 2).sum(axis=1, dtype=np.float64).min())
 

@@ -26,6 +26,7 @@ from .fusion import DEFAULT_WAIT_S
 from .inputs import InputSpec, MessageDecoder
 from .modelfile import PRIMARY, ModelFile
 from .netconfig import STEP_EPS
+from .novelty import Novelty
 from .properties import PropertyTable
 from .segmentation import StepCutter, StepEnd
 from .stepstats import RunningStats
@@ -83,6 +84,13 @@ class StreamingRNN:
             points = f32("proto_points")  # float32, as the network computes the kernel: half the bytes read
             scale = (f32("proto_mean"), f32("proto_std"))  # at a step's end, where the matrix is out of cache
             self.proto = (points, (points * points).sum(1), *scale, f32("proto_out.weight"))
+        # what a step's end reads that changes only once per frame (the pooled spectrum, its part of the
+        # kernel's distances, the novelty score) is computed at each frame instead (:meth:`_at_frame`):
+        # a step's result then waits for its statistics' part alone. ``novelty``: set by the step
+        # classifier for the model it scores
+        self.novelty: Novelty | None = None
+        self._spectral: tuple[np.ndarray, np.ndarray, np.float32] | None = None
+        self._novelty_score = math.nan
         self.convolutions = None  # net.rocket: the random-convolution features' running counts and weights
         # a head whose convolutions' weights are all 0 (the stacked refit gave the similarities the
         # whole mix) adds exactly 0 from them: they are not counted
@@ -101,6 +109,7 @@ class StreamingRNN:
         n = len(self.mean)
         self.s1, self.s2, self.sd = np.zeros(n), np.zeros(n), np.zeros(n)
         self.steps = 0  # RNN updates: one per sample, or one per front-end frame
+        self._at_steps = -1  # the frame that _spectral and _novelty_score were computed at
         self.frame_sum = np.zeros(len(self.feat_mean)) if self.frames else None  # novelty score, pool: mean
         if self.pool == "logmean":  # the step's sums of band powers and channel means
             self.power_sum = np.zeros((len(self.mean), self.band.shape[1]))
@@ -156,6 +165,45 @@ class StreamingRNN:
             f = self._normalised(frontend.features_of(power, mean))
             self.frame_sum += f
             self._advance(f)
+            self._at_frame()
+
+    def _at_frame(self) -> None:
+        """After a frame: what a step ending now reads that only a frame changes, the pooled spectrum
+        with its part of the kernel's distances, and the novelty score. The same operations as at the
+        step's end, done earlier."""
+        self._spectral = self._spectral_part()
+        if self.novelty is not None:
+            self._novelty_score = self.novelty.score(self.novelty_input(self.novelty.inputs))
+        self._at_steps = self.steps
+
+    def _spectral_part(self) -> tuple[np.ndarray, np.ndarray, np.float32] | None:
+        """The pooled spectrum, and with the kernel head its standardised form's dot product with each
+        prototype's spectral columns and its squared norm (0-length and 0 without a kernel head)."""
+        pooled = self._pooled_spectrum()
+        if pooled is None:
+            return None
+        if self.proto is None:
+            return pooled, np.zeros(0, np.float32), np.float32(0.0)
+        points, _, mean, std, _ = self.proto
+        k = len(pooled)
+        z = (pooled - mean[:k]) / std[:k]
+        return pooled, points[:, :k] @ z, z @ z
+
+    def _pooled_spectrum(self) -> np.ndarray | None:
+        """The step's pooled frame features (``pool``: mean or logmean) in training units; None without."""
+        if self.pool == "mean":
+            return self._frame_mean()
+        if self.pool == "logmean":
+            n = max(self.steps, 1)
+            return self._normalised(frontend.features_of(self.power_sum / n, self.mean_sum / n))
+        return None
+
+    def novelty_score(self) -> float:
+        """The ``novelty`` score of the state now (computed at the last frame when there is one)."""
+        assert self.novelty is not None
+        if self._at_steps == self.steps and self.frames:
+            return self._novelty_score
+        return self.novelty.score(self.novelty_input(self.novelty.inputs))
 
     def _normalised(self, features: np.ndarray) -> np.ndarray:
         """Front-end features in the training statistics' units (float32, as the network computes them)."""
@@ -196,23 +244,24 @@ class StreamingRNN:
     def probabilities(self) -> np.ndarray:
         """Class probabilities from the current state (float64, sums to 1)."""
         h = self.h[-1].astype(np.float64)
+        fresh = self.frames and self._at_steps == self.steps  # computed at the step's last frame
+        spectral = self._spectral if fresh else self._spectral_part()
         pooled = None
-        if self.pool == "mean":
-            pooled = self._frame_mean()
-        elif self.pool == "logmean":
-            n = max(self.steps, 1)
-            pooled = self._normalised(frontend.features_of(self.power_sum / n, self.mean_sum / n))
-        if pooled is not None and self.stats is not None:  # float32, as the network's head reads them
-            pooled = np.concatenate([pooled, self.stats.features().astype(np.float32)])
-        if pooled is not None:
+        if spectral is not None:
+            pooled, dot, zz = spectral
+            k = len(pooled)
+            if self.stats is not None:  # float32, as the network's head reads them
+                pooled = np.concatenate([pooled, self.stats.features().astype(np.float32)])
             h = np.concatenate([h, pooled])
         if self.fc is not None:
             h = np.tanh(self.fc[0] @ h + self.fc[1])
         logits = self.out[0] @ h + self.out[1]
         if self.proto is not None and pooled is not None:  # the kernel head (learning/network.py similarity)
             points, norms, mean, std, weight = self.proto
-            z = (pooled - mean) / std
-            d2 = np.maximum(z @ z - 2.0 * (points @ z) + norms, 0.0)
+            if len(pooled) > k:  # the statistics' part of the distances
+                z = (pooled[k:] - mean[k:]) / std[k:]
+                dot, zz = dot + points[:, k:] @ z, zz + z @ z
+            d2 = np.maximum(zz - 2.0 * dot + norms, 0.0)
             logits = logits + weight @ np.exp(-d2 / points.shape[1])
         if self.convolutions is not None:  # float32, as the network's head reads them
             logits = logits + self.rocket_out @ self.convolutions.features().astype(np.float32)
@@ -325,6 +374,7 @@ class StepClassifier:
         models = [model, *model.fallbacks] if degraded else [model]
         self.runs = [_Run(m, StreamingRNN(m), np.array([spec.channels.index(c) for c in m.channels])) for m in models]
         self.rnn = self.runs[0].rnn  # the primary's
+        self.rnn.novelty = model.novelty
         self.columns = self.runs[0].columns
         self._samples = 0  # of the open step
         self._missing_at_start: Counter[str] = Counter()
@@ -471,7 +521,7 @@ class StepClassifier:
             return self._publish(closed, n, uniform, NO_MODEL, missing)
         p = run.rnn.probabilities()
         novelty = self.novelty if run.model is self.model else None
-        score = novelty.score(run.rnn.novelty_input(novelty.inputs)) if novelty is not None else float("nan")
+        score = run.rnn.novelty_score() if novelty is not None else float("nan")
         self._reset_runs()
         if not np.isfinite(p).all():  # cannot happen with finite inputs and weights; never publish NaN
             self.results["skipped_nonfinite"] += 1
