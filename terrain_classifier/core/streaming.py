@@ -199,9 +199,11 @@ class StreamingRNN:
         return None
 
     def novelty_score(self) -> float:
-        """The ``novelty`` score of the state now (computed at the last frame when there is one)."""
-        assert self.novelty is not None
-        if self._at_steps == self.steps and self.frames:
+        """The ``novelty`` score of the state now (computed at the last frame when there is one); NaN
+        for a model that is not scored."""
+        if self.novelty is None:
+            return math.nan
+        if self._at_steps == self.steps:  # only a frame sets it (_at_frame)
             return self._novelty_score
         return self.novelty.score(self.novelty_input(self.novelty.inputs))
 
@@ -244,8 +246,8 @@ class StreamingRNN:
     def probabilities(self) -> np.ndarray:
         """Class probabilities from the current state (float64, sums to 1)."""
         h = self.h[-1].astype(np.float64)
-        fresh = self.frames and self._at_steps == self.steps  # computed at the step's last frame
-        spectral = self._spectral if fresh else self._spectral_part()
+        # computed at the step's last frame (only a frame sets _at_steps), else now
+        spectral = self._spectral if self._at_steps == self.steps else self._spectral_part()
         pooled = None
         if spectral is not None:
             pooled, dot, zz = spectral
@@ -520,8 +522,7 @@ class StepClassifier:
             uniform = np.full(len(self.model.classes), 1.0 / len(self.model.classes))
             return self._publish(closed, n, uniform, NO_MODEL, missing)
         p = run.rnn.probabilities()
-        novelty = self.novelty if run.model is self.model else None
-        score = run.rnn.novelty_score() if novelty is not None else float("nan")
+        score = run.rnn.novelty_score()  # the primary's alone (its run holds the novelty statistics)
         self._reset_runs()
         if not np.isfinite(p).all():  # cannot happen with finite inputs and weights; never publish NaN
             self.results["skipped_nonfinite"] += 1
